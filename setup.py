@@ -1,0 +1,36 @@
+"""Packaging for pfh_ros: an ament_python package that also installs with pip.
+
+The version is read from package.xml, its one home.
+"""
+import glob
+import re
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+PACKAGE = "pfh_ros"
+HERE = Path(__file__).resolve().parent
+VERSION = re.search(r"<version>([^<]+)</version>", (HERE / "package.xml").read_text()).group(1)
+
+setup(
+    name=PACKAGE,
+    version=VERSION,
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="pfh_ros maintainers",
+    maintainer_email="maintainers@pfh-ros.dev",
+    description="Simulated hybrid piezo-flexural-hydraulic actuator for ROS 2",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    entry_points={
+        "console_scripts": [
+            "pfh-sim = pfh_ros.sim:main",
+        ],
+    },
+)
