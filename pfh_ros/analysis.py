@@ -1,0 +1,69 @@
+"""The quantities of the paper's Table 3 from sampled signals, and their printed forms.
+
+``table3`` takes a voltage record and the per-stage displacement records (a simulation or a
+recording alike) and returns the JSON-ready summary that ``pfh-sim --json`` prints.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from .model import STAGES
+
+
+def peak_to_peak(x: np.ndarray) -> float:
+    """max - min."""
+    x = np.asarray(x, dtype=float)
+    return float(np.max(x) - np.min(x))
+
+
+def offset(x: np.ndarray) -> float:
+    """The centre of the swing, (max + min) / 2: the paper's 'offset'."""
+    x = np.asarray(x, dtype=float)
+    return float(0.5 * (np.max(x) + np.min(x)))
+
+
+def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
+    """Table 3 of the paper for one record.
+
+    ``voltage``: shape ``(N,)`` in V; ``positions``: shape ``(N, 3)`` in m, stages in the
+    order of :data:`~pfh_ros.model.STAGES`. Per stage: peak to peak (m), offset (m),
+    sensitivity (pp displacement per pp volt, m/V) and amplification (pp over the previous
+    stage's pp; 1 for the PSA).
+    """
+    voltage = np.asarray(voltage, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    if positions.ndim != 2 or positions.shape[1] != len(STAGES) or positions.shape[0] != voltage.shape[0]:
+        raise ValueError(f"positions: expected shape ({voltage.shape[0]}, {len(STAGES)}), got {positions.shape}")
+    pp_v = peak_to_peak(voltage)
+    if pp_v <= 0.0:
+        raise ValueError("voltage: the record does not vary, so no sensitivity can be given")
+    stages: dict[str, dict[str, float]] = {}
+    previous = None
+    for name, column in zip(STAGES, positions.T):
+        pp = peak_to_peak(column)
+        stages[name] = {
+            "pp_m": pp,
+            "offset_m": offset(column),
+            "sensitivity_m_per_v": pp / pp_v,
+            "amplification": 1.0 if previous is None else pp / previous,
+        }
+        previous = pp
+    return {"voltage": {"pp_v": pp_v, "offset_v": offset(voltage)}, "stages": stages}
+
+
+#: How each stage is printed: (label, unit name, metres per unit).
+DISPLAY_UNITS = {"psa": ("PSA", "um", 1e-6), "apa": ("APA", "um", 1e-6), "pha": ("PHA", "mm", 1e-3)}
+
+
+def format_table3(summary: Mapping[str, Any]) -> str:
+    """A text table in the layout of the paper's Table 3."""
+    v = summary["voltage"]
+    lines = [f"drive: {v['pp_v']:.2f} Vpp, offset {v['offset_v']:.2f} V",
+             f"{'stage':<6}{'displacement':>16}{'offset':>16}{'sensitivity':>16}{'amplification':>15}"]
+    for name, row in summary["stages"].items():
+        label, unit, scale = DISPLAY_UNITS[name]
+        lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit}pp{row['offset_m'] / scale:>12.4f} {unit}"
+                     f"{row['sensitivity_m_per_v'] * 1e6:>11.4f} um/V{row['amplification']:>15.3f}")
+    return "\n".join(lines)

@@ -1,0 +1,164 @@
+"""Where the package's YAML files live, and how a ROS 2 parameter file is read without ROS.
+
+Every default of the project lives in ``config/*.yaml``. They are found, in this order, in
+the source tree beside the package (a checkout or an editable install) and in
+``<prefix>/share/pfh_ros/config`` (``pip install`` into a venv, or ``colcon build``).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import yaml
+
+PACKAGE = "pfh_ros"
+
+
+class ConfigError(ValueError):
+    """A configuration value or file that cannot be used; the message names the key."""
+
+    def __init__(self, key: str, reason: str):
+        super().__init__(f"{key}: {reason}" if key else reason)
+        self.key = key
+        self.reason = reason
+
+    def in_file(self, path: str | Path) -> "ConfigError":
+        """The same error, its key prefixed with the file it came from."""
+        return ConfigError(f"{path}: {self.key}" if self.key else str(path), self.reason)
+
+
+def config_dirs() -> list[Path]:
+    """The folders searched for the package's YAML files, most specific first."""
+    package_dir = Path(__file__).parent
+    candidates = [package_dir.resolve().parent / "config"]
+    if len(package_dir.parents) > 3:  # <prefix>/lib/pythonX.Y/site-packages/pfh_ros
+        candidates.append(package_dir.parents[3] / "share" / PACKAGE / "config")
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE / "config")
+    return [c for c in candidates if c.is_dir()]
+
+
+def config_path(name: str) -> Path:
+    """The installed or source copy of ``config/<name>``."""
+    for folder in config_dirs():
+        path = folder / name
+        if path.is_file():
+            return path
+    raise ConfigError("", f"config file {name!r} not found in any of {[str(d) for d in config_dirs()]}")
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; a missing or malformed file is a ConfigError naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read: {exc.strerror}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), f"not valid YAML: {exc}") from None
+
+
+def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
+    """The ``ros__parameters`` mapping of a ROS 2 parameter file.
+
+    A parameter file maps node names (or ``/**``) to ``{ros__parameters: {...}}``; a file
+    holding a bare mapping of parameters is taken as it is. Where several node sections
+    exist, they are merged in file order, as rcl applies them to a node matching all.
+    """
+    if not isinstance(document, Mapping):
+        raise ConfigError(source, "expected a mapping of parameters")
+    sections = [v["ros__parameters"] for v in document.values()
+                if isinstance(v, Mapping) and "ros__parameters" in v]
+    if not sections:
+        return dict(document)
+    merged: dict[str, Any] = {}
+    for section in sections:
+        if not isinstance(section, Mapping):
+            raise ConfigError(source, "ros__parameters must be a mapping")
+        merged.update(section)
+    return merged
+
+
+def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings to ROS-style dotted names: ``{"model": {"d33": x}}`` -> ``{"model.d33": x}``."""
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One typed, documented parameter: the single declaration that the core validates
+    against and that a node turns into a ROS parameter descriptor.
+
+    ``kind`` is ``float``, ``int``, ``bool`` or ``str``. Numbers may carry a range
+    (each bound exclusive when its ``exclusive_*`` flag is set); strings may carry ``choices``.
+    """
+
+    name: str
+    kind: type
+    description: str
+    unit: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    exclusive_maximum: bool = False
+    choices: tuple[str, ...] = ()
+
+    def range_text(self) -> str:
+        """The allowed values in words, e.g. ``> 0.0 kg`` or ``one of zoh, foh``."""
+        unit = f" {self.unit}" if self.unit else ""
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        parts = []
+        if self.minimum is not None:
+            parts.append(f"{'>' if self.exclusive_minimum else '>='} {self.minimum!r}{unit}")
+        if self.maximum is not None:
+            parts.append(f"{'<' if self.exclusive_maximum else '<='} {self.maximum!r}{unit}")
+        return " and ".join(parts) if parts else f"any finite {self.kind.__name__}"
+
+    def check(self, value: Any, key: str | None = None) -> Any:
+        """``value`` if it is of this kind and in range, else a ConfigError naming the key.
+
+        Integers are refused for float parameters, as ROS 2 refuses ``100`` for a double:
+        a file that the offline tools accept must also start the nodes.
+        """
+        key = key or self.name
+        kind = self.kind.__name__
+        if type(value) is not self.kind:
+            hint = f" (write {float(value)!r})" if self.kind is float and type(value) is int else ""
+            raise ConfigError(key, f"{value!r} is a {type(value).__name__}, expected a {kind}{hint}")
+        if self.choices and value not in self.choices:
+            raise ConfigError(key, f"{value!r} is not allowed: must be {self.range_text()}")
+        if self.kind in (float, int):
+            if not math.isfinite(value):
+                raise ConfigError(key, f"{value!r} is not a finite number")
+            low_bad = self.minimum is not None and (
+                value <= self.minimum if self.exclusive_minimum else value < self.minimum)
+            high_bad = self.maximum is not None and (
+                value >= self.maximum if self.exclusive_maximum else value > self.maximum)
+            if low_bad or high_bad:
+                raise ConfigError(key, f"{value!r} is out of range: must be {self.range_text()}")
+        return value
+
+
+def check_mapping(specs: Mapping[str, ParamSpec], values: Mapping[str, Any], prefix: str = "",
+                  optional: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Check a whole mapping against its specs: every key known, none missing (but
+    ``optional``), each value valid. Returns the checked values; raises on the first fault."""
+    unknown = sorted(set(values) - set(specs))
+    if unknown:
+        raise ConfigError(prefix + unknown[0], f"unknown parameter; known: {', '.join(sorted(specs))}")
+    missing = [k for k in specs if k not in values and k not in optional]
+    if missing:
+        raise ConfigError(prefix + missing[0], "missing")
+    return {k: specs[k].check(v, prefix + k) for k, v in values.items()}

@@ -1,0 +1,254 @@
+"""The actuator's dynamics: the bond graph of the paper's Fig. 1a as a linear state space,
+its exact discretisation, a real-time stepper and a batch simulator.
+
+States ``x = [p2, q3]``: the I element's momentum (kg*m/s) and the C element's displacement,
+which is the stack's displacement x_p (m). Input: the drive voltage V (V). The effort source
+gives ``e1 = k_p*d33*V``::
+
+    dp2/dt = -(c_p/m_p)*p2 - k*q3 + k_p*d33*V      (k = k_p, or k_p + k_s with flexure loading)
+    dq3/dt = p2/m_p
+
+Outputs ``y = [x_p (m), v_p (m/s), F (N)]``, F being the generated force e1. The stages follow
+through the ideal gains: APA = AF_f*x_p, PHA = AF_h*APA, forces divided by the same gains.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy import linalg, signal
+
+from .params import ActuatorParams
+
+STAGES = ("psa", "apa", "pha")
+Hold = Literal["zoh", "foh"]
+HOLDS: tuple[str, ...] = ("zoh", "foh")
+
+
+@dataclass(frozen=True)
+class StageSignals:
+    """Per-stage signals, each of shape ``(..., 3)`` in the order of :data:`STAGES`:
+    position (m), velocity (m/s) and force (N) through the ideal gains."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    force: np.ndarray
+
+
+class ActuatorModel:
+    """The continuous model for one parameter set (see the module docstring)."""
+
+    def __init__(self, params: ActuatorParams):
+        self.params = params
+        p = params
+        stiffness = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
+        self.A = np.array([[-p.psa_damping / p.psa_mass, -stiffness], [1.0 / p.psa_mass, 0.0]])
+        self.B = np.array([[p.transformer_ratio], [0.0]])
+        self.C = np.array([[0.0, 1.0], [1.0 / p.psa_mass, 0.0], [0.0, 0.0]])
+        self.D = np.array([[0.0], [0.0], [p.transformer_ratio]])
+        self.gains = np.array(p.stage_gains)
+        self._stiffness = stiffness
+
+    def state_space(self) -> signal.StateSpace:
+        """The model as a :class:`scipy.signal.StateSpace` (input V, outputs x_p, v_p, F)."""
+        return signal.StateSpace(self.A, self.B, self.C, self.D)
+
+    @property
+    def natural_frequency(self) -> float:
+        """Undamped natural frequency of the stack (Hz)."""
+        return float(np.sqrt(self._stiffness / self.params.psa_mass) / (2 * np.pi))
+
+    @property
+    def damping_ratio(self) -> float:
+        """Damping ratio zeta of the stack mode."""
+        p = self.params
+        return float(p.psa_damping / (2.0 * np.sqrt(self._stiffness * p.psa_mass)))
+
+    @property
+    def static_gain(self) -> float:
+        """Stack displacement per volt at DC (m/V): d33, or less where the flexure loads it."""
+        return self.params.transformer_ratio / self._stiffness
+
+    def equilibrium(self, voltage: float) -> np.ndarray:
+        """The state at rest under a constant ``voltage``."""
+        return np.array([0.0, self.static_gain * voltage])
+
+    def stage_signals(self, state: np.ndarray, voltage: np.ndarray | float) -> StageSignals:
+        """Stage position, velocity and force from states of shape ``(..., 2)``."""
+        state = np.asarray(state, dtype=float)
+        x_p = state[..., 1:2]
+        v_p = state[..., 0:1] / self.params.psa_mass
+        force = self.params.transformer_ratio * np.asarray(voltage, dtype=float)[..., None]
+        return StageSignals(position=x_p * self.gains, velocity=v_p * self.gains, force=force / self.gains)
+
+    def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
+        """Displacement of each stage per volt, complex, shape ``(len(f), 3)`` (m/V)."""
+        w = 2 * np.pi * np.asarray(frequency_hz, dtype=float)
+        _, h = signal.freqresp(signal.StateSpace(self.A, self.B, self.C[:1], self.D[:1]), w)
+        return np.asarray(h)[:, None] * self.gains
+
+    def discretise(self, dt: float, hold: Hold = "zoh") -> "DiscreteModel":
+        """The exact discretisation for a step of ``dt`` seconds (see :class:`DiscreteModel`)."""
+        return DiscreteModel(self, dt, hold)
+
+
+class DiscreteModel:
+    """The model sampled every ``dt`` seconds, exact for the chosen input hold.
+
+    ``zoh``: each input sample is held until the next (exact for piecewise-constant input).
+    ``foh``: the input is linear between samples (exact for piecewise-linear input; removes
+    the ZOH's half-sample lag at the cost of knowing the next sample). Both come from one
+    matrix exponential of the augmented system, as :func:`scipy.signal.cont2discrete` does::
+
+        x[k+1] = Phi x[k] + Gamma1 u[k] + Gamma2 (u[k+1] - u[k])     (Gamma2 = 0 for zoh)
+    """
+
+    def __init__(self, model: ActuatorModel, dt: float, hold: Hold = "zoh"):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: {dt!r} is out of range: must be a finite step > 0 s")
+        if hold not in HOLDS:
+            raise ValueError(f"hold: {hold!r} is not allowed: must be one of {', '.join(HOLDS)}")
+        self.model, self.dt, self.hold = model, float(dt), hold
+        n, m = model.B.shape
+        augmented = np.zeros((n + 2 * m, n + 2 * m))
+        augmented[:n, :n] = model.A * dt
+        augmented[:n, n:n + m] = model.B * dt
+        augmented[n:n + m, n + m:] = np.eye(m)
+        blocks = linalg.expm(augmented)
+        self.Phi = blocks[:n, :n]
+        self.Gamma1 = blocks[:n, n:n + m]
+        self.Gamma2 = blocks[:n, n + m:] if hold == "foh" else np.zeros((n, m))
+        # The batch simulator runs on xi = x - Gamma2 u, a plain state space in u:
+        # xi[k+1] = Phi xi[k] + Bxi u[k].
+        self._Bxi = self.Gamma1 + (self.Phi - np.eye(n)) @ self.Gamma2
+        self._filters = [self._state_filter(j) for j in range(n)]
+
+    def _state_filter(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Transfer function u -> xi_j and the map from an initial xi to lfilter's zi."""
+        n = self.Phi.shape[0]
+        row = np.eye(n)[j:j + 1]
+        num, den = signal.ss2tf(self.Phi, self._Bxi, row, np.zeros((1, 1)))
+        num = num[0]
+        # lfilter's state zi that reproduces the free response row @ Phi^k @ xi0, k < n.
+        basis = np.column_stack([signal.lfilter(num, den, np.zeros(n), zi=e)[0] for e in np.eye(n)])
+        observe = np.vstack([row @ np.linalg.matrix_power(self.Phi, k) for k in range(n)])
+        return num, den, np.linalg.solve(basis, observe)
+
+    def simulate(self, voltage: np.ndarray, x0: np.ndarray | None = None) -> "Trajectory":
+        """Run the whole input ``voltage[k]`` (V at t = k*dt) from state ``x0`` (default: rest).
+
+        Runs at compiled speed (:func:`scipy.signal.lfilter`); sample k of the result is the
+        state at t = k*dt, before input k acts.
+        """
+        u = np.asarray(voltage, dtype=float)
+        if u.ndim != 1 or u.size == 0:
+            raise ValueError("voltage: expected a non-empty 1-D array")
+        if not np.all(np.isfinite(u)):
+            raise ValueError("voltage: every sample must be finite")
+        x0 = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
+        gamma2 = self.Gamma2[:, 0]
+        xi0 = x0 - gamma2 * u[0]
+        xi = np.empty((u.size, 2))
+        for j, (num, den, zi_map) in enumerate(self._filters):
+            xi[:, j], _ = signal.lfilter(num, den, u, zi=zi_map @ xi0)
+        states = xi + np.outer(u, gamma2)
+        return Trajectory(self, u, states)
+
+    def stepper(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> "Stepper":
+        """A real-time stepper starting from ``x0`` (default: rest) with input ``voltage``."""
+        return Stepper(self, x0, voltage)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """The result of :meth:`DiscreteModel.simulate`: input, states and per-stage signals."""
+
+    discrete: DiscreteModel
+    voltage: np.ndarray
+    states: np.ndarray
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample instants (s) from 0."""
+        return np.arange(self.voltage.size) * self.discrete.dt
+
+    @property
+    def stages(self) -> StageSignals:
+        """Per-stage position, velocity and force at every sample, shape ``(N, 3)``."""
+        return self.discrete.model.stage_signals(self.states, self.voltage)
+
+    @property
+    def final_state(self) -> np.ndarray:
+        """The state one step after the last sample, with the last input held (zoh) or
+        continued from its value (foh): where a stepper would carry on from."""
+        x, u = self.states[-1], self.voltage[-1]
+        return self.discrete.Phi @ x + self.discrete.Gamma1[:, 0] * u
+
+
+class Stepper:
+    """Advances the model step by step in real time; the hot path of actuator_node.
+
+    The state is physical (``[p2, q3]``), so :meth:`rebind` can swap in a model with new
+    parameters or step without a jump. Plain floats: a step is a few hundred nanoseconds.
+    """
+
+    def __init__(self, discrete: DiscreteModel, x0: np.ndarray | None = None, voltage: float = 0.0):
+        x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
+        self.p2, self.q3 = float(x[0]), float(x[1])
+        self.voltage = float(voltage)
+        self.steps = 0
+        self.rebind(discrete)
+
+    def rebind(self, discrete: DiscreteModel) -> None:
+        """Continue from the current state with another discretisation (new parameters or dt)."""
+        self.discrete = discrete
+        (self._a11, self._a12), (self._a21, self._a22) = discrete.Phi.tolist()
+        self._g1 = discrete.Gamma1[:, 0].tolist()
+        self._g2 = discrete.Gamma2[:, 0].tolist()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state ``[p2, q3]`` now."""
+        return np.array([self.p2, self.q3])
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the stepper started (s), if dt never changed."""
+        return self.steps * self.discrete.dt
+
+    def reset(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> None:
+        """Back to ``x0`` (default: rest) with input ``voltage``."""
+        x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
+        self.p2, self.q3 = float(x[0]), float(x[1])
+        self.voltage = float(voltage)
+
+    def step(self, voltage: float, count: int = 1) -> None:
+        """Advance ``count`` steps with input ``voltage``.
+
+        zoh: ``voltage`` is held from now over the steps. foh: the input ramps from the
+        previous voltage to ``voltage`` over the first step and stays there after.
+        """
+        u = float(voltage)
+        if not np.isfinite(u):
+            raise ValueError(f"voltage: {voltage!r} is not a finite number")
+        if count < 1:
+            raise ValueError(f"count: {count!r} is out of range: must be >= 1")
+        g1a, g1b = self._g1
+        g2a, g2b = self._g2
+        a11, a12, a21, a22 = self._a11, self._a12, self._a21, self._a22
+        # First step: foh ramps from the previous input (Gamma2 carries the ramp), zoh holds u.
+        # Gamma2 is zero for zoh, so one formula serves both.
+        held = self.voltage if self.discrete.hold == "foh" else u
+        ramp = u - held
+        p2, q3 = self.p2, self.q3
+        p2, q3 = (a11 * p2 + a12 * q3 + g1a * held + g2a * ramp,
+                  a21 * p2 + a22 * q3 + g1b * held + g2b * ramp)
+        for _ in range(count - 1):
+            p2, q3 = a11 * p2 + a12 * q3 + g1a * u, a21 * p2 + a22 * q3 + g1b * u
+        self.p2, self.q3, self.voltage = p2, q3, u
+        self.steps += count
+
+    def signals(self) -> StageSignals:
+        """Per-stage position, velocity and force now, shape ``(3,)`` each."""
+        return self.discrete.model.stage_signals(self.state, self.voltage)

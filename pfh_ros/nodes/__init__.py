@@ -1,0 +1,1 @@
+"""The ROS 2 nodes: thin adapters of the pure core to topics, services and parameters."""

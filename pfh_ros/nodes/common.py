@@ -1,0 +1,85 @@
+"""What every pfh_ros node shares: the main() idiom, parameters declared from the core's
+schemas with their defaults from ``config/``, and validation of run-time changes.
+
+A node's parameters are declared once, from :class:`~pfh_ros.config.ParamSpec` tables that the
+core also validates against; their default values come from the node's installed YAML in
+``config/``, and ``--ros-args --params-file`` overrides them as usual.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable, Mapping, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from ..config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
+
+_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+          bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+
+
+def config_defaults(file_name: str) -> dict[str, Any]:
+    """The flat (dotted) parameter values of an installed ``config/<file_name>``."""
+    path = config_path(file_name)
+    return flatten(ros_parameters(read_yaml(path), str(path)))
+
+
+def descriptor(spec: ParamSpec, name: str | None = None) -> ParameterDescriptor:
+    """A ROS parameter descriptor for a spec: type, description with unit and range, and
+    the range itself where ROS can express it (rclpy then enforces it)."""
+    text = spec.description + (f" [{spec.unit}]" if spec.unit else "") + f"; allowed: {spec.range_text()}"
+    d = ParameterDescriptor(name=name or spec.name, type=_TYPES[spec.kind], description=text)
+    if spec.kind in (float, int) and spec.minimum is not None and spec.maximum is not None:
+        if spec.kind is float:
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                         to_value=float(spec.maximum), step=0.0)]
+        else:
+            d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    return d
+
+
+def declare_from_specs(node: Node, specs: Mapping[str, ParamSpec], defaults: Mapping[str, Any],
+                       prefix: str = "") -> dict[str, Any]:
+    """Declare ``prefix + name`` for every spec with its default from ``defaults`` (the
+    node's config file; a spec without a default there is a ConfigError). Returns the
+    values in force after overrides, keyed by spec name, each checked against its spec."""
+    values: dict[str, Any] = {}
+    for name, spec in specs.items():
+        full = prefix + name
+        if full not in defaults:
+            raise ConfigError(full, "no default in the node's config file")
+        value = node.declare_parameter(full, defaults[full], descriptor(spec, full)).value
+        values[name] = spec.check(value, full)
+    return values
+
+
+def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
+        spin: Callable[[Node], None] = rclpy.spin) -> int:
+    """Start a node the way ROS users expect and exit cleanly.
+
+    SIGINT (KeyboardInterrupt) and SIGTERM (ExternalShutdownException) end with status 0.
+    A bad parameter while the node is built (our validation, or rclpy's type and range
+    checks) ends with status 2 and one line on stderr naming it, without a traceback.
+    """
+    rclpy.init(args=args)
+    try:
+        try:
+            node = node_factory()
+        except (ConfigError, ValueError, ParameterException) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0
+        try:
+            spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,116 @@
+"""``pfh-sim``: the actuator simulated offline, with the paper's Table 3 and Fig. 2.
+
+Every default comes from ``config/``: the drive from ``waveform.yaml`` (the generator's
+signal times the amplifier gain), the model from ``actuator.yaml``, the run from ``sim.yaml``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .analysis import format_table3, table3
+from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from .model import HOLDS, STAGES, ActuatorModel
+from .params import load_params
+from .waveforms import KINDS, Waveform, load_drive
+
+SIM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
+    ParamSpec("duration", float, "simulated time", "s", minimum=0.0, exclusive_minimum=True),
+    ParamSpec("rate", float, "simulation rate, the step being 1/rate", "Hz", minimum=0.0, exclusive_minimum=True,
+              maximum=1e8),
+    ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
+)}
+
+
+def load_sim_settings(path: str | Path | None = None) -> dict:
+    """The run settings of ``config/sim.yaml``, validated."""
+    path = Path(path) if path is not None else config_path("sim.yaml")
+    try:
+        return check_mapping(SIM_SPECS, read_yaml(path) or {})
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pfh-sim",
+        description="Simulate the piezo-flexural-hydraulic actuator offline and print the paper's Table 3. "
+                    "Options left out take their values from the package's config/ files.")
+    parser.add_argument("--waveform", choices=KINDS, help="drive shape (default: waveform.yaml)")
+    parser.add_argument("--amplitude-pp", type=float, metavar="V",
+                        help="drive amplitude at the stack, peak to peak (default: waveform.yaml x amplifier gain)")
+    parser.add_argument("--offset", type=float, metavar="V", help="drive offset at the stack (default: as above)")
+    parser.add_argument("--frequency", type=float, metavar="HZ", help="drive frequency (default: waveform.yaml)")
+    parser.add_argument("--duration", type=float, metavar="S", help="simulated time (default: sim.yaml)")
+    parser.add_argument("--rate", type=float, metavar="HZ", help="simulation rate (default: sim.yaml)")
+    parser.add_argument("--hold", choices=HOLDS, help="input hold between samples (default: sim.yaml)")
+    parser.add_argument("--params", type=Path, metavar="FILE", help="actuator parameter file (default: actuator.yaml)")
+    parser.add_argument("--flexure-loading", action="store_true",
+                        help="let the flexure stiffness load the stack (Section 2.2.2 of the paper)")
+    parser.add_argument("--csv", type=Path, metavar="OUT", help="write every sample to a CSV file")
+    parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a Fig. 2-like PNG")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    return parser
+
+
+def _drive(args: argparse.Namespace) -> Waveform:
+    generator, gain = load_drive()
+    drive = generator.scaled(gain)
+    changes = {"waveform": args.waveform, "amplitude_pp": args.amplitude_pp, "offset": args.offset,
+               "frequency": args.frequency}
+    values = {**drive.__dict__, **{k: v for k, v in changes.items() if v is not None}}
+    return Waveform.from_mapping(values)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Simulate as ``args`` say; returns the Table 3 summary and writes the CSV and plot."""
+    settings = load_sim_settings()
+    overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
+    settings = check_mapping(SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}})
+    params = load_params(args.params)
+    if args.flexure_loading:
+        params = params.replace(flexure_loading=True)
+    drive = _drive(args)
+    samples = int(round(settings["duration"] * settings["rate"]))
+    if samples < 2:
+        raise ConfigError("duration", f"{settings['duration']!r} s at {settings['rate']!r} Hz gives fewer than 2 samples")
+    model = ActuatorModel(params)
+    discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
+    t = np.arange(samples) / settings["rate"]
+    voltage = drive(t)
+    # Start at rest under the first sample's voltage, as after a long hold: no switch-on ringing.
+    trajectory = discrete.simulate(voltage, x0=model.equilibrium(voltage[0]))
+    stages = trajectory.stages
+    summary = table3(voltage, stages.position)
+    if args.csv:
+        header = ",".join(["t_s", "voltage_v"] + [f"{s}_position_m" for s in STAGES]
+                          + [f"{s}_velocity_m_per_s" for s in STAGES] + [f"{s}_force_n" for s in STAGES])
+        np.savetxt(args.csv, np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
+                   delimiter=",", header=header, comments="", fmt="%.10g")
+    if args.plot:
+        from .plots import plot_fig2
+        reading = "flexure loading (Sec. 2.2.2)" if params.flexure_loading else "bond graph (Fig. 1a)"
+        plot_fig2(t, voltage, stages.position, args.plot,
+                  f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.offset:g} V offset, "
+                  f"{drive.frequency:g} Hz; {reading}")
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        summary = run(args)
+    except (ConfigError, OSError) as exc:
+        parser.exit(2, f"pfh-sim: error: {exc}\n")
+    print(json.dumps(summary, indent=2) if args.json else format_table3(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

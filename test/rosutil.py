@@ -1,0 +1,88 @@
+"""Helpers for tests that use DDS: an isolated ROS domain per test run, nodes started as
+processes, and waiting on conditions instead of sleeping.
+
+Isolation: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` that no other
+test run on this machine holds (a lock file per domain id, held for the whole run).
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+_LOCK_DIR = Path("/tmp/pfh_ros_test_domains")
+_held_lock = None
+
+
+def isolate_ros_domain() -> int:
+    """Claim a free ROS_DOMAIN_ID (1..101) for this process and its children, set the
+    environment for localhost-only discovery, and return the id."""
+    global _held_lock
+    if _held_lock is not None:
+        return int(os.environ["ROS_DOMAIN_ID"])
+    _LOCK_DIR.mkdir(exist_ok=True)
+    start = os.getpid() % 101
+    for i in range(101):
+        domain = 1 + (start + i) % 101
+        handle = open(_LOCK_DIR / f"{domain}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _held_lock = handle
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        return domain
+    raise RuntimeError("no free ROS_DOMAIN_ID in 1..101")
+
+
+def executable(name: str) -> str:
+    """The console script ``name`` of the venv running the tests."""
+    path = Path(sys.executable).parent / name
+    if not path.exists():
+        found = shutil.which(name)
+        if found is None:
+            raise FileNotFoundError(f"console script {name!r} is not installed")
+        return found
+    return str(path)
+
+
+def start(command: list[str], **kwargs) -> subprocess.Popen:
+    """Start a process in the isolated domain, capturing its output as text."""
+    isolate_ros_domain()
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ), **kwargs)
+
+
+def stop(process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0) -> tuple[int, str, str]:
+    """Send ``sig``, wait for the exit and return (status, stdout, stderr); kill on time-out."""
+    if process.poll() is None:
+        process.send_signal(sig)
+    try:
+        out, err = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+    return process.returncode, out, err
+
+
+def wait_for(condition: Callable[[], object], timeout: float, spin: Callable[[], None] | None = None,
+             what: str = "condition") -> object:
+    """Poll ``condition`` (spinning ``spin`` between polls) until it is truthy; fail on time-out."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        result = condition()
+        if result:
+            return result
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.01)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
