@@ -84,9 +84,10 @@ class ActuatorModel:
 
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """Displacement of each stage per volt, complex, shape ``(len(f), 3)`` (m/V)."""
-        w = 2 * np.pi * np.asarray(frequency_hz, dtype=float)
-        _, h = signal.freqresp(signal.StateSpace(self.A, self.B, self.C[:1], self.D[:1]), w)
-        return np.asarray(h)[:, None] * self.gains
+        s = 2j * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+        resolvent = s[:, None, None] * np.eye(2) - self.A
+        h = (self.C[0] @ np.linalg.solve(resolvent, np.broadcast_to(self.B, (s.size, 2, 1))))[:, 0]
+        return h[:, None] * self.gains
 
     def discretise(self, dt: float, hold: Hold = "zoh") -> "DiscreteModel":
         """The exact discretisation for a step of ``dt`` seconds (see :class:`DiscreteModel`)."""
@@ -125,11 +126,18 @@ class DiscreteModel:
         self._filters = [self._state_filter(j) for j in range(n)]
 
     def _state_filter(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Transfer function u -> xi_j and the map from an initial xi to lfilter's zi."""
+        """Transfer function u -> xi_j and the map from an initial xi to lfilter's zi.
+
+        For a 2-state system adj(zI - Phi) = (z - tr Phi) I + Phi, so the numerator is
+        ``[0, r B, r (Phi - tr Phi I) B]`` and the denominator ``[1, -tr Phi, det Phi]`` with
+        det Phi = exp(tr A dt) exactly. Written out, not via ``ss2tf``: its difference of
+        characteristic polynomials loses digits when dt is small against the mode.
+        """
         n = self.Phi.shape[0]
-        row = np.eye(n)[j:j + 1]
-        num, den = signal.ss2tf(self.Phi, self._Bxi, row, np.zeros((1, 1)))
-        num = num[0]
+        row = np.eye(n)[j]
+        trace = np.trace(self.Phi)
+        num = np.array([0.0, row @ self._Bxi[:, 0], row @ (self.Phi - trace * np.eye(n)) @ self._Bxi[:, 0]])
+        den = np.array([1.0, -trace, np.exp(np.trace(self.model.A) * self.dt)])
         # lfilter's state zi that reproduces the free response row @ Phi^k @ xi0, k < n.
         basis = np.column_stack([signal.lfilter(num, den, np.zeros(n), zi=e)[0] for e in np.eye(n)])
         observe = np.vstack([row @ np.linalg.matrix_power(self.Phi, k) for k in range(n)])
@@ -149,11 +157,12 @@ class DiscreteModel:
         x0 = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
         gamma2 = self.Gamma2[:, 0]
         xi0 = x0 - gamma2 * u[0]
-        xi = np.empty((u.size, 2))
+        rows = np.empty((2, u.size))  # one contiguous row per state; .T gives (N, 2) without a copy
         for j, (num, den, zi_map) in enumerate(self._filters):
-            xi[:, j], _ = signal.lfilter(num, den, u, zi=zi_map @ xi0)
-        states = xi + np.outer(u, gamma2)
-        return Trajectory(self, u, states)
+            rows[j], _ = signal.lfilter(num, den, u, zi=zi_map @ xi0)
+            if gamma2[j] != 0.0:
+                rows[j] += gamma2[j] * u
+        return Trajectory(self, u, rows.T)
 
     def stepper(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> "Stepper":
         """A real-time stepper starting from ``x0`` (default: rest) with input ``voltage``."""
