@@ -64,6 +64,6 @@ def format_table3(summary: Mapping[str, Any]) -> str:
              f"{'stage':<6}{'displacement':>16}{'offset':>16}{'sensitivity':>16}{'amplification':>15}"]
     for name, row in summary["stages"].items():
         label, unit, scale = DISPLAY_UNITS[name]
-        lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit}pp{row['offset_m'] / scale:>12.4f} {unit}"
+        lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
                      f"{row['sensitivity_m_per_v'] * 1e6:>11.4f} um/V{row['amplification']:>15.3f}")
     return "\n".join(lines)

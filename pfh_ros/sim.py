@@ -6,6 +6,7 @@ signal times the amplifier gain), the model from ``actuator.yaml``, the run from
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -63,8 +64,7 @@ def _drive(args: argparse.Namespace) -> Waveform:
     drive = generator.scaled(gain)
     changes = {"waveform": args.waveform, "amplitude_pp": args.amplitude_pp, "offset": args.offset,
                "frequency": args.frequency}
-    values = {**drive.__dict__, **{k: v for k, v in changes.items() if v is not None}}
-    return Waveform.from_mapping(values)
+    return dataclasses.replace(drive, **{k: v for k, v in changes.items() if v is not None})
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -117,7 +117,9 @@ def load_drive(path: str | Path | None = None) -> tuple[Waveform, float]:
     parameters = ros_parameters(read_yaml(path), str(path))
     try:
         generator = Waveform.from_mapping({k: v for k, v in parameters.items() if k in WAVEFORM_SPECS})
-        gain = AMPLIFIER_GAIN.check(parameters.get(AMPLIFIER_GAIN.name), AMPLIFIER_GAIN.name)
+        if AMPLIFIER_GAIN.name not in parameters:
+            raise ConfigError(AMPLIFIER_GAIN.name, "missing")
+        gain = AMPLIFIER_GAIN.check(parameters[AMPLIFIER_GAIN.name])
     except ConfigError as exc:
         raise exc.in_file(path) from None
     return generator, gain

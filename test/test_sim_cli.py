@@ -42,7 +42,7 @@ def test_table_names_every_stage_in_its_unit():
     result = pfh_sim()
     assert result.returncode == 0, result.stderr
     rows = {line.split()[0]: line for line in result.stdout.splitlines()}
-    assert "20.0100 umpp" in rows["PSA"]
+    assert "20.0100 um pp" in rows["PSA"]
     assert "127.86" in rows["APA"]
     assert "10.10" in rows["PHA"] and "mm" in rows["PHA"]
 
