@@ -1,19 +1,23 @@
 """Waveforms as pure functions of time: the function generator of the paper's Fig. 1b.
 
-Every periodic shape is a function of the phase in cycles, ``phase = f*t + phase_deg/360``,
+Every periodic shape is a function of the phase in cycles, ``phase = cycles(t) + phase_deg/360``,
 normalised to [-1, 1] and aligned with the sine (rising through zero at phase 0, peak at a
-quarter cycle), then scaled: ``value = offset + amplitude_pp/2 * shape``. The same code serves
-``pfh-sim`` and waveform_node, which keeps its own phase so that a frequency change is smooth.
+quarter cycle), then scaled: ``value = offset + amplitude_pp/2 * shape``. ``cycles(t)`` is
+``frequency * t`` for the periodic shapes, the integral of the swept frequency for ``chirp``,
+and ``t / period`` for ``file``, whose CSV samples give the value itself (in volts, not scaled).
+``step`` and ``ramp`` follow the time alone. The same code serves ``pfh-sim`` and waveform_node,
+which accumulates the cycles itself so that a frequency change keeps the phase continuous
+(:mod:`pfh_ros.generator`).
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
-
-from pathlib import Path
 
 from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml, ros_parameters
 
@@ -51,25 +55,99 @@ SHAPES: dict[str, Callable[..., np.ndarray]] = {
     "sawtooth": sawtooth_shape,
     "dc": dc_shape,
 }
-#: Every waveform kind: the periodic shapes and ``step`` (offset - A/2 before ``step_time``,
-#: offset + A/2 from it on).
-KINDS: tuple[str, ...] = (*SHAPES, "step")
+#: Every waveform kind: the periodic shapes; ``step`` (offset - A/2 before ``step_time``,
+#: offset + A/2 from it on); ``ramp`` (the same rise, linear over ``ramp_time``); ``chirp``
+#: (a sine swept in frequency); ``file`` (a CSV of time and voltage, interpolated and repeated).
+KINDS: tuple[str, ...] = (*SHAPES, "step", "ramp", "chirp", "file")
+#: The kinds that run through cycles (all but ``step`` and ``ramp``).
+CYCLIC_KINDS: tuple[str, ...] = (*SHAPES, "chirp", "file")
+#: How a chirp's frequency goes from start to end: in equal steps of Hz or of ratio per second.
+CHIRP_SWEEPS: tuple[str, ...] = ("linear", "logarithmic")
+
+_POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
 
 WAVEFORM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec("waveform", str, "the shape", choices=KINDS),
-    ParamSpec("amplitude_pp", float, "peak-to-peak amplitude (step: the step's height)", "V", minimum=0.0),
-    ParamSpec("offset", float, "DC offset (the mean of the periodic shapes)", "V"),
-    ParamSpec("frequency", float, "frequency of the periodic shapes", "Hz", minimum=0.0, exclusive_minimum=True),
-    ParamSpec("phase_deg", float, "phase at t = 0", "deg"),
+    ParamSpec("amplitude_pp", float, "peak-to-peak amplitude (step, ramp: the rise; file: not used)", "V",
+              minimum=0.0),
+    ParamSpec("offset", float, "DC offset, the mean of the periodic shapes (file: not used)", "V"),
+    ParamSpec("frequency", float, "frequency of the periodic shapes", "Hz", **_POSITIVE),
+    ParamSpec("phase_deg", float, "phase at the start (periodic shapes, chirp, file)", "deg"),
     ParamSpec("duty_cycle", float, "square: fraction of each cycle spent high", "",
               minimum=0.0, exclusive_minimum=True, maximum=1.0, exclusive_maximum=True),
-    ParamSpec("step_time", float, "step: the instant of the step", "s", minimum=0.0),
+    ParamSpec("step_time", float, "step, ramp: when the rise begins, after the start", "s", minimum=0.0),
+    ParamSpec("ramp_time", float, "ramp: duration of the rise from low to high", "s", **_POSITIVE),
+    ParamSpec("chirp_start_frequency", float, "chirp: frequency at the start", "Hz", **_POSITIVE),
+    ParamSpec("chirp_end_frequency", float, "chirp: frequency reached after chirp_time, and kept", "Hz",
+              **_POSITIVE),
+    ParamSpec("chirp_time", float, "chirp: duration of the sweep from start to end frequency", "s", **_POSITIVE),
+    ParamSpec("chirp_sweep", str, "chirp: how the frequency changes with time", choices=CHIRP_SWEEPS),
+    ParamSpec("file_path", str, "file: CSV of time (s) and voltage (V) rows, one period, repeated; "
+                                "empty: none"),
 )}
 
 
 @dataclass(frozen=True)
+class SampledWaveform:
+    """One period of an arbitrary waveform: strictly increasing times (s) and voltages (V).
+
+    The period is ``times[-1] - times[0]``; the value is interpolated linearly between samples
+    and the last sample closes the period (write the first voltage again to loop without a jump).
+    """
+
+    times: np.ndarray
+    voltages: np.ndarray
+
+    @property
+    def period(self) -> float:
+        """Length of one period (s)."""
+        return float(self.times[-1] - self.times[0])
+
+    def at_phase(self, phase: np.ndarray | float) -> np.ndarray:
+        """The voltage at ``phase`` (cycles; the fraction of a period from the first sample)."""
+        t = self.times[0] + np.mod(np.asarray(phase, dtype=float), 1.0) * self.period
+        return np.interp(t, self.times, self.voltages)
+
+
+def read_waveform_csv(path: str | Path, key: str = "file_path") -> SampledWaveform:
+    """Read a CSV of ``time, voltage`` rows (s, V): blank lines and ``#`` comments skipped, one
+    header line allowed. At least two rows, times strictly increasing, all values finite;
+    anything else is a :class:`ConfigError` naming ``key``, the file and the line."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(key, f"{path}: cannot read: {exc.strerror}") from None
+    rows: list[tuple[float, float]] = []
+    header_allowed = True
+    for number, line in enumerate(text.splitlines(), start=1):
+        content = line.split("#", 1)[0].strip()
+        if not content:
+            continue
+        try:
+            values = [float(f) for f in content.split(",")]
+        except ValueError:
+            values = []
+            if header_allowed:
+                header_allowed = False
+                continue
+        header_allowed = False
+        if len(values) != 2 or not all(math.isfinite(v) for v in values):
+            raise ConfigError(key, f"{path} line {number}: expected two finite numbers 'time_s, voltage_v', "
+                                   f"got {content!r}")
+        if rows and values[0] <= rows[-1][0]:
+            raise ConfigError(key, f"{path} line {number}: time {values[0]!r} s does not follow "
+                                   f"{rows[-1][0]!r} s (times must increase strictly)")
+        rows.append((values[0], values[1]))
+    if len(rows) < 2:
+        raise ConfigError(key, f"{path}: {len(rows)} data row(s), at least 2 needed ('time_s, voltage_v')")
+    table = np.array(rows)
+    return SampledWaveform(times=table[:, 0].copy(), voltages=table[:, 1].copy())
+
+
+@dataclass(frozen=True)
 class Waveform:
-    """A waveform's settings; call it with times (s) for values (V). Validated on creation.
+    """A waveform's settings; call it with times (s) since its start for values (V). Validated
+    on creation; with ``waveform: file`` (or any ``file_path``) the CSV is read then.
 
     The defaults are in ``config/waveform.yaml`` (:func:`load_drive`), not here."""
 
@@ -80,30 +158,86 @@ class Waveform:
     phase_deg: float
     duty_cycle: float
     step_time: float
+    ramp_time: float
+    chirp_start_frequency: float
+    chirp_end_frequency: float
+    chirp_time: float
+    chirp_sweep: str
+    file_path: str
+    samples: SampledWaveform | None = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
-        check_mapping(WAVEFORM_SPECS, dataclasses.asdict(self))
+        check_mapping(WAVEFORM_SPECS, self.settings())
+        if self.waveform == "file" and not self.file_path:
+            raise ConfigError("file_path", "required with waveform 'file': a CSV of 'time_s, voltage_v' rows")
+        if self.file_path:
+            object.__setattr__(self, "samples", read_waveform_csv(self.file_path))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> "Waveform":
         """Build from a mapping holding exactly the keys of :data:`WAVEFORM_SPECS`."""
         return cls(**check_mapping(WAVEFORM_SPECS, values))
 
+    def settings(self) -> dict[str, Any]:
+        """The settings as a mapping of the keys of :data:`WAVEFORM_SPECS`."""
+        return {name: getattr(self, name) for name in WAVEFORM_SPECS}
+
     def scaled(self, gain: float) -> "Waveform":
-        """The waveform after an amplifier of voltage gain ``gain`` (amplitude and offset scaled)."""
+        """The waveform after an amplifier of voltage gain ``gain`` (amplitude and offset scaled).
+
+        ``file`` is refused: its voltages come from the CSV, not from amplitude and offset."""
+        if self.waveform == "file":
+            raise ConfigError("waveform", "'file' plays the CSV's voltages, which amplitude_pp and offset "
+                                          "cannot scale; multiply the values by the gain instead")
         return dataclasses.replace(self, amplitude_pp=self.amplitude_pp * gain, offset=self.offset * gain)
 
-    def phase(self, t: np.ndarray | float) -> np.ndarray:
-        """Phase in cycles at time ``t``."""
-        return self.frequency * np.asarray(t, dtype=float) + self.phase_deg / 360.0
-
-    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+    def cycles(self, t: np.ndarray | float) -> np.ndarray:
+        """Cycles completed ``t`` seconds after the start, ``phase_deg`` not included; zero for
+        ``step`` and ``ramp``, which have none."""
         t = np.asarray(t, dtype=float)
+        if self.waveform in SHAPES:
+            return self.frequency * t
+        if self.waveform == "chirp":
+            return self._chirp_cycles(t)
+        if self.waveform == "file":
+            return t / self.samples.period
+        return np.zeros_like(t)
+
+    def _chirp_cycles(self, t: np.ndarray) -> np.ndarray:
+        f0, f1, span = self.chirp_start_frequency, self.chirp_end_frequency, self.chirp_time
+        during = np.minimum(t, span)
+        if self.chirp_sweep == "linear":
+            swept = f0 * during + (f1 - f0) * during ** 2 / (2.0 * span)
+        elif f1 == f0:
+            swept = f0 * during
+        else:
+            ratio = f1 / f0
+            swept = f0 * span * (ratio ** (during / span) - 1.0) / math.log(ratio)
+        return swept + f1 * np.maximum(t - span, 0.0)
+
+    def phase(self, t: np.ndarray | float) -> np.ndarray:
+        """Phase in cycles at time ``t`` since the start: ``cycles(t) + phase_deg/360``."""
+        return self.cycles(t) + self.phase_deg / 360.0
+
+    def at(self, t: np.ndarray | float, cycles: np.ndarray | float) -> np.ndarray:
+        """The value ``t`` seconds after the start with ``cycles`` completed by then.
+
+        ``cycles`` is :meth:`cycles` of ``t`` unless the frequency changed on the way; the
+        cyclic kinds follow ``cycles``, ``step`` and ``ramp`` follow ``t``."""
+        t = np.asarray(t, dtype=float)
+        if self.waveform == "file":
+            return self.samples.at_phase(np.asarray(cycles, dtype=float) + self.phase_deg / 360.0)
         if self.waveform == "step":
             shape = np.where(t >= self.step_time, 1.0, -1.0)
+        elif self.waveform == "ramp":
+            shape = 2.0 * np.clip((t - self.step_time) / self.ramp_time, 0.0, 1.0) - 1.0
         else:
-            shape = SHAPES[self.waveform](self.phase(t), self.duty_cycle)
+            phase = np.asarray(cycles, dtype=float) + self.phase_deg / 360.0
+            shape = sine_shape(phase) if self.waveform == "chirp" else SHAPES[self.waveform](phase, self.duty_cycle)
         return self.offset + 0.5 * self.amplitude_pp * shape
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        return self.at(t, self.cycles(t))
 
 
 AMPLIFIER_GAIN = ParamSpec("amplifier_gain", float, "voltage amplifier gain after the generator", "V/V",
