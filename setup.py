@@ -31,6 +31,7 @@ setup(
     entry_points={
         "console_scripts": [
             "pfh-sim = pfh_ros.sim:main",
+            "waveform_node = pfh_ros.nodes.waveform_node:main",
         ],
     },
 )

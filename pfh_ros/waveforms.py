@@ -182,6 +182,19 @@ class Waveform:
         """The settings as a mapping of the keys of :data:`WAVEFORM_SPECS`."""
         return {name: getattr(self, name) for name in WAVEFORM_SPECS}
 
+    def describe(self) -> str:
+        """The waveform in a few words, e.g. ``sine, 15 Vpp, 7.5 V offset, 1 Hz``."""
+        if self.waveform == "file":
+            return f"file {self.file_path} ({self.samples.period:g} s period)"
+        level = f"{self.amplitude_pp:g} Vpp, {self.offset:g} V offset"
+        if self.waveform == "chirp":
+            return (f"chirp, {level}, {self.chirp_start_frequency:g} to {self.chirp_end_frequency:g} Hz "
+                    f"in {self.chirp_time:g} s ({self.chirp_sweep})")
+        if self.waveform in ("step", "ramp"):
+            rise = f" over {self.ramp_time:g} s" if self.waveform == "ramp" else ""
+            return f"{self.waveform}, {level}, rising at {self.step_time:g} s{rise}"
+        return f"{self.waveform}, {level}, {self.frequency:g} Hz"
+
     def scaled(self, gain: float) -> "Waveform":
         """The waveform after an amplifier of voltage gain ``gain`` (amplitude and offset scaled).
 
