@@ -102,11 +102,6 @@ class GeneratorSettings:
         return cls(waveform=waveform, sweep_amplitudes_pp=check_sweep_amplitudes(values[SWEEP_AMPLITUDE.name]),
                    **run)
 
-    def settings(self) -> dict[str, Any]:
-        """The settings as a flat mapping of the keys of :data:`SETTING_NAMES`."""
-        flat = {k: getattr(self, k) for k in (*GENERATOR_SPECS, SWEEP_AMPLITUDE.name)}
-        return {**self.waveform.settings(), **flat}
-
     def command(self, generator_value: float) -> float:
         """The amplifier's output for a generator value: gain times it, clamped to the range."""
         return min(max(self.amplifier_gain * generator_value, self.out_min), self.out_max)

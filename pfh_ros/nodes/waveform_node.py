@@ -165,6 +165,9 @@ class WaveformNode(Node):
     # --- parameters --------------------------------------------------------------------------
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        # A later callback (the time source's) may still refuse the set: nothing is applied
+        # until the post-set callback, and a refused set leaves nothing pending for the next.
+        self._pending = None
         changes = {p.name: p.value for p in parameters if p.name in self._values}
         if not changes:
             return SetParametersResult(successful=True)

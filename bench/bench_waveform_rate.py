@@ -1,8 +1,8 @@
 """Measure waveform_node's publishing rate: start it as a process, drain ``voltage_cmd`` in this
-process and report the messages received against those expected, and the publisher's periods
-(from the DDS source timestamps).
+process and report the messages received against those expected, the publisher's periods
+(from the DDS source timestamps) and the node's CPU time.
 
-    .venv/bin/python bench/waveform_rate.py [--rate-hz 1000.0] [--seconds 5.0]
+    .venv/bin/python bench/bench_waveform_rate.py [--rate-hz 1000.0] [--seconds 5.0]
 """
 from __future__ import annotations
 
@@ -38,10 +38,12 @@ def main() -> int:
             _drain(sub, stamps)
             time.sleep(0.0005)
         stamps.clear()
-        end = time.monotonic() + args.seconds
+        cpu_start, wall_start = _cpu_seconds(process.pid), time.monotonic()
+        end = wall_start + args.seconds
         while time.monotonic() < end:
             _drain(sub, stamps)
             time.sleep(0.0005)
+        cpu = (_cpu_seconds(process.pid) - cpu_start) / (time.monotonic() - wall_start)
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(10)
@@ -54,8 +56,14 @@ def main() -> int:
     print(f"rate {args.rate_hz:g} Hz, {span:.3f} s: {len(source)} messages of {expected:.0f} expected "
           f"({100 * len(source) / expected:.2f} %); period p50 {np.percentile(periods_us, 50):.0f} us, "
           f"p99 {np.percentile(periods_us, 99):.0f} us, max {periods_us.max():.0f} us; "
-          f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}")
+          f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}; node CPU {100 * cpu:.0f} %")
     return 0
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User and system CPU time of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _drain(sub, stamps: list) -> None:
