@@ -27,7 +27,7 @@
     # The run: it begins start_delay after the start (autostart or ~/start) and lasts
     # forever, or `cycles`, or `duration`, or the amplitude sweep: at most one of them non-zero.
     start_delay: 0.0                # s, >= 0
-    cycles: 0                       # periods, >= 0 (0: not limited by cycles)
+    cycles: 0                       # periods (chirp: its cycles; file: the CSV's), >= 0 (0: not limited by cycles)
     duration: 0.0                   # s, >= 0 (0: not limited by time)
     after: hold                     # after the run and while stopped: hold (the last value), offset, zero
     # Amplitude sweep for the paper's Fig. 3: each amplitude_pp (V) held for sweep_cycles periods,

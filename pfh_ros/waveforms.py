@@ -87,7 +87,7 @@ WAVEFORM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
 )}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SampledWaveform:
     """One period of an arbitrary waveform: strictly increasing times (s) and voltages (V).
 
