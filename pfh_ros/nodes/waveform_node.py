@@ -10,8 +10,8 @@ the core's specs with its default from ``config/waveform.yaml``; a run-time chan
 with the rest of the settings and refused, with the reason, if the result is not valid.
 
 Timing: a dedicated thread sleeps to absolute deadlines of the steady clock (rclpy's Timer
-loses ticks at 1 kHz on a 2-core machine, and ``Clock.sleep_until`` registers a shutdown
-callback per call that is never released). After a stall it catches up on the missed
+loses ticks at 1 kHz on a 2-core machine; ``Clock.sleep_until`` keeps the rate but, measured,
+costs twice the CPU of this plain wait, a jump callback and an event per call). After a stall it catches up on the missed
 deadlines at once, up to :data:`MAX_LAG_NS`, so the count of messages holds. Under ``use_sim_time`` the thread still wakes at
 ``rate_hz`` of wall time but publishes only when the ROS clock has advanced by a period.
 """
