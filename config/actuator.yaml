@@ -25,3 +25,31 @@
       # false: the bond graph of Fig. 1a as the paper simulated it (reproduces Table 3).
       # true: Section 2.2.2's reading, the flexure stiffness k_s loads the stack (k_p + k_s).
       flexure_loading: false
+      # ---- Beyond the paper: the non-ideal actuator (pfh_ros.nonideal). Every effect is off
+      # here (zero, or none), so Table 3 is unchanged; config/actuator_realistic.yaml turns them
+      # on, with the source of each value. The shape keys below an off switch are not used.
+      hysteresis_model: none        #           none, bouc_wen or prandtl_ishlinskii
+      hysteresis_reference_pp: 150.0    # V     free stroke kept at d33*Vpp for this pp drive
+      bouc_wen_alpha: 0.3           #           dh/dV = alpha - beta*sgn(dV)*h - gamma*|h|
+      bouc_wen_beta: 0.01           # 1/V
+      bouc_wen_gamma: 0.01          # 1/V
+      pi_operator_count: 10         #           play operators, thresholds evenly spaced
+      pi_threshold_max: 60.0        # V
+      pi_hysteretic_fraction: 0.35  #           weight of the play operators
+      creep_per_decade: 0.0         #           gamma_c (0: off)
+      creep_start_time: 0.1         # s         nominal displacement 0.1 s after a step
+      creep_end_time: 3600.0        # s         one lag per decade up to here
+      output_piston_mass: 0.0       # kg        0: the paper's massless stages
+      load_mass: 0.0                # kg
+      load_stiffness: 0.0           # N/m
+      load_force: 0.0               # N         + along the stroke
+      fluid_bulk_modulus: 0.0       # Pa        0: rigid fluid
+      entrained_air_fraction: 0.0   #           volume fraction
+      air_pressure: 101325.0        # Pa        absolute, for the air's bulk modulus
+      seal_coulomb_friction: 0.0    # N         0: off
+      seal_viscous_friction: 0.0    # N*s/m
+      leakage_clearance: 0.0        # m         0: sealed
+      leakage_length: 5.0e-3        # m
+      oil_viscosity: 0.03           # Pa*s
+      drive_resistance: 0.0         # ohm       0: ideal voltage source
+      drive_current_limit: 0.0      # A         0: unlimited

@@ -1,0 +1,234 @@
+"""The per-step update of the non-ideal actuator, compiled with numba.
+
+One call advances any number of steps; the batch simulator and the real-time stepper both use
+it. Each step is split into ``n_sub`` equal substeps; in each:
+
+1. drive electronics: the stack voltage from the command (linear between the step's ends, or
+   held), through the output resistance with the current limit, solved in closed form;
+2. hysteresis: updated exactly from the change of the stack voltage (rate independent);
+3. the linear part (mechanics, creep lags, fluid, leakage), exactly discretised for an input
+   linear over the substep, with the seal friction chosen per substep: stuck (the output
+   clamped, exact) or sliding against a constant Coulomb force (exact). A slide whose velocity
+   would reverse is cut where it stops, to 1/2**J of a substep, by binary fractions whose
+   matrices are precomputed; the rest of the substep is stuck. Friction thus never pushes the
+   output along its motion: it never adds energy.
+
+Layout of the arrays (see :class:`pfh_ros.nonideal.model.NonidealDiscrete`):
+``phi[level, mode]`` (n x n), ``gam[level, mode]`` (n x 3: effective voltage, load force,
+friction force, held), ``ramp[level, mode]`` (n: effective voltage, linear), mode 0 sliding,
+1 stuck, level l the substep times 2**-l. ``el = [V_s, i_amp, u_eff]``, ``fr[0]`` the
+friction state: 0 stuck, +1 or -1 sliding in that direction.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .hysteresis import bouc_wen_update
+
+#: Hysteresis kinds in the kernel.
+NO_HYSTERESIS, BOUC_WEN, PRANDTL_ISHLINSKII = 0, 1, 2
+
+
+@njit(cache=True)
+def drive_stage(v0: float, c0: float, c1: float, dt: float, cap: float, res: float, limit: float):
+    """Stack voltage and amplifier current after ``dt`` for a command linear from c0 to c1.
+
+    The amplifier is a voltage source behind ``res`` (0: none) with current limit ``limit``
+    (0: none) charging the capacitance ``cap``. Closed form, phase by phase (at most three:
+    saturated, linear, saturated). Without resistance or limit the stack follows the command;
+    the current is then the mean over the step.
+    """
+    slope = (c1 - c0) / dt
+    if res == 0.0 and limit == 0.0:
+        return c1, cap * (c1 - v0) / dt
+    tau = res * cap
+    if limit == 0.0:
+        e = math.exp(-dt / tau)
+        v1 = c1 - slope * tau + (v0 - c0 + slope * tau) * e
+        return v1, (c1 - v1) / res
+    t, v = 0.0, v0
+    tol = 1e-12 * (1.0 + abs(c0) + abs(c1))
+    for _ in range(4):
+        rest = dt - t
+        if rest <= 0.0:
+            break
+        c = c0 + slope * t
+        gap = c - v
+        if res > 0.0:
+            current = gap / res
+            saturated = abs(current) > limit * (1.0 + 1e-12)
+        else:
+            saturated = abs(gap) > tol or abs(slope * cap) > limit
+            current = limit * (1.0 if (gap > 0.0 or (abs(gap) <= tol and slope > 0.0)) else -1.0)
+        if saturated:
+            sign = 1.0 if current > 0.0 else -1.0
+            rate = sign * limit / cap
+            # Saturation ends where the gap reaches sign*limit*res, if the command lets it.
+            closing = slope - rate
+            target = sign * limit * res
+            end = (target - gap) / closing if closing != 0.0 else -1.0
+            if end <= 0.0 or end >= rest:
+                return v + rate * rest, sign * limit
+            v += rate * end
+            t += end
+            continue
+        if abs(slope * cap) <= limit:
+            if res == 0.0:
+                return c0 + slope * dt, cap * slope
+            e = math.exp(-rest / tau)
+            v1 = c1 - slope * tau + (v - c + slope * tau) * e
+            return v1, (c1 - v1) / res
+        # The command outruns the limit: linear until the current reaches it, then saturated.
+        sign = 1.0 if slope > 0.0 else -1.0
+        if res == 0.0:
+            return v + sign * limit / cap * rest, sign * limit
+        ratio = (current - slope * cap) / (sign * limit - slope * cap)
+        start = tau * math.log(ratio) if ratio > 1.0 else 0.0
+        if start >= rest:
+            e = math.exp(-rest / tau)
+            v1 = c1 - slope * tau + (v - c + slope * tau) * e
+            return v1, (c1 - v1) / res
+        v = c + slope * start - slope * tau + (v - c + slope * tau) * math.exp(-start / tau)
+        return v + sign * limit / cap * (rest - start), sign * limit
+    return v, (c1 - v) / res if res > 0.0 else cap * slope
+
+
+@njit(cache=True)
+def hysteresis_output(kind: int, hyst: np.ndarray, v: float, hp: np.ndarray) -> float:
+    """The effective voltage for the stack voltage ``v`` and the hysteresis state ``hyst``.
+
+    ``hp``: Bouc-Wen [scale, alpha, beta, gamma]; Prandtl-Ishlinskii [w0, w_1..w_n, r_1..r_n].
+    """
+    if kind == BOUC_WEN:
+        return hp[0] * (v - hyst[0])
+    if kind == PRANDTL_ISHLINSKII:
+        n = hyst.size
+        out = hp[0] * v
+        for i in range(n):
+            out += hp[1 + i] * hyst[i]
+        return out
+    return v
+
+
+@njit(cache=True)
+def hysteresis_update(kind: int, hyst: np.ndarray, v0: float, v1: float, hp: np.ndarray) -> None:
+    """Advance the hysteresis state for a monotone change of the stack voltage from v0 to v1."""
+    if kind == BOUC_WEN:
+        hyst[0] = bouc_wen_update(hyst[0], v1 - v0, hp[1], hp[2], hp[3])
+    elif kind == PRANDTL_ISHLINSKII:
+        n = hyst.size
+        for i in range(n):
+            r = hp[1 + n + i]
+            hyst[i] = max(v1 - r, min(v1 + r, hyst[i]))
+
+
+@njit(cache=True)
+def _propagate(x, out, phi, gam, ramp, u0, u1, force, friction):
+    n = x.size
+    du = u1 - u0
+    for i in range(n):
+        acc = gam[i, 0] * u0 + gam[i, 1] * force + gam[i, 2] * friction + ramp[i] * du
+        for j in range(n):
+            acc += phi[i, j] * x[j]
+        out[i] = acc
+    for i in range(n):
+        x[i] = out[i]
+
+
+@njit(cache=True)
+def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels):
+    """Advance the linear part over one substep with the seal friction (see the module docstring).
+
+    ``holdrow = [a_v (n values), b_u, b_F, mass]``: the sliding body's acceleration is
+    ``a_v @ x + b_u*u + b_F*F + f/mass``; the friction that holds it is minus mass times that.
+    """
+    n = x.size
+    if fc == 0.0:
+        _propagate(x, work, phi[0, 0], gam[0, 0], ramp[0, 0], u0, u1, force, 0.0)
+        return
+    if fr[0] == 0:
+        accel = holdrow[n] * u0 + holdrow[n + 1] * force
+        for j in range(n):
+            accel += holdrow[j] * x[j]
+        hold = -holdrow[n + 2] * accel
+        if abs(hold) <= fc:
+            x[vel] = 0.0
+            _propagate(x, work, phi[0, 1], gam[0, 1], ramp[0, 1], u0, u1, force, 0.0)
+            return
+        sign = -1.0 if hold > 0.0 else 1.0
+    else:
+        sign = float(fr[0])
+    for i in range(n):
+        trial[i] = x[i]
+    _propagate(trial, work, phi[0, 0], gam[0, 0], ramp[0, 0], u0, u1, force, -sign * fc)
+    if sign * trial[vel] > 0.0:
+        for i in range(n):
+            x[i] = trial[i]
+        fr[0] = int(sign)
+        return
+    # The slide stops within the substep: keep the longest binary fraction that still slides.
+    top = levels - 1
+    done = 0
+    for level in range(1, levels):
+        span = 1 << (top - level)
+        total = float(1 << top)
+        for i in range(n):
+            trial[i] = x[i]
+        ua = u0 + (u1 - u0) * done / total
+        ub = u0 + (u1 - u0) * (done + span) / total
+        _propagate(trial, work, phi[level, 0], gam[level, 0], ramp[level, 0], ua, ub, force, -sign * fc)
+        if sign * trial[vel] > 0.0:
+            for i in range(n):
+                x[i] = trial[i]
+            done += span
+    x[vel] = 0.0
+    fr[0] = 0
+    rest = (1 << top) - done
+    for level in range(levels):
+        span = 1 << (top - level)
+        if rest >= span:
+            total = float(1 << top)
+            ua = u0 + (u1 - u0) * done / total
+            ub = u0 + (u1 - u0) * (done + span) / total
+            _propagate(x, work, phi[level, 1], gam[level, 1], ramp[level, 1], ua, ub, force, 0.0)
+            done += span
+            rest -= span
+
+
+@njit(cache=True)
+def advance(commands, foh, n_sub, dt, x, el, hyst, fr, phi, gam, ramp, holdrow, fc, force, vel,
+            kind, hp, cap, res, limit, ideal_zoh, cout, dout, record):
+    """Advance ``commands.size - 1`` steps; step k takes the command from commands[k] to
+    commands[k+1] (foh) or holds commands[k+1] (zoh). Writes the outputs after each step to
+    ``record[k]``: ``cout @ x + dout * u_eff`` then the stack voltage and the drive current."""
+    n = x.size
+    work = np.empty(n)
+    trial = np.empty(n)
+    levels = phi.shape[0]
+    sub = dt / n_sub
+    rows = cout.shape[0]
+    for k in range(commands.size - 1):
+        c_start = commands[k] if foh else commands[k + 1]
+        c_end = commands[k + 1]
+        for j in range(n_sub):
+            c0 = c_start + (c_end - c_start) * j / n_sub
+            c1 = c_start + (c_end - c_start) * (j + 1) / n_sub
+            v0 = el[0]
+            v1, current = drive_stage(v0, c0, c1, sub, cap, res, limit)
+            hysteresis_update(kind, hyst, v0, v1, hp)
+            u0 = el[2]
+            u1 = hysteresis_output(kind, hyst, v1, hp)
+            if ideal_zoh:
+                u0 = u1
+            mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels)
+            el[0], el[1], el[2] = v1, current, u1
+        for r in range(rows):
+            acc = dout[r] * el[2]
+            for i in range(n):
+                acc += cout[r, i] * x[i]
+            record[k, r] = acc
+        record[k, rows] = el[0]
+        record[k, rows + 1] = el[1] + record[k, rows - 1]
