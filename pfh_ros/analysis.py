@@ -53,6 +53,33 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
     return {"voltage": {"pp_v": pp_v, "offset_v": offset(voltage)}, "stages": stages}
 
 
+def hysteresis_width(voltage: np.ndarray, positions: np.ndarray, trim: float = 0.01) -> np.ndarray:
+    """Loop width of one cycle of a periodic record: the largest difference between the
+    falling and the rising branch at equal voltage, over the peak-to-peak displacement.
+
+    ``voltage``: shape ``(N,)`` (V) covering one cycle; ``positions``: ``(N,)`` or ``(N, k)``
+    (one width per column). ``trim``: the fraction of the voltage range left out at each end,
+    where the branches meet. Returns an array of ``k`` widths.
+    """
+    v = np.asarray(voltage, dtype=float)
+    x = np.asarray(positions, dtype=float).reshape(v.size, -1)
+    rising = np.diff(v, append=v[-1]) > 0
+    falling = np.diff(v, append=v[-1]) < 0
+    if rising.sum() < 2 or falling.sum() < 2:
+        raise ValueError("voltage: the record must rise and fall (one cycle of a periodic drive)")
+    span = np.ptp(v)
+    grid = np.linspace(v.min() + trim * span, v.max() - trim * span, 1001)
+    widths = []
+    for column in x.T:
+        branches = []
+        for mask in (rising, falling):
+            order = np.argsort(v[mask])
+            branches.append(np.interp(grid, v[mask][order], column[mask][order]))
+        pp = np.ptp(column)
+        widths.append(float(np.max(np.abs(branches[1] - branches[0])) / pp) if pp > 0 else 0.0)
+    return np.array(widths)
+
+
 #: How each stage is printed: (label, unit name, metres per unit).
 DISPLAY_UNITS = {"psa": ("PSA", "um", 1e-6), "apa": ("APA", "um", 1e-6), "pha": ("PHA", "mm", 1e-3)}
 

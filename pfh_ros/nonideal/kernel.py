@@ -139,61 +139,115 @@ def _propagate(x, out, phi, gam, ramp, u0, u1, force, friction):
 
 
 @njit(cache=True)
+def _hold_force(x, holdrow, u, force):
+    """The friction force that keeps the sliding body's acceleration at zero."""
+    n = x.size
+    accel = holdrow[n] * u + holdrow[n + 1] * force
+    for j in range(n):
+        accel += holdrow[j] * x[j]
+    return -holdrow[n + 2] * accel
+
+
+@njit(cache=True)
+def _span(x, work, phi, gam, ramp, level, mode, done, top, u0, u1, force, friction):
+    """Propagate over the piece [done, done + 2**(top-level)] (units 2**-top of the substep)."""
+    total = float(1 << top)
+    span = 1 << (top - level)
+    ua = u0 + (u1 - u0) * done / total
+    ub = u0 + (u1 - u0) * (done + span) / total
+    _propagate(x, work, phi[level, mode], gam[level, mode], ramp[level, mode], ua, ub, force, friction)
+
+
+@njit(cache=True)
+def _holds(x, mode, vel, holdrow, u, force, fc, sign):
+    """Whether the phase goes on: sliding while the velocity keeps its sign, stuck while the
+    force needed to hold the body stays within the Coulomb force."""
+    if mode == 0:
+        return sign * x[vel] > 0.0
+    return abs(_hold_force(x, holdrow, u, force)) <= fc
+
+
+@njit(cache=True)
+def _phase(x, work, trial, mode, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, sign):
+    """Advance in ``mode`` (0 sliding, 1 stuck) from ``done`` (units 2**-top of the substep)
+    for as long as the phase goes on, by binary pieces; returns where it ended."""
+    n = x.size
+    total = 1 << top
+    rest = total - done
+    friction = -sign * fc if mode == 0 else 0.0
+    for level in range(top + 1):
+        span = 1 << (top - level)
+        if rest < span:
+            continue
+        for i in range(n):
+            trial[i] = x[i]
+        _span(trial, work, phi, gam, ramp, level, mode, done, top, u0, u1, force, friction)
+        u_end = u0 + (u1 - u0) * (done + span) / total
+        if _holds(trial, mode, vel, holdrow, u_end, force, fc, sign):
+            for i in range(n):
+                x[i] = trial[i]
+            done += span
+            rest -= span
+            continue
+        for finer in range(level + 1, top + 1):
+            piece = 1 << (top - finer)
+            for i in range(n):
+                trial[i] = x[i]
+            _span(trial, work, phi, gam, ramp, finer, mode, done, top, u0, u1, force, friction)
+            if _holds(trial, mode, vel, holdrow, u0 + (u1 - u0) * (done + piece) / total, force, fc, sign):
+                for i in range(n):
+                    x[i] = trial[i]
+                done += piece
+        return done
+    return done
+
+
+#: Stick-slip transitions followed within one substep; past them the body stays stuck to its end.
+TRANSITIONS = 6
+
+
+@njit(cache=True)
 def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels):
     """Advance the linear part over one substep with the seal friction (see the module docstring).
 
     ``holdrow = [a_v (n values), b_u, b_F, mass]``: the sliding body's acceleration is
-    ``a_v @ x + b_u*u + b_F*F + f/mass``; the friction that holds it is minus mass times that.
+    ``a_v @ x + b_u*u + b_F*F + f/mass``. Stuck, the body breaks away where the force needed to
+    hold it passes ``fc``; sliding, it stops where its velocity would reverse (an inelastic
+    stop: the velocity left at the located instant is taken out). Both instants are located to
+    2**-(levels-1) of the substep; the phases alternate until the substep is done.
     """
-    n = x.size
     if fc == 0.0:
         _propagate(x, work, phi[0, 0], gam[0, 0], ramp[0, 0], u0, u1, force, 0.0)
         return
-    if fr[0] == 0:
-        accel = holdrow[n] * u0 + holdrow[n + 1] * force
-        for j in range(n):
-            accel += holdrow[j] * x[j]
-        hold = -holdrow[n + 2] * accel
-        if abs(hold) <= fc:
-            x[vel] = 0.0
-            _propagate(x, work, phi[0, 1], gam[0, 1], ramp[0, 1], u0, u1, force, 0.0)
-            return
-        sign = -1.0 if hold > 0.0 else 1.0
-    else:
-        sign = float(fr[0])
-    for i in range(n):
-        trial[i] = x[i]
-    _propagate(trial, work, phi[0, 0], gam[0, 0], ramp[0, 0], u0, u1, force, -sign * fc)
-    if sign * trial[vel] > 0.0:
-        for i in range(n):
-            x[i] = trial[i]
-        fr[0] = int(sign)
-        return
-    # The slide stops within the substep: keep the longest binary fraction that still slides.
     top = levels - 1
+    total = 1 << top
     done = 0
-    for level in range(1, levels):
-        span = 1 << (top - level)
-        total = float(1 << top)
-        for i in range(n):
-            trial[i] = x[i]
-        ua = u0 + (u1 - u0) * done / total
-        ub = u0 + (u1 - u0) * (done + span) / total
-        _propagate(trial, work, phi[level, 0], gam[level, 0], ramp[level, 0], ua, ub, force, -sign * fc)
-        if sign * trial[vel] > 0.0:
-            for i in range(n):
-                x[i] = trial[i]
-            done += span
+    for _ in range(TRANSITIONS):
+        if fr[0] == 0:
+            x[vel] = 0.0
+            done = _phase(x, work, trial, 1, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, 0.0)
+            if done >= total:
+                return
+            hold = _hold_force(x, holdrow, u0 + (u1 - u0) * done / total, force)
+            if abs(hold) <= fc:
+                # The breakaway lies within the finest piece: stay stuck to its end.
+                _span(x, work, phi, gam, ramp, top, 1, done, top, u0, u1, force, 0.0)
+                done += 1
+                if done >= total:
+                    return
+                hold = _hold_force(x, holdrow, u0 + (u1 - u0) * done / total, force)
+            fr[0] = -1 if hold > 0.0 else 1
+        done = _phase(x, work, trial, 0, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, float(fr[0]))
+        if done >= total:
+            return
+        x[vel] = 0.0
+        fr[0] = 0
     x[vel] = 0.0
-    fr[0] = 0
-    rest = (1 << top) - done
-    for level in range(levels):
+    rest = total - done
+    for level in range(top + 1):
         span = 1 << (top - level)
         if rest >= span:
-            total = float(1 << top)
-            ua = u0 + (u1 - u0) * done / total
-            ub = u0 + (u1 - u0) * (done + span) / total
-            _propagate(x, work, phi[level, 1], gam[level, 1], ramp[level, 1], ua, ub, force, 0.0)
+            _span(x, work, phi, gam, ramp, level, 1, done, top, u0, u1, force, 0.0)
             done += span
             rest -= span
 
