@@ -93,4 +93,9 @@ def format_table3(summary: Mapping[str, Any]) -> str:
         label, unit, scale = DISPLAY_UNITS[name]
         lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
                      f"{row['sensitivity_m_per_v'] * 1e6:>11.4f} um/V{row['amplification']:>15.3f}")
+    if "loop_width" in summary:
+        lines.append("loop width (last cycle, of the pp stroke): " + ", ".join(
+            f"{DISPLAY_UNITS[name][0]} {width:.2%}" for name, width in summary["loop_width"].items()))
+    if summary.get("effects"):
+        lines.append("non-ideal effects: " + ", ".join(summary["effects"]))
     return "\n".join(lines)

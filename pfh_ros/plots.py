@@ -1,4 +1,5 @@
-"""Figures in the layout of the paper: Fig. 2 (voltage and the three stages against time)."""
+"""Figures: the paper's Fig. 2 (voltage and the three stages against time), the hysteresis
+loop (each stage against voltage) and the Bode diagram of each stage."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -29,6 +30,58 @@ def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path
     axes[-1].set_xlabel("time (s)")
     if title:
         axes[0].set_title(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_loop(voltage: np.ndarray, positions: np.ndarray, widths: np.ndarray, path: str | Path,
+              title: str = "") -> Path:
+    """Write a PNG of three panels: PSA (um), APA (um), PHA (mm) against the stack voltage (V),
+    each titled with its loop width (fraction of the peak-to-peak stroke)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 4.2), constrained_layout=True)
+    for ax, name, column, width in zip(axes, STAGES, np.asarray(positions).T, widths):
+        label, unit, scale = DISPLAY_UNITS[name]
+        ax.plot(voltage, column / scale, lw=1.2)
+        ax.set_xlabel("stack voltage (V)")
+        ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')})")
+        ax.set_title(f"{label}: loop width {width:.1%} of the stroke")
+        ax.grid(True, alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+    """Write a PNG of the Bode diagram of each stage: magnitude (m/V, log) and phase (degrees)
+    against frequency, one line per model in ``responses`` (label -> complex ``(len(f), 3)``)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, axes = plt.subplots(2, 3, sharex=True, figsize=(12.0, 6.0), constrained_layout=True)
+    for j, name in enumerate(STAGES):
+        label = DISPLAY_UNITS[name][0]
+        for model, h in responses.items():
+            axes[0, j].loglog(frequency_hz, np.abs(h[:, j]), lw=1.2, label=model)
+            axes[1, j].semilogx(frequency_hz, np.degrees(np.unwrap(np.angle(h[:, j]))), lw=1.2, label=model)
+        axes[0, j].set_title(label)
+        axes[0, j].set_ylabel("|displacement / voltage| (m/V)")
+        axes[1, j].set_ylabel("phase (degrees)")
+        axes[1, j].set_xlabel("frequency (Hz)")
+        for ax in axes[:, j]:
+            ax.grid(True, which="both", alpha=0.3)
+    axes[1, 0].legend(fontsize=8, loc="lower left")
+    if title:
+        fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -14,10 +14,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .analysis import format_table3, table3
+from .analysis import format_table3, hysteresis_width, table3
 from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
 from .model import HOLDS, STAGES, ActuatorModel
-from .params import load_params
+from .params import HYSTERESIS_MODELS, load_params
 from .waveforms import KINDS, Waveform, load_drive
 
 SIM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
@@ -53,8 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--params", type=Path, metavar="FILE", help="actuator parameter file (default: actuator.yaml)")
     parser.add_argument("--flexure-loading", action="store_true",
                         help="let the flexure stiffness load the stack (Section 2.2.2 of the paper)")
+    parser.add_argument("--hysteresis", choices=HYSTERESIS_MODELS,
+                        help="override the parameter file's hysteresis model (default: as the file says)")
     parser.add_argument("--csv", type=Path, metavar="OUT", help="write every sample to a CSV file")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a Fig. 2-like PNG")
+    parser.add_argument("--loop", type=Path, metavar="OUT.png",
+                        help="write the hysteresis loop (each stage against the stack voltage, last cycle)")
+    parser.add_argument("--bode", type=Path, metavar="OUT.png",
+                        help="write the Bode diagram of each stage (small signal, with the paper's model)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     return parser
 
@@ -75,18 +81,34 @@ def run(args: argparse.Namespace) -> dict:
     params = load_params(args.params)
     if args.flexure_loading:
         params = params.replace(flexure_loading=True)
+    if args.hysteresis:
+        params = params.replace(hysteresis_model=args.hysteresis)
     drive = _drive(args)
     samples = int(round(settings["duration"] * settings["rate"]))
     if samples < 2:
         raise ConfigError("duration", f"{settings['duration']!r} s at {settings['rate']!r} Hz gives fewer than 2 samples")
-    model = ActuatorModel(params)
-    discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
     t = np.arange(samples) / settings["rate"]
     voltage = drive(t)
     # Start at rest under the first sample's voltage, as after a long hold: no switch-on ringing.
-    trajectory = discrete.simulate(voltage, x0=model.equilibrium(voltage[0]))
+    if params.effects:
+        from .nonideal import NonidealModel
+        model = NonidealModel(params)
+        discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
+        trajectory = discrete.simulate(voltage, model.rest_state(voltage[0]))
+        stack_voltage = trajectory.stack_voltage
+    else:
+        model = ActuatorModel(params)
+        discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
+        trajectory = discrete.simulate(voltage, x0=model.equilibrium(voltage[0]))
+        stack_voltage = voltage
     stages = trajectory.stages
     summary = table3(voltage, stages.position)
+    summary["effects"] = list(params.effects)
+    cycle = t >= t[-1] - 1.0 / drive.frequency - 0.5 / settings["rate"]
+    rises = np.diff(stack_voltage[cycle])
+    if t[-1] >= 1.0 / drive.frequency and np.count_nonzero(rises > 0) > 1 and np.count_nonzero(rises < 0) > 1:
+        widths = hysteresis_width(stack_voltage[cycle], stages.position[cycle])
+        summary["loop_width"] = dict(zip(STAGES, widths.tolist()))
     if args.csv:
         header = ",".join(["t_s", "voltage_v"] + [f"{s}_position_m" for s in STAGES]
                           + [f"{s}_velocity_m_per_s" for s in STAGES] + [f"{s}_force_n" for s in STAGES])
@@ -98,6 +120,20 @@ def run(args: argparse.Namespace) -> dict:
         plot_fig2(t, voltage, stages.position, args.plot,
                   f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.offset:g} V offset, "
                   f"{drive.frequency:g} Hz; {reading}")
+    label = ", ".join(params.effects) if params.effects else "paper's model"
+    if args.loop:
+        if "loop_width" not in summary:
+            raise ConfigError("--loop", "needs a periodic drive of at least one full cycle")
+        from .plots import plot_loop
+        plot_loop(stack_voltage[cycle], stages.position[cycle], np.array(list(summary["loop_width"].values())),
+                  args.loop, f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.frequency:g} Hz; {label}")
+    if args.bode:
+        from .plots import plot_bode
+        frequency = np.geomspace(1.0, 1e5, 2000)
+        responses = {"paper's model": ActuatorModel(params).frequency_response(frequency)}
+        if params.effects:
+            responses[f"configured ({label})"] = model.frequency_response(frequency)
+        plot_bode(frequency, responses, args.bode, "small-signal response per stage")
     return summary
 
 

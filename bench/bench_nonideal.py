@@ -1,0 +1,70 @@
+"""Speed of the non-ideal model: the realistic preset's batch simulator and its stepper, beside
+the paper's linear model, on the paper's drive (150 Vpp, 75 V offset, 1 Hz sine).
+
+Printed per rate: steps per second of the batch simulator (best of --repeat), and of the
+stepper driven one step per call as actuator_node does, with the CPU time per simulated
+second (the share of one core the node's model would take at that rate).
+
+    .venv/bin/python bench/bench_nonideal.py [--duration 2] [--repeat 3]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pfh_ros.config import config_path
+from pfh_ros.model import ActuatorModel
+from pfh_ros.nonideal import NonidealModel
+from pfh_ros.params import load_params
+
+
+def best_of(repeat: int, fn) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per batch run")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--rates", type=float, nargs="+", default=[1e3, 1e4, 1e6])
+    args = parser.parse_args()
+    realistic = NonidealModel(load_params(config_path("actuator_realistic.yaml")))
+    paper = ActuatorModel(load_params())
+    print(f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} {'stepper steps/s':>16}"
+          f" {'stepper CPU %':>14}")
+    for rate in args.rates:
+        n = int(args.duration * rate)
+        t = np.arange(n) / rate
+        v = 75.0 + 75.0 * np.sin(2 * np.pi * t)
+        stepped = min(n, 20_000)
+        for name, model in (("realistic", realistic), ("paper", paper)):
+            if name == "realistic":
+                d = model.discretise(1.0 / rate, "foh")
+                d.simulate(v[:10], model.rest_state(v[0]))  # compiled before timing
+                batch = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
+                stepper = d.stepper(voltage=v[0])
+                substeps = d.n_sub
+            else:
+                d = model.discretise(1.0 / rate, "foh")
+                batch = best_of(args.repeat, lambda: d.simulate(v, model.equilibrium(v[0])))
+                stepper = d.stepper(model.equilibrium(v[0]), v[0])
+                substeps = 1
+
+            def drive_stepper():
+                for k in range(stepped):
+                    stepper.step(v[k])
+                    stepper.signals()
+            per_step = best_of(1, drive_stepper) / stepped
+            print(f"{rate:>10.0f} {name:>10} {substeps:>9} {n / batch:>14.3g} {1 / per_step:>16.3g}"
+                  f" {100 * per_step * rate:>13.2f}%")
+
+
+if __name__ == "__main__":
+    main()
