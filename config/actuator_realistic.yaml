@@ -62,7 +62,7 @@
       seal_viscous_friction: 0.42   # N*s/m
       # Laminar leakage past the output piston, Q = pi*d_2*h^3*dp/(12*eta*l) (plane Poiseuille
       # flow in an annulus): G = 9.8e-16 m^3/(s*Pa); a held position under load drifts with
-      # tau = (A_2^2/k + V_0/beta)/G, 22 min against the stack's own output stiffness.
+      # tau = (A_2^2/k + V_0/beta_e)/G, 24 min against the stack's own output stiffness (196 N/m).
       leakage_clearance: 5.0e-6     # m         radial, an H7/g6-class sliding fit of a 4.5 mm piston
       leakage_length: 5.0e-3        # m         the piston's guided length
       oil_viscosity: 0.03           # Pa*s      ISO VG 32 at 40 C: 32 mm^2/s * 870 kg/m^3 = 0.028

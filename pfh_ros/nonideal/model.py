@@ -222,9 +222,11 @@ class NonidealModel:
         """The longest substep for the seal friction (s; infinite without Coulomb friction)."""
         if self.params.seal_coulomb_friction == 0.0:
             return math.inf
-        times = np.geomspace(1e-8, 10.0, 600)
-        e = np.eye(self.A.shape[0])[self.velocity_index]
-        response = np.array([e @ linalg.expm(self.A * t) @ self.B[:, 2] for t in times])
+        times = np.geomspace(1e-8, 10.0, 2000)
+        # The body's velocity after an impulse of its own force, summed over the modes.
+        eigenvalues, vectors = np.linalg.eig(self.A)
+        weights = vectors[self.velocity_index] * np.linalg.solve(vectors, self.B[:, 2])
+        response = (np.exp(np.outer(times, eigenvalues)) @ weights).real
         below = np.nonzero(response < 0.5 * self.B[self.velocity_index, 2])[0]
         return SUBSTEP_FRACTION * (times[below[0]] if below.size else times[-1])
 
