@@ -30,27 +30,32 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
     ``voltage``: shape ``(N,)`` in V; ``positions``: shape ``(N, 3)`` in m, stages in the
     order of :data:`~pfh_ros.model.STAGES`. Per stage: peak to peak (m), offset (m),
     sensitivity (pp displacement per pp volt, m/V) and amplification (pp over the previous
-    stage's pp; 1 for the PSA).
+    stage's pp; 1 for the PSA). A ratio of swings where either is zero (a constant drive) is None.
     """
     voltage = np.asarray(voltage, dtype=float)
     positions = np.asarray(positions, dtype=float)
     if positions.ndim != 2 or positions.shape[1] != len(STAGES) or positions.shape[0] != voltage.shape[0]:
         raise ValueError(f"positions: expected shape ({voltage.shape[0]}, {len(STAGES)}), got {positions.shape}")
-    pp_v = peak_to_peak(voltage)
-    if pp_v <= 0.0:
-        raise ValueError("voltage: the record does not vary, so no sensitivity can be given")
-    stages: dict[str, dict[str, float]] = {}
+    pp_v = _swing(voltage)
+    stages: dict[str, dict[str, float | None]] = {}
     previous = None
     for name, column in zip(STAGES, positions.T):
         pp = peak_to_peak(column)
         stages[name] = {
             "pp_m": pp,
             "offset_m": offset(column),
-            "sensitivity_m_per_v": pp / pp_v,
-            "amplification": 1.0 if previous is None else pp / previous,
+            "sensitivity_m_per_v": None if pp_v is None else pp / pp_v,
+            "amplification": 1.0 if name == STAGES[0] else (None if previous is None else pp / previous),
         }
-        previous = pp
-    return {"voltage": {"pp_v": pp_v, "offset_v": offset(voltage)}, "stages": stages}
+        previous = _swing(column)
+    return {"voltage": {"pp_v": peak_to_peak(voltage), "offset_v": offset(voltage)}, "stages": stages}
+
+
+def _swing(x: np.ndarray) -> float | None:
+    """The peak to peak of a record, or None where it is rounding noise (below 1e-9 of the
+    record's magnitude): a constant record has no swing to divide by."""
+    pp = peak_to_peak(x)
+    return pp if pp > 1e-9 * float(np.max(np.abs(x))) else None
 
 
 def hysteresis_width(voltage: np.ndarray, positions: np.ndarray, trim: float = 0.01) -> np.ndarray:
@@ -91,8 +96,10 @@ def format_table3(summary: Mapping[str, Any]) -> str:
              f"{'stage':<6}{'displacement':>16}{'offset':>16}{'sensitivity':>16}{'amplification':>15}"]
     for name, row in summary["stages"].items():
         label, unit, scale = DISPLAY_UNITS[name]
+        sensitivity, amplification = row["sensitivity_m_per_v"], row["amplification"]
         lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
-                     f"{row['sensitivity_m_per_v'] * 1e6:>11.4f} um/V{row['amplification']:>15.3f}")
+                     + (f"{sensitivity * 1e6:>11.4f} um/V" if sensitivity is not None else f"{'n/a':>16}")
+                     + (f"{amplification:>15.3f}" if amplification is not None else f"{'n/a':>15}"))
     if "loop_width" in summary:
         lines.append("loop width (last cycle, of the pp stroke): " + ", ".join(
             f"{DISPLAY_UNITS[name][0]} {width:.2%}" for name, width in summary["loop_width"].items()))

@@ -91,3 +91,13 @@ def test_bad_parameter_file_exits_2_naming_the_key(tmp_path):
     result = pfh_sim("--params", str(path))
     assert result.returncode == 2
     assert f"{path}: model.psa_stiffness: -50000000.0 is out of range: must be > 0.0 N/m" in result.stderr
+
+
+def test_a_constant_drive_gives_the_static_stroke_and_no_ratios():
+    result = pfh_sim("--json", "--waveform", "dc", "--offset", "100", "--duration", "0.1")
+    assert result.returncode == 0, result.stderr
+    stages = json.loads(result.stdout)["stages"]
+    assert stages["psa"]["offset_m"] == pytest.approx(0.1334e-6 * 100.0, rel=1e-9)
+    assert stages["psa"]["sensitivity_m_per_v"] is None
+    assert stages["apa"]["amplification"] is None
+    assert "n/a" in pfh_sim("--waveform", "dc", "--duration", "0.1").stdout
