@@ -32,6 +32,7 @@ setup(
         "console_scripts": [
             "pfh-sim = pfh_ros.sim:main",
             "waveform_node = pfh_ros.nodes.waveform_node:main",
+            "pfh-bag = pfh_ros.bag.cli:main",
         ],
     },
 )

@@ -1,0 +1,210 @@
+"""rosbag2 bag metadata (``metadata.yaml`` version 9) and QoS profile text, without ROS.
+
+The field names and order follow rosbag2_storage's ``yaml.hpp`` (``convert<BagMetadata>``) and
+``qos.cpp`` (``convert<Rosbag2QoS>``, version 9: policies as strings, durations as
+``{sec, nsec}``). One helper builds the mapping, :func:`dump_metadata_yaml` writes
+``metadata.yaml``, :func:`serialized_metadata` the text of the MCAP ``rosbag2`` record.
+"""
+import os
+from dataclasses import dataclass, field
+
+import yaml
+
+from .errors import BagError
+
+VERSION = 9
+STORAGE_IDENTIFIER = "mcap"
+SERIALIZATION_FORMAT = "cdr"
+ROS_DISTRO = "jazzy"
+METADATA_FILE = "metadata.yaml"
+TOP_KEY = "rosbag2_bagfile_information"
+
+QOS_KEYS = ("history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+            "liveliness_lease_duration", "avoid_ros_namespace_conventions")
+
+
+def qos_profiles_yaml(profiles):
+    """The ``offered_qos_profiles`` text of a topic: a YAML sequence of rosbag2 v9 profiles.
+
+    :param profiles: mappings with the keys of :data:`QOS_KEYS`; policies as rmw strings
+        (``keep_last``, ``reliable``, ...), durations as ``{"sec": int, "nsec": int}``.
+    :raises BagError: naming the first missing or unknown key.
+    """
+    ordered = []
+    for profile in profiles:
+        missing = [k for k in QOS_KEYS if k not in profile]
+        extra = [k for k in profile if k not in QOS_KEYS]
+        if missing or extra:
+            raise BagError(f"QoS profile: missing keys {missing}, unknown keys {extra}; "
+                           f"expected exactly {list(QOS_KEYS)}")
+        ordered.append({k: profile[k] for k in QOS_KEYS})
+    return yaml.safe_dump(ordered, sort_keys=False, default_flow_style=False)
+
+
+@dataclass
+class TopicInfo:
+    """One topic of a bag: rosbag2's ``TopicMetadata`` and its message count."""
+
+    name: str
+    type: str
+    offered_qos_profiles: str = ""
+    type_description_hash: str = ""
+    serialization_format: str = SERIALIZATION_FORMAT
+    message_count: int = 0
+
+
+@dataclass
+class FileInfo:
+    """One ``.mcap`` file of a bag: its path relative to the bag folder and its messages."""
+
+    path: str
+    message_count: int = 0
+    start_time: int = 0
+    end_time: int = 0
+
+    def add(self, log_time):
+        """Count one message received at ``log_time`` (ns)."""
+        if self.message_count == 0 or log_time < self.start_time:
+            self.start_time = log_time
+        if self.message_count == 0 or log_time > self.end_time:
+            self.end_time = log_time
+        self.message_count += 1
+
+
+@dataclass
+class BagInfo:
+    """What ``metadata.yaml`` says about a bag."""
+
+    topics: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+    custom_data: dict = field(default_factory=dict)
+    ros_distro: str = ROS_DISTRO
+
+    @property
+    def message_count(self):
+        """Messages in all files."""
+        return sum(f.message_count for f in self.files)
+
+    @property
+    def start_time(self):
+        """The earliest log_time in the bag (ns), 0 for an empty bag."""
+        times = [f.start_time for f in self.files if f.message_count]
+        return min(times) if times else 0
+
+    @property
+    def end_time(self):
+        """The latest log_time in the bag (ns), 0 for an empty bag."""
+        times = [f.end_time for f in self.files if f.message_count]
+        return max(times) if times else 0
+
+    def as_dict(self):
+        """The mapping rosbag2 serialises, in ``convert<BagMetadata>::encode`` order."""
+        return {
+            "version": VERSION,
+            "storage_identifier": STORAGE_IDENTIFIER,
+            "duration": {"nanoseconds": self.end_time - self.start_time},
+            "starting_time": {"nanoseconds_since_epoch": self.start_time},
+            "message_count": self.message_count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t.name, "type": t.type,
+                                    "serialization_format": t.serialization_format,
+                                    "offered_qos_profiles": t.offered_qos_profiles,
+                                    "type_description_hash": t.type_description_hash},
+                 "message_count": t.message_count}
+                for t in self.topics.values()],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f.path for f in self.files],
+            "files": [{"path": f.path,
+                       "starting_time": {"nanoseconds_since_epoch": f.start_time},
+                       "duration": {"nanoseconds": f.end_time - f.start_time},
+                       "message_count": f.message_count} for f in self.files],
+            "custom_data": dict(self.custom_data) or None,
+            "ros_distro": self.ros_distro,
+        }
+
+
+def record_custom_data(name, data):
+    """The ``custom_data`` entries that mirror the MCAP metadata record ``name``: one
+    ``"<name>.<key>"`` per key, so that ``metadata.yaml`` holds what the records hold."""
+    return {f"{name}.{key}": str(value) for key, value in data.items()}
+
+
+def custom_data_from_records(records):
+    """``custom_data`` rebuilt from a file's metadata records (``{name: {key: value}}``): the
+    mirrored entries of every record, and the ``custom_data`` of its ``rosbag2`` record."""
+    custom = {}
+    rosbag2 = records.get("rosbag2", {}).get("serialized_metadata")
+    if rosbag2:
+        try:
+            custom.update(yaml.safe_load(rosbag2).get("custom_data") or {})
+        except (yaml.YAMLError, AttributeError):
+            pass
+    for name, data in records.items():
+        if name != "rosbag2":
+            custom.update(record_custom_data(name, data))
+    return {str(k): str(v) for k, v in custom.items()}
+
+
+def serialized_metadata(info):
+    """The text rosbag2 stores under ``serialized_metadata`` in the MCAP ``rosbag2`` record."""
+    return yaml.safe_dump(info.as_dict(), sort_keys=False, default_flow_style=False)
+
+
+def dump_metadata_yaml(info, folder):
+    """Write ``<folder>/metadata.yaml`` atomically (a temporary file renamed into place)."""
+    path = os.path.join(folder, METADATA_FILE)
+    tmp = path + ".tmp"
+    text = yaml.safe_dump({TOP_KEY: info.as_dict()}, sort_keys=False, default_flow_style=False)
+    try:
+        with open(tmp, "w") as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except OSError as error:
+        raise BagError(f"cannot write {path}: {error.strerror or error}") from None
+    return path
+
+
+def load_metadata_yaml(folder):
+    """Read ``<folder>/metadata.yaml`` into a :class:`BagInfo`.
+
+    :raises BagError: if it is missing, not YAML, or lacks a field rosbag2 requires.
+    """
+    path = os.path.join(folder, METADATA_FILE)
+    try:
+        with open(path) as stream:
+            data = yaml.safe_load(stream)[TOP_KEY]
+        version = data["version"]
+        if not isinstance(version, int) or not 1 <= version <= VERSION:
+            raise BagError(f"{path}: version {version!r} is not a rosbag2 version in 1..{VERSION}")
+        if data["storage_identifier"] != STORAGE_IDENTIFIER:
+            raise BagError(f"{path}: storage_identifier {data['storage_identifier']!r} is not "
+                           f"{STORAGE_IDENTIFIER!r}; only MCAP bags are read")
+        topics = {}
+        for entry in data["topics_with_message_count"]:
+            meta = entry["topic_metadata"]
+            topics[meta["name"]] = TopicInfo(
+                name=meta["name"], type=meta["type"],
+                serialization_format=meta["serialization_format"],
+                offered_qos_profiles=meta.get("offered_qos_profiles") or "",
+                type_description_hash=meta.get("type_description_hash") or "",
+                message_count=entry["message_count"])
+        files = [FileInfo(path=f["path"], message_count=f["message_count"],
+                          start_time=f["starting_time"]["nanoseconds_since_epoch"],
+                          end_time=f["starting_time"]["nanoseconds_since_epoch"]
+                          + f["duration"]["nanoseconds"]) for f in data.get("files") or []]
+        if not files:
+            files = [FileInfo(path=p) for p in data["relative_file_paths"]]
+        return BagInfo(topics=topics, files=files,
+                       custom_data={str(k): str(v) for k, v in (data.get("custom_data") or {}).items()},
+                       ros_distro=data.get("ros_distro") or "")
+    except FileNotFoundError:
+        raise BagError(f"{path} is missing: the recorder was killed? run 'pfh-bag repair "
+                       f"{folder}'") from None
+    except OSError as error:
+        raise BagError(f"cannot read {path}: {error.strerror or error}") from None
+    except (yaml.YAMLError, KeyError, TypeError) as error:
+        raise BagError(f"{path} is not a valid rosbag2 metadata file ({type(error).__name__}: "
+                       f"{error})") from None

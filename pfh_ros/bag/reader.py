@@ -1,0 +1,211 @@
+"""Reading rosbag2 MCAP bags (a bag folder or a bare ``.mcap`` file) without ROS.
+
+:class:`BagReader` yields :class:`BagMessage` (topic, type, CDR bytes, log_time, publish_time)
+in log_time order, file after file, and decodes them to Python objects with ``mcap_ros2``'s
+decoder (built from the schema text in the file). Everything that goes wrong is a
+:class:`~pfh_ros.bag.errors.BagError` saying what and where.
+"""
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from . import metadata as md
+from .errors import BagError
+
+_READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError)
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: its raw CDR bytes and timestamps (ns)."""
+
+    topic: str
+    type: str
+    data: bytes
+    log_time: int
+    publish_time: int
+    sequence: int
+
+
+def _truncated(path, error):
+    return BagError(f"{path} is truncated or damaged ({type(error).__name__}: {error}); if a "
+                    "recorder was killed, run 'pfh-bag repair' on the bag")
+
+
+class _McapFile:
+    """One complete MCAP file: its summary, schemas, channels and metadata records."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.decoders = DecoderFactory()
+        try:
+            self._stream = open(self.path, "rb")
+        except OSError as error:
+            raise BagError(f"cannot read {self.path}: {error.strerror or error}") from None
+        try:
+            self._reader = make_reader(self._stream)
+            header = self._reader.get_header()
+            self.summary = self._reader.get_summary()
+        except _READ_ERRORS as error:
+            self.close()
+            raise _truncated(self.path, error) from None
+        if self.summary is None:
+            self.close()
+            raise BagError(f"{self.path} has no summary section: the writer was killed? run "
+                           "'pfh-bag repair' on the bag")
+        if header.profile != "ros2":
+            self.close()
+            raise BagError(f"{self.path}: MCAP profile {header.profile!r}, not 'ros2'")
+
+    def close(self):
+        self._stream.close()
+
+    def metadata_records(self):
+        try:
+            return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+        except _READ_ERRORS as error:
+            raise _truncated(self.path, error) from None
+
+    def topics(self):
+        """``{topic: TopicInfo}`` from the channels, schemas and statistics of the summary."""
+        counts = self.summary.statistics.channel_message_counts if self.summary.statistics else {}
+        topics = {}
+        for channel in self.summary.channels.values():
+            schema = self.summary.schemas.get(channel.schema_id)
+            topics[channel.topic] = md.TopicInfo(
+                name=channel.topic, type=schema.name if schema else "",
+                serialization_format=channel.message_encoding,
+                offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
+                type_description_hash=channel.metadata.get("topic_type_hash", ""),
+                message_count=counts.get(channel.id, 0))
+        return topics
+
+    def messages(self, topics):
+        try:
+            for schema, channel, message in self._reader.iter_messages(topics=topics):
+                yield schema, channel, message
+        except _READ_ERRORS as error:
+            raise _truncated(self.path, error) from None
+
+
+class BagReader:
+    """A bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file, opened for reading.
+
+    :param path: the folder or the file.
+    :raises BagError: if it does not exist, is not a rosbag2 MCAP bag, or is truncated.
+
+    Attributes: :attr:`files` (paths), :attr:`info` (a
+    :class:`~pfh_ros.bag.metadata.BagInfo`: metadata.yaml for a folder, the summaries for a file),
+    :attr:`metadata_records` (MCAP metadata records by name, from the first file).
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if self.path.is_dir():
+            self.info = md.load_metadata_yaml(self.path)
+            self.files = [self.path / f.path for f in self.info.files]
+        elif self.path.is_file():
+            self.files = [self.path]
+            self.info = None
+        else:
+            raise BagError(f"{self.path}: no such bag folder or .mcap file")
+        self._mcaps = [_McapFile(f) for f in self.files] if self.files else []
+        if not self._mcaps:
+            raise BagError(f"{self.path}: the bag lists no .mcap file")
+        if self.info is None:
+            summary = self._mcaps[0].summary
+            stats = summary.statistics
+            info_file = md.FileInfo(path=self.path.name)
+            if stats and stats.message_count:
+                info_file = md.FileInfo(path=self.path.name, message_count=stats.message_count,
+                                        start_time=stats.message_start_time,
+                                        end_time=stats.message_end_time)
+            self.info = md.BagInfo(topics=self._mcaps[0].topics(), files=[info_file])
+        self.metadata_records = self._mcaps[0].metadata_records()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        """Close the files."""
+        for mcap in self._mcaps:
+            mcap.close()
+
+    @property
+    def topics(self):
+        """``{topic: TopicInfo}`` of the bag."""
+        return self.info.topics
+
+    def require(self, topic, type_name):
+        """Check that the bag has ``topic`` with messages of ``type_name``.
+
+        :raises BagError: naming the topic, the type found and the topics present.
+        """
+        info = self.topics.get(topic)
+        if info is None:
+            raise BagError(f"{self.path}: no topic {topic!r} (the bag has "
+                           f"{', '.join(sorted(self.topics)) or 'no topics'})")
+        if info.type != type_name:
+            raise BagError(f"{self.path}: topic {topic!r} holds {info.type}, not {type_name}")
+        return info
+
+    def _records(self, topics):
+        if topics is not None:
+            topics = list(topics)
+            for topic in topics:
+                if topic not in self.topics:
+                    raise BagError(f"{self.path}: no topic {topic!r} (the bag has "
+                                   f"{', '.join(sorted(self.topics)) or 'no topics'})")
+        for mcap in self._mcaps:
+            for schema, channel, message in mcap.messages(topics):
+                yield mcap, schema, channel, message, BagMessage(
+                    topic=channel.topic, type=schema.name if schema else "", data=message.data,
+                    log_time=message.log_time, publish_time=message.publish_time,
+                    sequence=message.sequence)
+
+    def messages(self, topics=None):
+        """Yield :class:`BagMessage` in log_time order within each file, file after file.
+
+        :param topics: topic names to keep (all by default); each must be in the bag.
+        """
+        for *_, bag_message in self._records(topics):
+            yield bag_message
+
+    def decoded(self, topics=None):
+        """Yield ``(BagMessage, decoded)``; ``decoded`` has the message's fields as attributes.
+
+        :raises BagError: if a message does not decode with its schema.
+        """
+        for mcap, schema, channel, message, bag_message in self._records(topics):
+            if schema is None or channel.message_encoding != "cdr":
+                raise BagError(f"{mcap.path}: topic {channel.topic!r} has no ROS 2 schema "
+                               "(cannot decode)")
+            try:
+                decoder = mcap.decoders.decoder_for(channel.message_encoding, schema)
+            except Exception as error:  # the schema parser may raise any type
+                raise BagError(f"{mcap.path}: the schema of {schema.name!r} does not parse "
+                               f"({type(error).__name__}: {error})") from None
+            if decoder is None:
+                raise BagError(f"{mcap.path}: schema {schema.name!r} has encoding "
+                               f"{schema.encoding!r}, which cannot be decoded")
+            try:
+                value = decoder(message.data)
+            except Exception as error:  # the generated decoder may raise any type
+                raise BagError(f"{mcap.path}: a {schema.name} message on {channel.topic!r} at "
+                               f"log_time {message.log_time} does not decode "
+                               f"({type(error).__name__}: {error})") from None
+            yield bag_message, value
+
+    def schema_text(self, type_name):
+        """The schema text stored in the first file for ``type_name``."""
+        for schema in self._mcaps[0].summary.schemas.values():
+            if schema.name == type_name:
+                return schema.data.decode()
+        raise BagError(f"{self.path}: no schema for {type_name!r}")

@@ -1,0 +1,318 @@
+"""Writing rosbag2 bags in MCAP from raw CDR bytes.
+
+A bag is a folder ``<name>/`` holding ``metadata.yaml`` (rosbag2 version 9) and the files
+``<name>_0.mcap``, ``<name>_1.mcap``, ... (a new file when the split size or duration is
+reached). Each file is what rosbag2's MCAP storage plugin writes: profile ``ros2``, one schema per
+type (encoding ``ros2msg``, the full definition text), one channel per topic (message encoding
+``cdr``, metadata ``offered_qos_profiles`` and ``topic_type_hash``), messages with the given
+log_time and publish_time, chunked and indexed, and an MCAP metadata record ``rosbag2`` holding
+the bag's metadata. Metadata records given to the writer go into every file and, mirrored as
+``"<record>.<key>"`` entries, into ``custom_data``; ``custom_data`` goes into ``metadata.yaml``
+and the ``rosbag2`` record.
+
+Crash safety: a background thread closes the open chunk and flushes (and, with ``fsync``, syncs)
+the file every half ``flush_period``, so that a SIGKILL or power cut loses at most the last
+``flush_period`` of messages; ``pfh-bag repair`` then completes the bag.
+"""
+import os
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from . import metadata as md
+from .errors import BagError
+from .msgdef import message_definition, type_hash
+
+PROFILE = "ros2"
+MESSAGE_ENCODING = "cdr"
+MIN_SPLIT_SIZE = 1024  # bytes: rosbag2 MCAP storage's get_minimum_split_file_size()
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
+
+
+@dataclass(frozen=True)
+class WriterOptions:
+    """How a bag is written. The defaults live in ``config/recorder.yaml``.
+
+    :param compression: chunk compression, one of ``zstd``, ``lz4``, ``none``.
+    :param chunk_size: bytes of messages after which a chunk is closed, > 0.
+    :param flush_period: s, at most this much is lost when the writer is killed, > 0.
+    :param max_file_size: bytes after which a new file is started; 0 for no split, else at
+        least 1024.
+    :param max_file_duration: s of log_time after which a new file is started; 0 for no split.
+    :param fsync: also sync the file to the disk at each flush (survives a power cut).
+    """
+
+    compression: str
+    chunk_size: int
+    flush_period: float
+    max_file_size: int = 0
+    max_file_duration: float = 0.0
+    fsync: bool = True
+
+    def __post_init__(self):
+        if self.compression not in COMPRESSIONS:
+            raise BagError(f"compression {self.compression!r}: allowed {sorted(COMPRESSIONS)}")
+        if not isinstance(self.chunk_size, int) or self.chunk_size <= 0:
+            raise BagError(f"chunk_size {self.chunk_size!r}: must be an integer > 0 (bytes)")
+        if not self.flush_period > 0:
+            raise BagError(f"flush_period {self.flush_period!r}: must be > 0 (s)")
+        if not isinstance(self.max_file_size, int) or not (
+                self.max_file_size == 0 or self.max_file_size >= MIN_SPLIT_SIZE):
+            raise BagError(f"max_file_size {self.max_file_size!r}: must be 0 (no split) or an "
+                           f"integer >= {MIN_SPLIT_SIZE} (bytes)")
+        if not self.max_file_duration >= 0:
+            raise BagError(f"max_file_duration {self.max_file_duration!r}: must be >= 0 (s, 0 "
+                           "for no split)")
+
+
+@dataclass
+class _Topic:
+    info: md.TopicInfo
+    encoding: str
+    definition: str
+    channel_id: int = 0
+
+
+def _os_error(action, path, error):
+    return BagError(f"cannot {action} {path}: {error.strerror or error}")
+
+
+class BagWriter:
+    """Writes one rosbag2 MCAP bag; use as a context manager or call :meth:`close`.
+
+    :param path: the bag folder to create; its name is the bag's name. It must not exist.
+    :param options: a :class:`WriterOptions`.
+    :param custom_data: ``str -> str`` pairs for ``metadata.yaml``'s ``custom_data``; the
+        :attr:`custom_data` dict may be changed until :meth:`close`.
+    :param library: the MCAP header's library string.
+    :raises BagError: if the folder exists or cannot be created.
+
+    All methods are thread safe.
+    """
+
+    def __init__(self, path, options, custom_data=None, library="pfh_ros"):
+        self.path = Path(path)
+        self.options = options
+        self.custom_data = dict(custom_data or {})
+        self._library = library
+        self._topics = {}
+        self._metadata_records = []
+        self._files = []
+        self._lock = threading.Lock()
+        self._stream = None
+        self._mcap = None
+        self._schema_ids = {}
+        self._unflushed = False
+        self._error = None
+        self._closed = False
+        if os.path.lexists(self.path):
+            raise BagError(f"bag {self.path} already exists: choose another name (bags are "
+                           "never overwritten)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.mkdir()
+        except OSError as error:
+            raise _os_error("create the bag folder", self.path, error) from None
+        with self._lock:
+            self._open_file()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="bag-flush", daemon=True)
+        self._flusher.start()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @property
+    def name(self):
+        """The bag's name (its folder's name)."""
+        return self.path.name
+
+    @property
+    def files(self):
+        """Paths of the ``.mcap`` files written so far."""
+        return [self.path / f.path for f in self._files]
+
+    @property
+    def message_count(self):
+        """Messages written so far."""
+        return sum(f.message_count for f in self._files)
+
+    @property
+    def info(self):
+        """A :class:`~pfh_ros.bag.metadata.BagInfo` of what has been written so far."""
+        return md.BagInfo(topics={n: t.info for n, t in self._topics.items()},
+                          files=list(self._files), custom_data=dict(self.custom_data))
+
+    def add_topic(self, name, type_name, offered_qos_profiles="", type_description_hash=None):
+        """Declare a topic before its first message.
+
+        :param offered_qos_profiles: the publishers' QoS, as
+            :func:`~pfh_ros.bag.metadata.qos_profiles_yaml` text.
+        :param type_description_hash: ``RIHS01_...``; by default the installed type's hash.
+        :raises BagError: if the topic exists with another type or the type is not installed.
+        """
+        with self._lock:
+            if name in self._topics:
+                if self._topics[name].info.type != type_name:
+                    raise BagError(f"topic {name!r} is already in the bag with type "
+                                   f"{self._topics[name].info.type}, not {type_name}")
+                return
+            encoding, definition = message_definition(type_name)
+            digest = type_description_hash if type_description_hash is not None \
+                else type_hash(type_name)
+            topic = _Topic(md.TopicInfo(name=name, type=type_name,
+                                        offered_qos_profiles=offered_qos_profiles,
+                                        type_description_hash=digest), encoding, definition)
+            self._topics[name] = topic
+            self._guard(self._register, topic)
+
+    def has_topic(self, name):
+        """Whether :meth:`add_topic` was called for ``name``."""
+        return name in self._topics
+
+    def add_metadata(self, name, data):
+        """Add an MCAP metadata record (``str -> str``) to this file and every later one, and
+        its entries to :attr:`custom_data` as ``"<name>.<key>"``."""
+        if name == "rosbag2":
+            raise BagError("the metadata record name 'rosbag2' is rosbag2's own")
+        record = (name, {str(k): str(v) for k, v in data.items()})
+        with self._lock:
+            self._metadata_records.append(record)
+            self.custom_data.update(md.record_custom_data(*record))
+            self._guard(self._mcap.add_metadata, *record)
+
+    def write(self, topic, data, log_time, publish_time, sequence=0):
+        """Write one message: its serialized CDR bytes, log_time and publish_time in ns.
+
+        :raises BagError: for an unknown topic, or when the disk refuses the write (the
+            writer then refuses everything; :meth:`close` keeps what reached the disk).
+        """
+        with self._lock:
+            entry = self._topics.get(topic)
+            if entry is None:
+                raise BagError(f"topic {topic!r} was not added to bag {self.path}")
+            self._check_open()
+            current = self._files[-1]
+            opts = self.options
+            if current.message_count and (
+                    (opts.max_file_size and self._stream.tell() >= opts.max_file_size)
+                    or (opts.max_file_duration
+                        and log_time - current.start_time >= opts.max_file_duration * 1e9)):
+                self._guard(self._split)
+                current = self._files[-1]
+            self._guard(self._mcap.add_message, entry.channel_id, log_time, data, publish_time,
+                        sequence)
+            current.add(log_time)
+            entry.info.message_count += 1
+            self._unflushed = True
+
+    def flush(self):
+        """Close the open chunk and push the file to the OS (and the disk, with ``fsync``)."""
+        with self._lock:
+            if self._unflushed and self._error is None and not self._closed:
+                self._guard(self._flush_file)
+
+    def close(self):
+        """Finish the last file (summary, indexes, ``rosbag2`` record) and write
+        ``metadata.yaml``. Idempotent.
+
+        :raises BagError: if the disk refused a write; what reached the disk stays in the
+            folder for ``pfh-bag repair``.
+        """
+        self._stop.set()
+        self._flusher.join()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self._error is None:
+                try:
+                    self._finish_file()
+                    md.dump_metadata_yaml(self.info, self.path)
+                except OSError as error:
+                    self._error = _os_error("write", self.files[-1], error)
+                except BagError as error:
+                    self._error = error
+            if self._stream is not None:
+                try:
+                    self._stream.close()
+                except OSError:
+                    pass
+                self._stream = None
+            if self._error is not None:
+                raise self._error
+
+    # Everything below runs with the lock held.
+
+    def _check_open(self):
+        if self._closed:
+            raise BagError(f"bag {self.path} is closed")
+        if self._error is not None:
+            raise self._error
+
+    def _guard(self, function, *args):
+        try:
+            return function(*args)
+        except OSError as error:
+            self._error = _os_error("write", self.files[-1] if self._files else self.path, error)
+            raise self._error from None
+
+    def _open_file(self):
+        relative = f"{self.name}_{len(self._files)}.mcap"
+        try:
+            self._stream = open(self.path / relative, "xb")
+        except OSError as error:
+            raise _os_error("create", self.path / relative, error) from None
+        self._files.append(md.FileInfo(path=relative))
+        self._schema_ids = {}
+        self._mcap = Writer(self._stream, chunk_size=self.options.chunk_size,
+                            compression=COMPRESSIONS[self.options.compression])
+        self._guard(self._mcap.start, PROFILE, self._library)
+        for topic in self._topics.values():
+            self._guard(self._register, topic)
+        for record in self._metadata_records:
+            self._guard(self._mcap.add_metadata, *record)
+        self._guard(self._flush_file)
+
+    def _register(self, topic):
+        schema_id = self._schema_ids.get(topic.info.type)
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(topic.info.type, topic.encoding,
+                                                   topic.definition.encode())
+            self._schema_ids[topic.info.type] = schema_id
+        topic.channel_id = self._mcap.register_channel(
+            topic.info.name, MESSAGE_ENCODING, schema_id,
+            {"offered_qos_profiles": topic.info.offered_qos_profiles,
+             "topic_type_hash": topic.info.type_description_hash})
+
+    def _flush_file(self):
+        self._mcap.flush()
+        if self.options.fsync:
+            os.fsync(self._stream.fileno())
+        self._unflushed = False
+
+    def _finish_file(self):
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": md.serialized_metadata(self.info)})
+        self._mcap.finish()
+        self._stream.flush()
+        if self.options.fsync:
+            os.fsync(self._stream.fileno())
+        self._stream.close()
+        self._stream = None
+
+    def _split(self):
+        self._finish_file()
+        self._open_file()
+
+    def _flush_loop(self):
+        while not self._stop.wait(self.options.flush_period / 2):
+            try:
+                self.flush()
+            except BagError:
+                return

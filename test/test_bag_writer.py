@@ -1,0 +1,191 @@
+"""The bag writer's output, read by independent readers: rosbags (AnyReader) and mcap with
+mcap_ros2's decoder; plus what rosbag2's format requires of metadata.yaml and the channels."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from conftest import rosbag2_reference
+from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions
+
+TOPICS = {"/stage_displacements": "joint", "/voltage_cmd": "float", "/diagnostics": "diag"}
+T0 = 1_700_000_000_000_000_000
+
+
+def options(**changes):
+    values = dict(compression="zstd", chunk_size=16 * 1024, flush_period=1.0, fsync=False)
+    values.update(changes)
+    return WriterOptions(**values)
+
+
+def write_bag(path, make_cdr, qos_yaml, count=300, **changes):
+    """Write ``count`` messages per topic 1 ms apart; return {topic: [cdr bytes]}."""
+    sent = {topic: [] for topic in TOPICS}
+    with BagWriter(path, options(**changes)) as writer:
+        for topic, kind in TOPICS.items():
+            writer.add_topic(topic, make_cdr(kind, 0)[1], qos_yaml)
+        writer.add_metadata("pfh_ros.parameters", {"/actuator_node": "model:\n  d33: 1.334e-07\n"})
+        for i in range(count):
+            for k, (topic, kind) in enumerate(TOPICS.items()):
+                data, _ = make_cdr(kind, i)
+                writer.write(topic, data, T0 + i * 1_000_000 + k, T0 + i * 1_000_000 - 7)
+                sent[topic].append(data)
+    return sent
+
+
+def metadata_yaml(path):
+    with open(path / "metadata.yaml") as stream:
+        return yaml.safe_load(stream)["rosbag2_bagfile_information"]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_rosbags_reads_every_message_and_counts_match_metadata(tmp_path, make_cdr, qos_yaml,
+                                                               compression):
+    bag = tmp_path / "run1"
+    sent = write_bag(bag, make_cdr, qos_yaml, compression=compression)
+    meta = metadata_yaml(bag)
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert meta["relative_file_paths"] == ["run1_0.mcap"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    assert counts == {topic: 300 for topic in TOPICS}
+    assert meta["message_count"] == 900
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == T0
+    assert meta["duration"]["nanoseconds"] == 299 * 1_000_000 + 2
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == 900
+        received = {topic: [] for topic in TOPICS}
+        for connection, timestamp, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            received[connection.topic].append(bytes(raw))
+        assert received == sent
+        last = reader.deserialize(raw, connection.msgtype)
+    assert last.status[0].message == "ok 299"
+
+
+def test_mcap_decoder_reads_every_message_with_ros2_profile(tmp_path, make_cdr, qos_yaml):
+    bag = tmp_path / "run2"
+    write_bag(bag, make_cdr, qos_yaml, count=50)
+    with open(bag / "run2_0.mcap", "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "cdr"
+            assert channel.metadata["offered_qos_profiles"] == qos_yaml
+            assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
+        for schema in summary.schemas.values():
+            assert schema.encoding == "ros2msg"
+            assert schema.data.decode() == rosbag2_reference(schema.name)
+        decoded = list(reader.iter_decoded_messages())
+    assert len(decoded) == 150
+    positions = [m.position for _, c, _, m in decoded if c.topic == "/stage_displacements"]
+    assert positions[10] == pytest.approx([1e-5, 6.39e-5, 5e-3])
+    publish = {m.publish_time - m.log_time for _, _, m, _ in decoded}
+    assert publish == {-7, -8, -9}
+
+
+def test_rosbag2_metadata_record_and_custom_data(tmp_path, make_cdr, qos_yaml):
+    bag = tmp_path / "run3"
+    write_bag(bag, make_cdr, qos_yaml, count=5)
+    meta = metadata_yaml(bag)
+    assert meta["custom_data"] == {
+        "pfh_ros.parameters./actuator_node": "model:\n  d33: 1.334e-07\n"}
+    with open(bag / "run3_0.mcap", "rb") as stream:
+        records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    assert records["pfh_ros.parameters"] == {"/actuator_node": "model:\n  d33: 1.334e-07\n"}
+    inner = yaml.safe_load(records["rosbag2"]["serialized_metadata"])
+    assert inner["message_count"] == 15 and inner["version"] == 9
+    assert inner["custom_data"] == meta["custom_data"]
+
+
+@pytest.mark.parametrize("split", [{"max_file_size": 4096}, {"max_file_duration": 0.05}])
+def test_split_files_are_numbered_and_read_as_one_bag(tmp_path, make_cdr, qos_yaml, split):
+    bag = tmp_path / "long"
+    sent = write_bag(bag, make_cdr, qos_yaml, count=300, chunk_size=1024, **split)
+    meta = metadata_yaml(bag)
+    names = meta["relative_file_paths"]
+    assert len(names) > 2
+    assert names == [f"long_{i}.mcap" for i in range(len(names))]
+    assert sorted(os.listdir(bag)) == sorted(names + ["metadata.yaml"])
+    assert sum(f["message_count"] for f in meta["files"]) == 900
+    with AnyReader([bag]) as reader:
+        got = [bytes(raw) for c, _, raw in reader.messages() if c.topic == "/voltage_cmd"]
+    assert got == sent["/voltage_cmd"]
+    with BagReader(bag) as reader:
+        assert sum(1 for _ in reader.messages(["/diagnostics"])) == 300
+
+
+def test_existing_bag_is_never_overwritten(tmp_path, make_cdr, qos_yaml):
+    bag = tmp_path / "kept"
+    write_bag(bag, make_cdr, qos_yaml, count=3)
+    before = (bag / "kept_0.mcap").read_bytes()
+    with pytest.raises(BagError, match="already exists"):
+        BagWriter(bag, options())
+    assert (bag / "kept_0.mcap").read_bytes() == before
+
+
+def test_unwritable_folder_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(BagError, match="cannot create the bag folder .*a_file/bag"):
+        BagWriter(blocker / "bag", options())
+
+
+@pytest.mark.parametrize("field, value, allowed", [
+    ("compression", "gzip", "allowed"), ("chunk_size", 0, "> 0"), ("flush_period", 0.0, "> 0"),
+    ("max_file_size", 10, ">= 1024"), ("max_file_duration", -1.0, ">= 0")])
+def test_bad_options_name_the_field_and_range(field, value, allowed):
+    with pytest.raises(BagError, match=f"{field} .*{allowed}"):
+        options(**{field: value})
+
+
+def test_unknown_topic_and_type_change_are_refused(tmp_path, make_cdr, qos_yaml):
+    with BagWriter(tmp_path / "b", options()) as writer:
+        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64", qos_yaml)
+        with pytest.raises(BagError, match="already in the bag with type std_msgs/msg/Float64"):
+            writer.add_topic("/voltage_cmd", "sensor_msgs/msg/JointState", qos_yaml)
+        with pytest.raises(BagError, match="'/nope' was not added"):
+            writer.write("/nope", b"", 0, 0)
+
+
+def test_full_disk_stops_with_a_clear_error_and_keeps_what_reached_the_disk(tmp_path):
+    # A file size limit makes the kernel refuse writes (EFBIG) as a full disk does (ENOSPC).
+    script = textwrap.dedent(f"""
+        import resource, signal, sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from conftest import *
+        from rosbags.typesys import Stores, get_typestore
+        from pfh_ros.bag import BagError, BagWriter, WriterOptions
+        store = get_typestore(Stores.ROS2_JAZZY)
+        Float64 = store.types["std_msgs/msg/Float64"]
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+        writer = BagWriter({str(tmp_path / "full")!r}, WriterOptions(
+            compression="none", chunk_size=4096, flush_period=1.0, fsync=False))
+        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
+        try:
+            for i in range(100000):
+                data = bytes(store.serialize_cdr(Float64(data=float(i)), "std_msgs/msg/Float64"))
+                writer.write("/voltage_cmd", data, i, i)
+        except BagError as error:
+            print("WRITE", error)
+        try:
+            writer.close()
+        except BagError as error:
+            print("CLOSE", error)
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "WRITE cannot write" in out.stdout and "File too large" in out.stdout
+    assert "CLOSE cannot write" in out.stdout
+    assert not (tmp_path / "full" / "metadata.yaml").exists()
+    with pytest.raises(BagError, match="repair"):
+        BagReader(tmp_path / "full" / "full_0.mcap")
