@@ -33,6 +33,7 @@ setup(
             "pfh-sim = pfh_ros.sim:main",
             "waveform_node = pfh_ros.nodes.waveform_node:main",
             "pfh-bag = pfh_ros.bag.cli:main",
+            "recorder_node = pfh_ros.nodes.recorder:main",
         ],
     },
 )

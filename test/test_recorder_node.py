@@ -1,0 +1,270 @@
+"""recorder_node as a process, fed over DDS by this test: the bag it writes is read by rosbags
+and by mcap with mcap_ros2's decoder; SIGINT/SIGTERM finish it; SIGKILL then repair keeps all
+but the last flush_period; drops are counted; services and errors behave."""
+import signal
+import threading
+import time
+
+import pytest
+import rclpy
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+from conftest import rosbag2_reference
+from pfh_ros.bag import BagReader, repair
+from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+
+
+@pytest.fixture(scope="module")
+def ros():
+    """A node of this test in its own context and isolated domain, spun in a thread. It is
+    named actuator_node and has a parameter, so that the recorder records it."""
+    isolate_ros_domain()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("actuator_node", context=context)
+    node.declare_parameter("model.d33", 0.1334e-6)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    thread.join(timeout=5)
+
+
+def recorder(folder, *params):
+    args = [f"output_folder:={folder}", "bag_name:=bag", "parameters_timeout:=3.0",
+            *params]
+    command = [executable("recorder_node"), "--ros-args"]
+    for arg in args:
+        command += ["-p", arg]
+    return start(command)
+
+
+def call(node, service, timeout=20.0):
+    client = node.create_client(Trigger, service)
+    try:
+        assert client.wait_for_service(timeout_sec=timeout), f"no service {service}"
+        future = client.call_async(Trigger.Request())
+        wait_for(future.done, timeout, what=f"{service} response")
+        return future.result()
+    finally:
+        node.destroy_client(client)
+
+
+def matched(*publishers, timeout=30.0):
+    wait_for(lambda: all(p.get_subscription_count() > 0 for p in publishers), timeout,
+             what="the recorder to subscribe")
+
+
+def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
+    process = recorder(tmp_path)
+    joints = ros.create_publisher(JointState, "stage_displacements", 10)
+    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    try:
+        matched(joints, volts)
+        sent = {"/stage_displacements": [], "/voltage_cmd": []}
+        for i in range(300):
+            for topic, publisher, kind in (("/stage_displacements", joints, "joint"),
+                                           ("/voltage_cmd", volts, "float")):
+                data = make_cdr(kind, i)[0]
+                publisher.publish(data)
+                sent[topic].append(data)
+            time.sleep(0.001)
+        time.sleep(2.5)  # the recorder asks for our parameters, and reports diagnostics
+        response = call(ros, "/recorder_node/stop")
+        assert response.success, response.message
+    finally:
+        status, _, err = stop(process)
+        ros.destroy_publisher(joints)
+        ros.destroy_publisher(volts)
+    assert status == 0, err
+    bag = tmp_path / "bag"
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    assert counts["/stage_displacements"] == 300 and counts["/voltage_cmd"] == 300
+    assert counts["/diagnostics"] >= 2
+    custom = meta["custom_data"]
+    assert custom["pfh_ros.parameters:/actuator_node.model.d33"] == "1.334e-07"
+    assert custom["pfh_ros.drops.total"] == "0"
+    assert custom["pfh_ros.version"]
+
+    with AnyReader([bag]) as reader:
+        received = {topic: [] for topic in sent}
+        for connection, timestamp, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            if connection.topic in received:
+                received[connection.topic].append(bytes(raw))
+            else:
+                assert message.status[0].name == "recorder_node: recorder"
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+    assert received == sent
+    assert qos["/voltage_cmd"].reliability.name == "RELIABLE"
+
+    with open(bag / "bag_0.mcap", "rb") as stream:
+        mcap = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert mcap.get_header().profile == "ros2"
+        summary = mcap.get_summary()
+        for schema in summary.schemas.values():
+            assert schema.encoding == "ros2msg"
+            assert schema.data.decode() == rosbag2_reference(schema.name)
+        for channel in summary.channels.values():
+            assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
+        decoded = list(mcap.iter_decoded_messages())
+    assert len(decoded) == meta["message_count"]
+    for _, channel, message, value in decoded:
+        assert 0 <= message.log_time - message.publish_time < 1e9
+    positions = [v.position for _, c, _, v in decoded if c.topic == "/stage_displacements"]
+    assert list(positions[100]) == pytest.approx([1e-4, 6.39e-4, 5e-2])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_finish_the_bag(ros, tmp_path, make_cdr, sig):
+    process = recorder(tmp_path, "parameters_from:=['/nobody']", "parameters_timeout:=0.0")
+    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    try:
+        matched(volts)
+        for i in range(200):
+            volts.publish(make_cdr("float", i)[0])
+            time.sleep(0.001)
+        time.sleep(0.5)
+    finally:
+        status, _, err = stop(process, sig)
+        ros.destroy_publisher(volts)
+    assert status == 0, err
+    assert "finished" in err
+    with BagReader(tmp_path / "bag") as reader:
+        assert reader.topics["/voltage_cmd"].message_count == 200
+        assert [m.data for m in reader.messages(["/voltage_cmd"])] == \
+            [make_cdr("float", i)[0] for i in range(200)]
+
+
+def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
+    # A queue of 1 taken every 100 ms overflows under a burst: the gaps in the publisher's
+    # sequence numbers are the drops, and recorded + dropped = sent.
+    process = recorder(tmp_path, "queue_depth:=1", "poll_period:=0.1", "diagnostics_period:=0.2")
+    volts = ros.create_publisher(Float64, "generator_output", QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+    reports = []
+    diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
+    try:
+        matched(volts)
+        volts.publish(make_cdr("float", 0)[0])
+        time.sleep(0.3)
+        for i in range(1, 501):
+            volts.publish(make_cdr("float", i)[0])
+        volts.publish(make_cdr("float", 501)[0])
+        time.sleep(0.5)
+        wait_for(lambda: any(r.status[0].level == DiagnosticStatus.WARN for r in reports), 10,
+                 what="a WARN in /diagnostics")
+        response = call(ros, "/recorder_node/stop")
+        assert response.success
+    finally:
+        stop(process)
+        ros.destroy_publisher(volts)
+        ros.destroy_subscription(diagnostics)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    recorded = next(t["message_count"] for t in info["topics_with_message_count"]
+                    if t["topic_metadata"]["name"] == "/generator_output")
+    dropped = int(info["custom_data"]["pfh_ros.drops./generator_output"])
+    with BagReader(tmp_path / "bag") as reader:
+        first = next(iter(reader.decoded(["/generator_output"])))[1].data
+    lost_before_first = int(first / 0.5)  # best effort: the first messages may never arrive
+    assert dropped > 0
+    assert recorded + dropped == 502 - lost_before_first
+    warn = next(r for r in reports if r.status[0].level == DiagnosticStatus.WARN).status[0]
+    assert "dropped" in warn.message
+
+
+def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
+    process = recorder(tmp_path, "autostart:=false", "bag_name:=''",
+                       "parameters_from:=['/nobody']", "parameters_timeout:=0.0")
+    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    try:
+        assert not call(ros, "/recorder_node/stop").success
+        first = call(ros, "/recorder_node/start")
+        assert first.success and "recording to" in first.message
+        matched(volts)
+        assert not call(ros, "/recorder_node/start").success
+        volts.publish(make_cdr("float", 1)[0])
+        time.sleep(0.3)
+        assert call(ros, "/recorder_node/pause").success
+        volts.publish(make_cdr("float", 2)[0])
+        time.sleep(0.3)
+        assert call(ros, "/recorder_node/resume").success
+        volts.publish(make_cdr("float", 3)[0])
+        time.sleep(0.3)
+        assert call(ros, "/recorder_node/stop").success
+        second = call(ros, "/recorder_node/start")
+        assert second.success and second.message != first.message
+        volts.publish(make_cdr("float", 4)[0])
+        time.sleep(0.3)
+        assert call(ros, "/recorder_node/stop").success
+    finally:
+        status, _, err = stop(process)
+        ros.destroy_publisher(volts)
+    assert status == 0, err
+    bags = sorted(p for p in tmp_path.iterdir() if p.name.startswith("pfh_"))
+    assert len(bags) == 2
+    with BagReader(bags[0]) as reader:
+        assert [m.data for m in reader.messages(["/voltage_cmd"])] == \
+            [make_cdr("float", 1)[0], make_cdr("float", 3)[0]]
+    with BagReader(bags[1]) as reader:
+        assert [m.data for m in reader.messages(["/voltage_cmd"])] == [make_cdr("float", 4)[0]]
+
+
+def test_unwritable_output_folder_is_a_clear_error(ros, tmp_path):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    process = recorder(blocker, "autostart:=false")
+    try:
+        response = call(ros, "/recorder_node/start")
+    finally:
+        status, _, err = stop(process)
+    assert not response.success
+    assert "cannot create the bag folder" in response.message and "not_a_folder" in response.message
+    assert status == 0, err
+
+
+def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, make_cdr):
+    # Last in this module: a SIGKILLed participant lingers in Fast DDS discovery for a while.
+    flush_period = 0.5
+    process = recorder(tmp_path, f"storage.flush_period:={flush_period}")
+    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    sent_at = []
+    try:
+        matched(volts)
+        began = time.monotonic()
+        i = 0
+        while time.monotonic() - began < 3.0:
+            volts.publish(make_cdr("float", i)[0])
+            sent_at.append(time.time_ns())
+            i += 1
+            time.sleep(0.001)
+        killed_at = time.time_ns()
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        stop(process)
+        ros.destroy_publisher(volts)
+    bag = tmp_path / "bag"
+    assert not (bag / "metadata.yaml").exists()
+    repair(bag)
+    with AnyReader([bag]) as reader:
+        values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
+                  if c.topic == "/voltage_cmd"]
+    old_enough = sum(1 for t in sent_at if t < killed_at - flush_period * 1e9)
+    assert values[:old_enough] == [0.5 * k for k in range(old_enough)]
