@@ -34,6 +34,7 @@ setup(
             "waveform_node = pfh_ros.nodes.waveform_node:main",
             "pfh-bag = pfh_ros.bag.cli:main",
             "recorder_node = pfh_ros.nodes.recorder:main",
+            "pfh-analyze = pfh_ros.analyze:main",
         ],
     },
 )

@@ -32,3 +32,32 @@ def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
+    """Write a PNG of three panels, as the paper's Fig. 3: each stage's peak-to-peak
+    displacement against the drive's peak-to-peak voltage, with the fitted line, its slope
+    (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analyze.amplitude_sweep` returns it)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    pp_v = np.array([p["pp_v"] for p in sweep["points"]])
+    line = np.linspace(0.0, pp_v.max() * 1.05, 50)
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(6.5, 8.5), constrained_layout=True)
+    for ax, name in zip(axes, STAGES):
+        label, unit, scale = DISPLAY_UNITS[name]
+        fit = sweep["fit"][name]
+        ax.plot(pp_v, [p[f"{name}_pp_m"] / scale for p in sweep["points"]], "o", ms=4)
+        ax.plot(line, (fit["sensitivity_m_per_v"] * line + fit["intercept_m"]) / scale, lw=1,
+                label=f"{fit['sensitivity_m_per_v'] * 1e6:.4f} µm/V, R² = {fit['r_squared']:.5f}")
+        ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')} pp)")
+        ax.legend(loc="upper left")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("drive voltage (V pp)")
+    if title:
+        axes[0].set_title(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

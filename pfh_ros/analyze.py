@@ -1,0 +1,236 @@
+"""``pfh-analyze``: the paper's Table 3, Fig. 2 and (for an amplitude sweep) Fig. 3 from a bag.
+
+Reads a bag folder of recorder_node (or any rosbag2 MCAP bag, or a bare ``.mcap`` file): the
+stage displacements (sensor_msgs/JointState, joints psa/apa/pha, position in m) and the voltage
+at the stack (std_msgs/Float64, V). The voltage is interpolated at the displacement samples'
+publish times, and :func:`pfh_ros.analysis.table3` gives the same summary as ``pfh-sim``
+(``--json`` prints the same object). When the drive amplitude changes over the recording (an
+amplitude sweep), the summary also holds ``sweep``: per drive period the peak-to-peak voltage and
+displacements, and per stage a linear fit (sensitivity, intercept, R²), plotted as Fig. 3.
+
+Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from scipy import stats
+
+from .analysis import format_table3, peak_to_peak, table3
+from .bag import BagError, BagReader
+from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from .model import STAGES
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+FLOAT64 = "std_msgs/msg/Float64"
+
+ANALYZE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
+    ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
+    ParamSpec("sweep_min_span", float, "smallest span of the drive's pp voltage, as a fraction of "
+              "its largest value, for a sweep", minimum=0.0, maximum=1.0),
+    ParamSpec("sweep_min_levels", int, "fewest distinct drive levels for a sweep", minimum=2),
+    ParamSpec("sweep_level_tolerance", float, "relative difference below which two periods have "
+              "the same drive level", minimum=0.0, exclusive_minimum=True, maximum=1.0),
+)}
+
+
+def load_settings(path: str | Path | None = None) -> dict[str, Any]:
+    """``config/analyze.yaml``, validated."""
+    path = Path(path) if path is not None else config_path("analyze.yaml")
+    document = dict(read_yaml(path) or {})
+    try:
+        topics = document.pop("voltage_topics", None)
+        if not isinstance(topics, list) or not topics or not all(isinstance(t, str) for t in topics):
+            raise ConfigError("voltage_topics", f"{topics!r}: expected a non-empty list of topic names")
+        settings = check_mapping(ANALYZE_SPECS, document)
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
+    settings["voltage_topics"] = topics
+    return settings
+
+
+class Recording:
+    """The voltage and the three stages' displacements of a bag, on the displacement samples.
+
+    :ivar time: s since the first displacement sample, shape ``(N,)``.
+    :ivar voltage: V at the stack, interpolated at those times, shape ``(N,)``.
+    :ivar positions: m, shape ``(N, 3)``, stages in :data:`~pfh_ros.model.STAGES` order.
+    """
+
+    def __init__(self, time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, source: str):
+        self.time = time
+        self.voltage = voltage
+        self.positions = positions
+        self.source = source
+
+
+def read_recording(path: str | Path, displacements_topic: str, voltage_topics: Sequence[str]) -> Recording:
+    """Read the experiment's signals from the bag at ``path``.
+
+    :raises BagError: for an unreadable bag, a missing topic, another type on a topic, JointState
+        messages without the psa/apa/pha joints, or fewer than two samples.
+    """
+    with BagReader(path) as reader:
+        reader.require(displacements_topic, JOINT_STATE)
+        present = [t for t in voltage_topics if t in reader.topics]
+        if not present:
+            raise BagError(f"{path}: none of the voltage topics {', '.join(voltage_topics)} is in "
+                           f"the bag (it has {', '.join(sorted(reader.topics))})")
+        voltage_topic = present[0]
+        reader.require(voltage_topic, FLOAT64)
+        v_time, v_value, p_time, p_value = [], [], [], []
+        names, index = None, None
+        for message, value in reader.decoded([displacements_topic, voltage_topic]):
+            if message.topic == voltage_topic:
+                v_time.append(message.publish_time)
+                v_value.append(value.data)
+                continue
+            if list(value.name) != names:
+                names = list(value.name)
+                missing = [s for s in STAGES if s not in names]
+                if missing:
+                    raise BagError(f"{path}: {displacements_topic} at log_time {message.log_time} "
+                                   f"has joints {names}, not {', '.join(missing)}")
+                index = [names.index(s) for s in STAGES]
+            if len(value.position) != len(names):
+                raise BagError(f"{path}: {displacements_topic} at log_time {message.log_time} has "
+                               f"{len(value.position)} positions for {len(names)} joints")
+            p_time.append(message.publish_time)
+            p_value.append([value.position[i] for i in index])
+    for topic, times in ((displacements_topic, p_time), (voltage_topic, v_time)):
+        if len(times) < 2:
+            raise BagError(f"{path}: {topic} has {len(times)} messages; at least 2 are needed")
+    v_time = np.asarray(v_time, dtype=np.int64)
+    p_time = np.asarray(p_time, dtype=np.int64)
+    order = np.argsort(v_time, kind="stable")
+    voltage = np.interp(p_time, v_time[order], np.asarray(v_value, dtype=float)[order])
+    return Recording((p_time - p_time[0]) * 1e-9, voltage, np.asarray(p_value, dtype=float),
+                     f"{displacements_topic} and {voltage_topic}")
+
+
+def _drive_period(time: np.ndarray, voltage: np.ndarray) -> float | None:
+    """The period (s) of the strongest non-DC component of the voltage, or None if flat."""
+    if len(time) < 8 or time[-1] <= 0:
+        return None
+    grid = np.linspace(0.0, time[-1], len(time))
+    signal = np.interp(grid, time, voltage)
+    spectrum = np.abs(np.fft.rfft(signal - signal.mean()))
+    if spectrum[1:].max() <= 0:
+        return None
+    k = 1 + int(np.argmax(spectrum[1:]))
+    return grid[-1] * len(grid) / (len(grid) - 1) / k
+
+
+def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The Fig. 3 data of a recording whose drive amplitude varies, or None if it does not.
+
+    Points: per whole drive period, the pp voltage and each stage's pp displacement. Fit per
+    stage: pp displacement = sensitivity * pp voltage + intercept, with R².
+    """
+    period = _drive_period(recording.time, recording.voltage)
+    if period is None:
+        return None
+    edges = np.arange(0.0, recording.time[-1] + 1e-12, period)
+    points = []
+    for start, end in zip(edges[:-1], edges[1:]):
+        inside = (recording.time >= start) & (recording.time < end)
+        if inside.sum() < 4:
+            continue
+        points.append((peak_to_peak(recording.voltage[inside]),
+                       [peak_to_peak(c) for c in recording.positions[inside].T]))
+    if len(points) < settings["sweep_min_levels"]:
+        return None
+    pp_v = np.array([p[0] for p in points])
+    if pp_v.max() <= 0 or (pp_v.max() - pp_v.min()) < settings["sweep_min_span"] * pp_v.max():
+        return None
+    levels = []
+    for value in np.sort(pp_v):
+        if not levels or value > levels[-1] * (1.0 + settings["sweep_level_tolerance"]):
+            levels.append(value)
+    if len(levels) < settings["sweep_min_levels"]:
+        return None
+    fits = {}
+    pp_x = np.array([p[1] for p in points])
+    for j, name in enumerate(STAGES):
+        fit = stats.linregress(pp_v, pp_x[:, j])
+        fits[name] = {"sensitivity_m_per_v": float(fit.slope), "intercept_m": float(fit.intercept),
+                      "r_squared": float(fit.rvalue ** 2)}
+    return {"period_s": float(period),
+            "points": [{"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs)}}
+                       for v, xs in points],
+            "fit": fits}
+
+
+def analyze(path: str | Path, settings: dict[str, Any]) -> tuple[dict[str, Any], Recording]:
+    """Table 3 of the recording at ``path`` (and ``sweep`` when there is one)."""
+    recording = read_recording(path, settings["displacements_topic"], settings["voltage_topics"])
+    try:
+        summary = table3(recording.voltage, recording.positions)
+    except ValueError as exc:
+        raise BagError(f"{path}: {exc}") from None
+    sweep = amplitude_sweep(recording, settings)
+    if sweep is not None:
+        summary["sweep"] = sweep
+    return summary, recording
+
+
+def format_sweep(sweep: dict[str, Any]) -> str:
+    """The sweep's fits as text."""
+    lines = [f"amplitude sweep: {len(sweep['points'])} periods of {sweep['period_s']:.4g} s"]
+    for name, fit in sweep["fit"].items():
+        lines.append(f"{name.upper():<6}sensitivity {fit['sensitivity_m_per_v'] * 1e6:.4f} um/V, "
+                     f"intercept {fit['intercept_m'] * 1e6:.4f} um, R^2 {fit['r_squared']:.6f}")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``pfh-analyze`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="pfh-analyze",
+        description="Table 3 (and Fig. 2, Fig. 3 for an amplitude sweep) of the paper from a "
+                    "recorded bag. Topics default to config/analyze.yaml.")
+    parser.add_argument("bag", type=Path, help="a bag folder or a .mcap file")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (as pfh-sim --json)")
+    parser.add_argument("--plot", type=Path, metavar="OUT.png",
+                        help="write Fig. 2 there (and Fig. 3 beside it as OUT_fig3.png for a sweep)")
+    parser.add_argument("--displacements-topic", metavar="TOPIC", help="JointState topic")
+    parser.add_argument("--voltage-topic", metavar="TOPIC", help="Float64 voltage topic")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pfh-analyze``; bad input exits 2 with one line on stderr."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = load_settings()
+        if args.displacements_topic:
+            settings["displacements_topic"] = args.displacements_topic
+        if args.voltage_topic:
+            settings["voltage_topics"] = [args.voltage_topic]
+        summary, recording = analyze(args.bag, settings)
+        if args.plot:
+            from .plots import plot_fig2, plot_fig3
+            plot_fig2(recording.time, recording.voltage, recording.positions, args.plot,
+                      f"{args.bag.name}: {recording.source}")
+            if "sweep" in summary:
+                plot_fig3(summary["sweep"], args.plot.with_name(
+                    f"{args.plot.stem}_fig3{args.plot.suffix}"), args.bag.name)
+    except (BagError, ConfigError, OSError) as exc:
+        parser.exit(2, f"pfh-analyze: error: {exc}\n")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_table3(summary))
+        if "sweep" in summary:
+            print(format_sweep(summary["sweep"]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
