@@ -35,6 +35,7 @@ setup(
             "pfh-bag = pfh_ros.bag.cli:main",
             "recorder_node = pfh_ros.nodes.recorder:main",
             "pfh-analyze = pfh_ros.analyze:main",
+            "replay_node = pfh_ros.nodes.replay:main",
         ],
     },
 )

@@ -1,16 +1,21 @@
 """``pfh-bag``: look at, repair and replay rosbag2 MCAP bags.
 
 ``pfh-bag info BAG`` prints what the bag holds (like ``ros2 bag info``); ``pfh-bag repair BAG``
-completes a bag left by a killed recorder. A bag that cannot be read exits with status 2 and a
-one-line message.
+completes a bag left by a killed recorder; ``pfh-bag play BAG`` runs replay_node on it (the only
+subcommand that needs ROS: rclpy is imported for it alone). A bag that cannot be read exits with
+status 2 and a one-line message.
 """
 import argparse
 import datetime
+import json
+import re
 import sys
 
 from .errors import BagError
 from .reader import BagReader
 from .repair import repair
+
+CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
 
 def _stamp(ns):
@@ -66,6 +71,30 @@ def _repair(args):
     print(f"{args.bag}: {report.message_count} messages")
 
 
+def play_arguments(args):
+    """The ``--ros-args`` of replay_node for the options of ``pfh-bag play``; options left out
+    keep replay_node's defaults (``config/replay.yaml``)."""
+    values = {"bag": str(args.bag), "rate": args.rate, "loop": args.loop or None,
+              "start_offset": args.start_offset, "start_paused": args.start_paused or None,
+              "wait_for_subscribers": args.wait_for_subscribers, "clock_frequency": args.clock,
+              "topics_regex": "|".join(re.escape(t) for t in args.topics) if args.topics else None}
+    ros_args = ["--ros-args"]
+    for name, value in values.items():
+        if value is not None:
+            ros_args += ["-p", f"{name}:={json.dumps(value)}"]
+    for rule in args.remap:
+        ros_args += ["-r", rule]
+    return ros_args
+
+
+def _play(args):
+    from ..nodes.replay import main as replay_main
+    BagReader(args.bag).close()
+    status = replay_main(["pfh-bag"] + play_arguments(args))
+    if status:
+        raise SystemExit(status)
+
+
 def parser():
     """The ``pfh-bag`` argument parser."""
     top = argparse.ArgumentParser(prog="pfh-bag", description=__doc__.split("\n\n")[0])
@@ -76,6 +105,22 @@ def parser():
     fix = commands.add_parser("repair", help="complete a bag left by a killed recorder")
     fix.add_argument("bag", help="a bag folder or a .mcap file")
     fix.set_defaults(run=_repair)
+    play = commands.add_parser("play", help="republish a bag with its recorded timing (ROS)")
+    play.add_argument("bag", help="a bag folder or a .mcap file")
+    play.add_argument("--rate", type=float, help="speed factor")
+    play.add_argument("--loop", action="store_true", help="start again at the end")
+    play.add_argument("--start-offset", type=float, metavar="S",
+                      help="start S seconds after the bag's first message")
+    play.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
+    play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                      help="publish topic FROM as TO (repeatable)")
+    play.add_argument("--clock", type=float, nargs="?", const=CLOCK_HZ, metavar="HZ",
+                      help=f"publish /clock in bag time, at HZ ({CLOCK_HZ:g} Hz if not given)")
+    play.add_argument("--wait-for-subscribers", type=int, metavar="N",
+                      help="wait until every topic has N subscribers before playing")
+    play.add_argument("--start-paused", action="store_true",
+                      help="wait for the ~/resume service before playing")
+    play.set_defaults(run=_play)
     return top
 
 

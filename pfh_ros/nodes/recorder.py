@@ -128,7 +128,8 @@ class _Bag:
     deadline: float = 0.0
 
 
-def _message_class(type_name: str):
+def message_class(type_name: str):
+    """The Python class of a ROS message type ``pkg/msg/Name``."""
     package, namespace, name = type_name.split("/")
     return getattr(importlib.import_module(f"{package}.{namespace}"), name)
 
@@ -368,7 +369,7 @@ class RecorderNode(Node):
                 self._refuse(topic, f"has several types {types}; not recorded")
                 continue
             try:
-                message_class = _message_class(types[0])
+                python_class = message_class(types[0])
             except (ImportError, AttributeError, ValueError):
                 self._refuse(topic, f"type {types[0]} is not installed; not recorded")
                 continue
@@ -376,7 +377,7 @@ class RecorderNode(Node):
             if not offers:
                 continue
             added.append(_Recorded(topic=topic, type_name=types[0],
-                                   subscription=self._subscribe(message_class, topic, offers),
+                                   subscription=self._subscribe(python_class, topic, offers),
                                    qos_text=qos_profiles_yaml([qos_dict(p) for p in offers]),
                                    single_publisher=len(offers) == 1))
         if not added:
@@ -392,9 +393,9 @@ class RecorderNode(Node):
         for entry in added:
             self.get_logger().info(f"recording {entry.topic} ({entry.type_name})")
 
-    def _subscribe(self, message_class, topic: str, offers: list[QoSProfile]):
+    def _subscribe(self, python_class, topic: str, offers: list[QoSProfile]):
         return self.create_subscription(
-            message_class, topic, lambda *_: None,
+            python_class, topic, lambda *_: None,
             adapted_qos(offers, self.settings["queue_depth"]),
             callback_group=self._not_spun, raw=True)
 

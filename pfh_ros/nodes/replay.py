@@ -1,0 +1,214 @@
+"""replay_node: republishes a recorded bag: the same CDR bytes on the same topics and types.
+
+A dedicated thread publishes each message when its log_time comes, relative to the first one
+played and divided by ``rate``; the bag is read lazily (a chunk at a time). ``/clock``
+(rosgraph_msgs/Clock) can be published in bag time so that other nodes run on
+``use_sim_time``. Publishers take the recorded reliability and durability (rosbag2's
+``adapt_offer_to_recorded_offers``). ``~/pause`` and ``~/resume`` (std_srvs/Trigger) hold and
+continue playback. The node ends when the bag is played (unless ``loop``).
+"""
+from __future__ import annotations
+
+import re
+import threading
+import time
+
+import yaml
+from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from ..bag import BagError, BagReader
+from ..config import ConfigError, ParamSpec
+from .common import config_defaults, declare_from_specs, run
+from .recorder import message_class
+
+CONFIG = "replay.yaml"
+
+REPLAY_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
+    ParamSpec("bag", str, "the bag folder or .mcap file to play"),
+    ParamSpec("rate", float, "playback speed factor", minimum=0.0, exclusive_minimum=True,
+              maximum=1000.0),
+    ParamSpec("loop", bool, "start again at the end"),
+    ParamSpec("start_offset", float, "time after the bag's first message where playback starts",
+              "s", minimum=0.0),
+    ParamSpec("topics_regex", str, "play only the topics this fully matches (empty: all)"),
+    ParamSpec("clock_frequency", float, "rate of /clock in bag time (0: none)", "Hz",
+              minimum=0.0, maximum=10000.0),
+    ParamSpec("queue_depth", int, "history depth of the publishers", minimum=1),
+    ParamSpec("wait_for_subscribers", int, "subscribers per topic to wait for before playing",
+              minimum=0),
+    ParamSpec("start_paused", bool, "wait for ~/resume before playing"),
+)}
+
+_LONGEST_SLEEP = 0.05  # s: how long the player sleeps at most before looking at pause/stop
+_ACK_TIMEOUT = 1.0  # s: at the end, how long reliable subscribers may take to acknowledge
+
+
+def recorded_qos(offered_qos_profiles: str, depth: int) -> QoSProfile:
+    """The publisher QoS for a topic from its recorded ``offered_qos_profiles``: reliable and
+    transient local only if every recorded publisher was."""
+    try:
+        profiles = yaml.safe_load(offered_qos_profiles) or []
+    except yaml.YAMLError:
+        profiles = []
+    reliable = all(str(p.get("reliability")).lower() in ("reliable", "1") for p in profiles)
+    latched = bool(profiles) and all(
+        str(p.get("durability")).lower() in ("transient_local", "1") for p in profiles)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+class ReplayNode(Node):
+    """The player; see the module docstring. Parameters: ``config/replay.yaml``."""
+
+    def __init__(self, **kwargs):
+        super().__init__("replay_node", **kwargs)
+        self.settings = declare_from_specs(self, REPLAY_SPECS, config_defaults(CONFIG))
+        if not self.settings["bag"]:
+            raise ConfigError("bag", "no bag given: set the bag folder or .mcap file to play")
+        try:
+            pattern = re.compile(self.settings["topics_regex"] or ".*")
+        except re.error as exc:
+            raise ConfigError("topics_regex", f"not a regular expression: {exc}") from None
+        try:
+            self._reader = BagReader(self.settings["bag"])
+        except BagError as exc:
+            raise ConfigError("bag", str(exc)) from None
+        self._played = [t for t in self._reader.topics.values() if pattern.fullmatch(t.name)]
+        if not self._played:
+            self._reader.close()
+            raise ConfigError("topics_regex", f"{self.settings['topics_regex']!r} matches none of "
+                              f"the bag's topics {sorted(self._reader.topics)}")
+        self._outputs = {}
+        for topic in self._played:
+            try:
+                python_class = message_class(topic.type)
+            except (ImportError, AttributeError, ValueError):
+                self._reader.close()
+                raise ConfigError("bag", f"{topic.name}: type {topic.type} is not installed") \
+                    from None
+            self._outputs[topic.name] = self.create_publisher(
+                python_class, topic.name,
+                recorded_qos(topic.offered_qos_profiles, self.settings["queue_depth"]))
+        self._clock_out = self.create_publisher(Clock, "/clock", 10) \
+            if self.settings["clock_frequency"] > 0 else None
+        self._paused = threading.Event()
+        if self.settings["start_paused"]:
+            self._paused.set()
+        self._stopping = threading.Event()
+        self.create_service(Trigger, "~/pause", self._on_pause)
+        self.create_service(Trigger, "~/resume", self._on_resume)
+        self._player = threading.Thread(target=self._play, name="replay", daemon=True)
+        self._player.start()
+
+    def destroy_node(self):
+        """Stop playing, close the bag, destroy the node."""
+        self._stopping.set()
+        self._player.join()
+        self._reader.close()
+        super().destroy_node()
+
+    def _on_pause(self, request, response):
+        response.success = not self._paused.is_set()
+        response.message = "paused" if response.success else "already paused"
+        self._paused.set()
+        return response
+
+    def _on_resume(self, request, response):
+        response.success = self._paused.is_set()
+        response.message = "playing" if response.success else "not paused"
+        self._paused.clear()
+        return response
+
+    def _play(self):
+        try:
+            self._wait_for_subscribers()
+            while not self._stopping.is_set():
+                self._play_once()
+                if not self.settings["loop"]:
+                    break
+        except BagError as exc:
+            self.get_logger().error(f"playback stopped: {exc}")
+        if not self._stopping.is_set():
+            for publisher in self._outputs.values():
+                publisher.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT))
+            self.get_logger().info("playback finished")
+            self.context.try_shutdown()
+
+    def _wait_for_subscribers(self):
+        wanted = self.settings["wait_for_subscribers"]
+        while wanted and not self._stopping.is_set() and any(
+                p.get_subscription_count() < wanted for p in self._outputs.values()):
+            time.sleep(0.01)
+
+    def _play_once(self):
+        rate = self.settings["rate"]
+        period = 1.0 / self.settings["clock_frequency"] if self._clock_out else None
+        bag_start = self._reader.info.start_time + int(self.settings["start_offset"] * 1e9)
+        clock = _BagClock(bag_start, rate)
+        next_clock = time.monotonic()
+        for message in self._reader.messages([t.name for t in self._played]):
+            if message.log_time < bag_start:
+                continue
+            while True:
+                if self._stopping.is_set():
+                    return
+                now = time.monotonic()
+                if self._paused.is_set():
+                    clock.hold(now)
+                    time.sleep(_LONGEST_SLEEP / 5)
+                    continue
+                clock.run(now)
+                if period is not None and now >= next_clock:
+                    self._clock_out.publish(Clock(clock=_stamp(clock.bag_time(now))))
+                    next_clock += period * max(1, int((now - next_clock) / period) + 1)
+                wait = clock.wall_time(message.log_time) - now
+                if wait <= 0:
+                    break
+                if period is not None:
+                    wait = min(wait, next_clock - now)
+                time.sleep(min(wait, _LONGEST_SLEEP))
+            self._outputs[message.topic].publish(message.data)
+
+
+class _BagClock:
+    """Bag time against wall time (monotonic), at a rate, with pauses."""
+
+    def __init__(self, bag_start: int, rate: float):
+        self.bag_start = bag_start
+        self.rate = rate
+        self.wall_start = None
+        self.held_at = None
+
+    def run(self, now: float):
+        if self.wall_start is None:
+            self.wall_start = now
+        if self.held_at is not None:
+            self.wall_start += now - self.held_at
+            self.held_at = None
+
+    def hold(self, now: float):
+        if self.held_at is None and self.wall_start is not None:
+            self.held_at = now
+
+    def wall_time(self, log_time: int) -> float:
+        return self.wall_start + (log_time - self.bag_start) * 1e-9 / self.rate
+
+    def bag_time(self, now: float) -> int:
+        return self.bag_start + int((now - self.wall_start) * self.rate * 1e9)
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def main(args=None) -> int:
+    """``replay_node`` entry point."""
+    return run(ReplayNode, args)

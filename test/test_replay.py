@@ -1,0 +1,122 @@
+"""Replay (``pfh-bag play``, which runs replay_node): a subscriber in this test receives the
+recorded bytes, in order, with the recorded spacing (scaled by the rate), on remapped topics,
+with /clock in bag time; and bad input is refused."""
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+
+from conftest import VENV_BIN
+from pfh_ros.bag import BagWriter, WriterOptions
+from rosutil import isolate_ros_domain, start, stop, wait_for
+
+T0 = 1_700_000_000_000_000_000
+GAPS_MS = [20, 35, 10, 50, 25, 15, 40, 30, 20, 60, 10, 25] * 2  # irregular spacing
+
+
+@pytest.fixture(scope="module")
+def ros():
+    isolate_ros_domain()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("replay_test", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    thread.join(timeout=5)
+
+
+@pytest.fixture
+def bag(tmp_path, make_cdr):
+    """/voltage_cmd at irregular log_times, and /generator_output beside it."""
+    path = tmp_path / "played"
+    log_times = T0 + 1_000_000 * np.cumsum([0] + GAPS_MS)
+    sent = []
+    with BagWriter(path, WriterOptions(compression="zstd", chunk_size=1024, flush_period=1.0,
+                                       fsync=False)) as writer:
+        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
+        writer.add_topic("/generator_output", "std_msgs/msg/Float64")
+        for i, log_time in enumerate(log_times):
+            data = make_cdr("float", i)[0]
+            writer.write("/voltage_cmd", data, int(log_time), int(log_time) - 1000)
+            writer.write("/generator_output", make_cdr("float", 1000 + i)[0], int(log_time) + 1,
+                         int(log_time))
+            sent.append(data)
+    return path, sent, (log_times - log_times[0]) * 1e-9
+
+
+def listen(node, topic, received):
+    def on_message(data, info):
+        received.append((bytes(data), info["received_timestamp"]))
+    return node.create_subscription(Float64, topic, on_message, 100, raw=True)
+
+
+def play(path, *options):
+    return start([str(VENV_BIN / "pfh-bag"), "play", str(path), "--wait-for-subscribers", "1",
+                  *options])
+
+
+def check_spacing(received, recorded_s, rate):
+    arrival = (np.array([t for _, t in received]) - received[0][1]) * 1e-9
+    expected = recorded_s / rate
+    assert np.max(np.abs(np.diff(arrival) - np.diff(expected))) < 0.008
+    assert arrival[-1] == pytest.approx(expected[-1], abs=0.01)
+
+
+def test_play_republishes_the_same_bytes_in_order_with_the_recorded_spacing(ros, bag):
+    path, sent, recorded_s = bag
+    received, other = [], []
+    subscription = listen(ros, "/voltage_cmd", received)
+    filtered = listen(ros, "/generator_output", other)
+    process = play(path, "--topics", "/voltage_cmd")
+    try:
+        wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
+        status = process.wait(timeout=15)
+    finally:
+        stop(process)
+        ros.destroy_subscription(subscription)
+        ros.destroy_subscription(filtered)
+    assert status == 0
+    assert [data for data, _ in received] == sent
+    assert other == []
+    check_spacing(received, recorded_s, rate=1.0)
+
+
+def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
+    path, sent, recorded_s = bag
+    received, clocks = [], []
+    subscription = listen(ros, "/replayed", received)
+    clock_subscription = ros.create_subscription(Clock, "/clock", clocks.append, 100)
+    process = play(path, "--rate", "2", "--remap", "/voltage_cmd:=/replayed",
+                   "--topics", "/voltage_cmd", "--clock", "100")
+    try:
+        wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
+        status = process.wait(timeout=15)
+    finally:
+        stop(process)
+        ros.destroy_subscription(subscription)
+        ros.destroy_subscription(clock_subscription)
+    assert status == 0
+    assert [data for data, _ in received] == sent
+    check_spacing(received, recorded_s, rate=2.0)
+    stamps = np.array([c.clock.sec * 10**9 + c.clock.nanosec for c in clocks])
+    assert len(stamps) >= 0.8 * 100 * recorded_s[-1] / 2.0
+    assert stamps.min() >= T0 and stamps.max() <= T0 + recorded_s[-1] * 1e9 + 1e8
+    assert np.all(np.diff(stamps) > 0)
+    assert np.median(np.diff(stamps)) == pytest.approx(2.0 * 1e9 / 100, rel=0.2)
+
+
+def test_play_refuses_bad_input(tmp_path):
+    missing = start([str(VENV_BIN / "pfh-bag"), "play", str(tmp_path / "none")])
+    status, err = missing.wait(timeout=30), missing.stderr.read()
+    assert status == 2 and "no such bag folder" in err and "Traceback" not in err
