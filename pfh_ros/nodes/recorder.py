@@ -75,7 +75,7 @@ STORAGE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
 
 LIST_PARAMETERS = {
     "topics": "topics to record; relative names resolve in the node's namespace",
-    "parameters_from": "nodes whose parameters are stored in the bag at its start",
+    "parameters_from": "nodes whose parameters are stored in the bag at its start ([''] for none)",
 }
 
 #: The ``pfh_ros`` metadata record: package version, start time, recorder.
@@ -187,7 +187,7 @@ class RecorderNode(Node):
                 name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=text)).value
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                 raise ConfigError(name, f"{value!r} is not a list of strings")
-            self.settings[name] = value
+            self.settings[name] = [v for v in value if v]  # [''] is how ROS says "none"
         try:
             self._regex = re.compile(self.settings["topics_regex"]) \
                 if self.settings["topics_regex"] else None
