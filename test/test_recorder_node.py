@@ -2,6 +2,7 @@
 and by mcap with mcap_ros2's decoder; SIGINT/SIGTERM finish it; SIGKILL then repair keeps all
 but the last flush_period; drops are counted; services and errors behave."""
 import signal
+import sys
 import threading
 import time
 
@@ -237,6 +238,42 @@ def test_unwritable_output_folder_is_a_clear_error(ros, tmp_path):
     assert not response.success
     assert "cannot create the bag folder" in response.message and "not_a_folder" in response.message
     assert status == 0, err
+
+
+def test_full_disk_stops_the_bag_with_an_error_in_diagnostics(ros, tmp_path, make_cdr):
+    # A file size limit makes the kernel refuse the bag's writes (EFBIG), as a full disk does.
+    wrapper = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+               "resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)); "
+               "from pfh_ros.nodes.recorder import main; sys.exit(main())")
+    command = [sys.executable, "-c", wrapper, "--ros-args"]
+    for arg in (f"output_folder:={tmp_path}", "bag_name:=bag", "parameters_from:=['']",
+                "storage.compression:=none", "storage.chunk_size:=4096",
+                "diagnostics_period:=0.2"):
+        command += ["-p", arg]
+    process = start(command)
+    joints = ros.create_publisher(JointState, "stage_displacements", 1000)
+    reports = []
+    diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
+    try:
+        matched(joints)
+        sent = 0
+        while sent < 20000 and not any(r.status[0].level == DiagnosticStatus.ERROR
+                                       for r in reports):
+            joints.publish(make_cdr("joint", sent)[0])
+            sent += 1
+            time.sleep(0.0002)
+        error = wait_for(lambda: next((r.status[0] for r in reports
+                                       if r.status[0].level == DiagnosticStatus.ERROR), None),
+                         10, what="an ERROR in /diagnostics")
+        assert process.poll() is None  # the node stays up and can be asked for a new bag
+    finally:
+        status, _, err = stop(process)
+        ros.destroy_publisher(joints)
+        ros.destroy_subscription(diagnostics)
+    assert "File too large" in error.message and "bag_0.mcap" in error.message
+    assert status == 0, err
+    report = repair(tmp_path / "bag")
+    assert 0 < report.message_count < sent
 
 
 def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, make_cdr):

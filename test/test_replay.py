@@ -10,6 +10,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 
 from conftest import VENV_BIN
 from pfh_ros.bag import BagWriter, WriterOptions
@@ -114,6 +115,28 @@ def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
     assert stamps.min() >= T0 and stamps.max() <= T0 + recorded_s[-1] * 1e9 + 1e8
     assert np.all(np.diff(stamps) > 0)
     assert np.median(np.diff(stamps)) == pytest.approx(2.0 * 1e9 / 100, rel=0.2)
+
+
+def test_start_paused_waits_for_resume(ros, bag):
+    path, sent, _ = bag
+    received = []
+    subscription = listen(ros, "/voltage_cmd", received)
+    process = play(path, "--topics", "/voltage_cmd", "--start-paused")
+    client = ros.create_client(Trigger, "/replay_node/resume")
+    try:
+        assert client.wait_for_service(timeout_sec=30)
+        time.sleep(0.5)
+        assert received == []
+        future = client.call_async(Trigger.Request())
+        wait_for(future.done, 10, what="the resume response")
+        assert future.result().success
+        wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
+        assert process.wait(timeout=15) == 0
+    finally:
+        stop(process)
+        ros.destroy_subscription(subscription)
+        ros.destroy_client(client)
+    assert [data for data, _ in received] == sent
 
 
 def test_play_refuses_bad_input(tmp_path):

@@ -2,7 +2,8 @@
 
 Subscriptions are raw (the CDR bytes go to the bag untouched) and are not handed to the
 executor: a dedicated thread drains every subscription queue until it is empty, then sleeps
-``poll_period``; the executors hand over one message per wake-up and fall behind at 10 kHz.
+``poll_period`` (doubling up to ``idle_poll_period`` while nothing arrives); the executors hand
+over one message per wake-up and fall behind at 10 kHz.
 log_time is the middleware's receive time, publish_time the sender's source timestamp; gaps in
 the publishers' sequence numbers are counted as drops and reported in ``/diagnostics`` and the
 bag. The bag core (:mod:`pfh_ros.bag`) writes the files; this node adds ROS: topic discovery,
@@ -55,6 +56,9 @@ RECORDER_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
     ParamSpec("poll_period", float, "sleep of the receive thread when all queues are empty", "s",
               minimum=0.0, exclusive_minimum=True, maximum=0.1),
+    ParamSpec("idle_poll_period", float, "longest sleep of the receive thread: its sleep doubles "
+              "from poll_period up to this while nothing arrives", "s", minimum=0.0,
+              exclusive_minimum=True, maximum=1.0),
     ParamSpec("parameters_timeout", float, "wait for the parameters of 'parameters_from'", "s",
               minimum=0.0),
     ParamSpec("diagnostics_period", float, "period of the /diagnostics reports", "s",
@@ -426,13 +430,18 @@ class RecorderNode(Node):
         self.get_logger().warning(f"{topic} {why}")
 
     def _receive_loop(self):
+        fast, slow = self.settings["poll_period"], self.settings["idle_poll_period"]
+        sleep = fast
         while not self._stop_event.is_set():
             taken = 0
             with self._lock:
                 for entry in self._recorded:
                     taken += self._drain_locked(entry)
-            if not taken:
-                time.sleep(self.settings["poll_period"])
+            if taken:
+                sleep = fast
+            else:
+                time.sleep(sleep)
+                sleep = min(2.0 * sleep, max(fast, slow))
 
     def _drain_locked(self, entry: _Recorded) -> int:
         handle = entry.subscription.handle
