@@ -305,3 +305,5 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
                   if c.topic == "/voltage_cmd"]
     old_enough = sum(1 for t in sent_at if t < killed_at - flush_period * 1e9)
     assert values[:old_enough] == [0.5 * k for k in range(old_enough)]
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["custom_data"]["pfh_ros.recorder"] == "/recorder_node"

@@ -185,7 +185,9 @@ class BagWriter:
         with self._lock:
             self._metadata_records.append(record)
             self.custom_data.update(md.record_custom_data(*record))
+            self._check_open()
             self._guard(self._mcap.add_metadata, *record)
+            self._unflushed = True
 
     def write(self, topic, data, log_time, publish_time, sequence=0):
         """Write one message: its serialized CDR bytes, log_time and publish_time in ns.

@@ -88,6 +88,7 @@ RECORD = "pfh_ros"
 PARAMETERS_RECORD = "pfh_ros.parameters:"
 #: The drop counts, written when a bag is finished.
 DROPS_RECORD = "pfh_ros.drops"
+_PARAMETER_POLL = 0.1  # s, how often the parameter services of 'parameters_from' are looked at
 
 
 class _NotSpun(CallbackGroup):
@@ -227,7 +228,7 @@ class RecorderNode(Node):
         self._discover()
         self.create_timer(self.settings["discovery_period"], self._discover)
         self.create_timer(self.settings["diagnostics_period"], self._report)
-        self.create_timer(0.1, self._collect_parameters)
+        self.create_timer(_PARAMETER_POLL, self._collect_parameters)
 
     # Control
 
