@@ -39,9 +39,9 @@ def ros():
     thread.start()
     yield node
     executor.shutdown()
+    thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
     node.destroy_node()
     rclpy.try_shutdown(context=context)
-    thread.join(timeout=5)
 
 
 def recorder(folder, *params):

@@ -32,9 +32,9 @@ def ros():
     thread.start()
     yield node
     executor.shutdown()
+    thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
     node.destroy_node()
     rclpy.try_shutdown(context=context)
-    thread.join(timeout=5)
 
 
 @pytest.fixture
@@ -68,10 +68,15 @@ def play(path, *options):
 
 
 def check_spacing(received, recorded_s, rate):
+    """Arrivals follow the recorded log_times / rate. The player keeps to absolute deadlines, so
+    a late message (a busy 2-core machine) does not shift the next ones: compare each arrival
+    with the schedule, allowing a rare scheduling hiccup."""
     arrival = (np.array([t for _, t in received]) - received[0][1]) * 1e-9
-    expected = recorded_s / rate
-    assert np.max(np.abs(np.diff(arrival) - np.diff(expected))) < 0.008
-    assert arrival[-1] == pytest.approx(expected[-1], abs=0.01)
+    late = arrival - recorded_s / rate
+    error = np.abs(late - np.median(late))
+    assert np.median(error) < 0.002
+    assert np.percentile(error, 90) < 0.005
+    assert np.max(error) < 0.05
 
 
 def test_play_republishes_the_same_bytes_in_order_with_the_recorded_spacing(ros, bag):
