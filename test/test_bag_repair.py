@@ -1,6 +1,5 @@
 """A writer SIGKILLed mid-run, then ``pfh-bag repair``: the bag is complete for rosbags and
 holds every message older than flush_period before the kill. Bad input to ``pfh-bag``."""
-import os
 import signal
 import subprocess
 import sys

@@ -202,10 +202,3 @@ class BagReader:
                                f"log_time {message.log_time} does not decode "
                                f"({type(error).__name__}: {error})") from None
             yield bag_message, value
-
-    def schema_text(self, type_name):
-        """The schema text stored in the first file for ``type_name``."""
-        for schema in self._mcaps[0].summary.schemas.values():
-            if schema.name == type_name:
-                return schema.data.decode()
-        raise BagError(f"{self.path}: no schema for {type_name!r}")

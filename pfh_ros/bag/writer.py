@@ -172,10 +172,6 @@ class BagWriter:
             self._topics[name] = topic
             self._guard(self._register, topic)
 
-    def has_topic(self, name):
-        """Whether :meth:`add_topic` was called for ``name``."""
-        return name in self._topics
-
     def add_metadata(self, name, data):
         """Add an MCAP metadata record (``str -> str``) to this file and every later one, and
         its entries to :attr:`custom_data` as ``"<name>.<key>"``."""
