@@ -33,9 +33,9 @@ setup(
             "pfh-sim = pfh_ros.sim:main",
             "waveform_node = pfh_ros.nodes.waveform_node:main",
             "pfh-bag = pfh_ros.bag.cli:main",
-            "recorder_node = pfh_ros.nodes.recorder:main",
+            "recorder_node = pfh_ros.nodes.recorder_node:main",
             "pfh-analyze = pfh_ros.analyze:main",
-            "replay_node = pfh_ros.nodes.replay:main",
+            "replay_node = pfh_ros.nodes.replay_node:main",
         ],
     },
 )

@@ -244,7 +244,7 @@ def test_full_disk_stops_the_bag_with_an_error_in_diagnostics(ros, tmp_path, mak
     # A file size limit makes the kernel refuse the bag's writes (EFBIG), as a full disk does.
     wrapper = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
                "resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)); "
-               "from pfh_ros.nodes.recorder import main; sys.exit(main())")
+               "from pfh_ros.nodes.recorder_node import main; sys.exit(main())")
     command = [sys.executable, "-c", wrapper, "--ros-args"]
     for arg in (f"output_folder:={tmp_path}", "bag_name:=bag", "parameters_from:=['']",
                 "storage.compression:=none", "storage.chunk_size:=4096",

@@ -88,7 +88,7 @@ def play_arguments(args):
 
 
 def _play(args):
-    from ..nodes.replay import main as replay_main
+    from ..nodes.replay_node import main as replay_main
     BagReader(args.bag).close()
     status = replay_main(["pfh-bag"] + play_arguments(args))
     if status:

@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 from ..bag import BagError, BagReader
 from ..config import ConfigError, ParamSpec
 from .common import config_defaults, declare_from_specs, run
-from .recorder import message_class
+from .recorder_node import message_class
 
 CONFIG = "replay.yaml"
 
