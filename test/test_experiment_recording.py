@@ -1,0 +1,81 @@
+"""Logged experiments with the project's own nodes as processes: recorder_node records
+waveform_node (and actuator_node, where installed), the bag holds their parameters, and
+pfh-analyze gives the paper's Table 3 from a recorded Fig. 2 experiment."""
+import json
+import subprocess
+import time
+
+import pytest
+import yaml
+
+from conftest import VENV_BIN
+from pfh_ros.bag import BagReader
+from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+
+# model.md section 4, first row (the bond graph of Fig. 1a), 150 Vpp and 75 V at the stack.
+TABLE3 = {"psa": (20.01e-6, 10.005e-6, 0.1334e-6), "apa": (127.86e-6, 63.93e-6, 0.8524e-6),
+          "pha": (10.104e-3, 5.052e-3, 67.36e-6)}
+
+
+def _installed(name):
+    try:
+        return executable(name)
+    except FileNotFoundError:
+        return None
+
+
+def record(folder, nodes, seconds):
+    """Start recorder_node, then the nodes; after ``seconds`` of data stop the nodes, then the
+    recorder (SIGINT each); return the bag folder."""
+    isolate_ros_domain()
+    recorder = start([executable("recorder_node"), "--ros-args", "-p", f"output_folder:={folder}",
+                      "-p", "bag_name:=experiment"])
+    bag = folder / "experiment"
+    wait_for(lambda: (bag / "experiment_0.mcap").exists(), 30, what="the recorder's bag")
+    processes = [start([executable(n)]) for n in nodes]
+    try:
+        wait_for(lambda: _has_messages(bag), 30, what="messages in the bag")
+        time.sleep(seconds)
+    finally:
+        results = [stop(p) for p in processes] + [stop(recorder)]
+    assert [status for status, _, _ in results] == [0] * len(results), \
+        [err for _, _, err in results]
+    return bag
+
+
+def _has_messages(bag):
+    return (bag / "experiment_0.mcap").stat().st_size > 4096
+
+
+def test_recorder_records_waveform_node_with_its_parameters(tmp_path):
+    bag = record(tmp_path, ["waveform_node"], 1.5)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    custom = meta["custom_data"]
+    assert custom["pfh_ros.parameters:/waveform_node.amplitude_pp"] == "15.0"
+    assert custom["pfh_ros.parameters:/waveform_node.amplifier_gain"] == "10.0"
+    assert custom["pfh_ros.drops.total"] == "0"
+    with BagReader(bag) as reader:
+        counts = {t: reader.topics[t].message_count for t in ("/voltage_cmd", "/generator_output")}
+        values = {t: [v.data for _, v in reader.decoded([t])] for t in counts}
+    assert counts["/voltage_cmd"] >= 1000  # 1.5 s at 1 kHz
+    # Each topic is recorded from when its subscription matched: a few ms apart.
+    assert counts["/voltage_cmd"] == pytest.approx(counts["/generator_output"], rel=0.02)
+    assert max(values["/voltage_cmd"]) - min(values["/voltage_cmd"]) == pytest.approx(150.0, rel=0.01)
+    assert max(values["/generator_output"]) == pytest.approx(15.0, rel=0.01)
+
+
+@pytest.mark.skipif(_installed("actuator_node") is None,
+                    reason="the actuator_node executable is not installed (not merged yet)")
+def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
+    bag = record(tmp_path, ["actuator_node", "waveform_node"], 2.2)
+    out = subprocess.run([str(VENV_BIN / "pfh-analyze"), str(bag), "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=0.01)
+    assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=0.01)
+    for stage, (pp, offset, sensitivity) in TABLE3.items():
+        row = summary["stages"][stage]
+        assert row["pp_m"] == pytest.approx(pp, rel=0.01), stage
+        assert row["offset_m"] == pytest.approx(offset, rel=0.01), stage
+        assert row["sensitivity_m_per_v"] == pytest.approx(sensitivity, rel=0.01), stage
