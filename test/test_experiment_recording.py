@@ -6,7 +6,10 @@ import subprocess
 import time
 
 import pytest
+import rclpy
 import yaml
+from rclpy.executors import SingleThreadedExecutor
+from std_srvs.srv import Trigger
 
 from conftest import VENV_BIN
 from pfh_ros.bag import BagReader
@@ -24,31 +27,41 @@ def _installed(name):
         return None
 
 
-def record(folder, nodes, seconds):
-    """Start recorder_node, then the nodes; after ``seconds`` of data stop the nodes, then the
+def record(folder, nodes, topics, seconds):
+    """Start recorder_node and the nodes (waveform_node waiting for ~/start); once the recorder
+    subscribes to every topic, start the waveform, record ``seconds``, stop the nodes, then the
     recorder (SIGINT each); return the bag folder."""
     isolate_ros_domain()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node("experiment_probe", context=context)
     recorder = start([executable("recorder_node"), "--ros-args", "-p", f"output_folder:={folder}",
                       "-p", "bag_name:=experiment"])
-    bag = folder / "experiment"
-    wait_for(lambda: (bag / "experiment_0.mcap").exists(), 30, what="the recorder's bag")
-    processes = [start([executable(n)]) for n in nodes]
+    processes = [start([executable(n)] + (["--ros-args", "-p", "autostart:=false"]
+                                          if n == "waveform_node" else [])) for n in nodes]
     try:
-        wait_for(lambda: _has_messages(bag), 30, what="messages in the bag")
+        wait_for(lambda: all(probe.count_subscribers(t) > 0 for t in topics), 30,
+                 what=f"the recorder to subscribe to {topics}")
+        client = probe.create_client(Trigger, "/waveform_node/start")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(Trigger.Request())
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        executor.spin_until_future_complete(future, timeout_sec=30)
+        executor.remove_node(probe)
+        assert future.result().success, future.result().message
         time.sleep(seconds)
     finally:
         results = [stop(p) for p in processes] + [stop(recorder)]
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
     assert [status for status, _, _ in results] == [0] * len(results), \
         [err for _, _, err in results]
-    return bag
-
-
-def _has_messages(bag):
-    return (bag / "experiment_0.mcap").stat().st_size > 4096
+    return folder / "experiment"
 
 
 def test_recorder_records_waveform_node_with_its_parameters(tmp_path):
-    bag = record(tmp_path, ["waveform_node"], 1.5)
+    bag = record(tmp_path, ["waveform_node"], ["/voltage_cmd", "/generator_output"], 1.5)
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     custom = meta["custom_data"]
     assert custom["pfh_ros.parameters:/waveform_node.amplitude_pp"] == "15.0"
@@ -58,8 +71,7 @@ def test_recorder_records_waveform_node_with_its_parameters(tmp_path):
         counts = {t: reader.topics[t].message_count for t in ("/voltage_cmd", "/generator_output")}
         values = {t: [v.data for _, v in reader.decoded([t])] for t in counts}
     assert counts["/voltage_cmd"] >= 1000  # 1.5 s at 1 kHz
-    # Each topic is recorded from when its subscription matched: a few ms apart.
-    assert counts["/voltage_cmd"] == pytest.approx(counts["/generator_output"], rel=0.02)
+    assert counts["/voltage_cmd"] == pytest.approx(counts["/generator_output"], rel=0.01)
     assert max(values["/voltage_cmd"]) - min(values["/voltage_cmd"]) == pytest.approx(150.0, rel=0.01)
     assert max(values["/generator_output"]) == pytest.approx(15.0, rel=0.01)
 
@@ -67,7 +79,8 @@ def test_recorder_records_waveform_node_with_its_parameters(tmp_path):
 @pytest.mark.skipif(_installed("actuator_node") is None,
                     reason="the actuator_node executable is not installed (not merged yet)")
 def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
-    bag = record(tmp_path, ["actuator_node", "waveform_node"], 2.2)
+    bag = record(tmp_path, ["actuator_node", "waveform_node"],
+                 ["/voltage_cmd", "/generator_output", "/stage_displacements"], 2.2)
     out = subprocess.run([str(VENV_BIN / "pfh-analyze"), str(bag), "--json"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
