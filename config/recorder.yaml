@@ -11,7 +11,7 @@
     output_folder: "."              # where bags are created (~ is expanded)
     bag_name: ""                    # empty: pfh_YYYY_MM_DD-HH_MM_SS (local time), made unique
     queue_depth: 1000               # messages the middleware keeps per topic between takes
-    poll_period: 0.0005             # s, the receive thread sleeps this long when all queues are empty,
+    poll_period: 0.0005             # s, the receive thread sleeps this long when all queues are empty;
     idle_poll_period: 0.01          # s, doubling up to this while nothing arrives (queue_depth must
                                     # hold this long of the fastest topic: 1000 is 0.1 s at 10 kHz)
     # Nodes whose parameters are stored in the bag at the start (MCAP metadata records and
