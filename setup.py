@@ -36,6 +36,7 @@ setup(
             "recorder_node = pfh_ros.nodes.recorder_node:main",
             "pfh-analyze = pfh_ros.analyze:main",
             "replay_node = pfh_ros.nodes.replay_node:main",
+            "pfh-experiment = pfh_ros.experiment:main",
         ],
     },
 )

@@ -556,3 +556,7 @@ class RecorderNode(Node):
 def main(args=None) -> int:
     """``recorder_node`` entry point."""
     return run(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

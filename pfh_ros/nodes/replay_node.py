@@ -212,3 +212,7 @@ def _stamp(ns: int) -> Time:
 def main(args=None) -> int:
     """``replay_node`` entry point."""
     return run(ReplayNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

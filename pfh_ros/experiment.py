@@ -1,0 +1,197 @@
+"""``pfh-experiment``: the paper's experiment, logged, in one command.
+
+It does what ``launch/experiment.launch.py`` does on a full ROS 2 install, and then analyses
+the bag: start recorder_node, actuator_node and waveform_node (the generator waiting), wait
+until the recorder subscribes to every topic of the experiment and the actuator publishes,
+start the waveform, record for ``duration``, stop the nodes with SIGINT (the recorder last, so
+that it finishes the bag with everything), then print Table 3 of the recording and write its
+Fig. 2 beside the bag.
+
+The nodes run in the caller's ROS domain; set ``ROS_DOMAIN_ID`` to keep them apart from
+another experiment. Defaults: ``config/experiment.yaml``.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+
+EXPERIMENT_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
+    ParamSpec("duration", float, "recorded time of the waveform", "s", minimum=0.0, exclusive_minimum=True),
+    ParamSpec("output_folder", str, "where the bag folder is created"),
+    ParamSpec("startup_timeout", float, "how long the nodes may take to start and discover each other", "s",
+              minimum=0.0, exclusive_minimum=True),
+    ParamSpec("stop_timeout", float, "how long a node may take to exit after SIGINT", "s",
+              minimum=0.0, exclusive_minimum=True),
+)}
+#: The topics the recorder must have subscribed to before the waveform starts.
+EXPERIMENT_TOPICS = ("/voltage_cmd", "/generator_output", "/applied_voltage", "/stage_displacements")
+RECORDER = "recorder_node"
+
+
+def load_settings(path: str | Path | None = None) -> dict:
+    """The settings of ``config/experiment.yaml``, validated."""
+    path = Path(path) if path is not None else config_path("experiment.yaml")
+    try:
+        return check_mapping(EXPERIMENT_SPECS, read_yaml(path) or {})
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pfh-experiment",
+        description="Run the paper's experiment (waveform_node -> actuator_node, recorded by recorder_node), "
+                    "then print Table 3 of the bag and write its Fig. 2. Options left out come from "
+                    "config/experiment.yaml; the nodes take their own config/ files unless given others.")
+    parser.add_argument("--duration", type=float, metavar="S", help="recorded time (default: experiment.yaml)")
+    parser.add_argument("--output", type=Path, metavar="DIR", help="folder for the bag (default: experiment.yaml)")
+    parser.add_argument("--name", help="bag name (default: the recorder's timestamped name)")
+    parser.add_argument("--actuator-params", type=Path, metavar="FILE", help="parameter file for actuator_node")
+    parser.add_argument("--waveform-params", type=Path, metavar="FILE", help="parameter file for waveform_node")
+    parser.add_argument("--recorder-params", type=Path, metavar="FILE", help="parameter file for recorder_node")
+    parser.add_argument("--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)")
+    return parser
+
+
+def _node_command(module: str, params: Path | None, *overrides: str) -> list[str]:
+    command = [sys.executable, "-m", f"pfh_ros.nodes.{module}", "--ros-args"]
+    if params is not None:
+        command += ["--params-file", str(params)]
+    for override in overrides:
+        command += ["-p", override]
+    return command
+
+
+class _Nodes:
+    """The experiment's node processes, stopped with SIGINT in reverse order of start."""
+
+    def __init__(self, stop_timeout: float):
+        self.processes: list[tuple[str, subprocess.Popen]] = []
+        self.stop_timeout = stop_timeout
+
+    def start(self, name: str, command: list[str]) -> None:
+        self.processes.append((name, subprocess.Popen(command, stdin=subprocess.DEVNULL)))
+
+    def failed(self) -> str | None:
+        for name, process in self.processes:
+            if process.poll() is not None:
+                return f"{name} exited with status {process.returncode}"
+        return None
+
+    def stop(self, first: Sequence[str] = ()) -> dict[str, int]:
+        """SIGINT to the nodes named in ``first``, then to the rest; each one's exit status."""
+        order = ([p for p in self.processes if p[0] in first]
+                 + [p for p in reversed(self.processes) if p[0] not in first])
+        status = {}
+        for name, process in order:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+            try:
+                status[name] = process.wait(timeout=self.stop_timeout)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                status[name] = process.wait()
+        return status
+
+
+def _wait_until_ready(node, executor, deadline: float, nodes: _Nodes) -> None:
+    """Until the recorder subscribes to every experiment topic, the actuator publishes and the
+    generator's ~/start is served; raises RuntimeError naming what is missing at the deadline."""
+    def missing() -> list[str]:
+        absent = [t for t in EXPERIMENT_TOPICS
+                  if not any(i.node_name == RECORDER for i in node.get_subscriptions_info_by_topic(t))]
+        return [f"the recorder's subscription to {t}" for t in absent] + (
+            [] if node.count_publishers("/stage_displacements") else ["actuator_node's stage_displacements"])
+    while True:
+        failure = nodes.failed()
+        if failure:
+            raise RuntimeError(failure)
+        absent = missing()
+        if not absent:
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError("not ready: " + ", ".join(absent))
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run(args: argparse.Namespace, settings: dict) -> Path:
+    """Run the nodes and record as ``settings`` say; returns the bag folder."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    output = Path(settings["output_folder"]).expanduser().resolve()
+    output.mkdir(parents=True, exist_ok=True)
+    before = {p for p in output.iterdir()}
+    nodes = _Nodes(settings["stop_timeout"])
+    recorder_overrides = [f"output_folder:={output}"] + ([f"bag_name:={args.name}"] if args.name else [])
+    rclpy.init(args=[])
+    probe = rclpy.create_node("pfh_experiment")
+    executor = SingleThreadedExecutor()
+    executor.add_node(probe)
+    try:
+        nodes.start(RECORDER, _node_command("recorder_node", args.recorder_params, *recorder_overrides))
+        nodes.start("actuator_node", _node_command("actuator_node", args.actuator_params))
+        nodes.start("waveform_node", _node_command("waveform_node", args.waveform_params, "autostart:=false"))
+        deadline = time.monotonic() + settings["startup_timeout"]
+        _wait_until_ready(probe, executor, deadline, nodes)
+        client = probe.create_client(Trigger, "/waveform_node/start")
+        if not client.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
+            raise RuntimeError("waveform_node's ~/start service did not appear")
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=settings["startup_timeout"])
+        if future.result() is None or not future.result().success:
+            raise RuntimeError(f"waveform_node did not start: {future.result() and future.result().message}")
+        print(f"pfh-experiment: recording {settings['duration']:g} s", file=sys.stderr)
+        end = time.monotonic() + settings["duration"]
+        while time.monotonic() < end:
+            failure = nodes.failed()
+            if failure:
+                raise RuntimeError(failure)
+            executor.spin_once(timeout_sec=min(0.1, max(0.0, end - time.monotonic())))
+    finally:
+        status = nodes.stop(first=("waveform_node", "actuator_node"))
+        executor.shutdown()
+        probe.destroy_node()
+        rclpy.try_shutdown()
+    bad = {name: code for name, code in status.items() if code != 0}
+    if bad:
+        raise RuntimeError(f"nodes did not exit cleanly: {bad}")
+    created = sorted(p for p in output.iterdir() if p not in before and p.is_dir())
+    if len(created) != 1:
+        raise RuntimeError(f"expected one new bag in {output}, found {[p.name for p in created]}")
+    return created[0]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    overrides = {"duration": args.duration, "output_folder": None if args.output is None else str(args.output)}
+    try:
+        settings = load_settings()
+        settings = check_mapping(EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}})
+        for path in (args.actuator_params, args.waveform_params, args.recorder_params):
+            if path is not None and not path.is_file():
+                raise ConfigError(str(path), "no such file")
+    except ConfigError as exc:
+        parser.exit(2, f"pfh-experiment: error: {exc}\n")
+    try:
+        bag = run(args, settings)
+    except (OSError, RuntimeError) as exc:
+        parser.exit(1, f"pfh-experiment: failed: {exc}\n")
+    from .analyze import main as analyze
+    figure = bag / "fig2.png"
+    status = analyze([str(bag), "--plot", str(figure)] + (["--json"] if args.json else []))
+    print(f"bag: {bag}\nFig. 2: {figure}", file=sys.stderr if args.json else sys.stdout)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
