@@ -162,3 +162,13 @@ def check_mapping(specs: Mapping[str, ParamSpec], values: Mapping[str, Any], pre
     if missing:
         raise ConfigError(prefix + missing[0], "missing")
     return {k: specs[k].check(v, prefix + k) for k, v in values.items()}
+
+
+def load_settings(specs: Mapping[str, ParamSpec], file_name: str, path: str | Path | None = None) -> dict[str, Any]:
+    """A tool's settings file (default: the package's ``config/<file_name>``), checked
+    against ``specs``; an error names the file and the key."""
+    path = Path(path) if path is not None else config_path(file_name)
+    try:
+        return check_mapping(specs, read_yaml(path) or {})
+    except ConfigError as exc:
+        raise exc.in_file(path) from None

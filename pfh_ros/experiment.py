@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from .config import ConfigError, ParamSpec, check_mapping, load_settings
 
 EXPERIMENT_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec("duration", float, "recorded time of the waveform", "s", minimum=0.0, exclusive_minimum=True),
@@ -33,15 +33,6 @@ EXPERIMENT_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
 #: The topics the recorder must have subscribed to before the waveform starts.
 EXPERIMENT_TOPICS = ("/voltage_cmd", "/generator_output", "/applied_voltage", "/stage_displacements")
 RECORDER = "recorder_node"
-
-
-def load_settings(path: str | Path | None = None) -> dict:
-    """The settings of ``config/experiment.yaml``, validated."""
-    path = Path(path) if path is not None else config_path("experiment.yaml")
-    try:
-        return check_mapping(EXPERIMENT_SPECS, read_yaml(path) or {})
-    except ConfigError as exc:
-        raise exc.in_file(path) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -175,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     overrides = {"duration": args.duration, "output_folder": None if args.output is None else str(args.output)}
     try:
-        settings = load_settings()
+        settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml")
         settings = check_mapping(EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}})
         for path in (args.actuator_params, args.waveform_params, args.recorder_params):
             if path is not None and not path.is_file():

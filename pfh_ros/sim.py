@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from .analysis import format_table3, hysteresis_width, table3
-from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from .config import ConfigError, ParamSpec, check_mapping, load_settings
 from .model import HOLDS, STAGES, ActuatorModel
 from .params import HYSTERESIS_MODELS, load_params
 from .waveforms import KINDS, Waveform, load_drive
@@ -26,15 +26,6 @@ SIM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
               maximum=1e8),
     ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
 )}
-
-
-def load_sim_settings(path: str | Path | None = None) -> dict:
-    """The run settings of ``config/sim.yaml``, validated."""
-    path = Path(path) if path is not None else config_path("sim.yaml")
-    try:
-        return check_mapping(SIM_SPECS, read_yaml(path) or {})
-    except ConfigError as exc:
-        raise exc.in_file(path) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -75,7 +66,7 @@ def _drive(args: argparse.Namespace) -> Waveform:
 
 def run(args: argparse.Namespace) -> dict:
     """Simulate as ``args`` say; returns the Table 3 summary and writes the CSV and plot."""
-    settings = load_sim_settings()
+    settings = load_settings(SIM_SPECS, "sim.yaml")
     overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
     settings = check_mapping(SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}})
     params = load_params(args.params)

@@ -49,7 +49,7 @@ class NonidealModel:
 
     def __init__(self, params: ActuatorParams):
         self.params = p = params
-        self.gain = g = p.flexure_gain * p.hydraulic_gain
+        self.gain = p.flexure_gain * p.hydraulic_gain
         self.stiffness = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
         self.output_mass = p.output_piston_mass + p.load_mass
         self.two_body = p.fluid_bulk_modulus > 0.0
