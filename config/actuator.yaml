@@ -1,9 +1,23 @@
 # The actuator: the model of Kelkar et al., Eng. Proc. 2023, 59, 202 (Tables 1 and 2), in SI units.
 # One file, two readers: `pfh-sim --params` and actuator_node (`--ros-args --params-file`)
-# read the same keys under `model`. The loader refuses unknown, missing, mistyped,
-# non-finite or out-of-range values with a message naming the key.
+# read the same keys under `model`; actuator_node's own settings come first. The loaders refuse
+# unknown, missing, mistyped, non-finite or out-of-range values with a message naming the key.
 /**:
   ros__parameters:
+    # actuator_node: the drive around the model (pfh_ros/device.py, DEVICE_SPECS)
+    rate_hz: 1000.0                 # Hz        loop and publishing rate; the model step is 1/rate_hz
+    v_min: 0.0                      # V         commands below are clamped
+    v_max: 150.0                    # V         commands above are clamped (the paper's 0 ... 150 V)
+    slew_rate_limit: 0.0            # V/s       0 = no limit
+    command_timeout: 0.0            # s         watchdog; 0 = off
+    timeout_action: hold            #           hold (the last command) or zero (drive to 0 V)
+    hold: zoh                       #           zoh, or foh (ramps over one step)
+    joint_prefix: ""                #           prepended to the joint names psa, apa, pha
+    hardware_id: pfh_actuator_sim   #           hardware_id of the diagnostics status
+    noise_psa: 0.0                  # m         standard deviation of the position noise, per stage
+    noise_apa: 0.0                  # m
+    noise_pha: 0.0                  # m
+    noise_seed: 0                   #           the same seed gives the same noise
     model:
       # Piezo stack actuator (PSA), Table 2
       psa_mass: 3.8e-3              # kg        m_p, the bond graph's I element

@@ -1,0 +1,415 @@
+"""The actuator as a device: what actuator_node does, without ROS (no rclpy import here).
+
+:class:`Device` wraps the model's :class:`~pfh_ros.model.Stepper` with what a real drive adds
+around its physics: command validation (NaN and inf refused, the last valid command kept),
+clamping to ``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
+reset. It locks simulated time to a clock: every call to :meth:`Device.tick` with the clock's
+time steps the model to exactly that instant (to one step), so a late wake-up steps through the
+samples it missed instead of stretching time. Counters and :func:`diagnose` give the
+diagnostics and their OK/WARN/ERROR rules.
+
+Times are integer nanoseconds on the caller's clock; everything else is SI.
+The node's settings are :data:`DEVICE_SPECS`; their defaults live in ``config/actuator.yaml``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from .config import ConfigError, ParamSpec, check_mapping
+from .model import HOLDS, STAGES, ActuatorModel
+from .params import ActuatorParams
+
+TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
+
+DEVICE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
+    ParamSpec("rate_hz", float, "loop and publishing rate; the model steps 1/rate_hz each sample", "Hz",
+              minimum=1.0, maximum=100000.0),
+    ParamSpec("v_min", float, "lowest voltage the drive applies; commands below are clamped", "V",
+              minimum=-1000.0, maximum=1000.0),
+    ParamSpec("v_max", float, "highest voltage the drive applies; commands above are clamped "
+              "(must be above v_min)", "V", minimum=-1000.0, maximum=1000.0),
+    ParamSpec("slew_rate_limit", float, "largest rate of change of the applied voltage; 0 = no limit",
+              "V/s", minimum=0.0, maximum=1.0e9),
+    ParamSpec("command_timeout", float, "watchdog: time without a valid command after which "
+              "timeout_action applies; 0 = no watchdog", "s", minimum=0.0, maximum=3600.0),
+    ParamSpec("timeout_action", str, "what the watchdog does: hold the last command, or drive to 0 V",
+              choices=TIMEOUT_ACTIONS),
+    ParamSpec("hold", str, "input hold over a step: zoh holds each sample; foh ramps from the "
+              "previous applied voltage over one step", choices=HOLDS),
+    ParamSpec("joint_prefix", str, "prepended to the joint names psa, apa, pha"),
+    ParamSpec("hardware_id", str, "hardware_id of the diagnostics status"),
+    ParamSpec("noise_psa", float, "standard deviation of the noise added to the published PSA position; "
+              "0 = none", "m", minimum=0.0, maximum=1.0),
+    ParamSpec("noise_apa", float, "standard deviation of the noise added to the published APA position; "
+              "0 = none", "m", minimum=0.0, maximum=1.0),
+    ParamSpec("noise_pha", float, "standard deviation of the noise added to the published PHA position; "
+              "0 = none", "m", minimum=0.0, maximum=1.0),
+    ParamSpec("noise_seed", int, "seed of the noise generator (the same seed gives the same noise)",
+              minimum=0, maximum=2**31 - 1),
+)}
+
+#: The settings that change the discretisation (the others act on the command path or output).
+_DISCRETISATION = ("rate_hz", "hold")
+_NOISE = ("noise_psa", "noise_apa", "noise_pha", "noise_seed")
+
+#: A forward jump of the clock larger than this many seconds, or any backward jump beyond one
+#: step, is not caught up: the time lock starts again from the new instant (counted).
+MAX_CATCH_UP = 1.0
+
+#: Diagnostics levels, the values of diagnostic_msgs/DiagnosticStatus.
+OK, WARN, ERROR = 0, 1, 2
+#: ERROR when more than this fraction of the samples due in a diagnostics window went unpublished.
+ERROR_MISSED_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class DeviceSettings:
+    """The node's settings (:data:`DEVICE_SPECS`), validated. Build with :meth:`from_mapping`;
+    change with :meth:`replace`, which validates the whole again."""
+
+    rate_hz: float
+    v_min: float
+    v_max: float
+    slew_rate_limit: float
+    command_timeout: float
+    timeout_action: str
+    hold: str
+    joint_prefix: str
+    hardware_id: str
+    noise_psa: float
+    noise_apa: float
+    noise_pha: float
+    noise_seed: int
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> "DeviceSettings":
+        """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad one."""
+        checked = check_mapping(DEVICE_SPECS, values, prefix)
+        if not checked["v_min"] < checked["v_max"]:
+            raise ConfigError(prefix + "v_max", f"{checked['v_max']!r} is out of range: "
+                              f"must be above v_min = {checked['v_min']!r} V")
+        return cls(**checked)
+
+    def replace(self, **changes: Any) -> "DeviceSettings":
+        """A copy with ``changes`` applied, validated as a whole."""
+        return DeviceSettings.from_mapping({**dataclasses.asdict(self), **changes})
+
+    @property
+    def period(self) -> float:
+        """The step, 1/rate_hz (s)."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The published joint names: ``joint_prefix`` + psa, apa, pha."""
+        return [self.joint_prefix + stage for stage in STAGES]
+
+    @property
+    def noise(self) -> tuple[float, float, float]:
+        """Noise standard deviation per stage (m)."""
+        return (self.noise_psa, self.noise_apa, self.noise_pha)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
+
+    ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
+    order of :data:`~pfh_ros.model.STAGES`; ``voltage`` is the applied voltage (V)."""
+
+    stamp_ns: int
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    effort: tuple[float, float, float]
+    voltage: float
+
+
+@dataclass
+class Counters:
+    """Cumulative counts since start; :func:`diagnose` compares two of them."""
+
+    samples_due: int = 0
+    published: int = 0
+    late_cycles: int = 0
+    missed_samples: int = 0
+    worst_lateness_ns: int = 0
+    commands: int = 0
+    clamped_commands: int = 0
+    refused_commands: int = 0
+    watchdog_trips: int = 0
+    clock_jumps: int = 0
+
+
+@dataclass(frozen=True)
+class Status:
+    """A snapshot of the device for the diagnostics."""
+
+    now_ns: int
+    counters: Counters
+    rate_hz: float
+    enabled: bool
+    watchdog_enabled: bool
+    watchdog_tripped: bool
+    command_age: float | None
+    target_voltage: float
+    applied_voltage: float
+
+
+class Device:
+    """The simulated actuator with its drive electronics; see the module docstring.
+
+    Not thread-safe: a caller that uses it from several threads holds a lock around each call.
+    """
+
+    def __init__(self, params: ActuatorParams, settings: DeviceSettings):
+        self.params = params
+        self.settings = settings
+        self.counters = Counters()
+        self.enabled = True
+        self._command: float = 0.0
+        self._command_ns: int | None = None
+        self._tripped = False
+        self._anchor_ns: int | None = None
+        self._anchor_step = 0
+        self._step = 0
+        self._model = ActuatorModel(params)
+        self._stepper = self._model.discretise(settings.period, settings.hold).stepper()
+        self._bind_outputs()
+        self._rng = random.Random(settings.noise_seed)
+
+    # -- commands and modes -------------------------------------------------------------------
+
+    def command(self, voltage: float, now_ns: int) -> str:
+        """Take a voltage command (V) received at ``now_ns``.
+
+        Returns ``"accepted"``, ``"clamped"`` (outside [v_min, v_max]: it applies clamped) or
+        ``"refused"`` (NaN or inf: ignored, the last valid command stays); each is counted.
+        """
+        voltage = float(voltage)
+        if not math.isfinite(voltage):
+            self.counters.refused_commands += 1
+            return "refused"
+        self.counters.commands += 1
+        self._command = voltage
+        self._command_ns = now_ns
+        self._tripped = False
+        if not self.settings.v_min <= voltage <= self.settings.v_max:
+            self.counters.clamped_commands += 1
+            return "clamped"
+        return "accepted"
+
+    def set_enabled(self, enabled: bool) -> None:
+        """Disable (the applied voltage drops to 0 V at once and stays there) or enable the
+        drive (it follows the last valid command again, through the slew limit)."""
+        self.enabled = bool(enabled)
+
+    def reset(self) -> None:
+        """The model back to rest: state zero, applied voltage and command 0 V."""
+        self._stepper.reset()
+        self._command = 0.0
+
+    def reconfigure(self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None) -> None:
+        """Swap in new (validated) model parameters and/or settings without a jump of the
+        state: the model is discretised again and continues from where it is. A new rate
+        restarts the time lock from the current simulated instant."""
+        old = self.settings
+        if params is not None:
+            self.params = params
+            self._model = ActuatorModel(params)
+        if settings is not None:
+            self.settings = settings
+        if params is not None or any(getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION):
+            self._stepper.rebind(self._model.discretise(self.settings.period, self.settings.hold))
+            self._bind_outputs()
+        if self._anchor_ns is not None and old.rate_hz != self.settings.rate_hz:
+            self._anchor_ns = self._stamp(self._step, old.rate_hz)
+            self._anchor_step = self._step
+        if any(getattr(old, k) != getattr(self.settings, k) for k in _NOISE):
+            self._rng = random.Random(self.settings.noise_seed)
+
+    # -- the time lock --------------------------------------------------------------------------
+
+    def _stamp(self, step: int, rate_hz: float | None = None) -> int:
+        """The clock instant of sample ``step`` (ns)."""
+        rate = self.settings.rate_hz if rate_hz is None else rate_hz
+        return self._anchor_ns + round((step - self._anchor_step) * 1e9 / rate)
+
+    def _due(self, now_ns: int) -> int:
+        """The latest sample whose instant has come at ``now_ns``."""
+        step = self._anchor_step + math.floor((now_ns - self._anchor_ns) * self.settings.rate_hz / 1e9)
+        while self._stamp(step + 1) <= now_ns:
+            step += 1
+        while self._stamp(step) > now_ns:
+            step -= 1
+        return step
+
+    def next_deadline_ns(self) -> int | None:
+        """When the next sample is due (ns on the clock); None before the first tick."""
+        return None if self._anchor_ns is None else self._stamp(self._step + 1)
+
+    @property
+    def simulated_ns(self) -> int | None:
+        """The simulated instant of the model's state (ns on the clock); None before the first tick."""
+        return None if self._anchor_ns is None else self._stamp(self._step)
+
+    def tick(self, now_ns: int) -> Sample | None:
+        """Step the model to ``now_ns`` and return the sample to publish, or None if no
+        sample has come due since the last tick.
+
+        The first tick starts the time lock and returns the state at rest at that instant.
+        Several due samples (a late wake-up) are all stepped, and only the latest returned:
+        the others count as missed, the wake-up as a late cycle.
+        """
+        if self._anchor_ns is None:
+            self._anchor_ns, self._anchor_step = now_ns, self._step
+            if self._command_ns is None:
+                self._command_ns = now_ns
+            self.counters.samples_due += 1
+            return self._sample()
+        due = self._due(now_ns)
+        behind = due - self._step
+        if behind > MAX_CATCH_UP * self.settings.rate_hz or now_ns < self._stamp(self._step - 1):
+            self.counters.clock_jumps += 1
+            self._anchor_ns, self._anchor_step = now_ns - round(1e9 / self.settings.rate_hz), self._step
+            behind, due = 1, self._step + 1
+        if behind < 1:
+            return None
+        lateness = now_ns - self._stamp(self._step + 1)
+        self.counters.worst_lateness_ns = max(self.counters.worst_lateness_ns, lateness)
+        if behind > 1:
+            self.counters.late_cycles += 1
+            self.counters.missed_samples += behind - 1
+        self.counters.samples_due += behind
+        self._watchdog(now_ns)
+        self._advance(behind)
+        self._step = due
+        return self._sample()
+
+    def _watchdog(self, now_ns: int) -> None:
+        """Trip the watchdog once no valid command has come for ``command_timeout``."""
+        timeout = self.settings.command_timeout
+        if timeout > 0 and not self._tripped and (now_ns - self._command_ns) > timeout * 1e9:
+            self._tripped = True
+            self.counters.watchdog_trips += 1
+
+    def _target(self) -> float:
+        """The voltage the drive is heading for: the clamped command, or 0 V by the watchdog."""
+        if self._tripped and self.settings.timeout_action == "zero":
+            return 0.0
+        return min(max(self._command, self.settings.v_min), self.settings.v_max)
+
+    def _advance(self, count: int) -> None:
+        """Step ``count`` samples, the applied voltage moving to the target through the limits."""
+        if not self.enabled:
+            self._stepper.step(0.0, count)
+            return
+        target = self._target()
+        limit = self.settings.slew_rate_limit
+        if limit == 0.0 or self._stepper.voltage == target:
+            self._stepper.step(target, count)
+            return
+        per_step = limit / self.settings.rate_hz
+        for i in range(count):
+            applied = self._stepper.voltage
+            if abs(target - applied) <= per_step:
+                self._stepper.step(target, count - i)
+                return
+            self._stepper.step(applied + math.copysign(per_step, target - applied))
+
+    # -- outputs --------------------------------------------------------------------------------
+
+    def _bind_outputs(self) -> None:
+        """Cache the per-stage output gains of the current parameters (the hot path)."""
+        p = self.params
+        self._gains = p.stage_gains
+        self._inverse_mass = 1.0 / p.psa_mass
+        self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
+
+    def _sample(self) -> Sample:
+        self.counters.published += 1
+        q3, v = self._stepper.q3, self._stepper.p2 * self._inverse_mass
+        position = tuple(q3 * g for g in self._gains)
+        if any(self.settings.noise):
+            position = tuple(x + self._rng.gauss(0.0, s) if s > 0 else x
+                             for x, s in zip(position, self.settings.noise))
+        u = self._stepper.voltage
+        return Sample(stamp_ns=self._stamp(self._step), position=position,
+                      velocity=tuple(v * g for g in self._gains),
+                      effort=tuple(u * f for f in self._force_per_volt), voltage=u)
+
+    @property
+    def applied_voltage(self) -> float:
+        """The voltage applied over the last step (V)."""
+        return self._stepper.voltage
+
+    def status(self, now_ns: int) -> Status:
+        """A snapshot for the diagnostics at ``now_ns``."""
+        if self._anchor_ns is not None:
+            self._watchdog(now_ns)
+        age = None if self._command_ns is None or self.counters.commands == 0 else (now_ns - self._command_ns) / 1e9
+        return Status(now_ns=now_ns, counters=dataclasses.replace(self.counters), rate_hz=self.settings.rate_hz,
+                      enabled=self.enabled, watchdog_enabled=self.settings.command_timeout > 0,
+                      watchdog_tripped=self._tripped, command_age=age,
+                      target_voltage=min(max(self._command, self.settings.v_min), self.settings.v_max),
+                      applied_voltage=self._stepper.voltage)
+
+
+def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tuple[str, str]]]:
+    """The diagnostics of a window (from ``previous`` to ``status``, or since start):
+    ``(level, message, [(key, value), ...])`` with ``level`` one of OK, WARN, ERROR.
+
+    Rules, over the window:
+
+    - ERROR: the watchdog has tripped; or more than :data:`ERROR_MISSED_FRACTION` of the
+      samples due were not published.
+    - WARN: any sample missed; a command refused (NaN/inf) or clamped; a clock jump; the
+      drive disabled.
+    - OK otherwise.
+    """
+    now, before = status.counters, previous.counters if previous is not None else Counters()
+    window = {f.name: getattr(now, f.name) - getattr(before, f.name) for f in dataclasses.fields(Counters)}
+    seconds = (status.now_ns - previous.now_ns) / 1e9 if previous is not None else 0.0
+    achieved = window["published"] / seconds if seconds > 0 else 0.0
+    errors, warnings = [], []
+    if status.watchdog_tripped:
+        since = "since start" if status.command_age is None else f"for {status.command_age:.3f} s"
+        errors.append(f"watchdog: no valid command {since}")
+    if window["missed_samples"] > ERROR_MISSED_FRACTION * window["samples_due"]:
+        errors.append(f"{window['missed_samples']} of {window['samples_due']} samples missed")
+    elif window["missed_samples"]:
+        warnings.append(f"{window['missed_samples']} of {window['samples_due']} samples missed")
+    if window["refused_commands"]:
+        warnings.append(f"{window['refused_commands']} commands refused (not finite)")
+    if window["clamped_commands"]:
+        warnings.append(f"{window['clamped_commands']} commands clamped")
+    if window["clock_jumps"]:
+        warnings.append(f"clock jumped {window['clock_jumps']} times")
+    if not status.enabled:
+        warnings.append("drive disabled")
+    level = ERROR if errors else WARN if warnings else OK
+    message = "; ".join(errors + warnings) or f"running at {achieved:.1f} Hz"
+    c = now
+    values = [
+        ("rate_hz", f"{status.rate_hz:g}"),
+        ("achieved_rate_hz", f"{achieved:.2f}"),
+        ("samples_published", str(c.published)),
+        ("late_cycles", str(c.late_cycles)),
+        ("missed_samples", str(c.missed_samples)),
+        ("missed_samples_window", str(window["missed_samples"])),
+        ("worst_lateness_s", f"{c.worst_lateness_ns / 1e9:.6f}"),
+        ("command_age_s", "none" if status.command_age is None else f"{status.command_age:.3f}"),
+        ("commands", str(c.commands)),
+        ("clamped_commands", str(c.clamped_commands)),
+        ("refused_commands", str(c.refused_commands)),
+        ("watchdog", "off" if not status.watchdog_enabled else "tripped" if status.watchdog_tripped else "ok"),
+        ("watchdog_trips", str(c.watchdog_trips)),
+        ("clock_jumps", str(c.clock_jumps)),
+        ("enabled", str(status.enabled).lower()),
+        ("target_voltage_v", f"{status.target_voltage:.6g}"),
+        ("applied_voltage_v", f"{status.applied_voltage:.6g}"),
+    ]
+    return level, message, values

@@ -1,0 +1,397 @@
+"""The device core (pfh_ros/device.py), fast and without DDS, against independent expectations:
+analytic step and ramp shapes, the model core's static values, a continuous-time integrator,
+and the clock arithmetic of the time lock."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pfh_ros.config import ConfigError
+from pfh_ros.device import (DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, diagnose)
+from pfh_ros.model import ActuatorModel
+from pfh_ros.nodes.common import config_defaults
+from pfh_ros.params import load_params
+
+MS = 1_000_000  # ns
+T0 = 1_700_000_000 * 10**9  # a wall-clock-like start instant, ns
+
+
+@pytest.fixture(scope="module")
+def defaults():
+    values = config_defaults("actuator.yaml")
+    return DeviceSettings.from_mapping({k: values[k] for k in DEVICE_SPECS})
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+@pytest.fixture(scope="module")
+def slow_params(params):
+    """A stack loaded by a 500 kg reflected mass (model.md section 6: ~50 Hz) with zeta ~ 0.47,
+    so that a 1 kHz sampling resolves the step response."""
+    return params.replace(psa_mass=500.0, psa_damping=1.5e5)
+
+
+def run(device: Device, seconds: float, start_ns: int = T0, period_ns: int = MS, stop_early=None):
+    """Tick on time every ``period_ns`` for ``seconds``; the samples returned."""
+    samples = []
+    for k in range(round(seconds * 1e9 / period_ns) + 1):
+        s = device.tick(start_ns + k * period_ns)
+        if s is not None:
+            samples.append(s)
+    return samples
+
+
+def underdamped_step(p, volts, t):
+    """x_p(t) for a voltage step at t = 0 from rest: the textbook second-order step response."""
+    k = p.psa_stiffness
+    wn = math.sqrt(k / p.psa_mass)
+    zeta = p.psa_damping / (2 * math.sqrt(k * p.psa_mass))
+    wd = wn * math.sqrt(1 - zeta**2)
+    x_ss = p.d33 * volts
+    t = np.asarray(t)
+    return x_ss * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)))
+
+
+# -- settings -----------------------------------------------------------------------------------
+
+def test_every_setting_has_its_default_in_the_config_file(defaults):
+    assert (defaults.rate_hz, defaults.v_min, defaults.v_max) == (1000.0, 0.0, 150.0)
+    assert (defaults.slew_rate_limit, defaults.command_timeout, defaults.noise) == (0.0, 0.0, (0.0, 0.0, 0.0))
+    assert defaults.joint_names == ["psa", "apa", "pha"]
+
+
+@pytest.mark.parametrize("change, key, words", [
+    ({"v_max": -5.0}, "v_max", "above v_min"),
+    ({"v_min": 150.0}, "v_max", "above v_min"),
+    ({"rate_hz": 0.0}, "rate_hz", ">= 1.0 Hz"),
+    ({"rate_hz": 1000}, "rate_hz", "expected a float"),
+    ({"slew_rate_limit": -1.0}, "slew_rate_limit", ">= 0.0"),
+    ({"command_timeout": math.nan}, "command_timeout", "not a finite"),
+    ({"timeout_action": "brake"}, "timeout_action", "one of hold, zero"),
+    ({"hold": "rk4"}, "hold", "one of zoh, foh"),
+    ({"noise_seed": -1}, "noise_seed", ">= 0"),
+])
+def test_a_bad_setting_names_the_key_and_the_allowed_range(defaults, change, key, words):
+    with pytest.raises(ConfigError) as err:
+        defaults.replace(**change)
+    assert err.value.key == key and words in str(err.value)
+
+
+def test_an_unknown_setting_is_refused(defaults):
+    with pytest.raises(ConfigError, match="rate: unknown"):
+        DeviceSettings.from_mapping({**dataclasses.asdict(defaults), "rate": 1.0})
+
+
+# -- outputs against the model core ----------------------------------------------------------------
+
+@pytest.mark.parametrize("loading", [False, True])
+def test_steady_state_of_every_stage_is_the_static_gain(params, defaults, loading):
+    p = params.replace(flexure_loading=loading)
+    device = Device(p, defaults)
+    device.command(100.0, T0)
+    last = run(device, 0.02)[-1]
+    model = ActuatorModel(p)
+    expected = model.static_gain * 100.0 * np.array(p.stage_gains)
+    np.testing.assert_allclose(last.position, expected, rtol=1e-9)
+    np.testing.assert_allclose(last.velocity, 0.0, atol=1e-12)
+    np.testing.assert_allclose(last.effort, [p.psa_stiffness * p.d33 * 100.0 / g for g in p.stage_gains], rtol=1e-12)
+    # Table 3 of the paper (row 1 of model.md section 4): 0.1334 / 0.8524 / 67.36 um per volt.
+    if not loading:
+        np.testing.assert_allclose(np.array(last.position) / 100.0, [0.1334e-6, 0.8524e-6, 67.36e-6], rtol=1e-3)
+
+
+def test_the_sampled_step_response_follows_the_analytic_second_order_step(slow_params, defaults):
+    device = Device(slow_params, defaults)
+    run(device, 0.0)
+    device.command(150.0, T0)
+    samples = run(device, 0.2, start_ns=T0 + MS)
+    t = np.array([(s.stamp_ns - T0) / 1e9 for s in samples])
+    x = np.array([s.position[0] for s in samples])
+    np.testing.assert_allclose(x, underdamped_step(slow_params, 150.0, t), rtol=0, atol=1e-9 * 150 * slow_params.d33)
+    assert x.max() > 1.1 * slow_params.d33 * 150.0  # it overshoots, as zeta ~ 0.47 must
+
+
+def test_velocity_and_force_match_the_core_stage_signals(slow_params, defaults):
+    device = Device(slow_params, defaults)
+    device.command(80.0, T0)
+    s = run(device, 0.013)[-1]
+    model = ActuatorModel(slow_params)
+    state = np.array([s.velocity[0] * slow_params.psa_mass, s.position[0]])
+    core = model.stage_signals(state, 80.0)
+    np.testing.assert_allclose(s.position, core.position, rtol=1e-12)
+    np.testing.assert_allclose(s.velocity, core.velocity, rtol=1e-12)
+    np.testing.assert_allclose(s.effort, core.force, rtol=1e-12)
+
+
+# -- the time lock --------------------------------------------------------------------------------
+
+def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_params, defaults):
+    rng = random.Random(1)
+    jittery, steady = Device(slow_params, defaults), Device(slow_params, defaults)
+    for d in (jittery, steady):
+        d.tick(T0)
+        d.command(120.0, T0)
+    now, wakes, late_wakes = T0, 0, 0
+    while now < T0 + 10 * 10**9:
+        # wake-ups 0.1 ... 3.5 periods apart, at arbitrary nanoseconds
+        now += rng.randint(MS // 10, 7 * MS // 2)
+        before = jittery.counters.samples_due
+        s = jittery.tick(now)
+        wakes += 1
+        if s is not None:
+            late_wakes += jittery.counters.samples_due - before > 1
+            assert s.stamp_ns == T0 + (now - T0) // MS * MS  # the latest due instant, exactly
+    c = jittery.counters
+    assert c.samples_due == (now - T0) // MS + 1
+    assert c.published + c.missed_samples == c.samples_due
+    assert c.late_cycles == late_wakes > 0
+    # the state depends on the simulated time only, not on how the wake-ups fell
+    on_time = run(steady, (now - T0) // MS / 1000, start_ns=T0)[-1]
+    assert jittery.simulated_ns == on_time.stamp_ns
+    np.testing.assert_allclose(jittery.tick(now + MS).position, steady.tick(now + MS).position, rtol=1e-12)
+
+
+def test_a_stalled_cycle_steps_through_what_it_missed(slow_params, defaults):
+    device = Device(slow_params, defaults)
+    device.tick(T0)
+    device.command(100.0, T0)
+    s = device.tick(T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
+    assert s.stamp_ns == T0 + 50 * MS
+    np.testing.assert_allclose(s.position[0], underdamped_step(slow_params, 100.0, 0.05), rtol=1e-9)
+    c = device.counters
+    assert (c.late_cycles, c.missed_samples, c.worst_lateness_ns) == (1, 49, 49 * MS + 300_000)
+    assert device.tick(T0 + 50 * MS + 400_000) is None  # early: nothing new is due
+    assert device.next_deadline_ns() == T0 + 51 * MS
+
+
+def test_a_non_integer_period_stays_on_its_grid(params, defaults):
+    device = Device(params, defaults.replace(rate_hz=3000.0))
+    grid = [T0 + round(k * 1e9 / 3000) for k in range(3001)]
+    assert [device.tick(t).stamp_ns for t in grid] == grid
+    assert device.counters.missed_samples == 0 and grid[-1] == T0 + 10**9
+
+
+def test_a_clock_jump_restarts_the_lock_instead_of_stepping_hours(params, defaults):
+    device = Device(params, defaults)
+    run(device, 0.01)
+    forward = device.tick(T0 + 3600 * 10**9)
+    assert forward.stamp_ns == T0 + 3600 * 10**9 and device.counters.clock_jumps == 1
+    back = device.tick(T0)
+    assert back.stamp_ns == T0 and device.counters.clock_jumps == 2
+    assert device.tick(T0 + MS).stamp_ns == T0 + MS
+
+
+def test_a_new_rate_continues_from_the_current_simulated_instant(params, defaults):
+    device = Device(params, defaults)
+    run(device, 0.01)
+    device.reconfigure(settings=defaults.replace(rate_hz=2000.0))
+    assert device.next_deadline_ns() == T0 + 10 * MS + MS // 2
+    assert device.tick(T0 + 11 * MS).stamp_ns == T0 + 11 * MS
+    assert device.counters.missed_samples == 1
+
+
+# -- command path -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_command_is_refused_and_the_last_valid_one_stays(params, defaults, bad):
+    device = Device(params, defaults)
+    assert device.command(90.0, T0) == "accepted"
+    assert device.command(bad, T0) == "refused"
+    last = run(device, 0.005)[-1]
+    assert last.voltage == 90.0
+    assert (device.counters.refused_commands, device.counters.commands) == (1, 1)
+
+
+def test_out_of_range_commands_are_clamped_and_counted(params, defaults):
+    device = Device(params, defaults)
+    assert device.command(200.0, T0) == "clamped"
+    assert run(device, 0.003)[-1].voltage == 150.0
+    assert device.command(-20.0, T0) == "clamped"
+    assert device.tick(T0 + 4 * MS).voltage == 0.0
+    assert device.command(150.0, T0) == "accepted"
+    assert device.counters.clamped_commands == 2
+
+
+def test_the_slew_limit_gives_the_analytic_ramp(params, defaults):
+    device = Device(params, defaults.replace(slew_rate_limit=1000.0))
+    device.tick(T0)
+    device.command(100.0, T0)
+    up = run(device, 0.2, start_ns=T0 + MS)
+    t = np.array([(s.stamp_ns - T0) / 1e9 for s in up])
+    np.testing.assert_allclose([s.voltage for s in up], np.minimum(100.0, 1000.0 * t), atol=1e-9)
+    device.command(40.0, T0)
+    down = run(device, 0.1, start_ns=up[-1].stamp_ns + MS)
+    t = np.array([(s.stamp_ns - up[-1].stamp_ns) / 1e9 for s in down])
+    np.testing.assert_allclose([s.voltage for s in down], np.maximum(40.0, 100.0 - 1000.0 * t), atol=1e-9)
+
+
+def test_a_late_cycle_keeps_to_the_ramp(params, defaults):
+    device = Device(params, defaults.replace(slew_rate_limit=500.0))
+    device.tick(T0)
+    device.command(150.0, T0)
+    assert device.tick(T0 + 37 * MS + 123).voltage == pytest.approx(500.0 * 0.037)
+
+
+def test_watchdog_hold_keeps_the_command_and_trips_after_the_timeout(params, defaults):
+    device = Device(params, defaults.replace(command_timeout=0.25, timeout_action="hold"))
+    device.tick(T0)
+    device.command(70.0, T0)
+    run(device, 0.249, start_ns=T0 + MS)
+    assert not device.status(T0 + 250 * MS).watchdog_tripped
+    s = device.tick(T0 + 251 * MS)
+    assert s.voltage == 70.0 and device.status(T0 + 251 * MS).watchdog_tripped
+    assert device.counters.watchdog_trips == 1
+    device.command(60.0, T0 + 300 * MS)
+    assert not device.status(T0 + 300 * MS).watchdog_tripped
+    assert device.tick(T0 + 301 * MS).voltage == 60.0
+
+
+def test_watchdog_zero_drives_to_zero_after_the_timeout_through_the_slew_limit(params, defaults):
+    device = Device(params, defaults.replace(command_timeout=0.1, timeout_action="zero", slew_rate_limit=5000.0))
+    device.tick(T0)
+    device.command(50.0, T0)
+    samples = run(device, 0.2, start_ns=T0 + MS)
+    volts = {(s.stamp_ns - T0) // MS: s.voltage for s in samples}
+    assert volts[100] == 50.0  # age 0.100 s: not beyond the timeout yet
+    assert volts[101] == 45.0 and volts[105] == 25.0 and volts[110] == 0.0 and volts[200] == 0.0
+
+
+def test_the_watchdog_counts_from_start_when_no_command_ever_came(params, defaults):
+    device = Device(params, defaults.replace(command_timeout=0.05))
+    run(device, 0.06)
+    status = device.status(T0 + 60 * MS)
+    assert status.watchdog_tripped and status.command_age is None
+
+
+def test_disable_drops_to_zero_volts_and_enable_resumes(params, defaults):
+    device = Device(params, defaults.replace(slew_rate_limit=10000.0))
+    device.command(100.0, T0)
+    run(device, 0.02)
+    device.set_enabled(False)
+    off = device.tick(T0 + 21 * MS)
+    assert off.voltage == 0.0 and off.effort == (0.0, 0.0, 0.0)
+    device.command(120.0, T0 + 21 * MS)
+    later = run(device, 0.01, start_ns=T0 + 22 * MS)
+    assert all(s.voltage == 0.0 for s in later) and abs(later[-1].position[0]) < 1e-15
+    device.set_enabled(True)
+    on = run(device, 0.02, start_ns=T0 + 33 * MS)
+    assert [s.voltage for s in on[:3]] == [10.0, 20.0, 30.0] and on[-1].voltage == 120.0
+
+
+def test_reset_brings_the_model_back_to_rest_and_keeps_it_there(slow_params, defaults):
+    device = Device(slow_params, defaults)
+    device.command(100.0, T0)
+    run(device, 0.01)
+    device.reset()
+    after = run(device, 0.05, start_ns=T0 + 11 * MS)
+    assert all(s.position == (0.0, 0.0, 0.0) and s.voltage == 0.0 for s in after)
+
+
+# -- run-time changes ---------------------------------------------------------------------------
+
+def test_new_parameters_continue_from_the_state_without_a_jump(slow_params, defaults):
+    """Change the damping mid-transient: the trajectory is the continuous one with the
+    parameters switched at that instant (integrated independently)."""
+    changed = slow_params.replace(psa_damping=4.0e5)
+    device = Device(slow_params, defaults)
+    device.tick(T0)
+    device.command(100.0, T0)
+    assert run(device, 0.019, start_ns=T0 + MS)[-1].stamp_ns == T0 + 20 * MS
+    device.reconfigure(params=changed)
+    after = run(device, 0.03, start_ns=T0 + 21 * MS)
+
+    def rhs(p):
+        e1 = p.psa_stiffness * p.d33 * 100.0
+        return lambda t, x: [-p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1] + e1, x[0] / p.psa_mass]
+    first = solve_ivp(rhs(slow_params), (0, 0.02), [0.0, 0.0], method="Radau", rtol=1e-11, atol=1e-16)
+    t = np.array([(s.stamp_ns - T0) / 1e9 - 0.02 for s in after])
+    second = solve_ivp(rhs(changed), (0, t[-1]), first.y[:, -1], method="Radau", rtol=1e-11, atol=1e-16, t_eval=t)
+    np.testing.assert_allclose([s.position[0] for s in after], second.y[1], atol=1e-7 * 100 * slow_params.d33)
+
+
+def test_narrower_limits_apply_to_the_command_in_force(params, defaults):
+    device = Device(params, defaults)
+    device.command(140.0, T0)
+    run(device, 0.002)
+    device.reconfigure(settings=defaults.replace(v_max=100.0))
+    assert device.tick(T0 + 3 * MS).voltage == 100.0
+
+
+def test_foh_ramps_the_input_over_one_step(slow_params, defaults):
+    device = Device(slow_params, defaults.replace(hold="foh"))
+    device.tick(T0)
+    device.command(100.0, T0)
+    s = device.tick(T0 + MS)
+    p = slow_params
+    ramp = lambda t, x: [-p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1]  # noqa: E731
+                         + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3, x[0] / p.psa_mass]
+    exact = solve_ivp(ramp, (0, 1e-3), [0.0, 0.0], method="Radau", rtol=1e-12, atol=1e-18)
+    assert s.position[0] == pytest.approx(exact.y[1, -1], rel=1e-7)
+
+
+def test_noise_has_the_set_deviation_and_repeats_with_its_seed(params, defaults):
+    noisy = defaults.replace(noise_psa=1e-9, noise_apa=0.0, noise_pha=2e-6, noise_seed=7)
+    a, b = Device(params, noisy), Device(params, noisy)
+    for d in (a, b):
+        d.command(75.0, T0)
+    sa, sb = run(a, 5.0), run(b, 5.0)
+    assert [s.position for s in sa] == [s.position for s in sb]
+    pos = np.array([s.position for s in sa[10:]])
+    clean = ActuatorModel(params).static_gain * 75.0 * np.array(params.stage_gains)
+    np.testing.assert_allclose(pos.std(axis=0)[[0, 2]], [1e-9, 2e-6], rtol=0.05)
+    np.testing.assert_allclose(pos.mean(axis=0), clean, rtol=1e-4)
+    np.testing.assert_allclose(pos[:, 1], clean[1], rtol=1e-9)  # no noise asked on the APA
+
+
+# -- diagnostics ----------------------------------------------------------------------------------
+
+def window(device, seconds):
+    first = device.status(T0)
+    run(device, seconds)
+    return diagnose(device.status(T0 + round(seconds * 1e9)), first)
+
+
+def test_a_healthy_window_is_ok_and_reports_the_rate(params, defaults):
+    level, message, values = window(Device(params, defaults), 1.0)
+    values = dict(values)
+    assert level == OK and message == "running at 1001.0 Hz"
+    assert values["missed_samples"] == "0" and values["enabled"] == "true" and values["watchdog"] == "off"
+
+
+def test_diagnostics_levels_follow_the_rules(params, defaults):
+    device = Device(params, defaults)
+    run(device, 1.0)
+    before = device.status(T0 + 10**9)
+    device.tick(T0 + 1006 * MS)  # 5 of the 1000 samples due in this window missed
+    run(device, 0.994, start_ns=T0 + 1006 * MS)
+    level, message, _ = diagnose(device.status(T0 + 2000 * MS), before)
+    assert level == WARN and "5 of 1000 samples missed" in message
+
+    before = device.status(T0 + 2000 * MS)
+    device.tick(T0 + 2200 * MS)  # 199 of 200 missed
+    level, message, _ = diagnose(device.status(T0 + 2200 * MS), before)
+    assert level == ERROR and "199 of 200 samples missed" in message
+
+    for action, expected, words in [
+        (lambda: device.command(math.nan, T0), WARN, "1 commands refused"),
+        (lambda: device.command(500.0, T0), WARN, "1 commands clamped"),
+        (lambda: device.set_enabled(False), WARN, "drive disabled"),
+    ]:
+        before = device.status(T0 + 2200 * MS)
+        action()
+        level, message, _ = diagnose(device.status(T0 + 2200 * MS), before)
+        assert level == expected and words in message
+
+    device.reconfigure(settings=defaults.replace(command_timeout=0.5))
+    device.set_enabled(True)
+    before = device.status(T0 + 2200 * MS)
+    level, message, values = diagnose(device.status(T0 + 3000 * MS), before)
+    assert level == ERROR and "watchdog" in message and dict(values)["watchdog"] == "tripped"
