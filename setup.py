@@ -38,6 +38,7 @@ setup(
             "pfh-analyze = pfh_ros.analyze:main",
             "replay_node = pfh_ros.nodes.replay_node:main",
             "pfh-experiment = pfh_ros.experiment:main",
+            "actuator_node = pfh_ros.nodes.actuator_node:main",
         ],
     },
 )

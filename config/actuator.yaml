@@ -6,6 +6,7 @@
   ros__parameters:
     # actuator_node: the drive around the model (pfh_ros/device.py, DEVICE_SPECS)
     rate_hz: 1000.0                 # Hz        loop and publishing rate; the model step is 1/rate_hz
+    realtime_priority: 50           #           SCHED_FIFO priority of the loop thread if granted; 0 = normal
     v_min: 0.0                      # V         commands below are clamped
     v_max: 150.0                    # V         commands above are clamped (the paper's 0 ... 150 V)
     slew_rate_limit: 0.0            # V/s       0 = no limit

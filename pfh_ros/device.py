@@ -28,6 +28,8 @@ TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 DEVICE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec("rate_hz", float, "loop and publishing rate; the model steps 1/rate_hz each sample", "Hz",
               minimum=1.0, maximum=100000.0),
+    ParamSpec("realtime_priority", int, "SCHED_FIFO priority of the loop thread where the system "
+              "grants it; 0 = the normal scheduler", minimum=0, maximum=99),
     ParamSpec("v_min", float, "lowest voltage the drive applies; commands below are clamped", "V",
               minimum=-1000.0, maximum=1000.0),
     ParamSpec("v_max", float, "highest voltage the drive applies; commands above are clamped "
@@ -72,6 +74,7 @@ class DeviceSettings:
     change with :meth:`replace`, which validates the whole again."""
 
     rate_hz: float
+    realtime_priority: int
     v_min: float
     v_max: float
     slew_rate_limit: float

@@ -13,6 +13,7 @@ from typing import Any, Callable, Mapping, Sequence
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -63,9 +64,14 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
 
     SIGINT (KeyboardInterrupt) and SIGTERM (ExternalShutdownException) end with status 0.
     A bad parameter while the node is built (our validation, or rclpy's type and range
-    checks) ends with status 2 and one line on stderr naming it, without a traceback.
+    checks) or a parameter file that rcl cannot parse ends with status 2 and one line on
+    stderr naming it, without a traceback.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         try:
             node = node_factory()

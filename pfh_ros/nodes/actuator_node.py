@@ -1,0 +1,265 @@
+"""actuator_node: the simulated actuator as a real-time ROS 2 device.
+
+A thin adapter of :class:`pfh_ros.device.Device` to ROS: parameters (the model's ``model.*``
+keys and the node's settings, one schema each, defaults from ``config/actuator.yaml``), the
+``voltage_cmd`` subscription, the ``stage_displacements`` / ``applied_voltage`` /
+``/diagnostics`` publishers and the ``~/reset`` / ``~/enable`` services.
+
+Loop design (measured, see the README): a dedicated thread sleeps to the absolute deadline of
+each sample on the node's clock, drains every queued command from the subscription, steps the
+device to the clock and publishes. The executor in the main thread serves only services,
+parameters, the diagnostics timer and ``/clock``; it never sees the command subscription.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+import traceback
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+from ..config import ConfigError
+from ..device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, Status, diagnose
+from ..params import MODEL_SPECS, SECTION, ActuatorParams
+from .common import config_defaults, declare_from_specs, run
+
+NODE_NAME = "actuator_node"
+MODEL_PREFIX = f"{SECTION}."
+#: Depth of the reliable topics. Commands beyond it are overwritten oldest first: the latest wins.
+QUEUE_DEPTH = 10
+#: How often the diagnostics are published (s).
+DIAGNOSTICS_PERIOD = 1.0
+#: The interpreter's GIL switch interval while the node runs (s; Python's default is 5 ms): how
+#: long the loop thread can wait for the GIL when the executor thread runs Python code.
+GIL_SWITCH_INTERVAL = 0.0002
+#: At most one warning about refused or clamped commands per this many seconds.
+WARNING_THROTTLE = 1.0
+_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+
+
+class _TakenByLoop(CallbackGroup):
+    """A callback group that the executor never runs, so it leaves the command subscription
+    out of its wait set: the loop thread takes the messages itself, all queued per wake-up."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+class ActuatorNode(Node):
+    """The actuator device; see the module docstring. ``start_loop=False`` leaves the loop to
+    the caller (e.g. a benchmark that drives :meth:`cycle` from another timer)."""
+
+    def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
+        super().__init__(node_name, **kwargs)
+        defaults = config_defaults("actuator.yaml")
+        params = ActuatorParams.from_mapping(declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX))
+        settings = DeviceSettings.from_mapping(declare_from_specs(self, DEVICE_SPECS, defaults))
+        self._refuse_unknown_overrides()
+        self._device = Device(params, settings)
+        self._lock = threading.Lock()
+        self._clock = self.get_clock()
+
+        reliable = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        self._joints = self.create_publisher(JointState, "stage_displacements", reliable)
+        self._applied = self.create_publisher(Float64, "applied_voltage", reliable)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", QUEUE_DEPTH)
+        # The executor never calls this subscription's callback (see _TakenByLoop).
+        self._commands = self.create_subscription(Float64, "voltage_cmd", lambda msg: None, reliable,
+                                                  callback_group=_TakenByLoop())
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(SetBool, "~/enable", self._on_enable)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._last_status: Status | None = None
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+
+        self._joint_msg = JointState(name=settings.joint_names)
+        self._voltage_msg = Float64()
+        self._running = True
+        self._wake = threading.Event()
+        self._jump = self._clock.create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1)),
+            post_callback=lambda jump: self._wake.set())
+        self._thread = threading.Thread(target=self._loop, name="actuator_loop", daemon=True)
+        if start_loop:
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+            self._thread.start()
+        self.get_logger().info(
+            f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
+            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}")
+
+    def _refuse_unknown_overrides(self) -> None:
+        """A parameter given to this node (file or command line) that it does not declare is
+        a typo that rclpy would silently ignore: refuse it."""
+        unknown = sorted(set(self._parameter_overrides) - set(self._parameters))
+        if unknown:
+            raise ConfigError(unknown[0], "unknown parameter; known: model.<key> for "
+                              f"{', '.join(MODEL_SPECS)}, and {', '.join(DEVICE_SPECS)}")
+
+    # -- the real-time loop -------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        priority = None
+        try:
+            while self._running:
+                if priority != self._device.settings.realtime_priority:
+                    priority = self._device.settings.realtime_priority
+                    self._set_priority(priority)
+                self.cycle()
+                self._sleep()
+        except Exception:  # noqa: BLE001 - a fault after shutdown began is the shutdown itself
+            if self._running and self.context.ok():
+                self.get_logger().fatal("loop stopped by an error:\n" + traceback.format_exc())
+                self.context.try_shutdown()
+
+    def _set_priority(self, priority: int) -> None:
+        """Put the calling (loop) thread under SCHED_FIFO at ``priority``, or back to the
+        normal scheduler for 0; where the system refuses, say so and carry on."""
+        policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(priority))
+        except OSError as exc:
+            self.get_logger().warning(
+                f"realtime_priority {priority} not granted ({exc.strerror}): the loop runs under the normal "
+                "scheduler and may miss samples on a busy machine; set realtime_priority 0 to silence this")
+
+    def _sleep(self) -> None:
+        """Until the next sample is due on the node's clock: a sleep to the absolute deadline
+        on the system clock; under ``use_sim_time``, until ``/clock`` moves."""
+        if self._clock.ros_time_is_active:
+            self._wake.wait(0.1)
+            self._wake.clear()
+            return
+        with self._lock:
+            deadline = self._device.next_deadline_ns()
+        if deadline is None:  # the clock has not started yet
+            self._wake.wait(0.01)
+            return
+        remaining = (deadline - self._clock.now().nanoseconds) / 1e9
+        if remaining > 0:
+            time.sleep(remaining)
+
+    def cycle(self) -> None:
+        """One wake-up: take every queued command, step the device to the clock, publish."""
+        now = self._clock.now().nanoseconds
+        if now == 0:  # use_sim_time and no /clock yet
+            return
+        refused = clamped = None
+        handle = self._commands.handle
+        with self._lock:
+            with handle:
+                while (taken := handle.take_message(Float64, False)) is not None:
+                    value = taken[0].data
+                    outcome = self._device.command(value, now)
+                    if outcome == "refused":
+                        refused = value
+                    elif outcome == "clamped":
+                        clamped = value
+            sample = self._device.tick(now)
+        if refused is not None:
+            self.get_logger().warning(f"voltage_cmd {refused!r} refused: not a finite number; "
+                                      "the last valid command stays", throttle_duration_sec=WARNING_THROTTLE)
+        if clamped is not None:
+            s = self._device.settings
+            self.get_logger().warning(f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
+                                      throttle_duration_sec=WARNING_THROTTLE)
+        if sample is None:
+            return
+        msg = self._joint_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
+        msg.position, msg.velocity, msg.effort = sample.position, sample.velocity, sample.effort
+        self._joints.publish(msg)
+        self._voltage_msg.data = sample.voltage
+        self._applied.publish(self._voltage_msg)
+
+    # -- services and diagnostics -------------------------------------------------------------
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            self._device.reset()
+        response.success, response.message = True, "model at rest, command 0 V"
+        return response
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        with self._lock:
+            self._device.set_enabled(request.data)
+        response.success = True
+        response.message = "drive enabled" if request.data else "drive disabled: 0 V applied"
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        now = self._clock.now()
+        with self._lock:
+            status = self._device.status(now.nanoseconds)
+        level, message, values = diagnose(status, self._last_status)
+        self._last_status = status
+        array = DiagnosticArray()
+        array.header.stamp = now.to_msg()
+        array.status = [DiagnosticStatus(
+            level=_LEVELS[level], name=f"{self.get_fully_qualified_name()}: actuator", message=message,
+            hardware_id=self._device.settings.hardware_id, values=[KeyValue(key=k, value=v) for k, v in values])]
+        self._diagnostics.publish(array)
+
+    # -- parameters at run time -----------------------------------------------------------------
+
+    def _proposed(self, parameters: list[Parameter]) -> tuple[ActuatorParams | None, DeviceSettings | None]:
+        """The model parameters and settings that ``parameters`` would give, validated by the
+        core (ConfigError naming the parameter if not); None for a part they leave alone."""
+        model = {p.name[len(MODEL_PREFIX):]: p.value for p in parameters
+                 if p.name.startswith(MODEL_PREFIX) and p.name[len(MODEL_PREFIX):] in MODEL_SPECS}
+        device = {p.name: p.value for p in parameters if p.name in DEVICE_SPECS}
+        params = ActuatorParams.from_mapping({**self._device.params.as_dict(), **model}) if model else None
+        settings = self._device.settings.replace(**device) if device else None
+        return params, settings
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        try:
+            self._proposed(parameters)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        params, settings = self._proposed(parameters)
+        if params is None and settings is None:
+            return
+        with self._lock:
+            self._device.reconfigure(params, settings)
+            self._joint_msg.name = self._device.settings.joint_names
+
+    def destroy_node(self) -> None:
+        """Stop the loop thread, then the node."""
+        self._running = False
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self._jump.unregister()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script ``actuator_node`` (``ros2 run pfh_ros actuator_node``)."""
+    raise SystemExit(run(ActuatorNode, args))
+
+
+if __name__ == "__main__":
+    main()
