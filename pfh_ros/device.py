@@ -259,20 +259,21 @@ class Device:
         """The simulated instant of the model's state (ns on the clock); None before the first tick."""
         return None if self._anchor_ns is None else self._stamp(self._step)
 
-    def tick(self, now_ns: int) -> Sample | None:
-        """Step the model to ``now_ns`` and return the sample to publish, or None if no
-        sample has come due since the last tick.
+    def tick(self, now_ns: int, every: bool = False) -> list[Sample]:
+        """Step the model to ``now_ns`` and return the samples to publish: none if no sample
+        has come due since the last tick.
 
         The first tick starts the time lock and returns the state at rest at that instant.
-        Several due samples (a late wake-up) are all stepped, and only the latest returned:
-        the others count as missed, the wake-up as a late cycle.
+        Several due samples (a late wake-up) are all stepped; with ``every`` all are returned
+        (a simulated clock that moves in coarse steps), otherwise only the latest, the others
+        counting as missed and the wake-up as a late cycle (a real-time clock).
         """
         if self._anchor_ns is None:
             self._anchor_ns, self._anchor_step = now_ns, self._step
             if self._command_ns is None:
                 self._command_ns = now_ns
             self.counters.samples_due += 1
-            return self._sample()
+            return [self._sample()]
         due = self._due(now_ns)
         behind = due - self._step
         if behind > MAX_CATCH_UP * self.settings.rate_hz or now_ns < self._stamp(self._step - 1):
@@ -280,17 +281,25 @@ class Device:
             self._anchor_ns, self._anchor_step = now_ns - round(1e9 / self.settings.rate_hz), self._step
             behind, due = 1, self._step + 1
         if behind < 1:
-            return None
+            return []
+        self.counters.samples_due += behind
+        if every:
+            samples = []
+            for _ in range(behind):
+                self._step += 1
+                self._watchdog(self._stamp(self._step))
+                self._advance(1)
+                samples.append(self._sample())
+            return samples
         lateness = now_ns - self._stamp(self._step + 1)
         self.counters.worst_lateness_ns = max(self.counters.worst_lateness_ns, lateness)
         if behind > 1:
             self.counters.late_cycles += 1
             self.counters.missed_samples += behind - 1
-        self.counters.samples_due += behind
         self._watchdog(now_ns)
         self._advance(behind)
         self._step = due
-        return self._sample()
+        return [self._sample()]
 
     def _watchdog(self, now_ns: int) -> None:
         """Trip the watchdog once no valid command has come for ``command_timeout``."""

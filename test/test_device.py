@@ -39,13 +39,18 @@ def slow_params(params):
     return params.replace(psa_mass=500.0, psa_damping=1.5e5)
 
 
-def run(device: Device, seconds: float, start_ns: int = T0, period_ns: int = MS, stop_early=None):
+def at(device: Device, now_ns: int):
+    """The one sample a real-time tick at ``now_ns`` returns, or None."""
+    samples = device.tick(now_ns)
+    assert len(samples) <= 1
+    return samples[0] if samples else None
+
+
+def run(device: Device, seconds: float, start_ns: int = T0, period_ns: int = MS):
     """Tick on time every ``period_ns`` for ``seconds``; the samples returned."""
     samples = []
     for k in range(round(seconds * 1e9 / period_ns) + 1):
-        s = device.tick(start_ns + k * period_ns)
-        if s is not None:
-            samples.append(s)
+        samples += device.tick(start_ns + k * period_ns)
     return samples
 
 
@@ -137,14 +142,14 @@ def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_param
     rng = random.Random(1)
     jittery, steady = Device(slow_params, defaults), Device(slow_params, defaults)
     for d in (jittery, steady):
-        d.tick(T0)
+        at(d, T0)
         d.command(120.0, T0)
     now, wakes, late_wakes = T0, 0, 0
     while now < T0 + 10 * 10**9:
         # wake-ups 0.1 ... 3.5 periods apart, at arbitrary nanoseconds
         now += rng.randint(MS // 10, 7 * MS // 2)
         before = jittery.counters.samples_due
-        s = jittery.tick(now)
+        s = at(jittery, now)
         wakes += 1
         if s is not None:
             late_wakes += jittery.counters.samples_due - before > 1
@@ -156,37 +161,48 @@ def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_param
     # the state depends on the simulated time only, not on how the wake-ups fell
     on_time = run(steady, (now - T0) // MS / 1000, start_ns=T0)[-1]
     assert jittery.simulated_ns == on_time.stamp_ns
-    np.testing.assert_allclose(jittery.tick(now + MS).position, steady.tick(now + MS).position, rtol=1e-12)
+    np.testing.assert_allclose(at(jittery, now + MS).position, at(steady, now + MS).position, rtol=1e-12)
 
 
 def test_a_stalled_cycle_steps_through_what_it_missed(slow_params, defaults):
     device = Device(slow_params, defaults)
-    device.tick(T0)
+    at(device, T0)
     device.command(100.0, T0)
-    s = device.tick(T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
+    s = at(device, T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
     assert s.stamp_ns == T0 + 50 * MS
     np.testing.assert_allclose(s.position[0], underdamped_step(slow_params, 100.0, 0.05), rtol=1e-9)
     c = device.counters
     assert (c.late_cycles, c.missed_samples, c.worst_lateness_ns) == (1, 49, 49 * MS + 300_000)
-    assert device.tick(T0 + 50 * MS + 400_000) is None  # early: nothing new is due
+    assert at(device, T0 + 50 * MS + 400_000) is None  # early: nothing new is due
     assert device.next_deadline_ns() == T0 + 51 * MS
 
 
 def test_a_non_integer_period_stays_on_its_grid(params, defaults):
     device = Device(params, defaults.replace(rate_hz=3000.0))
     grid = [T0 + round(k * 1e9 / 3000) for k in range(3001)]
-    assert [device.tick(t).stamp_ns for t in grid] == grid
+    assert [at(device, t).stamp_ns for t in grid] == grid
     assert device.counters.missed_samples == 0 and grid[-1] == T0 + 10**9
+
+
+def test_a_simulated_clock_in_coarse_steps_gets_every_sample(slow_params, defaults):
+    device, reference = Device(slow_params, defaults), Device(slow_params, defaults)
+    for d in (device, reference):
+        d.tick(T0)
+        d.command(100.0, T0)
+    coarse = [s for k in range(1, 21) for s in device.tick(T0 + 10 * k * MS, every=True)]
+    assert [s.stamp_ns for s in coarse] == [T0 + k * MS for k in range(1, 201)]
+    assert [s.position for s in coarse] == [s.position for s in run(reference, 0.199, start_ns=T0 + MS)]
+    assert device.counters.missed_samples == device.counters.late_cycles == 0
 
 
 def test_a_clock_jump_restarts_the_lock_instead_of_stepping_hours(params, defaults):
     device = Device(params, defaults)
     run(device, 0.01)
-    forward = device.tick(T0 + 3600 * 10**9)
+    forward = at(device, T0 + 3600 * 10**9)
     assert forward.stamp_ns == T0 + 3600 * 10**9 and device.counters.clock_jumps == 1
-    back = device.tick(T0)
+    back = at(device, T0)
     assert back.stamp_ns == T0 and device.counters.clock_jumps == 2
-    assert device.tick(T0 + MS).stamp_ns == T0 + MS
+    assert at(device, T0 + MS).stamp_ns == T0 + MS
 
 
 def test_a_new_rate_continues_from_the_current_simulated_instant(params, defaults):
@@ -194,7 +210,7 @@ def test_a_new_rate_continues_from_the_current_simulated_instant(params, default
     run(device, 0.01)
     device.reconfigure(settings=defaults.replace(rate_hz=2000.0))
     assert device.next_deadline_ns() == T0 + 10 * MS + MS // 2
-    assert device.tick(T0 + 11 * MS).stamp_ns == T0 + 11 * MS
+    assert at(device, T0 + 11 * MS).stamp_ns == T0 + 11 * MS
     assert device.counters.missed_samples == 1
 
 
@@ -215,14 +231,14 @@ def test_out_of_range_commands_are_clamped_and_counted(params, defaults):
     assert device.command(200.0, T0) == "clamped"
     assert run(device, 0.003)[-1].voltage == 150.0
     assert device.command(-20.0, T0) == "clamped"
-    assert device.tick(T0 + 4 * MS).voltage == 0.0
+    assert at(device, T0 + 4 * MS).voltage == 0.0
     assert device.command(150.0, T0) == "accepted"
     assert device.counters.clamped_commands == 2
 
 
 def test_the_slew_limit_gives_the_analytic_ramp(params, defaults):
     device = Device(params, defaults.replace(slew_rate_limit=1000.0))
-    device.tick(T0)
+    at(device, T0)
     device.command(100.0, T0)
     up = run(device, 0.2, start_ns=T0 + MS)
     t = np.array([(s.stamp_ns - T0) / 1e9 for s in up])
@@ -235,28 +251,28 @@ def test_the_slew_limit_gives_the_analytic_ramp(params, defaults):
 
 def test_a_late_cycle_keeps_to_the_ramp(params, defaults):
     device = Device(params, defaults.replace(slew_rate_limit=500.0))
-    device.tick(T0)
+    at(device, T0)
     device.command(150.0, T0)
-    assert device.tick(T0 + 37 * MS + 123).voltage == pytest.approx(500.0 * 0.037)
+    assert at(device, T0 + 37 * MS + 123).voltage == pytest.approx(500.0 * 0.037)
 
 
 def test_watchdog_hold_keeps_the_command_and_trips_after_the_timeout(params, defaults):
     device = Device(params, defaults.replace(command_timeout=0.25, timeout_action="hold"))
-    device.tick(T0)
+    at(device, T0)
     device.command(70.0, T0)
     run(device, 0.249, start_ns=T0 + MS)
     assert not device.status(T0 + 250 * MS).watchdog_tripped
-    s = device.tick(T0 + 251 * MS)
+    s = at(device, T0 + 251 * MS)
     assert s.voltage == 70.0 and device.status(T0 + 251 * MS).watchdog_tripped
     assert device.counters.watchdog_trips == 1
     device.command(60.0, T0 + 300 * MS)
     assert not device.status(T0 + 300 * MS).watchdog_tripped
-    assert device.tick(T0 + 301 * MS).voltage == 60.0
+    assert at(device, T0 + 301 * MS).voltage == 60.0
 
 
 def test_watchdog_zero_drives_to_zero_after_the_timeout_through_the_slew_limit(params, defaults):
     device = Device(params, defaults.replace(command_timeout=0.1, timeout_action="zero", slew_rate_limit=5000.0))
-    device.tick(T0)
+    at(device, T0)
     device.command(50.0, T0)
     samples = run(device, 0.2, start_ns=T0 + MS)
     volts = {(s.stamp_ns - T0) // MS: s.voltage for s in samples}
@@ -276,7 +292,7 @@ def test_disable_drops_to_zero_volts_and_enable_resumes(params, defaults):
     device.command(100.0, T0)
     run(device, 0.02)
     device.set_enabled(False)
-    off = device.tick(T0 + 21 * MS)
+    off = at(device, T0 + 21 * MS)
     assert off.voltage == 0.0 and off.effort == (0.0, 0.0, 0.0)
     device.command(120.0, T0 + 21 * MS)
     later = run(device, 0.01, start_ns=T0 + 22 * MS)
@@ -302,7 +318,7 @@ def test_new_parameters_continue_from_the_state_without_a_jump(slow_params, defa
     parameters switched at that instant (integrated independently)."""
     changed = slow_params.replace(psa_damping=4.0e5)
     device = Device(slow_params, defaults)
-    device.tick(T0)
+    at(device, T0)
     device.command(100.0, T0)
     assert run(device, 0.019, start_ns=T0 + MS)[-1].stamp_ns == T0 + 20 * MS
     device.reconfigure(params=changed)
@@ -322,14 +338,14 @@ def test_narrower_limits_apply_to_the_command_in_force(params, defaults):
     device.command(140.0, T0)
     run(device, 0.002)
     device.reconfigure(settings=defaults.replace(v_max=100.0))
-    assert device.tick(T0 + 3 * MS).voltage == 100.0
+    assert at(device, T0 + 3 * MS).voltage == 100.0
 
 
 def test_foh_ramps_the_input_over_one_step(slow_params, defaults):
     device = Device(slow_params, defaults.replace(hold="foh"))
-    device.tick(T0)
+    at(device, T0)
     device.command(100.0, T0)
-    s = device.tick(T0 + MS)
+    s = at(device, T0 + MS)
     p = slow_params
     ramp = lambda t, x: [-p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1]  # noqa: E731
                          + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3, x[0] / p.psa_mass]
@@ -370,13 +386,13 @@ def test_diagnostics_levels_follow_the_rules(params, defaults):
     device = Device(params, defaults)
     run(device, 1.0)
     before = device.status(T0 + 10**9)
-    device.tick(T0 + 1006 * MS)  # 5 of the 1000 samples due in this window missed
+    at(device, T0 + 1006 * MS)  # 5 of the 1000 samples due in this window missed
     run(device, 0.994, start_ns=T0 + 1006 * MS)
     level, message, _ = diagnose(device.status(T0 + 2000 * MS), before)
     assert level == WARN and "5 of 1000 samples missed" in message
 
     before = device.status(T0 + 2000 * MS)
-    device.tick(T0 + 2200 * MS)  # 199 of 200 missed
+    at(device, T0 + 2200 * MS)  # 199 of 200 missed
     level, message, _ = diagnose(device.status(T0 + 2200 * MS), before)
     assert level == ERROR and "199 of 200 samples missed" in message
 

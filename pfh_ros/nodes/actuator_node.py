@@ -159,7 +159,8 @@ class ActuatorNode(Node):
             time.sleep(remaining)
 
     def cycle(self) -> None:
-        """One wake-up: take every queued command, step the device to the clock, publish."""
+        """One wake-up: take every queued command, step the device to the clock, publish
+        (under ``use_sim_time`` every sample the clock passed, else the latest)."""
         now = self._clock.now().nanoseconds
         if now == 0:  # use_sim_time and no /clock yet
             return
@@ -174,7 +175,7 @@ class ActuatorNode(Node):
                         refused = value
                     elif outcome == "clamped":
                         clamped = value
-            sample = self._device.tick(now)
+            samples = self._device.tick(now, every=self._clock.ros_time_is_active)
         if refused is not None:
             self.get_logger().warning(f"voltage_cmd {refused!r} refused: not a finite number; "
                                       "the last valid command stays", throttle_duration_sec=WARNING_THROTTLE)
@@ -182,14 +183,13 @@ class ActuatorNode(Node):
             s = self._device.settings
             self.get_logger().warning(f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
                                       throttle_duration_sec=WARNING_THROTTLE)
-        if sample is None:
-            return
         msg = self._joint_msg
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
-        msg.position, msg.velocity, msg.effort = sample.position, sample.velocity, sample.effort
-        self._joints.publish(msg)
-        self._voltage_msg.data = sample.voltage
-        self._applied.publish(self._voltage_msg)
+        for sample in samples:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
+            msg.position, msg.velocity, msg.effort = sample.position, sample.velocity, sample.effort
+            self._joints.publish(msg)
+            self._voltage_msg.data = sample.voltage
+            self._applied.publish(self._voltage_msg)
 
     # -- services and diagnostics -------------------------------------------------------------
 
