@@ -17,7 +17,7 @@ import dataclasses
 import math
 import random
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 from .config import ConfigError, ParamSpec, check_mapping
 from .model import HOLDS, STAGES, ActuatorModel
@@ -61,11 +61,16 @@ _NOISE = ("noise_psa", "noise_apa", "noise_pha", "noise_seed")
 #: A forward jump of the clock larger than this many seconds, or any backward jump beyond one
 #: step, is not caught up: the time lock starts again from the new instant (counted).
 MAX_CATCH_UP = 1.0
+#: A late wake-up publishes the samples of this many seconds before it that it stepped
+#: through (late, but the stream stays complete); older ones are missed.
+LATE_WINDOW = 0.05
 
 #: Diagnostics levels, the values of diagnostic_msgs/DiagnosticStatus.
 OK, WARN, ERROR = 0, 1, 2
 #: ERROR when more than this fraction of the samples due in a diagnostics window went unpublished.
 ERROR_MISSED_FRACTION = 0.1
+#: WARN when more than this fraction of them were published late (after the next was due).
+WARN_LATE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -117,8 +122,7 @@ class DeviceSettings:
         return (self.noise_psa, self.noise_apa, self.noise_pha)
 
 
-@dataclass(frozen=True)
-class Sample:
+class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
     ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
@@ -138,6 +142,7 @@ class Counters:
     samples_due: int = 0
     published: int = 0
     late_cycles: int = 0
+    late_samples: int = 0
     missed_samples: int = 0
     worst_lateness_ns: int = 0
     commands: int = 0
@@ -179,6 +184,7 @@ class Device:
         self._anchor_ns: int | None = None
         self._anchor_step = 0
         self._step = 0
+        self._period_ns = 1e9 / settings.rate_hz
         self._model = ActuatorModel(params)
         self._stepper = self._model.discretise(settings.period, settings.hold).stepper()
         self._bind_outputs()
@@ -227,27 +233,27 @@ class Device:
             self.settings = settings
         if params is not None or any(getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION):
             self._stepper.rebind(self._model.discretise(self.settings.period, self.settings.hold))
-            self._bind_outputs()
-        if self._anchor_ns is not None and old.rate_hz != self.settings.rate_hz:
-            self._anchor_ns = self._stamp(self._step, old.rate_hz)
-            self._anchor_step = self._step
+        self._bind_outputs()
+        if old.rate_hz != self.settings.rate_hz:
+            if self._anchor_ns is not None:
+                self._anchor_ns, self._anchor_step = self._stamp(self._step), self._step
+            self._period_ns = 1e9 / self.settings.rate_hz
         if any(getattr(old, k) != getattr(self.settings, k) for k in _NOISE):
             self._rng = random.Random(self.settings.noise_seed)
 
     # -- the time lock --------------------------------------------------------------------------
 
-    def _stamp(self, step: int, rate_hz: float | None = None) -> int:
+    def _stamp(self, step: int) -> int:
         """The clock instant of sample ``step`` (ns)."""
-        rate = self.settings.rate_hz if rate_hz is None else rate_hz
-        return self._anchor_ns + round((step - self._anchor_step) * 1e9 / rate)
+        return self._anchor_ns + round((step - self._anchor_step) * self._period_ns)
 
     def _due(self, now_ns: int) -> int:
         """The latest sample whose instant has come at ``now_ns``."""
-        step = self._anchor_step + math.floor((now_ns - self._anchor_ns) * self.settings.rate_hz / 1e9)
-        while self._stamp(step + 1) <= now_ns:
-            step += 1
-        while self._stamp(step) > now_ns:
-            step -= 1
+        step = self._anchor_step + int((now_ns - self._anchor_ns) // self._period_ns)
+        if self._stamp(step + 1) <= now_ns:
+            return step + 1
+        if self._stamp(step) > now_ns:
+            return step - 1
         return step
 
     def next_deadline_ns(self) -> int | None:
@@ -260,13 +266,14 @@ class Device:
         return None if self._anchor_ns is None else self._stamp(self._step)
 
     def tick(self, now_ns: int, every: bool = False) -> list[Sample]:
-        """Step the model to ``now_ns`` and return the samples to publish: none if no sample
-        has come due since the last tick.
+        """Step the model to ``now_ns`` and return the samples to publish, oldest first: none
+        if no sample has come due since the last tick.
 
         The first tick starts the time lock and returns the state at rest at that instant.
-        Several due samples (a late wake-up) are all stepped; with ``every`` all are returned
-        (a simulated clock that moves in coarse steps), otherwise only the latest, the others
-        counting as missed and the wake-up as a late cycle (a real-time clock).
+        A late wake-up steps every sample that came due, the commands taken for it acting from
+        the first, and returns those of the last :data:`LATE_WINDOW` seconds: a complete
+        stream, late. Older ones count as missed. With ``every`` (a simulated clock that moves
+        in coarse steps) all are returned and nothing counts as late.
         """
         if self._anchor_ns is None:
             self._anchor_ns, self._anchor_step = now_ns, self._step
@@ -276,30 +283,33 @@ class Device:
             return [self._sample()]
         due = self._due(now_ns)
         behind = due - self._step
-        if behind > MAX_CATCH_UP * self.settings.rate_hz or now_ns < self._stamp(self._step - 1):
+        if behind > MAX_CATCH_UP * self.settings.rate_hz or behind < -1:
             self.counters.clock_jumps += 1
-            self._anchor_ns, self._anchor_step = now_ns - round(1e9 / self.settings.rate_hz), self._step
-            behind, due = 1, self._step + 1
+            self._anchor_ns, self._anchor_step = now_ns - round(self._period_ns), self._step
+            behind = 1
         if behind < 1:
             return []
-        self.counters.samples_due += behind
-        if every:
-            samples = []
-            for _ in range(behind):
-                self._step += 1
-                self._watchdog(self._stamp(self._step))
-                self._advance(1)
-                samples.append(self._sample())
-            return samples
-        lateness = now_ns - self._stamp(self._step + 1)
-        self.counters.worst_lateness_ns = max(self.counters.worst_lateness_ns, lateness)
-        if behind > 1:
-            self.counters.late_cycles += 1
-            self.counters.missed_samples += behind - 1
-        self._watchdog(now_ns)
-        self._advance(behind)
-        self._step = due
-        return [self._sample()]
+        c = self.counters
+        c.samples_due += behind
+        publish = behind
+        if not every:
+            c.worst_lateness_ns = max(c.worst_lateness_ns, now_ns - self._stamp(self._step + 1))
+            if behind > 1:
+                publish = min(behind, max(1, int(LATE_WINDOW * self.settings.rate_hz)))
+                c.late_cycles += 1
+                c.late_samples += publish - 1
+                c.missed_samples += behind - publish
+        if behind > publish:
+            self._step += behind - publish
+            self._watchdog(self._stamp(self._step))
+            self._advance(behind - publish)
+        samples = []
+        for _ in range(publish):
+            self._step += 1
+            self._watchdog(self._stamp(self._step))
+            self._advance(1)
+            samples.append(self._sample())
+        return samples
 
     def _watchdog(self, now_ns: int) -> None:
         """Trip the watchdog once no valid command has come for ``command_timeout``."""
@@ -335,23 +345,23 @@ class Device:
     # -- outputs --------------------------------------------------------------------------------
 
     def _bind_outputs(self) -> None:
-        """Cache the per-stage output gains of the current parameters (the hot path)."""
+        """Cache what the hot path needs of the current parameters and settings."""
         p = self.params
         self._gains = p.stage_gains
         self._inverse_mass = 1.0 / p.psa_mass
         self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
+        self._noisy = any(self.settings.noise)
 
     def _sample(self) -> Sample:
         self.counters.published += 1
-        q3, v = self._stepper.q3, self._stepper.p2 * self._inverse_mass
-        position = tuple(q3 * g for g in self._gains)
-        if any(self.settings.noise):
+        q3, v, u = self._stepper.q3, self._stepper.p2 * self._inverse_mass, self._stepper.voltage
+        g0, g1, g2 = self._gains
+        position = (q3 * g0, q3 * g1, q3 * g2)
+        if self._noisy:
             position = tuple(x + self._rng.gauss(0.0, s) if s > 0 else x
                              for x, s in zip(position, self.settings.noise))
-        u = self._stepper.voltage
-        return Sample(stamp_ns=self._stamp(self._step), position=position,
-                      velocity=tuple(v * g for g in self._gains),
-                      effort=tuple(u * f for f in self._force_per_volt), voltage=u)
+        f0, f1, f2 = self._force_per_volt
+        return Sample(self._stamp(self._step), position, (v * g0, v * g1, v * g2), (u * f0, u * f1, u * f2), u)
 
     @property
     def applied_voltage(self) -> float:
@@ -378,8 +388,8 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
 
     - ERROR: the watchdog has tripped; or more than :data:`ERROR_MISSED_FRACTION` of the
       samples due were not published.
-    - WARN: any sample missed; a command refused (NaN/inf) or clamped; a clock jump; the
-      drive disabled.
+    - WARN: any sample missed; more than :data:`WARN_LATE_FRACTION` of them published late;
+      a command refused (NaN/inf) or clamped; a clock jump; the drive disabled.
     - OK otherwise.
     """
     now, before = status.counters, previous.counters if previous is not None else Counters()
@@ -394,6 +404,8 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         errors.append(f"{window['missed_samples']} of {window['samples_due']} samples missed")
     elif window["missed_samples"]:
         warnings.append(f"{window['missed_samples']} of {window['samples_due']} samples missed")
+    if window["late_samples"] > WARN_LATE_FRACTION * window["samples_due"]:
+        warnings.append(f"{window['late_samples']} of {window['samples_due']} samples late")
     if window["refused_commands"]:
         warnings.append(f"{window['refused_commands']} commands refused (not finite)")
     if window["clamped_commands"]:
@@ -410,6 +422,7 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         ("achieved_rate_hz", f"{achieved:.2f}"),
         ("samples_published", str(c.published)),
         ("late_cycles", str(c.late_cycles)),
+        ("late_samples", str(c.late_samples)),
         ("missed_samples", str(c.missed_samples)),
         ("missed_samples_window", str(window["missed_samples"])),
         ("worst_lateness_s", f"{c.worst_lateness_ns / 1e9:.6f}"),

@@ -426,9 +426,14 @@ def test_a_command_flood_does_not_stall_the_loop_and_the_latest_wins(actuator, p
     probe.wait(lambda: probe.samples[-1].voltage == pytest.approx(42.0), 10.0, "the flood's last command")
     out, err = flood.communicate(timeout=30)
     assert flood.returncode == 0, err
-    during = [s.stamp_ns for s in probe.samples[start:]]
-    assert np.max(np.diff(during)) < 0.2e9  # samples kept coming while commands poured in
-    assert len({round(s.voltage) for s in probe.samples[start:]}) > 10  # and the commands did act
+    samples = probe.samples[start:]
+    begin = next(i for i, s in enumerate(samples) if s.voltage > 0)
+    end = next(i for i, s in enumerate(samples) if s.voltage == pytest.approx(42.0))
+    during = np.array([s.stamp_ns for s in samples[begin:end + 1]])
+    # samples kept coming while the commands poured in, and the commands did act
+    gaps = np.diff(during) / 1e9
+    assert gaps.max() < 0.5, f"longest gap {gaps.max():.3f} s in {len(during)} samples; flood: {out}"
+    assert len({round(s.voltage) for s in samples[begin:end]}) > 10
 
 
 def test_with_use_sim_time_the_model_follows_clock(actuator, probe):

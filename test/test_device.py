@@ -40,10 +40,9 @@ def slow_params(params):
 
 
 def at(device: Device, now_ns: int):
-    """The one sample a real-time tick at ``now_ns`` returns, or None."""
+    """The latest sample a real-time tick at ``now_ns`` returns, or None."""
     samples = device.tick(now_ns)
-    assert len(samples) <= 1
-    return samples[0] if samples else None
+    return samples[-1] if samples else None
 
 
 def run(device: Device, seconds: float, start_ns: int = T0, period_ns: int = MS):
@@ -144,19 +143,18 @@ def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_param
     for d in (jittery, steady):
         at(d, T0)
         d.command(120.0, T0)
-    now, wakes, late_wakes = T0, 0, 0
+    now, late_wakes, stamps = T0, 0, [T0]
     while now < T0 + 10 * 10**9:
         # wake-ups 0.1 ... 3.5 periods apart, at arbitrary nanoseconds
         now += rng.randint(MS // 10, 7 * MS // 2)
-        before = jittery.counters.samples_due
-        s = at(jittery, now)
-        wakes += 1
-        if s is not None:
-            late_wakes += jittery.counters.samples_due - before > 1
-            assert s.stamp_ns == T0 + (now - T0) // MS * MS  # the latest due instant, exactly
+        samples = jittery.tick(now)
+        late_wakes += len(samples) > 1
+        stamps += [s.stamp_ns for s in samples]
+        if samples:
+            assert samples[-1].stamp_ns == T0 + (now - T0) // MS * MS  # the latest due instant, exactly
     c = jittery.counters
-    assert c.samples_due == (now - T0) // MS + 1
-    assert c.published + c.missed_samples == c.samples_due
+    assert stamps == [T0 + k * MS for k in range((now - T0) // MS + 1)]  # every sample, once, in order
+    assert c.samples_due == c.published == len(stamps) and c.missed_samples == 0
     assert c.late_cycles == late_wakes > 0
     # the state depends on the simulated time only, not on how the wake-ups fell
     on_time = run(steady, (now - T0) // MS / 1000, start_ns=T0)[-1]
@@ -164,17 +162,29 @@ def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_param
     np.testing.assert_allclose(at(jittery, now + MS).position, at(steady, now + MS).position, rtol=1e-12)
 
 
-def test_a_stalled_cycle_steps_through_what_it_missed(slow_params, defaults):
+def test_a_stalled_cycle_publishes_what_it_stepped_through_late(slow_params, defaults):
     device = Device(slow_params, defaults)
     at(device, T0)
     device.command(100.0, T0)
-    s = at(device, T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
-    assert s.stamp_ns == T0 + 50 * MS
-    np.testing.assert_allclose(s.position[0], underdamped_step(slow_params, 100.0, 0.05), rtol=1e-9)
+    burst = device.tick(T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
+    assert [s.stamp_ns for s in burst] == [T0 + k * MS for k in range(1, 51)]
+    t = np.array([(s.stamp_ns - T0) / 1e9 for s in burst])
+    np.testing.assert_allclose([s.position[0] for s in burst], underdamped_step(slow_params, 100.0, t),
+                               rtol=0, atol=1e-9 * 100 * slow_params.d33)
     c = device.counters
-    assert (c.late_cycles, c.missed_samples, c.worst_lateness_ns) == (1, 49, 49 * MS + 300_000)
-    assert at(device, T0 + 50 * MS + 400_000) is None  # early: nothing new is due
+    assert (c.late_cycles, c.late_samples, c.missed_samples, c.worst_lateness_ns) == (1, 49, 0, 49 * MS + 300_000)
+    assert device.tick(T0 + 50 * MS + 400_000) == []  # early: nothing new is due
     assert device.next_deadline_ns() == T0 + 51 * MS
+
+
+def test_a_stall_beyond_the_late_window_misses_the_oldest_samples(slow_params, defaults):
+    device = Device(slow_params, defaults)
+    at(device, T0)
+    device.command(100.0, T0)
+    burst = device.tick(T0 + 200 * MS)
+    assert [s.stamp_ns for s in burst] == [T0 + k * MS for k in range(151, 201)]  # the last 50 ms
+    np.testing.assert_allclose(burst[-1].position[0], underdamped_step(slow_params, 100.0, 0.2), rtol=1e-9)
+    assert (device.counters.missed_samples, device.counters.late_samples) == (150, 49)
 
 
 def test_a_non_integer_period_stays_on_its_grid(params, defaults):
@@ -210,8 +220,7 @@ def test_a_new_rate_continues_from_the_current_simulated_instant(params, default
     run(device, 0.01)
     device.reconfigure(settings=defaults.replace(rate_hz=2000.0))
     assert device.next_deadline_ns() == T0 + 10 * MS + MS // 2
-    assert at(device, T0 + 11 * MS).stamp_ns == T0 + 11 * MS
-    assert device.counters.missed_samples == 1
+    assert [s.stamp_ns for s in device.tick(T0 + 11 * MS)] == [T0 + 10 * MS + MS // 2, T0 + 11 * MS]
 
 
 # -- command path -------------------------------------------------------------------------------
@@ -385,29 +394,37 @@ def test_a_healthy_window_is_ok_and_reports_the_rate(params, defaults):
 def test_diagnostics_levels_follow_the_rules(params, defaults):
     device = Device(params, defaults)
     run(device, 1.0)
-    before = device.status(T0 + 10**9)
-    at(device, T0 + 1006 * MS)  # 5 of the 1000 samples due in this window missed
-    run(device, 0.994, start_ns=T0 + 1006 * MS)
-    level, message, _ = diagnose(device.status(T0 + 2000 * MS), before)
-    assert level == WARN and "5 of 1000 samples missed" in message
 
-    before = device.status(T0 + 2000 * MS)
-    at(device, T0 + 2200 * MS)  # 199 of 200 missed
-    level, message, _ = diagnose(device.status(T0 + 2200 * MS), before)
-    assert level == ERROR and "199 of 200 samples missed" in message
+    def window(stall_ms):
+        """A window of 1000 samples with one stall of ``stall_ms`` in it."""
+        start = device.simulated_ns
+        before = device.status(start)
+        at(device, start + stall_ms * MS)
+        run(device, (999 - stall_ms) / 1000, start_ns=start + (stall_ms + 1) * MS)
+        return diagnose(device.status(start + 1000 * MS), before)
+
+    assert window(5)[0] == OK  # 4 of 1000 late: below 1 %
+    level, message, _ = window(30)
+    assert level == WARN and message == "29 of 1000 samples late"
+    level, message, _ = window(60)
+    assert level == WARN and message == "10 of 1000 samples missed; 49 of 1000 samples late"
+    level, message, _ = window(300)
+    assert level == ERROR and message.startswith("250 of 1000 samples missed")
 
     for action, expected, words in [
         (lambda: device.command(math.nan, T0), WARN, "1 commands refused"),
         (lambda: device.command(500.0, T0), WARN, "1 commands clamped"),
         (lambda: device.set_enabled(False), WARN, "drive disabled"),
     ]:
-        before = device.status(T0 + 2200 * MS)
+        now = device.simulated_ns
+        before = device.status(now)
         action()
-        level, message, _ = diagnose(device.status(T0 + 2200 * MS), before)
+        level, message, _ = diagnose(device.status(now), before)
         assert level == expected and words in message
 
     device.reconfigure(settings=defaults.replace(command_timeout=0.5))
     device.set_enabled(True)
-    before = device.status(T0 + 2200 * MS)
-    level, message, values = diagnose(device.status(T0 + 3000 * MS), before)
+    now = device.simulated_ns
+    before = device.status(now)
+    level, message, values = diagnose(device.status(now + 800 * MS), before)
     assert level == ERROR and "watchdog" in message and dict(values)["watchdog"] == "tripped"

@@ -13,6 +13,7 @@ parameters, the diagnostics timer and ``/clock``; it never sees the command subs
 from __future__ import annotations
 
 import os
+import struct
 import sys
 import threading
 import time
@@ -32,14 +33,18 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
 from ..config import ConfigError
-from ..device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, Status, diagnose
+from ..device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, Sample, Status, diagnose
 from ..params import MODEL_SPECS, SECTION, ActuatorParams
 from .common import config_defaults, declare_from_specs, run
 
 NODE_NAME = "actuator_node"
 MODEL_PREFIX = f"{SECTION}."
-#: Depth of the reliable topics. Commands beyond it are overwritten oldest first: the latest wins.
-QUEUE_DEPTH = 10
+#: History depth of the published topics: how far a reliable subscriber may fall behind
+#: (10 ms at 10 kHz) before it loses samples.
+PUBLISH_DEPTH = 100
+#: Depth of the command queue. Commands beyond it are overwritten oldest first: the latest wins.
+COMMAND_DEPTH = 10
+DIAGNOSTICS_DEPTH = 10
 #: How often the diagnostics are published (s).
 DIAGNOSTICS_PERIOD = 1.0
 #: The interpreter's GIL switch interval while the node runs (s; Python's default is 5 ms): how
@@ -64,6 +69,56 @@ class _TakenByLoop(CallbackGroup):
         pass
 
 
+class JointStateBytes:
+    """sensor_msgs/JointState for fixed joint names, serialized by hand as rmw_fastrtps does
+    (CDR little endian after a 4-byte encapsulation header, alignment counted from the end of
+    that header). The layout is built once; each sample packs its stamp and nine doubles.
+    Converting a Python message costs several times more per publish than this."""
+
+    def __init__(self, names: list[str]):
+        payload = bytearray(8)  # header.stamp: int32 sec, uint32 nanosec
+
+        def align(size: int) -> None:
+            payload.extend(bytes(-len(payload) % size))
+
+        def string(text: str) -> None:
+            data = text.encode() + b"\0"
+            align(4)
+            payload.extend(struct.pack("<I", len(data)) + data)
+
+        string("")  # header.frame_id
+        align(4)
+        payload.extend(struct.pack("<I", len(names)))
+        for name in names:
+            string(name)
+        self._arrays = []
+        for _ in range(3):  # position, velocity, effort: sequences of three doubles
+            align(4)
+            payload.extend(struct.pack("<I", 3))
+            align(8)
+            self._arrays.append(4 + len(payload))
+            payload.extend(bytes(24))
+        self._buffer = bytearray(_CDR_LE + payload)
+
+    def pack(self, sample: Sample) -> bytes:
+        """The serialized message of one sample."""
+        buffer = self._buffer
+        struct.pack_into("<iI", buffer, 4, *divmod(sample.stamp_ns, 1_000_000_000))
+        for offset, values in zip(self._arrays, (sample.position, sample.velocity, sample.effort)):
+            _THREE_DOUBLES.pack_into(buffer, offset, *values)
+        return bytes(buffer)
+
+
+def float64_bytes(value: float) -> bytes:
+    """std_msgs/Float64, serialized (see :class:`JointStateBytes`)."""
+    return _CDR_LE + _DOUBLE.pack(value)
+
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_DOUBLE = struct.Struct("<d")
+_THREE_DOUBLES = struct.Struct("<3d")
+
+
 class ActuatorNode(Node):
     """The actuator device; see the module docstring. ``start_loop=False`` leaves the loop to
     the caller (e.g. a benchmark that drives :meth:`cycle` from another timer)."""
@@ -78,13 +133,14 @@ class ActuatorNode(Node):
         self._lock = threading.Lock()
         self._clock = self.get_clock()
 
-        reliable = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = QoSProfile(depth=PUBLISH_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self._joints = self.create_publisher(JointState, "stage_displacements", reliable)
         self._applied = self.create_publisher(Float64, "applied_voltage", reliable)
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", QUEUE_DEPTH)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH)
         # The executor never calls this subscription's callback (see _TakenByLoop).
-        self._commands = self.create_subscription(Float64, "voltage_cmd", lambda msg: None, reliable,
-                                                  callback_group=_TakenByLoop())
+        self._commands = self.create_subscription(
+            Float64, "voltage_cmd", lambda msg: None,
+            QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE), callback_group=_TakenByLoop())
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -92,8 +148,7 @@ class ActuatorNode(Node):
         self._last_status: Status | None = None
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
-        self._joint_msg = JointState(name=settings.joint_names)
-        self._voltage_msg = Float64()
+        self._joint_bytes = JointStateBytes(settings.joint_names)
         self._running = True
         self._wake = threading.Event()
         self._jump = self._clock.create_jump_callback(
@@ -154,14 +209,16 @@ class ActuatorNode(Node):
         if deadline is None:  # the clock has not started yet
             self._wake.wait(0.01)
             return
-        remaining = (deadline - self._clock.now().nanoseconds) / 1e9
+        remaining = (deadline - time.time_ns()) / 1e9
         if remaining > 0:
             time.sleep(remaining)
 
     def cycle(self) -> None:
         """One wake-up: take every queued command, step the device to the clock, publish
         (under ``use_sim_time`` every sample the clock passed, else the latest)."""
-        now = self._clock.now().nanoseconds
+        simulated = self._clock.ros_time_is_active
+        # Without use_sim_time the node's clock is the system clock, which time_ns() reads cheaper.
+        now = self._clock.now().nanoseconds if simulated else time.time_ns()
         if now == 0:  # use_sim_time and no /clock yet
             return
         refused = clamped = None
@@ -175,7 +232,7 @@ class ActuatorNode(Node):
                         refused = value
                     elif outcome == "clamped":
                         clamped = value
-            samples = self._device.tick(now, every=self._clock.ros_time_is_active)
+            samples = self._device.tick(now, every=simulated)
         if refused is not None:
             self.get_logger().warning(f"voltage_cmd {refused!r} refused: not a finite number; "
                                       "the last valid command stays", throttle_duration_sec=WARNING_THROTTLE)
@@ -183,13 +240,9 @@ class ActuatorNode(Node):
             s = self._device.settings
             self.get_logger().warning(f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
                                       throttle_duration_sec=WARNING_THROTTLE)
-        msg = self._joint_msg
         for sample in samples:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
-            msg.position, msg.velocity, msg.effort = sample.position, sample.velocity, sample.effort
-            self._joints.publish(msg)
-            self._voltage_msg.data = sample.voltage
-            self._applied.publish(self._voltage_msg)
+            self._joints.publish(self._joint_bytes.pack(sample))
+            self._applied.publish(float64_bytes(sample.voltage))
 
     # -- services and diagnostics -------------------------------------------------------------
 
@@ -244,7 +297,7 @@ class ActuatorNode(Node):
             return
         with self._lock:
             self._device.reconfigure(params, settings)
-            self._joint_msg.name = self._device.settings.joint_names
+            self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
 
     def destroy_node(self) -> None:
         """Stop the loop thread, then the node."""
