@@ -1,5 +1,5 @@
-"""actuator_node in real time: samples delivered, period, CPU and command-to-sample latency,
-and the highest rate at which no sample is lost, for the node's loop designs side by side.
+"""actuator_node in real time: samples delivered and late, period, CPU, command-to-sample
+latency and the highest rate at which no sample is lost, for the node's loop designs side by side.
 
 Designs (the same node and device, only the loop differs):
 
@@ -10,9 +10,13 @@ Designs (the same node and device, only the loop differs):
   the system grants it).
 
 The observer is this process: it takes every message from its subscriptions per wake-up
-(a wait set on the raw subscriptions, as platform.md recommends), counts distinct sample
-stamps against the rate, times the period from the publisher's source timestamps, and sends a
-new voltage every 20 ms to time the first ``applied_voltage`` that carries it.
+(a wait set on the raw subscriptions, as platform.md recommends) and counts distinct sample
+stamps against the rate (delivered / expected). From the publisher's source timestamps it
+times the period and each sample's lateness (publish time minus the sample's instant; late
+when beyond one period, i.e. after the next sample was due: the node publishes what a late
+wake-up stepped through, so a stall shows as late samples rather than lost ones). Every 20 ms
+it sends a new voltage and times the first ``applied_voltage`` that carries it. The node's own
+diagnostics give its count of missed samples and late cycles.
 
     .venv/bin/python bench/bench_actuator.py                      # 60 s at 1 kHz, 20 s per searched rate
     .venv/bin/python bench/bench_actuator.py --duration 5 --search-duration 3   # a quick look
@@ -36,6 +40,7 @@ import rosutil  # noqa: E402
 DESIGNS = ("timer", "thread", "thread-rt")
 COMMAND_PERIOD = 0.02  # s between latency probes
 WARM_UP = 1.0  # s of samples flowing before measuring
+LATENCY_GIVE_UP = 0.5  # s after which an unanswered latency probe is dropped
 
 
 def serve_timer() -> None:
@@ -46,7 +51,13 @@ def serve_timer() -> None:
     class TimerActuatorNode(ActuatorNode):
         def __init__(self):
             super().__init__(start_loop=False)
-            self.create_timer(1.0 / self._device.settings.rate_hz, self.cycle)
+            period = 1.0 / self._device.settings.rate_hz
+            self.create_timer(period, self.cycle)
+            # Start the time lock half a period before the timer's first tick, so that the
+            # ticks fall midway between sample instants: the timer's jitter then has half a
+            # period either way before a sample goes out late (the fairest phase for it).
+            with self._lock:
+                self._device.tick(time.time_ns() + round(period * 1e9) // 2)
 
     raise SystemExit(run(TimerActuatorNode))
 
@@ -158,6 +169,8 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
         k = 0
         end = wall0 + seconds
         while (now := time.monotonic()) < end:
+            if pending is not None and now - pending[1] / 1e9 > LATENCY_GIVE_UP:
+                pending = None  # never answered: no latency to count
             if latency and pending is None and now >= next_command:
                 k += 1
                 pending = (volts[k % 2], time.monotonic_ns())
@@ -179,11 +192,16 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
         status, _, err = rosutil.stop(proc)
     if status != 0:
         raise RuntimeError(f"{design} node exited with {status}: {err}")
-    stamps = np.unique(np.array(stamps, dtype=np.int64))
+    stamps, first = np.unique(np.array(stamps, dtype=np.int64), return_index=True)
+    sources = np.array(sources, dtype=np.int64)
     expected = int(round((stamps[-1] - stamps[0]) * rate / 1e9)) + 1 if stamps.size else 0
-    periods = np.diff(np.sort(np.array(sources, dtype=np.int64))) / 1e9
+    periods = np.diff(np.sort(sources)) / 1e9
+    # how long after its instant each sample went out: late once the next one was due
+    lateness = (sources[first] - stamps) / 1e9
     return {"design": design, "rate_hz": rate, "seconds": seconds, "delivered": int(stamps.size),
-            "expected": expected, "cpu_percent": 100 * cpu,
+            "expected": expected, "late": int(np.sum(lateness > 1.0 / rate)), "cpu_percent": 100 * cpu,
+            "lateness_p50_s": percentile(lateness, 50), "lateness_p99_s": percentile(lateness, 99),
+            "lateness_max_s": float(lateness.max()) if lateness.size else float("nan"),
             "period_p50_s": percentile(periods, 50), "period_p99_s": percentile(periods, 99),
             "period_max_s": float(periods.max()) if periods.size else float("nan"),
             "latency_p50_s": percentile(latencies, 50), "latency_p99_s": percentile(latencies, 99),
@@ -193,6 +211,11 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
             "node_worst_lateness_s": float(after.get("worst_lateness_s", "nan"))}
 
 
+def on_time(run: dict, tolerance: float) -> bool:
+    """A rate is held when every sample arrived and at most ``tolerance`` of them went out late."""
+    return run["delivered"] == run["expected"] and run["late"] <= tolerance * run["expected"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="seconds observed at 1 kHz (default 60)")
@@ -200,6 +223,9 @@ def main() -> None:
                         help="seconds observed per rate of the search (default 20)")
     parser.add_argument("--rates", default="1000,2000,5000,10000,20000",
                         help="rates tried in the search, ascending; it stops at the first that loses a sample")
+    parser.add_argument("--late-tolerance", type=float, default=0.001,
+                        help="fraction of samples that may go out late (after the next was due) for a rate "
+                             "to count as held (default 0.001)")
     parser.add_argument("--designs", default=",".join(DESIGNS), help=f"loop designs among {', '.join(DESIGNS)}")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--serve-timer", action="store_true", help=argparse.SUPPRESS)
@@ -227,8 +253,11 @@ def main() -> None:
         observer.close()
         rclpy.try_shutdown()
     for design in designs:
-        lossless = [r["rate_hz"] for r in results["search"][design] if r["delivered"] == r["expected"]]
-        results["main"][design]["max_lossless_rate_hz"] = max(lossless) if lossless else 0.0
+        runs = results["search"][design]
+        complete = [r["rate_hz"] for r in runs if r["delivered"] == r["expected"]]
+        held = [r["rate_hz"] for r in runs if on_time(r, args.late_tolerance)]
+        results["main"][design]["max_complete_rate_hz"] = max(complete, default=0.0)
+        results["main"][design]["max_rate_hz"] = max(held, default=0.0)
     if args.json:
         print(json.dumps(results, indent=1))
         return
@@ -238,15 +267,20 @@ def main() -> None:
 def report(results: dict, designs: list[str], args) -> None:
     rows = [
         ("delivered / expected", lambda r: f"{r['delivered']}/{r['expected']} ({100 * r['delivered'] / max(r['expected'], 1):.3f} %)"),
+        ("late (> 1 period)", lambda r: f"{r['late']} ({100 * r['late'] / max(r['expected'], 1):.3f} %)"),
+        ("lateness p50 (ms)", lambda r: f"{r['lateness_p50_s'] * 1e3:.3f}"),
+        ("lateness p99 (ms)", lambda r: f"{r['lateness_p99_s'] * 1e3:.3f}"),
+        ("lateness max (ms)", lambda r: f"{r['lateness_max_s'] * 1e3:.3f}"),
         ("period p50 (ms)", lambda r: f"{r['period_p50_s'] * 1e3:.3f}"),
         ("period p99 (ms)", lambda r: f"{r['period_p99_s'] * 1e3:.3f}"),
         ("period max (ms)", lambda r: f"{r['period_max_s'] * 1e3:.3f}"),
         ("node: missed (late cycles)", lambda r: f"{r['node_missed']} ({r['node_late_cycles']})"),
-        ("node: worst lateness (ms)", lambda r: f"{r['node_worst_lateness_s'] * 1e3:.3f}"),
+        ("node: worst lateness, run (ms)", lambda r: f"{r['node_worst_lateness_s'] * 1e3:.3f}"),
         ("CPU (% of a core)", lambda r: f"{r['cpu_percent']:.1f}"),
         ("cmd->sample latency p50 (ms)", lambda r: f"{r['latency_p50_s'] * 1e3:.3f}"),
         ("cmd->sample latency p99 (ms)", lambda r: f"{r['latency_p99_s'] * 1e3:.3f}  (n={r['latency_samples']})"),
-        ("highest lossless rate (Hz)", lambda r: f"{r['max_lossless_rate_hz']:g}"),
+        ("highest rate, none lost (Hz)", lambda r: f"{r['max_complete_rate_hz']:g}"),
+        ("  and <= tolerance late (Hz)", lambda r: f"{r['max_rate_hz']:g}"),
     ]
     main = results["main"]
     print(f"actuator_node at 1 kHz for {args.duration:g} s; search {args.rates} Hz, {args.search_duration:g} s each")
@@ -258,12 +292,15 @@ def report(results: dict, designs: list[str], args) -> None:
         for d in (d for d in designs if d != "timer"):
             m, b = main[d], main["timer"]
             lost = lambda r: r["expected"] - r["delivered"]  # noqa: E731
-            print(f"  {d}: samples lost {lost(m)} vs {lost(b)}; period p99 x{m['period_p99_s'] / b['period_p99_s']:.2f}; "
+            print(f"  {d}: samples lost {lost(m)} vs {lost(b)}; late x{m['late'] / max(b['late'], 1):.2f}; "
+                  f"lateness p99 x{m['lateness_p99_s'] / b['lateness_p99_s']:.2f}; "
+                  f"period p99 x{m['period_p99_s'] / b['period_p99_s']:.2f}; "
                   f"CPU x{m['cpu_percent'] / b['cpu_percent']:.2f}; latency p99 x{m['latency_p99_s'] / b['latency_p99_s']:.2f}; "
-                  f"lossless rate x{m['max_lossless_rate_hz'] / max(b['max_lossless_rate_hz'], 1):.2f}")
-    print("search (delivered / expected):")
+                  f"rate none lost x{m['max_complete_rate_hz'] / max(b['max_complete_rate_hz'], 1):.2f}")
+    print(f"search (delivered / expected, late; held = all delivered, <= {100 * args.late_tolerance:g} % late):")
     for d in designs:
-        print(f"  {d}: " + ", ".join(f"{r['rate_hz']:g} Hz {100 * r['delivered'] / max(r['expected'], 1):.2f} %"
+        print(f"  {d}: " + ", ".join(f"{r['rate_hz']:g} Hz {100 * r['delivered'] / max(r['expected'], 1):.2f} % "
+                                     f"{100 * r['late'] / max(r['expected'], 1):.2f} % late"
                                      for r in results["search"][d]))
 
 

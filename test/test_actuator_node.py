@@ -4,12 +4,14 @@ model core's static and sampled values, from analytic shapes and from the issue'
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import textwrap
 import time
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,7 +34,11 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from pfh_ros.device import Sample  # noqa: E402
 from pfh_ros.model import ActuatorModel  # noqa: E402
+from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes  # noqa: E402
 from pfh_ros.params import load_params  # noqa: E402
 
 PARAMS = load_params()
@@ -182,6 +188,20 @@ def actuator(tmp_path):
     for proc in started:
         status, _, err = rosutil.stop(proc)
         assert status == 0 and "Traceback" not in err, err
+
+
+# -- the hand-made serialisation of the hot path ------------------------------------------------
+
+@pytest.mark.parametrize("names", [["psa", "apa", "pha"], ["pfh_psa", "pfh_apa", "pfh_pha"], ["a", "bb", "ccc"]])
+def test_the_serialized_joint_state_is_what_rclpy_reads(names):
+    sample = Sample(1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0)
+    expected = JointState(name=names, position=list(sample.position), velocity=list(sample.velocity),
+                          effort=list(sample.effort))
+    expected.header.stamp.sec, expected.header.stamp.nanosec = 1_797_211_624, 556_416_441
+    data = JointStateBytes(names).pack(sample)
+    assert deserialize_message(data, JointState) == expected
+    assert len(data) == len(serialize_message(expected))
+    assert deserialize_message(float64_bytes(42.0), Float64).data == 42.0
 
 
 # -- behaviour against the model core -------------------------------------------------------------
@@ -350,6 +370,21 @@ def test_an_accepted_model_change_continues_without_a_jump(actuator, probe):
     probe.wait(lambda: probe.samples[-1].names == ("pfh_psa", "pfh_apa", "pfh_pha"), what="the new names")
     probe.more(400)
     np.testing.assert_allclose(probe.samples[-1].position, 2 * np.array(held), rtol=0.005)
+
+
+def fifo_threads(pid: int) -> int:
+    return sum(os.sched_getscheduler(int(t.name)) == os.SCHED_FIFO for t in Path(f"/proc/{pid}/task").iterdir())
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or an rtprio limit")
+def test_the_loop_thread_runs_under_sched_fifo_unless_told_not_to(actuator, probe):
+    proc = actuator()
+    probe.connect()
+    assert fifo_threads(proc.pid) == 1  # the loop thread, and only it
+    (result,) = probe.set_parameters(realtime_priority=0)
+    assert result.successful
+    probe.more(10)
+    assert fifo_threads(proc.pid) == 0
 
 
 # -- start and stop -----------------------------------------------------------------------------
