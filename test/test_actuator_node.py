@@ -244,10 +244,11 @@ def test_stamps_follow_the_clock_on_the_sample_grid(actuator, probe):
     window = probe.more(1500)
     stamps = np.array([s.stamp_ns for s in window])
     assert np.all(np.diff(stamps) % 10**6 == 0) and np.all(np.diff(stamps) > 0)
-    # after N seconds of clock time the model has advanced N seconds: no stretching
-    clock_span = (window[-1].received_ns - window[0].received_ns) / 1e9
-    assert abs((stamps[-1] - stamps[0]) / 1e9 - clock_span) < 0.05
-    assert all(s.stamp_ns <= s.received_ns for s in window)
+    # after N seconds of clock time the model has advanced N seconds: the delay from a
+    # sample's instant to its arrival here does not grow (least delay of the first and last 100)
+    delay = np.array([s.received_ns - s.stamp_ns for s in window]) / 1e9
+    assert delay.min() >= 0
+    assert abs(delay[-100:].min() - delay[:100].min()) < 0.02
 
 
 # -- bad commands -------------------------------------------------------------------------------
@@ -439,7 +440,7 @@ FLOOD = textwrap.dedent("""
     rate, seconds = 20000, float(sys.argv[1])
     start = time.monotonic()
     for k in range(int(rate * seconds)):
-        pub.publish(Float64(data=10.0 + (k % 130)))
+        pub.publish(Float64(data=60.0 + (k % 90)))
         ahead = start + (k + 1) / rate - time.monotonic()
         if ahead > 0.001:
             time.sleep(ahead)
@@ -462,7 +463,7 @@ def test_a_command_flood_does_not_stall_the_loop_and_the_latest_wins(actuator, p
     out, err = flood.communicate(timeout=30)
     assert flood.returncode == 0, err
     samples = probe.samples[start:]
-    begin = next(i for i, s in enumerate(samples) if s.voltage > 0)
+    begin = next(i for i, s in enumerate(samples) if s.voltage >= 60.0)
     end = next(i for i, s in enumerate(samples) if s.voltage == pytest.approx(42.0))
     during = np.array([s.stamp_ns for s in samples[begin:end + 1]])
     # samples kept coming while the commands poured in, and the commands did act
