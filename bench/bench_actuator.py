@@ -7,7 +7,9 @@ Designs (the same node and device, only the loop differs):
 - ``thread``: the node as shipped, a dedicated thread sleeping to absolute deadlines, under the
   normal scheduler (``realtime_priority`` 0);
 - ``thread-rt``: the same thread under SCHED_FIFO (``realtime_priority`` from config/, where
-  the system grants it).
+  the system grants it): actuator_node as it starts by default;
+- ``realistic``: ``thread-rt`` with ``config/actuator_realistic.yaml`` (every non-ideal effect
+  on), for its CPU beside the paper model's.
 
 The observer is this process: it takes every message from its subscriptions per wake-up
 (a wait set on the raw subscriptions, as platform.md recommends) and counts distinct sample
@@ -37,7 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
 
-DESIGNS = ("timer", "thread", "thread-rt")
+from pfh_ros.config import config_path  # noqa: E402
+
+DESIGNS = ("timer", "thread", "thread-rt", "realistic")
 COMMAND_PERIOD = 0.02  # s between latency probes
 WARM_UP = 1.0  # s of samples flowing before measuring
 LATENCY_GIVE_UP = 0.5  # s after which an unanswered latency probe is dropped
@@ -149,6 +153,8 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
         command = [rosutil.executable("actuator_node"), *args]
         if design == "thread":
             command += ["-p", "realtime_priority:=0"]
+        if design == "realistic":
+            command += ["--params-file", str(config_path("actuator_realistic.yaml"))]
     proc = rosutil.start(command)
     try:
         start = time.monotonic()

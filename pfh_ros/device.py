@@ -1,7 +1,8 @@
 """The actuator as a device: what actuator_node does, without ROS (no rclpy import here).
 
-:class:`Device` wraps the model's :class:`~pfh_ros.model.Stepper` with what a real drive adds
-around its physics: command validation (NaN and inf refused, the last valid command kept),
+:class:`Device` wraps the model's stepper (:class:`~pfh_ros.model.Stepper`, or
+:class:`~pfh_ros.nonideal.NonidealStepper` when a non-ideal effect is on, as
+:func:`~pfh_ros.nonideal.make_model` chooses) with what a real drive adds around its physics: command validation (NaN and inf refused, the last valid command kept),
 clamping to ``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
 reset. It locks simulated time to a clock: every call to :meth:`Device.tick` with the clock's
 time steps the model to exactly that instant (to one step), so a late wake-up steps through the
@@ -20,7 +21,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
 
 from .config import ConfigError, ParamSpec, check_mapping
-from .model import HOLDS, STAGES, ActuatorModel
+from .model import HOLDS, STAGES
+from .nonideal import make_model
 from .params import ActuatorParams
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
@@ -126,13 +128,15 @@ class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
     ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
-    order of :data:`~pfh_ros.model.STAGES`; ``voltage`` is the applied voltage (V)."""
+    order of :data:`~pfh_ros.model.STAGES`; ``voltage`` is the applied voltage (V), ``current``
+    the drive current over the last step, C*dV/dt + T_em*dx_p/dt (A)."""
 
     stamp_ns: int
     position: tuple[float, float, float]
     velocity: tuple[float, float, float]
     effort: tuple[float, float, float]
     voltage: float
+    current: float
 
 
 @dataclass
@@ -185,9 +189,10 @@ class Device:
         self._anchor_step = 0
         self._step = 0
         self._period_ns = 1e9 / settings.rate_hz
-        self._model = ActuatorModel(params)
+        self._model = make_model(params)
         self._stepper = self._model.discretise(settings.period, settings.hold).stepper()
         self._bind_outputs()
+        self._before = (0.0, 0.0)
         self._rng = random.Random(settings.noise_seed)
 
     # -- commands and modes -------------------------------------------------------------------
@@ -220,18 +225,24 @@ class Device:
         """The model back to rest: state zero, applied voltage and command 0 V."""
         self._stepper.reset()
         self._command = 0.0
+        self._before = (0.0, 0.0)
 
     def reconfigure(self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None) -> None:
         """Swap in new (validated) model parameters and/or settings without a jump of the
-        state: the model is discretised again and continues from where it is. A new rate
-        restarts the time lock from the current simulated instant."""
+        state: the model is discretised again and continues from where it is. A change of the
+        model's structure (a non-ideal effect switched on or off) starts it at rest under the
+        applied voltage instead. A new rate restarts the time lock from the current simulated
+        instant."""
         old = self.settings
+        restructured = params is not None and bool(params.effects) != bool(self.params.effects)
         if params is not None:
             self.params = params
-            self._model = ActuatorModel(params)
+            self._model = make_model(params)
         if settings is not None:
             self.settings = settings
-        if params is not None or any(getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION):
+        if restructured:
+            self._restart_at_rest()
+        elif params is not None or any(getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION):
             self._stepper.rebind(self._model.discretise(self.settings.period, self.settings.hold))
         self._bind_outputs()
         if old.rate_hz != self.settings.rate_hz:
@@ -240,6 +251,16 @@ class Device:
             self._period_ns = 1e9 / self.settings.rate_hz
         if any(getattr(old, k) != getattr(self.settings, k) for k in _NOISE):
             self._rng = random.Random(self.settings.noise_seed)
+
+    def _restart_at_rest(self) -> None:
+        """A stepper of the current model at rest under the applied voltage."""
+        voltage = self._stepper.voltage
+        discrete = self._model.discretise(self.settings.period, self.settings.hold)
+        if self.params.effects:
+            self._stepper = discrete.stepper(voltage=voltage)
+        else:
+            self._stepper = discrete.stepper(self._model.equilibrium(voltage), voltage)
+            self._before = (self._stepper.q3, voltage)
 
     # -- the time lock --------------------------------------------------------------------------
 
@@ -279,6 +300,8 @@ class Device:
             self._anchor_ns, self._anchor_step = now_ns, self._step
             if self._command_ns is None:
                 self._command_ns = now_ns
+            if self._linear:
+                self._before = (self._stepper.q3, self._stepper.voltage)
             self.counters.samples_due += 1
             return [self._sample()]
         due = self._due(now_ns)
@@ -307,6 +330,8 @@ class Device:
         for _ in range(publish):
             self._step += 1
             self._watchdog(self._stamp(self._step))
+            if self._linear:
+                self._before = (self._stepper.q3, self._stepper.voltage)
             self._advance(1)
             samples.append(self._sample())
         return samples
@@ -347,21 +372,34 @@ class Device:
     def _bind_outputs(self) -> None:
         """Cache what the hot path needs of the current parameters and settings."""
         p = self.params
+        self._linear = not p.effects
         self._gains = p.stage_gains
         self._inverse_mass = 1.0 / p.psa_mass
         self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
+        self._charge = (p.psa_capacitance * self.settings.rate_hz, p.transformer_ratio * self.settings.rate_hz)
         self._noisy = any(self.settings.noise)
 
     def _sample(self) -> Sample:
         self.counters.published += 1
-        q3, v, u = self._stepper.q3, self._stepper.p2 * self._inverse_mass, self._stepper.voltage
-        g0, g1, g2 = self._gains
-        position = (q3 * g0, q3 * g1, q3 * g2)
+        stepper = self._stepper
+        u = stepper.voltage
+        if self._linear:
+            q3, v = stepper.q3, stepper.p2 * self._inverse_mass
+            g0, g1, g2 = self._gains
+            f0, f1, f2 = self._force_per_volt
+            position, velocity, effort = (q3 * g0, q3 * g1, q3 * g2), (v * g0, v * g1, v * g2), (u * f0, u * f1, u * f2)
+            # the mean over the step: the charge C*dV + T_em*dx_p it took, per step
+            x_before, u_before = self._before
+            current = self._charge[0] * (u - u_before) + self._charge[1] * (q3 - x_before)
+        else:
+            signals = stepper.signals()
+            position = tuple(signals.position.tolist())
+            velocity, effort = tuple(signals.velocity.tolist()), tuple(signals.force.tolist())
+            current = stepper.current
         if self._noisy:
             position = tuple(x + self._rng.gauss(0.0, s) if s > 0 else x
                              for x, s in zip(position, self.settings.noise))
-        f0, f1, f2 = self._force_per_volt
-        return Sample(self._stamp(self._step), position, (v * g0, v * g1, v * g2), (u * f0, u * f1, u * f2), u)
+        return Sample(self._stamp(self._step), position, velocity, effort, u, current)
 
     @property
     def applied_voltage(self) -> float:

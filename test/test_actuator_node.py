@@ -74,9 +74,11 @@ class Probe:
         self.executor.add_node(self.node)
         self.samples: list[Received] = []
         self.voltages: list[float] = []
+        self.currents: list[float] = []
         self.diagnostics: list[dict] = []
         self.node.create_subscription(JointState, "stage_displacements", self._on_joints, RELIABLE)
         self.node.create_subscription(Float64, "applied_voltage", lambda m: self.voltages.append(m.data), RELIABLE)
+        self.node.create_subscription(Float64, "drive_current", lambda m: self.currents.append(m.data), RELIABLE)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.commands = self.node.create_publisher(Float64, "voltage_cmd", QoSProfile(depth=10))
         self.clock = self.node.create_publisher(Clock, "/clock", 10)
@@ -194,7 +196,7 @@ def actuator(tmp_path):
 
 @pytest.mark.parametrize("names", [["psa", "apa", "pha"], ["pfh_psa", "pfh_apa", "pfh_pha"], ["a", "bb", "ccc"]])
 def test_the_serialized_joint_state_is_what_rclpy_reads(names):
-    sample = Sample(1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0)
+    sample = Sample(1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0, 0.1)
     expected = JointState(name=names, position=list(sample.position), velocity=list(sample.velocity),
                           effort=list(sample.effort))
     expected.header.stamp.sec, expected.header.stamp.nanosec = 1_797_211_624, 556_416_441
@@ -236,6 +238,26 @@ def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, p
     k, x = np.array(got).T
     np.testing.assert_allclose(x, core[k.astype(int)], rtol=0, atol=1e-6 * PARAMS.d33 * 150.0)
     assert x.max() > 1.15 * PARAMS.d33 * 150.0  # the overshoot of zeta ~ 0.47
+
+
+def test_with_a_non_ideal_effect_the_step_response_is_the_non_ideal_core(actuator, probe):
+    loaded = {"output_piston_mass": 2e-3}  # reflected to ~50 Hz at the stack (model.md section 6)
+    actuator(model=loaded)
+    probe.connect()
+    start = len(probe.samples)
+    probe.send(100.0)
+    probe.wait(lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 150, what="150 samples of the step")
+    first = next(s for s in probe.samples[start:] if s.voltage > 0)
+    from pfh_ros.nonideal import NonidealModel
+    core = NonidealModel(PARAMS.replace(**loaded)).discretise(DT).simulate(np.full(151, 100.0))
+    got = [(round((s.stamp_ns - first.stamp_ns) / 1e6), s.position) for s in probe.samples
+           if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 150 * 10**6]
+    k = np.array([i for i, _ in got])
+    scale = np.abs(core.stages.position).max(axis=0)  # each stage against its own stroke
+    np.testing.assert_allclose(np.array([x for _, x in got]) / scale, core.stages.position[1:][k] / scale, atol=1e-6)
+    # the drive current of the step's first sample: charging C by 100 V in one step, and motion
+    probe.wait(lambda: len(probe.currents) >= len(probe.samples) - 5, what="drive_current samples")
+    np.testing.assert_allclose(max(probe.currents), core.current.max(), rtol=1e-6)
 
 
 def test_stamps_follow_the_clock_on_the_sample_grid(actuator, probe):
@@ -481,10 +503,9 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     # /clock is best effort: send the first instant until the node has started from it
     probe.wait(lambda: probe.samples or probe.clock.publish(first), what="the first sample, at the first /clock")
     for k in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
-        probe.clock.publish(Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg()))
-        for _ in range(3):
-            probe.spin()
-    probe.wait(lambda: probe.samples and probe.samples[-1].stamp_ns == t0 + 500 * 10**6, what="sample at 100.5 s")
+        tick = Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg())
+        probe.wait(lambda: probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick),
+                   what=f"the samples up to /clock {k * 10} ms")
     stamps = [s.stamp_ns for s in probe.samples]
     assert stamps == [t0 + k * 10**6 for k in range(501)]  # every sample of the simulated 0.5 s, once
 

@@ -428,3 +428,48 @@ def test_diagnostics_levels_follow_the_rules(params, defaults):
     before = device.status(now)
     level, message, values = diagnose(device.status(now + 800 * MS), before)
     assert level == ERROR and "watchdog" in message and dict(values)["watchdog"] == "tripped"
+
+
+# -- drive current and the non-ideal model --------------------------------------------------------
+
+def test_the_drive_current_carries_the_charge_of_a_step(slow_params, defaults):
+    """Over a settled step the current integrates to C*dV + T_em*dx_p (the stack's charge)."""
+    device = Device(slow_params, defaults)
+    at(device, T0)
+    device.command(100.0, T0)
+    samples = run(device, 0.5, start_ns=T0 + MS)
+    charge = sum(s.current for s in samples) * 1e-3
+    p = slow_params
+    assert samples[0].current == pytest.approx(p.psa_capacitance * 100.0 / 1e-3 + p.transformer_ratio
+                                               * samples[0].position[0] / 1e-3, rel=1e-12)
+    assert charge == pytest.approx(p.psa_capacitance * 100.0 + p.transformer_ratio * p.d33 * 100.0, rel=1e-6)
+    assert abs(samples[-1].current) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def loaded_params(params):
+    """One non-ideal effect: a 2 g output piston, reflected to ~50 Hz at the stack (model.md §6)."""
+    return params.replace(output_piston_mass=2e-3)
+
+
+def test_with_a_non_ideal_effect_the_device_runs_the_non_ideal_model(loaded_params, defaults):
+    from pfh_ros.nonideal import NonidealModel
+    device = Device(loaded_params, defaults)
+    at(device, T0)
+    device.command(100.0, T0)
+    samples = run(device, 0.1, start_ns=T0 + MS)
+    core = NonidealModel(loaded_params).discretise(1e-3).simulate(np.full(len(samples) + 1, 100.0))
+    np.testing.assert_allclose([s.position for s in samples], core.stages.position[1:], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose([s.current for s in samples], core.current[1:], rtol=1e-9, atol=1e-12)
+    assert max(s.position[2] for s in samples) > 1.5 * samples[-1].position[2]  # it rings at ~50 Hz
+
+
+def test_switching_an_effect_on_restarts_at_rest_under_the_applied_voltage(params, loaded_params, defaults):
+    device = Device(params, defaults)
+    device.command(100.0, T0)
+    held = run(device, 0.02)[-1].position
+    device.reconfigure(params=loaded_params)
+    after = run(device, 0.05, start_ns=T0 + 21 * MS)
+    np.testing.assert_allclose([s.position for s in after], [held] * len(after), rtol=1e-9)
+    device.reconfigure(params=params)
+    np.testing.assert_allclose(at(device, T0 + 72 * MS).position, held, rtol=1e-9)

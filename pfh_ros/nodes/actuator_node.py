@@ -3,7 +3,7 @@
 A thin adapter of :class:`pfh_ros.device.Device` to ROS: parameters (the model's ``model.*``
 keys and the node's settings, one schema each, defaults from ``config/actuator.yaml``), the
 ``voltage_cmd`` subscription, the ``stage_displacements`` / ``applied_voltage`` /
-``/diagnostics`` publishers and the ``~/reset`` / ``~/enable`` services.
+``drive_current`` / ``/diagnostics`` publishers and the ``~/reset`` / ``~/enable`` services.
 
 Loop design (measured, see the README): a dedicated thread sleeps to the absolute deadline of
 each sample on the node's clock, drains every queued command from the subscription, steps the
@@ -136,6 +136,7 @@ class ActuatorNode(Node):
         reliable = QoSProfile(depth=PUBLISH_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self._joints = self.create_publisher(JointState, "stage_displacements", reliable)
         self._applied = self.create_publisher(Float64, "applied_voltage", reliable)
+        self._current = self.create_publisher(Float64, "drive_current", reliable)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH)
         # The executor never calls this subscription's callback (see _TakenByLoop).
         self._commands = self.create_subscription(
@@ -158,9 +159,10 @@ class ActuatorNode(Node):
         if start_loop:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL)
             self._thread.start()
+        effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
             f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
-            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}")
+            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}{effects}")
 
     def _refuse_unknown_overrides(self) -> None:
         """A parameter given to this node (file or command line) that it does not declare is
@@ -243,6 +245,7 @@ class ActuatorNode(Node):
         for sample in samples:
             self._joints.publish(self._joint_bytes.pack(sample))
             self._applied.publish(float64_bytes(sample.voltage))
+            self._current.publish(float64_bytes(sample.current))
 
     # -- services and diagnostics -------------------------------------------------------------
 
