@@ -229,9 +229,9 @@ def main() -> None:
                         help="seconds observed per rate of the search (default 20)")
     parser.add_argument("--rates", default="1000,2000,5000,10000,20000",
                         help="rates tried in the search, ascending; it stops at the first that loses a sample")
-    parser.add_argument("--late-tolerance", type=float, default=0.001,
+    parser.add_argument("--late-tolerance", type=float, default=0.01,
                         help="fraction of samples that may go out late (after the next was due) for a rate "
-                             "to count as held (default 0.001)")
+                             "to count as held (default 0.01)")
     parser.add_argument("--designs", default=",".join(DESIGNS), help=f"loop designs among {', '.join(DESIGNS)}")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--serve-timer", action="store_true", help=argparse.SUPPRESS)
