@@ -401,11 +401,6 @@ class Device:
                              for x, s in zip(position, self.settings.noise))
         return Sample(self._stamp(self._step), position, velocity, effort, u, current)
 
-    @property
-    def applied_voltage(self) -> float:
-        """The voltage applied over the last step (V)."""
-        return self._stepper.voltage
-
     def status(self, now_ns: int) -> Status:
         """A snapshot for the diagnostics at ``now_ns``."""
         if self._anchor_ns is not None:
