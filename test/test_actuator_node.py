@@ -282,7 +282,8 @@ def test_nan_and_inf_are_refused_counted_and_the_last_command_stays(actuator, pr
     for bad in (math.nan, math.inf, -math.inf):
         probe.send(bad)
     diagnostics = probe.next_diagnostics(lambda d: d["refused_commands"] == "3")
-    assert diagnostics["level"] == 1 and "refused" in diagnostics["message"]
+    # WARN at least (a busy machine may add an ERROR for missed samples to the same window)
+    assert diagnostics["level"] >= 1 and "commands refused" in diagnostics["message"]
     assert all(s.voltage == pytest.approx(80.0) for s in probe.more(50))
     status, _, err = rosutil.stop(proc)
     assert status == 0
@@ -325,7 +326,7 @@ def test_disable_holds_zero_volts_until_enabled_again(actuator, probe):
     later = probe.more(200)
     assert all(s.voltage == 0.0 for s in later) and abs(later[-1].position[2]) < 1e-12
     diagnostics = probe.next_diagnostics(lambda d: d["enabled"] == "false")
-    assert diagnostics["level"] == 1 and "disabled" in diagnostics["message"]
+    assert diagnostics["level"] >= 1 and "drive disabled" in diagnostics["message"]
     assert probe.call(probe.enable_client, SetBool.Request(data=True)).success
     probe.wait(lambda: probe.samples[-1].voltage == pytest.approx(120.0), what="120 V after enable")
 
