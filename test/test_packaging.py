@@ -57,3 +57,14 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
     assert Path(module).is_relative_to(prefix)
     assert Path(config).is_relative_to(prefix)
 
+
+
+def test_the_core_imports_no_rclpy():
+    core = ["pfh_ros.params", "pfh_ros.model", "pfh_ros.nonideal", "pfh_ros.device", "pfh_ros.waveforms",
+            "pfh_ros.generator", "pfh_ros.analysis", "pfh_ros.analyze", "pfh_ros.config", "pfh_ros.sim",
+            "pfh_ros.plots", "pfh_ros.bag", "pfh_ros.bag.cli", "pfh_ros.experiment"]
+    code = (f"import importlib, sys; [importlib.import_module(m) for m in {core!r}]; "
+            "loaded = [m for m in sys.modules if m.split('.')[0] == 'rclpy']; "
+            "sys.exit(f'rclpy modules loaded: {loaded[:3]}' if loaded else 0)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
