@@ -14,7 +14,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from ..config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
@@ -58,34 +58,39 @@ def declare_from_specs(node: Node, specs: Mapping[str, ParamSpec], defaults: Map
     return values
 
 
-def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
-        spin: Callable[[Node], None] = rclpy.spin) -> int:
+def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Start a node the way ROS users expect and exit cleanly.
 
-    SIGINT (KeyboardInterrupt) and SIGTERM (ExternalShutdownException) end with status 0.
-    A bad parameter while the node is built (our validation, or rclpy's type and range
-    checks) or a parameter file that rcl cannot parse ends with status 2 and one line on
-    stderr naming it, without a traceback.
+    SIGINT (KeyboardInterrupt) and SIGTERM (ExternalShutdownException) end with status 0, at
+    any point after ``rclpy.init``: rclpy's signal handler shuts the context down, and an rcl
+    call that then finds it invalid is that shutdown, not an error. A bad parameter while the
+    node is built (our validation, or rclpy's type and range checks) or a parameter file that
+    rcl cannot parse ends with status 2 and one line on stderr naming it, without a traceback.
     """
     try:
         rclpy.init(args=args)
     except _rclpy.RCLError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    node = None
     try:
+        # The executor exists before the node, whose threads may start publishing at once,
+        # so that a signal arriving now finds nothing left to create.
+        executor = SingleThreadedExecutor()
         try:
             node = node_factory()
         except (ConfigError, ValueError, ParameterException) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        except (KeyboardInterrupt, ExternalShutdownException):
-            return 0
-        try:
-            spin(node)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            node.destroy_node()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
     finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
