@@ -6,12 +6,14 @@ test run on this machine holds (a lock file per domain id, held for the whole ru
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -86,3 +88,27 @@ def wait_for(condition: Callable[[], object], timeout: float, spin: Callable[[],
         else:
             time.sleep(0.01)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@contextlib.contextmanager
+def spinning_node(name: str):
+    """A node of the test in its own context and the isolated domain, spun by an executor in a
+    thread for as long as the ``with`` lasts."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    isolate_ros_domain()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield node
+    finally:
+        executor.shutdown()
+        thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

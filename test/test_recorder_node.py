@@ -3,15 +3,12 @@ and by mcap with mcap_ros2's decoder; SIGINT/SIGTERM finish it; SIGKILL then rep
 but the last flush_period; drops are counted; services and errors behave."""
 import signal
 import sys
-import threading
 import time
 
 import pytest
-import rclpy
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
@@ -21,27 +18,16 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from conftest import rosbag2_reference
 from pfh_ros.bag import BagReader, repair
-from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+from rosutil import executable, spinning_node, start, stop, wait_for
 
 
 @pytest.fixture(scope="module")
 def ros():
-    """A node of this test in its own context and isolated domain, spun in a thread. It is
-    named actuator_node and has a parameter, so that the recorder records it."""
-    isolate_ros_domain()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("actuator_node", context=context)
-    node.declare_parameter("model.d33", 0.1334e-6)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    yield node
-    executor.shutdown()
-    thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    """A node of this test, spun in a thread. It is named actuator_node and has a parameter, so
+    that the recorder records it."""
+    with spinning_node("actuator_node") as node:
+        node.declare_parameter("model.d33", 0.1334e-6)
+        yield node
 
 
 def recorder(folder, *params):

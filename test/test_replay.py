@@ -1,20 +1,17 @@
 """Replay (``pfh-bag play``, which runs replay_node): a subscriber in this test receives the
 recorded bytes, in order, with the recorded spacing (scaled by the rate), on remapped topics,
 with /clock in bag time; and bad input is refused."""
-import threading
 import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from conftest import VENV_BIN
 from pfh_ros.bag import BagWriter, WriterOptions
-from rosutil import isolate_ros_domain, start, stop, wait_for
+from rosutil import spinning_node, start, stop, wait_for
 
 T0 = 1_700_000_000_000_000_000
 GAPS_MS = [20, 35, 10, 50, 25, 15, 40, 30, 20, 60, 10, 25] * 2  # irregular spacing
@@ -22,19 +19,8 @@ GAPS_MS = [20, 35, 10, 50, 25, 15, 40, 30, 20, 60, 10, 25] * 2  # irregular spac
 
 @pytest.fixture(scope="module")
 def ros():
-    isolate_ros_domain()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("replay_test", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    yield node
-    executor.shutdown()
-    thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    with spinning_node("replay_test") as node:
+        yield node
 
 
 @pytest.fixture
