@@ -7,18 +7,13 @@ import numpy as np
 import pytest
 
 from conftest import VENV_BIN
+from paper import TABLE3_ROW1, assert_table3_row1
 from pfh_ros.bag import BagWriter, WriterOptions
 from pfh_ros.model import ActuatorModel
 from pfh_ros.params import load_params
 
 RATE = 1000.0
 T0 = 1_700_000_000_000_000_000
-
-# model.md section 4, first row (the bond graph as the paper simulated it), 150 Vpp, 75 V offset.
-TABLE3 = {"psa": {"pp_m": 20.01e-6, "offset_m": 10.005e-6, "sensitivity_m_per_v": 0.1334e-6},
-          "apa": {"pp_m": 127.86e-6, "offset_m": 63.93e-6, "sensitivity_m_per_v": 0.8524e-6},
-          "pha": {"pp_m": 10.104e-3, "offset_m": 5.052e-3, "sensitivity_m_per_v": 67.36e-6}}
-
 
 def simulate(voltage):
     model = ActuatorModel(load_params())
@@ -68,11 +63,7 @@ def test_table3_of_a_fig2_recording_within_one_percent(tmp_path, typestore):
     out = pfh_analyze(tmp_path / "fig2", "--json", "--plot", plot)
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=0.01)
-    assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=0.01)
-    for stage, expected in TABLE3.items():
-        for key, value in expected.items():
-            assert summary["stages"][stage][key] == pytest.approx(value, rel=0.01), (stage, key)
+    assert_table3_row1(summary)
     assert summary["stages"]["apa"]["amplification"] == pytest.approx(6.39, rel=0.01)
     assert summary["stages"]["pha"]["amplification"] == pytest.approx(79.02, rel=0.01)
     assert "sweep" not in summary
@@ -94,7 +85,7 @@ def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, typestore):
     sweep = json.loads(out.stdout)["sweep"]
     assert sweep["period_s"] == pytest.approx(1.0, rel=0.01)
     assert len(sweep["points"]) >= 9
-    for stage, expected in TABLE3.items():
+    for stage, expected in TABLE3_ROW1.items():
         fit = sweep["fit"][stage]
         assert fit["sensitivity_m_per_v"] == pytest.approx(expected["sensitivity_m_per_v"],
                                                            rel=0.01)

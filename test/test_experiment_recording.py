@@ -12,13 +12,9 @@ from rclpy.executors import SingleThreadedExecutor
 from std_srvs.srv import Trigger
 
 from conftest import VENV_BIN
+from paper import assert_table3_row1
 from pfh_ros.bag import BagReader
 from rosutil import executable, isolate_ros_domain, start, stop, wait_for
-
-# model.md section 4, first row (the bond graph of Fig. 1a), 150 Vpp and 75 V at the stack.
-TABLE3 = {"psa": (20.01e-6, 10.005e-6, 0.1334e-6), "apa": (127.86e-6, 63.93e-6, 0.8524e-6),
-          "pha": (10.104e-3, 5.052e-3, 67.36e-6)}
-
 
 def _installed(name):
     try:
@@ -85,10 +81,4 @@ def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=0.01)
-    assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=0.01)
-    for stage, (pp, offset, sensitivity) in TABLE3.items():
-        row = summary["stages"][stage]
-        assert row["pp_m"] == pytest.approx(pp, rel=0.01), stage
-        assert row["offset_m"] == pytest.approx(offset, rel=0.01), stage
-        assert row["sensitivity_m_per_v"] == pytest.approx(sensitivity, rel=0.01), stage
+    assert_table3_row1(summary)

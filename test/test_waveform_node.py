@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from paper import assert_table3_row1
 from pfh_ros.analysis import table3
 from pfh_ros.config import ConfigError
 from pfh_ros.model import STAGES
@@ -347,11 +348,6 @@ def _actuator_node() -> str | None:
         return None
 
 
-# model.md section 4, row 1 (the bond graph of Fig. 1a, which reproduces Table 3).
-TABLE3_ROW1 = {"psa": (20.01e-6, 10.005e-6, 0.1334e-6), "apa": (127.86e-6, 63.93e-6, 0.8524e-6),
-               "pha": (10.104e-3, 5.052e-3, 67.36e-6)}
-
-
 @pytest.mark.skipif(_actuator_node() is None, reason="the actuator_node executable is not installed "
                                                      "(actuator_node not merged into this branch yet)")
 def test_fig2_live_with_actuator_node_gives_table3(context):
@@ -378,11 +374,5 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
             voltage.append(latest)
             positions.append([by_name[s] for s in STAGES])
     summary = table3(np.array(voltage), np.array(positions))
-    assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=0.01)
-    assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=0.01)
-    for stage, (pp, offset, sensitivity) in TABLE3_ROW1.items():
-        row = summary["stages"][stage]
-        assert row["pp_m"] == pytest.approx(pp, rel=0.01), stage
-        assert row["offset_m"] == pytest.approx(offset, rel=0.01), stage
-        assert row["sensitivity_m_per_v"] == pytest.approx(sensitivity, rel=0.01), stage
+    assert_table3_row1(summary)
     assert [status for status, _, _ in results] == [0, 0], [err for _, _, err in results]
