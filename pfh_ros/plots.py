@@ -10,14 +10,26 @@ from .analysis import DISPLAY_UNITS
 from .model import STAGES
 
 
-def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path,
-              title: str = "") -> Path:
-    """Write a PNG of four stacked panels: voltage (V), PSA (um), APA (um), PHA (mm) against time (s)."""
+def _pyplot():
+    """matplotlib's pyplot on the headless Agg backend, imported only when a figure is asked for."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
 
+
+def _save(fig, path: str | Path) -> Path:
+    """Write ``fig`` as a PNG at ``path``, release it, and return the path."""
     path = Path(path)
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path,
+              title: str = "") -> Path:
+    """Write a PNG of four stacked panels: voltage (V), PSA (um), APA (um), PHA (mm) against time (s)."""
+    plt = _pyplot()
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5), constrained_layout=True)
     axes[0].plot(time, voltage, color="black", lw=1.2)
     axes[0].set_ylabel("voltage (V)")
@@ -30,20 +42,14 @@ def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path
     axes[-1].set_xlabel("time (s)")
     if title:
         axes[0].set_title(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_loop(voltage: np.ndarray, positions: np.ndarray, widths: np.ndarray, path: str | Path,
               title: str = "") -> Path:
     """Write a PNG of three panels: PSA (um), APA (um), PHA (mm) against the stack voltage (V),
     each titled with its loop width (fraction of the peak-to-peak stroke)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12.0, 4.2), constrained_layout=True)
     for ax, name, column, width in zip(axes, STAGES, np.asarray(positions).T, widths):
         label, unit, scale = DISPLAY_UNITS[name]
@@ -54,19 +60,13 @@ def plot_loop(voltage: np.ndarray, positions: np.ndarray, widths: np.ndarray, pa
         ax.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
     """Write a PNG of the Bode diagram of each stage: magnitude (m/V, log) and phase (degrees)
     against frequency, one line per model in ``responses`` (label -> complex ``(len(f), 3)``)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
+    plt = _pyplot()
     fig, axes = plt.subplots(2, 3, sharex=True, figsize=(12.0, 6.0), constrained_layout=True)
     for j, name in enumerate(STAGES):
         label = DISPLAY_UNITS[name][0]
@@ -82,20 +82,14 @@ def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: 
     axes[1, 0].legend(fontsize=8, loc="lower left")
     if title:
         fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     """Write a PNG of three panels, as the paper's Fig. 3: each stage's peak-to-peak
     displacement against the drive's peak-to-peak voltage, with the fitted line, its slope
     (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analyze.amplitude_sweep` returns it)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
+    plt = _pyplot()
     pp_v = np.array([p["pp_v"] for p in sweep["points"]])
     line = np.linspace(0.0, pp_v.max() * 1.05, 50)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(6.5, 8.5), constrained_layout=True)
@@ -111,6 +105,4 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     axes[-1].set_xlabel("drive voltage (V pp)")
     if title:
         axes[0].set_title(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
