@@ -187,19 +187,12 @@ class Trajectory:
         """Per-stage position, velocity and force at every sample, shape ``(N, 3)``."""
         return self.discrete.model.stage_signals(self.states, self.voltage)
 
-    @property
-    def final_state(self) -> np.ndarray:
-        """The state one step after the last sample, with the last input held (zoh) or
-        continued from its value (foh): where a stepper would carry on from."""
-        x, u = self.states[-1], self.voltage[-1]
-        return self.discrete.Phi @ x + self.discrete.Gamma1[:, 0] * u
-
 
 class Stepper:
     """Advances the model step by step in real time; the hot path of actuator_node.
 
     The state is physical (``[p2, q3]``), so :meth:`rebind` can swap in a model with new
-    parameters or step without a jump. Plain floats: a step is a few hundred nanoseconds.
+    parameters or step without a jump. Plain floats: a step costs about 1 µs.
     """
 
     def __init__(self, discrete: DiscreteModel, x0: np.ndarray | None = None, voltage: float = 0.0):
@@ -220,11 +213,6 @@ class Stepper:
     def state(self) -> np.ndarray:
         """The state ``[p2, q3]`` now."""
         return np.array([self.p2, self.q3])
-
-    @property
-    def time(self) -> float:
-        """Simulated time since the stepper started (s), if dt never changed."""
-        return self.steps * self.discrete.dt
 
     def reset(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> None:
         """Back to ``x0`` (default: rest) with input ``voltage``."""
