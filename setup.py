@@ -2,6 +2,7 @@
 
 The version is read from package.xml, its one home.
 """
+
 import glob
 import re
 from pathlib import Path
@@ -31,13 +32,13 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "pfh-sim = pfh_ros.sim:main",
+            "pfh-sim = pfh_ros.cli.sim:main",
             "waveform_node = pfh_ros.nodes.waveform_node:main",
-            "pfh-bag = pfh_ros.bag.cli:main",
+            "pfh-bag = pfh_ros.cli.bag:main",
             "recorder_node = pfh_ros.nodes.recorder_node:main",
-            "pfh-analyze = pfh_ros.analyze:main",
+            "pfh-analyze = pfh_ros.cli.analyze:main",
             "replay_node = pfh_ros.nodes.replay_node:main",
-            "pfh-experiment = pfh_ros.experiment:main",
+            "pfh-experiment = pfh_ros.cli.experiment:main",
             "actuator_node = pfh_ros.nodes.actuator_node:main",
         ],
     },

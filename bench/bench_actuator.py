@@ -23,6 +23,7 @@ diagnostics give its count of missed samples and late cycles.
     .venv/bin/python bench/bench_actuator.py                      # 60 s at 1 kHz, 20 s per searched rate
     .venv/bin/python bench/bench_actuator.py --duration 5 --search-duration 3   # a quick look
 """
+
 from __future__ import annotations
 
 import argparse
@@ -80,10 +81,10 @@ class Observer:
 
     def __init__(self):
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.callback_groups import CallbackGroup
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
@@ -101,12 +102,15 @@ class Observer:
         self.node = rclpy.create_node("bench_observer")
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         group = Never()
-        self.joints = self.node.create_subscription(JointState, "stage_displacements", lambda m: None, qos,
-                                                    callback_group=group, raw=True)
-        self.applied = self.node.create_subscription(Float64, "applied_voltage", lambda m: None, qos,
-                                                     callback_group=group, raw=True)
-        self.diagnostics = self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None, 10,
-                                                         callback_group=group)
+        self.joints = self.node.create_subscription(
+            JointState, "stage_displacements", lambda m: None, qos, callback_group=group, raw=True
+        )
+        self.applied = self.node.create_subscription(
+            Float64, "applied_voltage", lambda m: None, qos, callback_group=group, raw=True
+        )
+        self.diagnostics = self.node.create_subscription(
+            DiagnosticArray, "/diagnostics", lambda m: None, 10, callback_group=group
+        )
         self.commands = self.node.create_publisher(Float64, "voltage_cmd", QoSProfile(depth=10))
         self.JointState, self.DiagnosticArray = JointState, DiagnosticArray
         self.wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.node.context.handle)
@@ -135,7 +139,9 @@ class Observer:
     def node_counters(self) -> dict:
         """The last diagnostics values the node published (its own count of missed samples)."""
         last = {}
-        while (taken := self.diagnostics.handle.take_message(self.DiagnosticArray, False)) is not None:
+        while (
+            taken := self.diagnostics.handle.take_message(self.DiagnosticArray, False)
+        ) is not None:
             for status in taken[0].status:
                 last = {kv.key: kv.value for kv in status.values}
         return last
@@ -161,7 +167,9 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
         observer.node_counters()
         while not observer.take_joints() or observer.commands.get_subscription_count() == 0:
             if proc.poll() is not None or time.monotonic() - start > 30:
-                raise RuntimeError(f"{design} node did not start: {proc.stderr.read() if proc.poll() is not None else ''}")
+                raise RuntimeError(
+                    f"{design} node did not start: {proc.stderr.read() if proc.poll() is not None else ''}"
+                )
             observer.wait(0.1)
         end_warm = time.monotonic() + WARM_UP
         while time.monotonic() < end_warm:
@@ -204,17 +212,27 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
     periods = np.diff(np.sort(sources)) / 1e9
     # how long after its instant each sample went out: late once the next one was due
     lateness = (sources[first] - stamps) / 1e9
-    return {"design": design, "rate_hz": rate, "seconds": seconds, "delivered": int(stamps.size),
-            "expected": expected, "late": int(np.sum(lateness > 1.0 / rate)), "cpu_percent": 100 * cpu,
-            "lateness_p50_s": percentile(lateness, 50), "lateness_p99_s": percentile(lateness, 99),
-            "lateness_max_s": float(lateness.max()) if lateness.size else float("nan"),
-            "period_p50_s": percentile(periods, 50), "period_p99_s": percentile(periods, 99),
-            "period_max_s": float(periods.max()) if periods.size else float("nan"),
-            "latency_p50_s": percentile(latencies, 50), "latency_p99_s": percentile(latencies, 99),
-            "latency_samples": len(latencies),
-            "node_missed": int(after.get("missed_samples", 0)) - int(before.get("missed_samples", 0)),
-            "node_late_cycles": int(after.get("late_cycles", 0)) - int(before.get("late_cycles", 0)),
-            "node_worst_lateness_s": float(after.get("worst_lateness_s", "nan"))}
+    return {
+        "design": design,
+        "rate_hz": rate,
+        "seconds": seconds,
+        "delivered": int(stamps.size),
+        "expected": expected,
+        "late": int(np.sum(lateness > 1.0 / rate)),
+        "cpu_percent": 100 * cpu,
+        "lateness_p50_s": percentile(lateness, 50),
+        "lateness_p99_s": percentile(lateness, 99),
+        "lateness_max_s": float(lateness.max()) if lateness.size else float("nan"),
+        "period_p50_s": percentile(periods, 50),
+        "period_p99_s": percentile(periods, 99),
+        "period_max_s": float(periods.max()) if periods.size else float("nan"),
+        "latency_p50_s": percentile(latencies, 50),
+        "latency_p99_s": percentile(latencies, 99),
+        "latency_samples": len(latencies),
+        "node_missed": int(after.get("missed_samples", 0)) - int(before.get("missed_samples", 0)),
+        "node_late_cycles": int(after.get("late_cycles", 0)) - int(before.get("late_cycles", 0)),
+        "node_worst_lateness_s": float(after.get("worst_lateness_s", "nan")),
+    }
 
 
 def on_time(run: dict, tolerance: float) -> bool:
@@ -224,23 +242,39 @@ def on_time(run: dict, tolerance: float) -> bool:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--duration", type=float, default=60.0, help="seconds observed at 1 kHz (default 60)")
-    parser.add_argument("--search-duration", type=float, default=20.0,
-                        help="seconds observed per rate of the search (default 20)")
-    parser.add_argument("--rates", default="1000,2000,5000,10000,20000",
-                        help="rates tried in the search, ascending; it stops at the first that loses a sample")
-    parser.add_argument("--late-tolerance", type=float, default=0.01,
-                        help="fraction of samples that may go out late (after the next was due) for a rate "
-                             "to count as held (default 0.01)")
-    parser.add_argument("--designs", default=",".join(DESIGNS), help=f"loop designs among {', '.join(DESIGNS)}")
+    parser.add_argument(
+        "--duration", type=float, default=60.0, help="seconds observed at 1 kHz (default 60)"
+    )
+    parser.add_argument(
+        "--search-duration",
+        type=float,
+        default=20.0,
+        help="seconds observed per rate of the search (default 20)",
+    )
+    parser.add_argument(
+        "--rates",
+        default="1000,2000,5000,10000,20000",
+        help="rates tried in the search, ascending; it stops at the first that loses a sample",
+    )
+    parser.add_argument(
+        "--late-tolerance",
+        type=float,
+        default=0.01,
+        help="fraction of samples that may go out late (after the next was due) for a rate "
+        "to count as held (default 0.01)",
+    )
+    parser.add_argument(
+        "--designs", default=",".join(DESIGNS), help=f"loop designs among {', '.join(DESIGNS)}"
+    )
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--serve-timer", action="store_true", help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args()
     if args.serve_timer:
-        sys.argv = [sys.argv[0], *sys.argv[sys.argv.index("--ros-args"):]]
+        sys.argv = [sys.argv[0], *sys.argv[sys.argv.index("--ros-args") :]]
         serve_timer()
 
     import rclpy
+
     rosutil.isolate_ros_domain()
     rclpy.init(args=[])
     observer = Observer()
@@ -248,7 +282,9 @@ def main() -> None:
     results: dict = {"main": {}, "search": {}}
     try:
         for design in designs:
-            results["main"][design] = measure(observer, design, 1000.0, args.duration, latency=True)
+            results["main"][design] = measure(
+                observer, design, 1000.0, args.duration, latency=True
+            )
             results["search"][design] = []
             for rate in (float(r) for r in args.rates.split(",")):
                 run = measure(observer, design, rate, args.search_duration, latency=False)
@@ -272,8 +308,16 @@ def main() -> None:
 
 def report(results: dict, designs: list[str], args) -> None:
     rows = [
-        ("delivered / expected", lambda r: f"{r['delivered']}/{r['expected']} ({100 * r['delivered'] / max(r['expected'], 1):.3f} %)"),
-        ("late (> 1 period)", lambda r: f"{r['late']} ({100 * r['late'] / max(r['expected'], 1):.3f} %)"),
+        (
+            "delivered / expected",
+            lambda r: (
+                f"{r['delivered']}/{r['expected']} ({100 * r['delivered'] / max(r['expected'], 1):.3f} %)"
+            ),
+        ),
+        (
+            "late (> 1 period)",
+            lambda r: f"{r['late']} ({100 * r['late'] / max(r['expected'], 1):.3f} %)",
+        ),
         ("lateness p50 (ms)", lambda r: f"{r['lateness_p50_s'] * 1e3:.3f}"),
         ("lateness p99 (ms)", lambda r: f"{r['lateness_p99_s'] * 1e3:.3f}"),
         ("lateness max (ms)", lambda r: f"{r['lateness_max_s'] * 1e3:.3f}"),
@@ -284,12 +328,17 @@ def report(results: dict, designs: list[str], args) -> None:
         ("node: worst lateness, run (ms)", lambda r: f"{r['node_worst_lateness_s'] * 1e3:.3f}"),
         ("CPU (% of a core)", lambda r: f"{r['cpu_percent']:.1f}"),
         ("cmd->sample latency p50 (ms)", lambda r: f"{r['latency_p50_s'] * 1e3:.3f}"),
-        ("cmd->sample latency p99 (ms)", lambda r: f"{r['latency_p99_s'] * 1e3:.3f}  (n={r['latency_samples']})"),
+        (
+            "cmd->sample latency p99 (ms)",
+            lambda r: f"{r['latency_p99_s'] * 1e3:.3f}  (n={r['latency_samples']})",
+        ),
         ("highest rate, none lost (Hz)", lambda r: f"{r['max_complete_rate_hz']:g}"),
         ("  and <= tolerance late (Hz)", lambda r: f"{r['max_rate_hz']:g}"),
     ]
     main = results["main"]
-    print(f"actuator_node at 1 kHz for {args.duration:g} s; search {args.rates} Hz, {args.search_duration:g} s each")
+    print(
+        f"actuator_node at 1 kHz for {args.duration:g} s; search {args.rates} Hz, {args.search_duration:g} s each"
+    )
     print(f"{'':30s}" + "".join(f"{d:>28s}" for d in designs))
     for label, fmt in rows:
         print(f"{label:30s}" + "".join(f"{fmt(main[d]):>28s}" for d in designs))
@@ -298,16 +347,25 @@ def report(results: dict, designs: list[str], args) -> None:
         for d in (d for d in designs if d != "timer"):
             m, b = main[d], main["timer"]
             lost = lambda r: r["expected"] - r["delivered"]  # noqa: E731
-            print(f"  {d}: samples lost {lost(m)} vs {lost(b)}; late x{m['late'] / max(b['late'], 1):.2f}; "
-                  f"lateness p99 x{m['lateness_p99_s'] / b['lateness_p99_s']:.2f}; "
-                  f"period p99 x{m['period_p99_s'] / b['period_p99_s']:.2f}; "
-                  f"CPU x{m['cpu_percent'] / b['cpu_percent']:.2f}; latency p99 x{m['latency_p99_s'] / b['latency_p99_s']:.2f}; "
-                  f"rate none lost x{m['max_complete_rate_hz'] / max(b['max_complete_rate_hz'], 1):.2f}")
-    print(f"search (delivered / expected, late; held = all delivered, <= {100 * args.late_tolerance:g} % late):")
+            print(
+                f"  {d}: samples lost {lost(m)} vs {lost(b)}; late x{m['late'] / max(b['late'], 1):.2f}; "
+                f"lateness p99 x{m['lateness_p99_s'] / b['lateness_p99_s']:.2f}; "
+                f"period p99 x{m['period_p99_s'] / b['period_p99_s']:.2f}; "
+                f"CPU x{m['cpu_percent'] / b['cpu_percent']:.2f}; latency p99 x{m['latency_p99_s'] / b['latency_p99_s']:.2f}; "
+                f"rate none lost x{m['max_complete_rate_hz'] / max(b['max_complete_rate_hz'], 1):.2f}"
+            )
+    print(
+        f"search (delivered / expected, late; held = all delivered, <= {100 * args.late_tolerance:g} % late):"
+    )
     for d in designs:
-        print(f"  {d}: " + ", ".join(f"{r['rate_hz']:g} Hz {100 * r['delivered'] / max(r['expected'], 1):.2f} % "
-                                     f"{100 * r['late'] / max(r['expected'], 1):.2f} % late"
-                                     for r in results["search"][d]))
+        print(
+            f"  {d}: "
+            + ", ".join(
+                f"{r['rate_hz']:g} Hz {100 * r['delivered'] / max(r['expected'], 1):.2f} % "
+                f"{100 * r['late'] / max(r['expected'], 1):.2f} % late"
+                for r in results["search"][d]
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ second (the share of one core the node's model would take at that rate).
 
     .venv/bin/python bench/bench_nonideal.py [--duration 2] [--repeat 3]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,9 +16,9 @@ import time
 import numpy as np
 
 from pfh_ros.config import config_path
-from pfh_ros.model import ActuatorModel
-from pfh_ros.nonideal import NonidealModel
-from pfh_ros.params import load_params
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.nonideal import NonidealModel
+from pfh_ros.model.params import load_params
 
 
 def best_of(repeat: int, fn) -> float:
@@ -31,14 +32,18 @@ def best_of(repeat: int, fn) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per batch run")
+    parser.add_argument(
+        "--duration", type=float, default=2.0, help="simulated seconds per batch run"
+    )
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--rates", type=float, nargs="+", default=[1e3, 1e4, 1e6])
     args = parser.parse_args()
     realistic = NonidealModel(load_params(config_path("actuator_realistic.yaml")))
     paper = ActuatorModel(load_params())
-    print(f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} {'stepper steps/s':>16}"
-          f" {'stepper CPU %':>14}")
+    print(
+        f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} {'stepper steps/s':>16}"
+        f" {'stepper CPU %':>14}"
+    )
     for rate in args.rates:
         n = int(args.duration * rate)
         t = np.arange(n) / rate
@@ -61,9 +66,12 @@ def main() -> None:
                 for k in range(stepped):
                     stepper.step(v[k])
                     stepper.signals()
+
             per_step = best_of(1, drive_stepper) / stepped
-            print(f"{rate:>10.0f} {name:>10} {substeps:>9} {n / batch:>14.3g} {1 / per_step:>16.3g}"
-                  f" {100 * per_step * rate:>13.2f}%")
+            print(
+                f"{rate:>10.0f} {name:>10} {substeps:>9} {n / batch:>14.3g} {1 / per_step:>16.3g}"
+                f" {100 * per_step * rate:>13.2f}%"
+            )
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ and the largest difference in stack displacement relative to the stroke.
 
     .venv/bin/python bench/bench_sim.py [--repeat 20]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -16,8 +17,8 @@ import time
 import numpy as np
 from scipy import integrate
 
-from pfh_ros.model import ActuatorModel
-from pfh_ros.params import load_params
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.params import load_params
 
 
 def best_of(repeat: int, fn):
@@ -31,7 +32,9 @@ def best_of(repeat: int, fn):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeat", type=int, default=20, help="runs of the batch simulator (best is kept)")
+    parser.add_argument(
+        "--repeat", type=int, default=20, help="runs of the batch simulator (best is kept)"
+    )
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=10_000.0)
     args = parser.parse_args()
@@ -47,20 +50,35 @@ def main() -> None:
     batch_s, trajectory = best_of(args.repeat, lambda: discrete.simulate(voltage, x0))
 
     w = 2 * np.pi * model.natural_frequency
-    scale = np.array([model.params.psa_mass * w * model.static_gain * 100.0, model.static_gain * 100.0])
+    scale = np.array(
+        [model.params.psa_mass * w * model.static_gain * 100.0, model.static_gain * 100.0]
+    )
     a = model.A * scale[None, :] / scale[:, None] / w
     b = model.B[:, 0] / scale / w
-    ivp_s, solution = best_of(1, lambda: integrate.solve_ivp(
-        lambda tau, x: a @ x + b * drive(tau / w), (0.0, t[-1] * w), x0 / scale, method="LSODA",
-        t_eval=t * w, rtol=1e-9, atol=1e-11))
+    ivp_s, solution = best_of(
+        1,
+        lambda: integrate.solve_ivp(
+            lambda tau, x: a @ x + b * drive(tau / w),
+            (0.0, t[-1] * w),
+            x0 / scale,
+            method="LSODA",
+            t_eval=t * w,
+            rtol=1e-9,
+            atol=1e-11,
+        ),
+    )
     reference = solution.y[1] * scale[1]
 
     stroke = np.ptp(reference)
     difference = np.max(np.abs(trajectory.states[:, 1] - reference)) / stroke
     batch_rate, ivp_rate = samples / batch_s, samples / ivp_s
     print(f"drive: 150 Vpp 1 Hz sine, {args.duration:g} s at {args.rate:g} Hz = {samples} steps")
-    print(f"batch simulator (foh, lfilter): {batch_rate:12.4g} steps/s  ({batch_s * 1e3:.3f} ms, best of {args.repeat})")
-    print(f"solve_ivp LSODA rtol 1e-9:      {ivp_rate:12.4g} steps/s  ({ivp_s * 1e3:.1f} ms, {solution.nfev} evaluations)")
+    print(
+        f"batch simulator (foh, lfilter): {batch_rate:12.4g} steps/s  ({batch_s * 1e3:.3f} ms, best of {args.repeat})"
+    )
+    print(
+        f"solve_ivp LSODA rtol 1e-9:      {ivp_rate:12.4g} steps/s  ({ivp_s * 1e3:.1f} ms, {solution.nfev} evaluations)"
+    )
     print(f"ratio batch / solve_ivp:        {batch_rate / ivp_rate:12.4g}")
     print(f"largest difference:             {difference:12.3g} of the stroke")
 

@@ -4,6 +4,7 @@ process and report the messages received against those expected, the publisher's
 
     .venv/bin/python bench/bench_waveform_rate.py [--rate-hz 1000.0] [--seconds 5.0]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,10 +54,12 @@ def main() -> int:
     periods_us = np.diff(source) / 1e3
     span = (source[-1] - source[0]) / 1e9
     expected = span * args.rate_hz + 1
-    print(f"rate {args.rate_hz:g} Hz, {span:.3f} s: {len(source)} messages of {expected:.0f} expected "
-          f"({100 * len(source) / expected:.2f} %); period p50 {np.percentile(periods_us, 50):.0f} us, "
-          f"p99 {np.percentile(periods_us, 99):.0f} us, max {periods_us.max():.0f} us; "
-          f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}; node CPU {100 * cpu:.0f} %")
+    print(
+        f"rate {args.rate_hz:g} Hz, {span:.3f} s: {len(source)} messages of {expected:.0f} expected "
+        f"({100 * len(source) / expected:.2f} %); period p50 {np.percentile(periods_us, 50):.0f} us, "
+        f"p99 {np.percentile(periods_us, 99):.0f} us, max {periods_us.max():.0f} us; "
+        f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}; node CPU {100 * cpu:.0f} %"
+    )
     return 0
 
 

@@ -13,6 +13,7 @@ recorder process (user + system over the sending time), bag MB/s; then the ratio
 recorder_node to the baseline. Run: ``.venv/bin/python bench/recorder_throughput.py``
 (``--duration 30`` is the figure quoted in the README; a few seconds checks it works).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -72,8 +73,9 @@ def baseline(output: str) -> None:
     node = rclpy.create_node("bench_baseline")
     stream = open(output, "wb")
     writer = Writer(stream)
-    schema = writer.register_msgdef("sensor_msgs/msg/JointState",
-                                    message_definition("sensor_msgs/msg/JointState")[1])
+    schema = writer.register_msgdef(
+        "sensor_msgs/msg/JointState", message_definition("sensor_msgs/msg/JointState")[1]
+    )
 
     def on_message(message):
         now = time.time_ns()
@@ -93,6 +95,7 @@ def baseline(output: str) -> None:
 
 def count_messages(path: Path) -> int:
     from mcap.reader import make_reader
+
     from pfh_ros.bag import BagReader
 
     if path.is_dir():
@@ -104,10 +107,15 @@ def count_messages(path: Path) -> int:
 
 def measure(name: str, command: list[str], bag: Path, rate: float, duration: float) -> dict:
     """Run a recorder and the sender; stop the recorder; return the figures."""
-    recorder = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                text=True)
-    sent = subprocess.run([sys.executable, __file__, "sender", str(rate), str(duration)],
-                          capture_output=True, text=True, timeout=duration + 120)
+    recorder = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    sent = subprocess.run(
+        [sys.executable, __file__, "sender", str(rate), str(duration)],
+        capture_output=True,
+        text=True,
+        timeout=duration + 120,
+    )
     if sent.returncode != 0:
         recorder.kill()
         raise SystemExit(f"sender failed: {sent.stderr}")
@@ -121,10 +129,16 @@ def measure(name: str, command: list[str], bag: Path, rate: float, duration: flo
         raise SystemExit(f"{name} failed ({recorder.returncode}): {err}")
     received = count_messages(bag)
     size = sum(f.stat().st_size for f in bag.rglob("*")) if bag.is_dir() else bag.stat().st_size
-    return {"name": name, "sent": result["sent"], "received": received,
-            "lost": result["sent"] - received, "ratio": received / result["sent"],
-            "cpu_percent": 100.0 * (usage.ru_utime + usage.ru_stime) / result["elapsed"],
-            "mb_per_s": size / 1e6 / result["elapsed"], "elapsed_s": result["elapsed"]}
+    return {
+        "name": name,
+        "sent": result["sent"],
+        "received": received,
+        "lost": result["sent"] - received,
+        "ratio": received / result["sent"],
+        "cpu_percent": 100.0 * (usage.ru_utime + usage.ru_stime) / result["elapsed"],
+        "mb_per_s": size / 1e6 / result["elapsed"],
+        "elapsed_s": result["elapsed"],
+    }
 
 
 def main() -> None:
@@ -135,21 +149,47 @@ def main() -> None:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     with tempfile.TemporaryDirectory() as folder:
-        ours = measure("recorder_node", [
-            str(VENV_BIN / "recorder_node"), "--ros-args", "-p", f"output_folder:={folder}",
-            "-p", "bag_name:=ours", "-p", f"topics:=['{TOPIC}']", "-p", "parameters_from:=['']",
-            "-p", "parameters_timeout:=0.0"], Path(folder) / "ours", args.rate, args.duration)
-        base = measure("baseline (typed + mcap_ros2)", [
-            sys.executable, __file__, "baseline", str(Path(folder) / "base.mcap")],
-            Path(folder) / "base.mcap", args.rate, args.duration)
-    print(f"{'recorder':<30}{'sent':>9}{'received':>10}{'lost':>8}{'recv/sent':>11}"
-          f"{'CPU %':>8}{'MB/s':>8}")
+        ours = measure(
+            "recorder_node",
+            [
+                str(VENV_BIN / "recorder_node"),
+                "--ros-args",
+                "-p",
+                f"output_folder:={folder}",
+                "-p",
+                "bag_name:=ours",
+                "-p",
+                f"topics:=['{TOPIC}']",
+                "-p",
+                "parameters_from:=['']",
+                "-p",
+                "parameters_timeout:=0.0",
+            ],
+            Path(folder) / "ours",
+            args.rate,
+            args.duration,
+        )
+        base = measure(
+            "baseline (typed + mcap_ros2)",
+            [sys.executable, __file__, "baseline", str(Path(folder) / "base.mcap")],
+            Path(folder) / "base.mcap",
+            args.rate,
+            args.duration,
+        )
+    print(
+        f"{'recorder':<30}{'sent':>9}{'received':>10}{'lost':>8}{'recv/sent':>11}"
+        f"{'CPU %':>8}{'MB/s':>8}"
+    )
     for r in (ours, base):
-        print(f"{r['name']:<30}{r['sent']:>9}{r['received']:>10}{r['lost']:>8}"
-              f"{r['ratio']:>11.4f}{r['cpu_percent']:>8.1f}{r['mb_per_s']:>8.3f}")
-    print(f"sent at {ours['sent'] / ours['elapsed_s']:.0f} messages/s for {args.duration:g} s; "
-          f"recorder_node / baseline: received x{ours['received'] / max(base['received'], 1):.2f}, "
-          f"CPU per received message x{(ours['cpu_percent'] / max(ours['received'], 1)) / (base['cpu_percent'] / max(base['received'], 1)):.2f}")
+        print(
+            f"{r['name']:<30}{r['sent']:>9}{r['received']:>10}{r['lost']:>8}"
+            f"{r['ratio']:>11.4f}{r['cpu_percent']:>8.1f}{r['mb_per_s']:>8.3f}"
+        )
+    print(
+        f"sent at {ours['sent'] / ours['elapsed_s']:.0f} messages/s for {args.duration:g} s; "
+        f"recorder_node / baseline: received x{ours['received'] / max(base['received'], 1):.2f}, "
+        f"CPU per received message x{(ours['cpu_percent'] / max(ours['received'], 1)) / (base['cpu_percent'] / max(base['received'], 1)):.2f}"
+    )
 
 
 if __name__ == "__main__":

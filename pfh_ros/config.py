@@ -4,12 +4,13 @@ Every default of the project lives in ``config/*.yaml``. They are found, in this
 the source tree beside the package (a checkout or an editable install) and in
 ``<prefix>/share/pfh_ros/config`` (``pip install`` into a venv, or ``colcon build``).
 """
+
 from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
@@ -46,7 +47,9 @@ def config_path(name: str) -> Path:
         path = folder / name
         if path.is_file():
             return path
-    raise ConfigError("", f"config file {name!r} not found in any of {[str(d) for d in config_dirs()]}")
+    raise ConfigError(
+        "", f"config file {name!r} not found in any of {[str(d) for d in config_dirs()]}"
+    )
 
 
 def read_yaml(path: str | Path) -> Any:
@@ -71,8 +74,11 @@ def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
     """
     if not isinstance(document, Mapping):
         raise ConfigError(source, "expected a mapping of parameters")
-    sections = [v["ros__parameters"] for v in document.values()
-                if isinstance(v, Mapping) and "ros__parameters" in v]
+    sections = [
+        v["ros__parameters"]
+        for v in document.values()
+        if isinstance(v, Mapping) and "ros__parameters" in v
+    ]
     if not sections:
         return dict(document)
     merged: dict[str, Any] = {}
@@ -135,36 +141,50 @@ class ParamSpec:
         key = key or self.name
         kind = self.kind.__name__
         if type(value) is not self.kind:
-            hint = f" (write {float(value)!r})" if self.kind is float and type(value) is int else ""
-            raise ConfigError(key, f"{value!r} is a {type(value).__name__}, expected a {kind}{hint}")
+            hint = (
+                f" (write {float(value)!r})" if self.kind is float and type(value) is int else ""
+            )
+            raise ConfigError(
+                key, f"{value!r} is a {type(value).__name__}, expected a {kind}{hint}"
+            )
         if self.choices and value not in self.choices:
             raise ConfigError(key, f"{value!r} is not allowed: must be {self.range_text()}")
         if self.kind in (float, int):
             if not math.isfinite(value):
                 raise ConfigError(key, f"{value!r} is not a finite number")
             low_bad = self.minimum is not None and (
-                value <= self.minimum if self.exclusive_minimum else value < self.minimum)
+                value <= self.minimum if self.exclusive_minimum else value < self.minimum
+            )
             high_bad = self.maximum is not None and (
-                value >= self.maximum if self.exclusive_maximum else value > self.maximum)
+                value >= self.maximum if self.exclusive_maximum else value > self.maximum
+            )
             if low_bad or high_bad:
                 raise ConfigError(key, f"{value!r} is out of range: must be {self.range_text()}")
         return value
 
 
-def check_mapping(specs: Mapping[str, ParamSpec], values: Mapping[str, Any], prefix: str = "",
-                  optional: tuple[str, ...] = ()) -> dict[str, Any]:
+def check_mapping(
+    specs: Mapping[str, ParamSpec],
+    values: Mapping[str, Any],
+    prefix: str = "",
+    optional: tuple[str, ...] = (),
+) -> dict[str, Any]:
     """Check a whole mapping against its specs: every key known, none missing (but
     ``optional``), each value valid. Returns the checked values; raises on the first fault."""
     unknown = sorted(set(values) - set(specs))
     if unknown:
-        raise ConfigError(prefix + unknown[0], f"unknown parameter; known: {', '.join(sorted(specs))}")
+        raise ConfigError(
+            prefix + unknown[0], f"unknown parameter; known: {', '.join(sorted(specs))}"
+        )
     missing = [k for k in specs if k not in values and k not in optional]
     if missing:
         raise ConfigError(prefix + missing[0], "missing")
     return {k: specs[k].check(v, prefix + k) for k, v in values.items()}
 
 
-def load_settings(specs: Mapping[str, ParamSpec], file_name: str, path: str | Path | None = None) -> dict[str, Any]:
+def load_settings(
+    specs: Mapping[str, ParamSpec], file_name: str, path: str | Path | None = None
+) -> dict[str, Any]:
     """A tool's settings file (default: the package's ``config/<file_name>``), checked
     against ``specs``; an error names the file and the key."""
     path = Path(path) if path is not None else config_path(file_name)

@@ -1,8 +1,8 @@
 """The actuator as a device: what actuator_node does, without ROS (no rclpy import here).
 
-:class:`Device` wraps the model's stepper (:class:`~pfh_ros.model.Stepper`, or
-:class:`~pfh_ros.nonideal.NonidealStepper` when a non-ideal effect is on, as
-:func:`~pfh_ros.nonideal.make_model` chooses) with what a real drive adds around its physics: command validation (NaN and inf refused, the last valid command kept),
+:class:`Device` wraps the model's stepper (:class:`~pfh_ros.model.linear.Stepper`, or
+:class:`~pfh_ros.model.nonideal.NonidealStepper` when a non-ideal effect is on, as
+:func:`~pfh_ros.model.nonideal.make_model` chooses) with what a real drive adds around its physics: command validation (NaN and inf refused, the last valid command kept),
 clamping to ``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
 reset. It locks simulated time to a clock: every call to :meth:`Device.tick` with the clock's
 time steps the model to exactly that instant (to one step), so a late wake-up steps through the
@@ -12,6 +12,7 @@ diagnostics and their OK/WARN/ERROR rules.
 Times are integer nanoseconds on the caller's clock; everything else is SI.
 The node's settings are :data:`DEVICE_SPECS`; their defaults live in ``config/actuator.yaml``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,41 +21,113 @@ import random
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
 
-from .config import ConfigError, ParamSpec, check_mapping
-from .model import HOLDS, STAGES
-from .nonideal import make_model
-from .params import ActuatorParams
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+from pfh_ros.model.linear import HOLDS, STAGES
+from pfh_ros.model.nonideal import make_model
+from pfh_ros.model.params import ActuatorParams
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
-DEVICE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("rate_hz", float, "loop and publishing rate; the model steps 1/rate_hz each sample", "Hz",
-              minimum=1.0, maximum=100000.0),
-    ParamSpec("realtime_priority", int, "SCHED_FIFO priority of the loop thread where the system "
-              "grants it; 0 = the normal scheduler", minimum=0, maximum=99),
-    ParamSpec("v_min", float, "lowest voltage the drive applies; commands below are clamped", "V",
-              minimum=-1000.0, maximum=1000.0),
-    ParamSpec("v_max", float, "highest voltage the drive applies; commands above are clamped "
-              "(must be above v_min)", "V", minimum=-1000.0, maximum=1000.0),
-    ParamSpec("slew_rate_limit", float, "largest rate of change of the applied voltage; 0 = no limit",
-              "V/s", minimum=0.0, maximum=1.0e9),
-    ParamSpec("command_timeout", float, "watchdog: time without a valid command after which "
-              "timeout_action applies; 0 = no watchdog", "s", minimum=0.0, maximum=3600.0),
-    ParamSpec("timeout_action", str, "what the watchdog does: hold the last command, or drive to 0 V",
-              choices=TIMEOUT_ACTIONS),
-    ParamSpec("hold", str, "input hold over a step: zoh holds each sample; foh ramps from the "
-              "previous applied voltage over one step", choices=HOLDS),
-    ParamSpec("joint_prefix", str, "prepended to the joint names psa, apa, pha"),
-    ParamSpec("hardware_id", str, "hardware_id of the diagnostics status"),
-    ParamSpec("noise_psa", float, "standard deviation of the noise added to the published PSA position; "
-              "0 = none", "m", minimum=0.0, maximum=1.0),
-    ParamSpec("noise_apa", float, "standard deviation of the noise added to the published APA position; "
-              "0 = none", "m", minimum=0.0, maximum=1.0),
-    ParamSpec("noise_pha", float, "standard deviation of the noise added to the published PHA position; "
-              "0 = none", "m", minimum=0.0, maximum=1.0),
-    ParamSpec("noise_seed", int, "seed of the noise generator (the same seed gives the same noise)",
-              minimum=0, maximum=2**31 - 1),
-)}
+DEVICE_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "rate_hz",
+            float,
+            "loop and publishing rate; the model steps 1/rate_hz each sample",
+            "Hz",
+            minimum=1.0,
+            maximum=100000.0,
+        ),
+        ParamSpec(
+            "realtime_priority",
+            int,
+            "SCHED_FIFO priority of the loop thread where the system "
+            "grants it; 0 = the normal scheduler",
+            minimum=0,
+            maximum=99,
+        ),
+        ParamSpec(
+            "v_min",
+            float,
+            "lowest voltage the drive applies; commands below are clamped",
+            "V",
+            minimum=-1000.0,
+            maximum=1000.0,
+        ),
+        ParamSpec(
+            "v_max",
+            float,
+            "highest voltage the drive applies; commands above are clamped (must be above v_min)",
+            "V",
+            minimum=-1000.0,
+            maximum=1000.0,
+        ),
+        ParamSpec(
+            "slew_rate_limit",
+            float,
+            "largest rate of change of the applied voltage; 0 = no limit",
+            "V/s",
+            minimum=0.0,
+            maximum=1.0e9,
+        ),
+        ParamSpec(
+            "command_timeout",
+            float,
+            "watchdog: time without a valid command after which "
+            "timeout_action applies; 0 = no watchdog",
+            "s",
+            minimum=0.0,
+            maximum=3600.0,
+        ),
+        ParamSpec(
+            "timeout_action",
+            str,
+            "what the watchdog does: hold the last command, or drive to 0 V",
+            choices=TIMEOUT_ACTIONS,
+        ),
+        ParamSpec(
+            "hold",
+            str,
+            "input hold over a step: zoh holds each sample; foh ramps from the "
+            "previous applied voltage over one step",
+            choices=HOLDS,
+        ),
+        ParamSpec("joint_prefix", str, "prepended to the joint names psa, apa, pha"),
+        ParamSpec("hardware_id", str, "hardware_id of the diagnostics status"),
+        ParamSpec(
+            "noise_psa",
+            float,
+            "standard deviation of the noise added to the published PSA position; 0 = none",
+            "m",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "noise_apa",
+            float,
+            "standard deviation of the noise added to the published APA position; 0 = none",
+            "m",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "noise_pha",
+            float,
+            "standard deviation of the noise added to the published PHA position; 0 = none",
+            "m",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "noise_seed",
+            int,
+            "seed of the noise generator (the same seed gives the same noise)",
+            minimum=0,
+            maximum=2**31 - 1,
+        ),
+    )
+}
 
 #: The settings that change the discretisation (the others act on the command path or output).
 _DISCRETISATION = ("rate_hz", "hold")
@@ -100,8 +173,11 @@ class DeviceSettings:
         """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad one."""
         checked = check_mapping(DEVICE_SPECS, values, prefix)
         if not checked["v_min"] < checked["v_max"]:
-            raise ConfigError(prefix + "v_max", f"{checked['v_max']!r} is out of range: "
-                              f"must be above v_min = {checked['v_min']!r} V")
+            raise ConfigError(
+                prefix + "v_max",
+                f"{checked['v_max']!r} is out of range: "
+                f"must be above v_min = {checked['v_min']!r} V",
+            )
         return cls(**checked)
 
     def replace(self, **changes: Any) -> "DeviceSettings":
@@ -128,7 +204,7 @@ class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
     ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
-    order of :data:`~pfh_ros.model.STAGES`; ``voltage`` is the applied voltage (V), ``current``
+    order of :data:`~pfh_ros.model.linear.STAGES`; ``voltage`` is the applied voltage (V), ``current``
     the drive current over the last step, C*dV/dt + T_em*dx_p/dt (A)."""
 
     stamp_ns: int
@@ -227,7 +303,9 @@ class Device:
         self._command = 0.0
         self._before = (0.0, 0.0)
 
-    def reconfigure(self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None) -> None:
+    def reconfigure(
+        self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None
+    ) -> None:
         """Swap in new (validated) model parameters and/or settings without a jump of the
         state: the model is discretised again and continues from where it is. A change of the
         model's structure (a non-ideal effect switched on or off) starts it at rest under the
@@ -242,7 +320,9 @@ class Device:
             self.settings = settings
         if restructured:
             self._restart_at_rest()
-        elif params is not None or any(getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION):
+        elif params is not None or any(
+            getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION
+        ):
             self._stepper.rebind(self._model.discretise(self.settings.period, self.settings.hold))
         self._bind_outputs()
         if old.rate_hz != self.settings.rate_hz:
@@ -376,7 +456,10 @@ class Device:
         self._gains = p.stage_gains
         self._inverse_mass = 1.0 / p.psa_mass
         self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
-        self._charge = (p.psa_capacitance * self.settings.rate_hz, p.transformer_ratio * self.settings.rate_hz)
+        self._charge = (
+            p.psa_capacitance * self.settings.rate_hz,
+            p.transformer_ratio * self.settings.rate_hz,
+        )
         self._noisy = any(self.settings.noise)
 
     def _sample(self) -> Sample:
@@ -387,7 +470,11 @@ class Device:
             q3, v = stepper.q3, stepper.p2 * self._inverse_mass
             g0, g1, g2 = self._gains
             f0, f1, f2 = self._force_per_volt
-            position, velocity, effort = (q3 * g0, q3 * g1, q3 * g2), (v * g0, v * g1, v * g2), (u * f0, u * f1, u * f2)
+            position, velocity, effort = (
+                (q3 * g0, q3 * g1, q3 * g2),
+                (v * g0, v * g1, v * g2),
+                (u * f0, u * f1, u * f2),
+            )
             # the mean over the step: the charge C*dV + T_em*dx_p it took, per step
             x_before, u_before = self._before
             current = self._charge[0] * (u - u_before) + self._charge[1] * (q3 - x_before)
@@ -397,20 +484,32 @@ class Device:
             velocity, effort = tuple(signals.velocity.tolist()), tuple(signals.force.tolist())
             current = stepper.current
         if self._noisy:
-            position = tuple(x + self._rng.gauss(0.0, s) if s > 0 else x
-                             for x, s in zip(position, self.settings.noise))
+            position = tuple(
+                x + self._rng.gauss(0.0, s) if s > 0 else x
+                for x, s in zip(position, self.settings.noise)
+            )
         return Sample(self._stamp(self._step), position, velocity, effort, u, current)
 
     def status(self, now_ns: int) -> Status:
         """A snapshot for the diagnostics at ``now_ns``."""
         if self._anchor_ns is not None:
             self._watchdog(now_ns)
-        age = None if self._command_ns is None or self.counters.commands == 0 else (now_ns - self._command_ns) / 1e9
-        return Status(now_ns=now_ns, counters=dataclasses.replace(self.counters), rate_hz=self.settings.rate_hz,
-                      enabled=self.enabled, watchdog_enabled=self.settings.command_timeout > 0,
-                      watchdog_tripped=self._tripped, command_age=age,
-                      target_voltage=min(max(self._command, self.settings.v_min), self.settings.v_max),
-                      applied_voltage=self._stepper.voltage)
+        age = (
+            None
+            if self._command_ns is None or self.counters.commands == 0
+            else (now_ns - self._command_ns) / 1e9
+        )
+        return Status(
+            now_ns=now_ns,
+            counters=dataclasses.replace(self.counters),
+            rate_hz=self.settings.rate_hz,
+            enabled=self.enabled,
+            watchdog_enabled=self.settings.command_timeout > 0,
+            watchdog_tripped=self._tripped,
+            command_age=age,
+            target_voltage=min(max(self._command, self.settings.v_min), self.settings.v_max),
+            applied_voltage=self._stepper.voltage,
+        )
 
 
 def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tuple[str, str]]]:
@@ -426,7 +525,10 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
     - OK otherwise.
     """
     now, before = status.counters, previous.counters if previous is not None else Counters()
-    window = {f.name: getattr(now, f.name) - getattr(before, f.name) for f in dataclasses.fields(Counters)}
+    window = {
+        f.name: getattr(now, f.name) - getattr(before, f.name)
+        for f in dataclasses.fields(Counters)
+    }
     seconds = (status.now_ns - previous.now_ns) / 1e9 if previous is not None else 0.0
     achieved = window["published"] / seconds if seconds > 0 else 0.0
     errors, warnings = [], []
@@ -463,7 +565,14 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         ("commands", str(c.commands)),
         ("clamped_commands", str(c.clamped_commands)),
         ("refused_commands", str(c.refused_commands)),
-        ("watchdog", "off" if not status.watchdog_enabled else "tripped" if status.watchdog_tripped else "ok"),
+        (
+            "watchdog",
+            "off"
+            if not status.watchdog_enabled
+            else "tripped"
+            if status.watchdog_tripped
+            else "ok",
+        ),
         ("watchdog_trips", str(c.watchdog_trips)),
         ("clock_jumps", str(c.clock_jumps)),
         ("enabled", str(status.enabled).lower()),

@@ -1,6 +1,7 @@
 """Shared fixtures: a colcon build of the package (built once per test session); CDR bytes
 made by an independent serializer (rosbags' typestore); and the schema text rosbag2 writes,
 assembled by hand from the installed ``.msg`` files."""
+
 import os
 import shutil
 import subprocess
@@ -21,14 +22,30 @@ def colcon_install(tmp_path_factory):
     Its ``pfh_ros/lib/pfh_ros/<executable>`` files are what ``ros2 run pfh_ros <executable>``
     starts. Skips when colcon is not installed (the test requirements install it).
     """
-    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
+    colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which(
+        "colcon"
+    )
     if colcon is None:
         pytest.skip("colcon is not installed")
     base = tmp_path_factory.mktemp("colcon")
     result = subprocess.run(
-        [colcon, "--log-base", str(base / "log"), "build", "--base-paths", str(REPO),
-         "--build-base", str(base / "build"), "--install-base", str(base / "install")],
-        cwd=base, capture_output=True, text=True, timeout=600)
+        [
+            colcon,
+            "--log-base",
+            str(base / "log"),
+            "build",
+            "--base-paths",
+            str(REPO),
+            "--build-base",
+            str(base / "build"),
+            "--install-base",
+            str(base / "install"),
+        ],
+        cwd=base,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     return base / "install"
 
@@ -38,7 +55,9 @@ def installed_env(install_base: Path) -> dict:
     site = next((install_base / "pfh_ros" / "lib").glob("python3*/site-packages"))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(site), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(install_base / "pfh_ros"), env.get("AMENT_PREFIX_PATH", "")]).rstrip(os.pathsep)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        [str(install_base / "pfh_ros"), env.get("AMENT_PREFIX_PATH", "")]
+    ).rstrip(os.pathsep)
     return env
 
 
@@ -97,15 +116,22 @@ def make_cdr(typestore):
         header = Header(stamp=Time(sec=i // 1000, nanosec=(i % 1000) * 1_000_000), frame_id="")
         if kind == "joint":
             msg = types["sensor_msgs/msg/JointState"](
-                header=header, name=["psa", "apa", "pha"],
+                header=header,
+                name=["psa", "apa", "pha"],
                 position=np.array([1e-6 * i, 6.39e-6 * i, 5e-4 * i]),
-                velocity=np.array([], dtype=float), effort=np.array([], dtype=float))
+                velocity=np.array([], dtype=float),
+                effort=np.array([], dtype=float),
+            )
         elif kind == "float":
             msg = types["std_msgs/msg/Float64"](data=0.5 * i)
         else:
             status = types["diagnostic_msgs/msg/DiagnosticStatus"](
-                level=b"\x00"[0], name="recorder", message=f"ok {i}", hardware_id="",
-                values=[types["diagnostic_msgs/msg/KeyValue"](key="n", value=str(i))])
+                level=b"\x00"[0],
+                name="recorder",
+                message=f"ok {i}",
+                hardware_id="",
+                values=[types["diagnostic_msgs/msg/KeyValue"](key="n", value=str(i))],
+            )
             msg = types["diagnostic_msgs/msg/DiagnosticArray"](header=header, status=[status])
         return bytes(typestore.serialize_cdr(msg, msg.__msgtype__)), msg.__msgtype__
 
@@ -116,9 +142,20 @@ def make_cdr(typestore):
 def qos_yaml():
     """A reliable, volatile, keep-last-10 profile as rosbag2 v9 text."""
     from pfh_ros.bag import qos_profiles_yaml
+
     zero = {"sec": 0, "nsec": 0}
-    return qos_profiles_yaml([{
-        "history": "keep_last", "depth": 10, "reliability": "reliable",
-        "durability": "volatile", "deadline": zero, "lifespan": zero,
-        "liveliness": "automatic", "liveliness_lease_duration": zero,
-        "avoid_ros_namespace_conventions": False}])
+    return qos_profiles_yaml(
+        [
+            {
+                "history": "keep_last",
+                "depth": 10,
+                "reliability": "reliable",
+                "durability": "volatile",
+                "deadline": zero,
+                "lifespan": zero,
+                "liveliness": "automatic",
+                "liveliness_lease_duration": zero,
+                "avoid_ros_namespace_conventions": False,
+            }
+        ]
+    )

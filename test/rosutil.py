@@ -4,6 +4,7 @@ processes, and waiting on conditions instead of sleeping.
 Isolation: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` that no other
 test run on this machine holds (a lock file per domain id, held for the whole run).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -59,11 +60,19 @@ def executable(name: str) -> str:
 def start(command: list[str], **kwargs) -> subprocess.Popen:
     """Start a process in the isolated domain, capturing its output as text."""
     isolate_ros_domain()
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ), **kwargs)
+    return subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+        **kwargs,
+    )
 
 
-def stop(process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0) -> tuple[int, str, str]:
+def stop(
+    process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0
+) -> tuple[int, str, str]:
     """Send ``sig``, wait for the exit and return (status, stdout, stderr); kill on time-out."""
     if process.poll() is None:
         process.send_signal(sig)
@@ -75,8 +84,12 @@ def stop(process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 1
     return process.returncode, out, err
 
 
-def wait_for(condition: Callable[[], object], timeout: float, spin: Callable[[], None] | None = None,
-             what: str = "condition") -> object:
+def wait_for(
+    condition: Callable[[], object],
+    timeout: float,
+    spin: Callable[[], None] | None = None,
+    what: str = "condition",
+) -> object:
     """Poll ``condition`` (spinning ``spin`` between polls) until it is truthy; fail on time-out."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

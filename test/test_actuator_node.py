@@ -1,6 +1,7 @@
 """actuator_node over real DDS: the installed console script started as a process, driven and
 observed from this one, in an isolated ROS domain (test/rosutil.py). Expectations come from the
 model core's static and sampled values, from analytic shapes and from the issue's rules."""
+
 from __future__ import annotations
 
 import math
@@ -15,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-
 import rosutil
+import yaml
 from conftest import installed_env
 
 rosutil.isolate_ros_domain()
@@ -28,18 +28,17 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rclpy.time import Time  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-
 from pfh_ros.device import Sample  # noqa: E402
-from pfh_ros.model import ActuatorModel  # noqa: E402
+from pfh_ros.model.linear import ActuatorModel  # noqa: E402
+from pfh_ros.model.params import load_params  # noqa: E402
 from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes  # noqa: E402
-from pfh_ros.params import load_params  # noqa: E402
 
 PARAMS = load_params()
 T_EM = PARAMS.transformer_ratio  # N/V: the PSA effort per applied volt
@@ -77,8 +76,12 @@ class Probe:
         self.currents: list[float] = []
         self.diagnostics: list[dict] = []
         self.node.create_subscription(JointState, "stage_displacements", self._on_joints, RELIABLE)
-        self.node.create_subscription(Float64, "applied_voltage", lambda m: self.voltages.append(m.data), RELIABLE)
-        self.node.create_subscription(Float64, "drive_current", lambda m: self.currents.append(m.data), RELIABLE)
+        self.node.create_subscription(
+            Float64, "applied_voltage", lambda m: self.voltages.append(m.data), RELIABLE
+        )
+        self.node.create_subscription(
+            Float64, "drive_current", lambda m: self.currents.append(m.data), RELIABLE
+        )
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.commands = self.node.create_publisher(Float64, "voltage_cmd", QoSProfile(depth=10))
         self.clock = self.node.create_publisher(Clock, "/clock", 10)
@@ -87,14 +90,28 @@ class Probe:
         self.parameters = AsyncParameterClient(self.node, node_name)
 
     def _on_joints(self, msg: JointState) -> None:
-        self.samples.append(Received(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, time.time_ns(),
-                                     tuple(msg.name), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)))
+        self.samples.append(
+            Received(
+                msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                time.time_ns(),
+                tuple(msg.name),
+                tuple(msg.position),
+                tuple(msg.velocity),
+                tuple(msg.effort),
+            )
+        )
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            self.diagnostics.append({"level": status.level[0], "message": status.message, "name": status.name,
-                                     "hardware_id": status.hardware_id,
-                                     **{kv.key: kv.value for kv in status.values}})
+            self.diagnostics.append(
+                {
+                    "level": status.level[0],
+                    "message": status.message,
+                    "name": status.name,
+                    "hardware_id": status.hardware_id,
+                    **{kv.key: kv.value for kv in status.values},
+                }
+            )
 
     def spin(self) -> None:
         self.executor.spin_once(timeout_sec=0.005)
@@ -104,7 +121,9 @@ class Probe:
 
     def connect(self, samples: bool = True) -> None:
         """Wait for discovery both ways (and for the first samples)."""
-        self.wait(lambda: self.commands.get_subscription_count() > 0, 20.0, "actuator_node to subscribe")
+        self.wait(
+            lambda: self.commands.get_subscription_count() > 0, 20.0, "actuator_node to subscribe"
+        )
         if samples:
             self.wait(lambda: len(self.samples) > 5, 10.0, "the first samples")
 
@@ -119,8 +138,10 @@ class Probe:
         start = len(self.samples)
         self.send(volts)
         applied = volts if applied is None else applied
-        self.wait(lambda: sum(abs(s.voltage - applied) < 1e-9 for s in self.samples[start:]) >= settle,
-                  what=f"{settle} samples at {applied} V")
+        self.wait(
+            lambda: sum(abs(s.voltage - applied) < 1e-9 for s in self.samples[start:]) >= settle,
+            what=f"{settle} samples at {applied} V",
+        )
         return self.samples[-1]
 
     def more(self, count: int) -> list[Received]:
@@ -147,8 +168,11 @@ class Probe:
 
     def next_diagnostics(self, condition=lambda d: True, timeout: float = 10.0) -> dict:
         start = len(self.diagnostics)
-        return self.wait(lambda: next((d for d in self.diagnostics[start:] if condition(d)), None),
-                         timeout, "diagnostics")
+        return self.wait(
+            lambda: next((d for d in self.diagnostics[start:] if condition(d)), None),
+            timeout,
+            "diagnostics",
+        )
 
     def close(self) -> None:
         self.executor.remove_node(self.node)
@@ -175,14 +199,18 @@ def actuator(tmp_path):
     (the dicts go through a --params-file). Stopped with SIGINT at the end; it must exit 0."""
     started = []
 
-    def launch(*ros_args: str, model: dict | None = None, settings: dict | None = None, command=None):
+    def launch(
+        *ros_args: str, model: dict | None = None, settings: dict | None = None, command=None
+    ):
         args = list(ros_args)
         if model or settings:
             path = tmp_path / f"params_{len(started)}.yaml"
             section = dict(settings or {}, **({"model": model} if model else {}))
             path.write_text(yaml.safe_dump({"/**": {"ros__parameters": section}}))
             args = ["--params-file", str(path), *args]
-        proc = rosutil.start([*(command or [rosutil.executable("actuator_node")]), "--ros-args", *args])
+        proc = rosutil.start(
+            [*(command or [rosutil.executable("actuator_node")]), "--ros-args", *args]
+        )
         started.append(proc)
         return proc
 
@@ -194,11 +222,20 @@ def actuator(tmp_path):
 
 # -- the hand-made serialisation of the hot path ------------------------------------------------
 
-@pytest.mark.parametrize("names", [["psa", "apa", "pha"], ["pfh_psa", "pfh_apa", "pfh_pha"], ["a", "bb", "ccc"]])
+
+@pytest.mark.parametrize(
+    "names", [["psa", "apa", "pha"], ["pfh_psa", "pfh_apa", "pfh_pha"], ["a", "bb", "ccc"]]
+)
 def test_the_serialized_joint_state_is_what_rclpy_reads(names):
-    sample = Sample(1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0, 0.1)
-    expected = JointState(name=names, position=list(sample.position), velocity=list(sample.velocity),
-                          effort=list(sample.effort))
+    sample = Sample(
+        1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0, 0.1
+    )
+    expected = JointState(
+        name=names,
+        position=list(sample.position),
+        velocity=list(sample.velocity),
+        effort=list(sample.effort),
+    )
     expected.header.stamp.sec, expected.header.stamp.nanosec = 1_797_211_624, 556_416_441
     data = JointStateBytes(names).pack(sample)
     assert deserialize_message(data, JointState) == expected
@@ -207,6 +244,7 @@ def test_the_serialized_joint_state_is_what_rclpy_reads(names):
 
 
 # -- behaviour against the model core -------------------------------------------------------------
+
 
 def test_steady_state_of_every_stage_matches_the_core(actuator, probe):
     actuator()
@@ -218,7 +256,9 @@ def test_steady_state_of_every_stage_matches_the_core(actuator, probe):
     np.testing.assert_allclose(last.position, model.static_gain * 100.0 * gains, rtol=0.005)
     np.testing.assert_allclose(last.effort, T_EM * 100.0 / gains, rtol=0.005)
     np.testing.assert_allclose(last.velocity, 0.0, atol=1e-9)
-    probe.wait(lambda: probe.voltages and probe.voltages[-1] == 100.0, what="applied_voltage 100 V")
+    probe.wait(
+        lambda: probe.voltages and probe.voltages[-1] == 100.0, what="applied_voltage 100 V"
+    )
 
 
 def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, probe):
@@ -226,14 +266,25 @@ def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, p
     probe.connect()
     start = len(probe.samples)
     probe.send(150.0)
-    probe.wait(lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 300, what="300 samples of the step")
+    probe.wait(
+        lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 300,
+        what="300 samples of the step",
+    )
     by_stamp = {s.stamp_ns: s for s in probe.samples}
     first = next(s for s in probe.samples[start:] if s.voltage > 0)
     before = by_stamp[first.stamp_ns - round(DT * 1e9)]
     assert before.voltage == 0.0 and before.position[0] == 0.0  # at rest until the step
-    core = ActuatorModel(PARAMS.replace(**SLOW_MODEL)).discretise(DT).simulate(np.full(301, 150.0)).states[1:, 1]
-    got = [(round((s.stamp_ns - first.stamp_ns) / 1e6), s.position[0]) for s in probe.samples
-           if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 300 * 10**6]
+    core = (
+        ActuatorModel(PARAMS.replace(**SLOW_MODEL))
+        .discretise(DT)
+        .simulate(np.full(301, 150.0))
+        .states[1:, 1]
+    )
+    got = [
+        (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position[0])
+        for s in probe.samples
+        if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 300 * 10**6
+    ]
     assert len(got) > 250
     k, x = np.array(got).T
     np.testing.assert_allclose(x, core[k.astype(int)], rtol=0, atol=1e-6 * PARAMS.d33 * 150.0)
@@ -246,15 +297,24 @@ def test_with_a_non_ideal_effect_the_step_response_is_the_non_ideal_core(actuato
     probe.connect()
     start = len(probe.samples)
     probe.send(100.0)
-    probe.wait(lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 150, what="150 samples of the step")
+    probe.wait(
+        lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 150,
+        what="150 samples of the step",
+    )
     first = next(s for s in probe.samples[start:] if s.voltage > 0)
-    from pfh_ros.nonideal import NonidealModel
+    from pfh_ros.model.nonideal import NonidealModel
+
     core = NonidealModel(PARAMS.replace(**loaded)).discretise(DT).simulate(np.full(151, 100.0))
-    got = [(round((s.stamp_ns - first.stamp_ns) / 1e6), s.position) for s in probe.samples
-           if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 150 * 10**6]
+    got = [
+        (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position)
+        for s in probe.samples
+        if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 150 * 10**6
+    ]
     k = np.array([i for i, _ in got])
     scale = np.abs(core.stages.position).max(axis=0)  # each stage against its own stroke
-    np.testing.assert_allclose(np.array([x for _, x in got]) / scale, core.stages.position[1:][k] / scale, atol=1e-6)
+    np.testing.assert_allclose(
+        np.array([x for _, x in got]) / scale, core.stages.position[1:][k] / scale, atol=1e-6
+    )
     # the drive current of the step's first sample: charging C by 100 V in one step, and motion
     probe.wait(lambda: len(probe.currents) >= len(probe.samples) - 5, what="drive_current samples")
     np.testing.assert_allclose(max(probe.currents), core.current.max(), rtol=1e-6)
@@ -274,6 +334,7 @@ def test_stamps_follow_the_clock_on_the_sample_grid(actuator, probe):
 
 
 # -- bad commands -------------------------------------------------------------------------------
+
 
 def test_nan_and_inf_are_refused_counted_and_the_last_command_stays(actuator, probe):
     proc = actuator()
@@ -304,16 +365,21 @@ def test_the_slew_limit_ramps_the_applied_voltage_at_the_limit(actuator, probe):
     probe.connect()
     start = len(probe.samples)
     probe.send(100.0)
-    probe.wait(lambda: any(s.voltage == pytest.approx(100.0) for s in probe.samples[start:]), what="100 V")
+    probe.wait(
+        lambda: any(s.voltage == pytest.approx(100.0) for s in probe.samples[start:]), what="100 V"
+    )
     probe.more(20)
     ramp = [s for s in probe.samples[start:] if s.voltage > 0]
     first = ramp[0].stamp_ns
     t = np.array([(s.stamp_ns - first) / 1e9 for s in ramp])
     # 1000 V/s at 1 kHz: 1 V per step, from the first step the command acts in, up to 100 V
-    np.testing.assert_allclose([s.voltage for s in ramp], np.minimum(100.0, 1.0 + 1000.0 * t), atol=1e-6)
+    np.testing.assert_allclose(
+        [s.voltage for s in ramp], np.minimum(100.0, 1.0 + 1000.0 * t), atol=1e-6
+    )
 
 
 # -- services -----------------------------------------------------------------------------------
+
 
 def test_disable_holds_zero_volts_until_enabled_again(actuator, probe):
     actuator()
@@ -328,7 +394,9 @@ def test_disable_holds_zero_volts_until_enabled_again(actuator, probe):
     diagnostics = probe.next_diagnostics(lambda d: d["enabled"] == "false")
     assert diagnostics["level"] >= 1 and "drive disabled" in diagnostics["message"]
     assert probe.call(probe.enable_client, SetBool.Request(data=True)).success
-    probe.wait(lambda: probe.samples[-1].voltage == pytest.approx(120.0), what="120 V after enable")
+    probe.wait(
+        lambda: probe.samples[-1].voltage == pytest.approx(120.0), what="120 V after enable"
+    )
 
 
 def test_reset_brings_the_model_to_rest(actuator, probe):
@@ -341,6 +409,7 @@ def test_reset_brings_the_model_to_rest(actuator, probe):
 
 
 # -- watchdog -----------------------------------------------------------------------------------
+
 
 def test_watchdog_hold_keeps_the_last_command_and_reports_an_error(actuator, probe):
     actuator(settings={"command_timeout": 0.3, "timeout_action": "hold"})
@@ -359,7 +428,9 @@ def test_watchdog_zero_drives_to_zero_after_the_timeout(actuator, probe):
     probe.wait(lambda: any(s.voltage > 69.0 for s in probe.samples[start:]), what="70 V")
     probe.wait(lambda: probe.samples[-1].voltage == 0.0, what="the watchdog's 0 V")
     on = [s for s in probe.samples[start:] if s.voltage > 69.0]
-    off = next(s for s in probe.samples[start:] if s.stamp_ns > on[0].stamp_ns and s.voltage == 0.0)
+    off = next(
+        s for s in probe.samples[start:] if s.stamp_ns > on[0].stamp_ns and s.voltage == 0.0
+    )
     # no earlier than the timeout after the command was sent; within a few cycles of it
     assert 0.3 - DT <= (off.stamp_ns - sent) / 1e9 < 0.3 + 0.25
     probe.drive(40.0)  # a new command clears the watchdog
@@ -367,16 +438,26 @@ def test_watchdog_zero_drives_to_zero_after_the_timeout(actuator, probe):
 
 # -- parameters ---------------------------------------------------------------------------------
 
+
 def test_a_refused_parameter_change_gives_the_reason_and_keeps_the_old_value(actuator, probe):
     actuator()
     probe.connect()
     (result,) = probe.set_parameters(v_max=-5.0)
-    assert not result.successful and result.reason.startswith("v_max:") and "above v_min" in result.reason
+    assert (
+        not result.successful
+        and result.reason.startswith("v_max:")
+        and "above v_min" in result.reason
+    )
     (result,) = probe.set_parameters(**{"model.psa_mass": -1.0})
-    assert not result.successful and "model.psa_mass" in result.reason and "> 0.0 kg" in result.reason
+    assert (
+        not result.successful and "model.psa_mass" in result.reason and "> 0.0 kg" in result.reason
+    )
     (result,) = probe.set_parameters(timeout_action="brake")
     assert not result.successful and "one of hold, zero" in result.reason
-    assert probe.get_parameter("v_max") == 150.0 and probe.get_parameter("model.psa_mass") == PARAMS.psa_mass
+    assert (
+        probe.get_parameter("v_max") == 150.0
+        and probe.get_parameter("model.psa_mass") == PARAMS.psa_mass
+    )
     probe.drive(200.0, applied=150.0)  # the old limit still applies
 
 
@@ -391,13 +472,18 @@ def test_an_accepted_model_change_continues_without_a_jump(actuator, probe):
     np.testing.assert_allclose([s.position for s in probe.more(200)], [held] * 200, rtol=1e-9)
     results = probe.set_parameters(**{"model.d33": 2 * PARAMS.d33}, joint_prefix="pfh_")
     assert [r.successful for r in results] == [True, True]
-    probe.wait(lambda: probe.samples[-1].names == ("pfh_psa", "pfh_apa", "pfh_pha"), what="the new names")
+    probe.wait(
+        lambda: probe.samples[-1].names == ("pfh_psa", "pfh_apa", "pfh_pha"), what="the new names"
+    )
     probe.more(400)
     np.testing.assert_allclose(probe.samples[-1].position, 2 * np.array(held), rtol=0.005)
 
 
 def fifo_threads(pid: int) -> int:
-    return sum(os.sched_getscheduler(int(t.name)) == os.SCHED_FIFO for t in Path(f"/proc/{pid}/task").iterdir())
+    return sum(
+        os.sched_getscheduler(int(t.name)) == os.SCHED_FIFO
+        for t in Path(f"/proc/{pid}/task").iterdir()
+    )
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or an rtprio limit")
@@ -413,6 +499,7 @@ def test_the_loop_thread_runs_under_sched_fifo_unless_told_not_to(actuator, prob
 
 # -- start and stop -----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_ends_the_node_cleanly(actuator, probe, sig):
     proc = actuator()
@@ -421,14 +508,29 @@ def test_a_signal_ends_the_node_cleanly(actuator, probe, sig):
     assert status == 0 and "Traceback" not in err, err
 
 
-@pytest.mark.parametrize("args, settings, words", [
-    (["-p", "rate_hz:=-5.0"], None, "rate_hz"),
-    (["-p", "rate_hz:=1000"], None, "rate_hz"),
-    ([], {"v_max": -5.0}, "v_max: -5.0 is out of range: must be above v_min"),
-    ([], {"model": {"psa_mass": 0.0}}, "model.psa_mass: 0.0 is out of range: must be > 0.0 kg"),
-    ([], {"timeout_action": "brake"}, "timeout_action: 'brake' is not allowed"),
-    ([], {"rate": 10.0}, "rate: unknown parameter"),
-], ids=["out-of-range", "integer-for-double", "v_max-below-v_min", "model-mass", "choice", "unknown"])
+@pytest.mark.parametrize(
+    "args, settings, words",
+    [
+        (["-p", "rate_hz:=-5.0"], None, "rate_hz"),
+        (["-p", "rate_hz:=1000"], None, "rate_hz"),
+        ([], {"v_max": -5.0}, "v_max: -5.0 is out of range: must be above v_min"),
+        (
+            [],
+            {"model": {"psa_mass": 0.0}},
+            "model.psa_mass: 0.0 is out of range: must be > 0.0 kg",
+        ),
+        ([], {"timeout_action": "brake"}, "timeout_action: 'brake' is not allowed"),
+        ([], {"rate": 10.0}, "rate: unknown parameter"),
+    ],
+    ids=[
+        "out-of-range",
+        "integer-for-double",
+        "v_max-below-v_min",
+        "model-mass",
+        "choice",
+        "unknown",
+    ],
+)
 def test_a_bad_parameter_at_start_exits_non_zero_with_one_line(tmp_path, args, settings, words):
     if settings is not None:
         path = tmp_path / "bad.yaml"
@@ -437,13 +539,20 @@ def test_a_bad_parameter_at_start_exits_non_zero_with_one_line(tmp_path, args, s
     proc = rosutil.start([rosutil.executable("actuator_node"), "--ros-args", *args])
     _, err = proc.communicate(timeout=30)
     lines = err.strip().splitlines()
-    assert proc.returncode != 0 and len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], err
+    assert (
+        proc.returncode != 0
+        and len(lines) == 1
+        and lines[0].startswith("error:")
+        and words in lines[0]
+    ), err
 
 
 def test_an_unparsable_parameter_file_exits_non_zero_without_a_traceback(tmp_path):
     path = tmp_path / "broken.yaml"
     path.write_text("/**:\n  ros__parameters:\n    v_max: [1\n")
-    proc = rosutil.start([rosutil.executable("actuator_node"), "--ros-args", "--params-file", str(path)])
+    proc = rosutil.start(
+        [rosutil.executable("actuator_node"), "--ros-args", "--params-file", str(path)]
+    )
     _, err = proc.communicate(timeout=30)
     assert proc.returncode != 0 and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("error:") and str(path) in err
@@ -480,18 +589,25 @@ def test_a_command_flood_does_not_stall_the_loop_and_the_latest_wins(actuator, p
     probe.connect()
     start = len(probe.samples)
     flood = rosutil.start([sys.executable, "-c", FLOOD, "1.5"])
-    probe.wait(lambda: flood.poll() is not None or probe.samples[-1].voltage == pytest.approx(42.0), 30.0,
-               "the end of the flood")
-    probe.wait(lambda: probe.samples[-1].voltage == pytest.approx(42.0), 10.0, "the flood's last command")
+    probe.wait(
+        lambda: flood.poll() is not None or probe.samples[-1].voltage == pytest.approx(42.0),
+        30.0,
+        "the end of the flood",
+    )
+    probe.wait(
+        lambda: probe.samples[-1].voltage == pytest.approx(42.0), 10.0, "the flood's last command"
+    )
     out, err = flood.communicate(timeout=30)
     assert flood.returncode == 0, err
     samples = probe.samples[start:]
     begin = next(i for i, s in enumerate(samples) if s.voltage >= 60.0)
     end = next(i for i, s in enumerate(samples) if s.voltage == pytest.approx(42.0))
-    during = np.array([s.stamp_ns for s in samples[begin:end + 1]])
+    during = np.array([s.stamp_ns for s in samples[begin : end + 1]])
     # samples kept coming while the commands poured in, and the commands did act
     gaps = np.diff(during) / 1e9
-    assert gaps.max() < 0.5, f"longest gap {gaps.max():.3f} s in {len(during)} samples; flood: {out}"
+    assert gaps.max() < 0.5, (
+        f"longest gap {gaps.max():.3f} s in {len(during)} samples; flood: {out}"
+    )
     assert len({round(s.voltage) for s in samples[begin:end]}) > 10
 
 
@@ -502,21 +618,37 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     t0 = 100 * 10**9
     first = Clock(clock=Time(nanoseconds=t0).to_msg())
     # /clock is best effort: send the first instant until the node has started from it
-    probe.wait(lambda: probe.samples or probe.clock.publish(first), what="the first sample, at the first /clock")
+    probe.wait(
+        lambda: probe.samples or probe.clock.publish(first),
+        what="the first sample, at the first /clock",
+    )
     for k in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
         tick = Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg())
-        probe.wait(lambda: probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick),
-                   what=f"the samples up to /clock {k * 10} ms")
+        probe.wait(
+            lambda: probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick),
+            what=f"the samples up to /clock {k * 10} ms",
+        )
     stamps = [s.stamp_ns for s in probe.samples]
-    assert stamps == [t0 + k * 10**6 for k in range(501)]  # every sample of the simulated 0.5 s, once
+    assert stamps == [
+        t0 + k * 10**6 for k in range(501)
+    ]  # every sample of the simulated 0.5 s, once
 
 
 # -- the colcon install -------------------------------------------------------------------------
 
+
 def test_the_colcon_installed_executable_starts_and_publishes(actuator, probe, colcon_install):
     executable = colcon_install / "pfh_ros" / "lib" / "pfh_ros" / "actuator_node"
     assert executable.is_file()
-    env = installed_env(colcon_install)  # what `source install/setup.bash` gives; env(1) execs the node
-    actuator(command=["env", *(f"{k}={env[k]}" for k in ("PYTHONPATH", "AMENT_PREFIX_PATH")), str(executable)])
+    env = installed_env(
+        colcon_install
+    )  # what `source install/setup.bash` gives; env(1) execs the node
+    actuator(
+        command=[
+            "env",
+            *(f"{k}={env[k]}" for k in ("PYTHONPATH", "AMENT_PREFIX_PATH")),
+            str(executable),
+        ]
+    )
     probe.connect()
     assert probe.drive(100.0).position[0] == pytest.approx(PARAMS.d33 * 100.0, rel=0.005)

@@ -1,19 +1,21 @@
 """pfh-analyze on recordings: Table 3 of the paper (the numbers recomputed in
 shared/reference/model.md) within 1 %, Fig. 3 from an amplitude sweep, and clear errors."""
+
 import json
 import subprocess
 
 import numpy as np
 import pytest
-
 from conftest import VENV_BIN
 from paper import TABLE3_ROW1, assert_table3_row1
+
 from pfh_ros.bag import BagWriter, WriterOptions
-from pfh_ros.model import ActuatorModel
-from pfh_ros.params import load_params
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.params import load_params
 
 RATE = 1000.0
 T0 = 1_700_000_000_000_000_000
+
 
 def simulate(voltage):
     model = ActuatorModel(load_params())
@@ -21,16 +23,23 @@ def simulate(voltage):
     return trajectory.stages.position
 
 
-def write_recording(path, typestore, voltage, positions, voltage_topic="/applied_voltage",
-                    joint_names=("psa", "apa", "pha")):
+def write_recording(
+    path,
+    typestore,
+    voltage,
+    positions,
+    voltage_topic="/applied_voltage",
+    joint_names=("psa", "apa", "pha"),
+):
     """A bag as recorder_node writes one: JointState and Float64 per step, the sender's time as
     publish_time and a little later as log_time."""
     JointState = typestore.types["sensor_msgs/msg/JointState"]
     Header = typestore.types["std_msgs/msg/Header"]
     Time = typestore.types["builtin_interfaces/msg/Time"]
     Float64 = typestore.types["std_msgs/msg/Float64"]
-    with BagWriter(path, WriterOptions(compression="zstd", chunk_size=65536, flush_period=1.0,
-                                       fsync=False)) as writer:
+    with BagWriter(
+        path, WriterOptions(compression="zstd", chunk_size=65536, flush_period=1.0, fsync=False)
+    ) as writer:
         writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
         writer.add_topic(voltage_topic, "std_msgs/msg/Float64")
         for i, (v, x) in enumerate(zip(voltage, positions)):
@@ -39,11 +48,17 @@ def write_recording(path, typestore, voltage, positions, voltage_topic="/applied
             writer.write(voltage_topic, bytes(volts), stamp + 40_000, stamp)
             joints = JointState(
                 header=Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=""),
-                name=list(joint_names), position=np.asarray(x, dtype=float),
-                velocity=np.zeros(0), effort=np.zeros(0))
-            writer.write("/stage_displacements",
-                         bytes(typestore.serialize_cdr(joints, "sensor_msgs/msg/JointState")),
-                         stamp + 60_000, stamp + 10_000)
+                name=list(joint_names),
+                position=np.asarray(x, dtype=float),
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
+            writer.write(
+                "/stage_displacements",
+                bytes(typestore.serialize_cdr(joints, "sensor_msgs/msg/JointState")),
+                stamp + 60_000,
+                stamp + 10_000,
+            )
 
 
 def fig2_voltage(duration=2.0):
@@ -52,8 +67,12 @@ def fig2_voltage(duration=2.0):
 
 
 def pfh_analyze(*args):
-    return subprocess.run([str(VENV_BIN / "pfh-analyze"), *map(str, args)], capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [str(VENV_BIN / "pfh-analyze"), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_table3_of_a_fig2_recording_within_one_percent(tmp_path, typestore):
@@ -77,8 +96,9 @@ def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, typestore):
     t = np.arange(int(10.0 * RATE)) / RATE
     amplitude = 30.0 * (1 + np.floor(t / 2.0))  # 30, 60, 90, 120, 150 Vpp, two periods each
     voltage = 0.5 * amplitude * (1.0 + np.sin(2 * np.pi * t))
-    write_recording(tmp_path / "sweep", typestore, voltage, simulate(voltage),
-                    voltage_topic="/voltage_cmd")
+    write_recording(
+        tmp_path / "sweep", typestore, voltage, simulate(voltage), voltage_topic="/voltage_cmd"
+    )
     plot = tmp_path / "sweep.png"
     out = pfh_analyze(tmp_path / "sweep", "--json", "--plot", plot)
     assert out.returncode == 0, out.stderr
@@ -87,8 +107,9 @@ def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, typestore):
     assert len(sweep["points"]) >= 9
     for stage, expected in TABLE3_ROW1.items():
         fit = sweep["fit"][stage]
-        assert fit["sensitivity_m_per_v"] == pytest.approx(expected["sensitivity_m_per_v"],
-                                                           rel=0.01)
+        assert fit["sensitivity_m_per_v"] == pytest.approx(
+            expected["sensitivity_m_per_v"], rel=0.01
+        )
         assert fit["r_squared"] > 0.9999
     assert (tmp_path / "sweep_fig3.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -98,16 +119,19 @@ def test_unreadable_bags_are_clear_errors(tmp_path, typestore):
     write_recording(tmp_path / "ok", typestore, voltage, simulate(voltage))
     cases = {}
     cases["missing topic"] = (["--displacements-topic", "/nothing"], "no topic '/nothing'")
-    cases["wrong type"] = (["--displacements-topic", "/applied_voltage"],
-                           "holds std_msgs/msg/Float64, not sensor_msgs/msg/JointState")
+    cases["wrong type"] = (
+        ["--displacements-topic", "/applied_voltage"],
+        "holds std_msgs/msg/Float64, not sensor_msgs/msg/JointState",
+    )
     cases["no voltage"] = (["--voltage-topic", "/voltage_cmd"], "none of the voltage topics")
     for name, (args, message) in cases.items():
         out = pfh_analyze(tmp_path / "ok", *args)
         assert out.returncode == 2, name
         assert message in out.stderr, (name, out.stderr)
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
-    write_recording(tmp_path / "joints", typestore, voltage, simulate(voltage),
-                    joint_names=("a", "b", "c"))
+    write_recording(
+        tmp_path / "joints", typestore, voltage, simulate(voltage), joint_names=("a", "b", "c")
+    )
     out = pfh_analyze(tmp_path / "joints")
     assert out.returncode == 2 and "not psa, apa, pha" in out.stderr
     data = (tmp_path / "ok" / "ok_0.mcap").read_bytes()

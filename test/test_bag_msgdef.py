@@ -1,9 +1,9 @@
 """Schema text and type hashes against references independent of pfh_ros.bag.msgdef."""
-import pytest
 
+import pytest
 from conftest import rosbag2_reference
-from pfh_ros.bag import BagError, message_definition, type_hash
-from pfh_ros.bag import msgdef
+
+from pfh_ros.bag import BagError, message_definition, msgdef, type_hash
 
 DELIMITER = "=" * 80 + "\n"
 
@@ -21,11 +21,13 @@ def fixture_prefix(tmp_path, monkeypatch):
     (msg / "ComplexMsg.msg").write_text("rosbag2_test_msgdefs/BasicMsg b\n")
     (msg / "BasicIdl.idl").write_text(
         "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n"
-        "        float x;\n    };\n  };\n};\n")
+        "        float x;\n    };\n  };\n};\n"
+    )
     (msg / "ComplexIdl.idl").write_text(
         '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n\nmodule rosbag2_test_msgdefs {\n'
         "  module msg {\n    struct ComplexIdl {\n      rosbag2_test_msgdefs::msg::BasicIdl a;\n"
-        "    };\n  };\n};\n")
+        "    };\n  };\n};\n"
+    )
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
     for cached in (msgdef._definition_file, msgdef.message_definition):
         cached.cache_clear()
@@ -42,7 +44,8 @@ def test_msg_definition_equals_rosbag2_test_expectation(fixture_prefix):
         "\n"
         "================================================================================\n"
         "MSG: rosbag2_test_msgdefs/BasicMsg\n"
-        "float32 c\n")
+        "float32 c\n",
+    )
 
 
 def test_idl_fallback_equals_rosbag2_test_expectation(fixture_prefix):
@@ -69,20 +72,29 @@ def test_idl_fallback_equals_rosbag2_test_expectation(fixture_prefix):
         "        float x;\n"
         "    };\n"
         "  };\n"
-        "};\n")
+        "};\n",
+    )
 
 
-@pytest.mark.parametrize("type_name", ["std_msgs/msg/Float64", "sensor_msgs/msg/JointState",
-                                       "diagnostic_msgs/msg/DiagnosticArray"])
+@pytest.mark.parametrize(
+    "type_name",
+    ["std_msgs/msg/Float64", "sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray"],
+)
 def test_installed_types_match_hand_assembled_rosbag2_text(type_name):
     encoding, text = message_definition(type_name)
     assert encoding == "ros2msg"
     assert text == rosbag2_reference(type_name)
 
 
-@pytest.mark.parametrize("type_name", ["std_msgs/msg/Float64", "sensor_msgs/msg/JointState",
-                                       "diagnostic_msgs/msg/DiagnosticArray",
-                                       "rosgraph_msgs/msg/Clock"])
+@pytest.mark.parametrize(
+    "type_name",
+    [
+        "std_msgs/msg/Float64",
+        "sensor_msgs/msg/JointState",
+        "diagnostic_msgs/msg/DiagnosticArray",
+        "rosgraph_msgs/msg/Clock",
+    ],
+)
 def test_type_hash_matches_rosbags_rihs01(type_name, typestore):
     assert type_hash(type_name) == typestore.hash_rihs01(type_name)
 

@@ -1,5 +1,6 @@
 """A writer SIGKILLed mid-run, then ``pfh-bag repair``: the bag is complete for rosbags and
 holds every message older than flush_period before the kill. Bad input to ``pfh-bag``."""
+
 import signal
 import subprocess
 import sys
@@ -8,9 +9,9 @@ import time
 
 import pytest
 import yaml
+from conftest import VENV_BIN
 from rosbags.highlevel import AnyReader
 
-from conftest import VENV_BIN
 from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions, repair
 
 FLUSH_PERIOD = 0.4
@@ -37,14 +38,18 @@ WRITER = textwrap.dedent("""
 
 
 def pfh_bag(*args):
-    return subprocess.run([str(VENV_BIN / "pfh-bag"), *map(str, args)], capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run(
+        [str(VENV_BIN / "pfh-bag"), *map(str, args)], capture_output=True, text=True, timeout=60
+    )
 
 
 def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(tmp_path):
     bag = tmp_path / "killed"
-    writer = subprocess.Popen([sys.executable, "-c", WRITER, str(bag), str(FLUSH_PERIOD)],
-                              stdout=subprocess.PIPE, text=True)
+    writer = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(bag), str(FLUSH_PERIOD)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert writer.stdout.readline().strip() == "ready"
     time.sleep(5 * FLUSH_PERIOD)
     killed_at = time.time_ns()
@@ -74,14 +79,15 @@ def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(t
 
 def test_repair_of_a_bare_truncated_mcap(tmp_path, make_cdr):
     bag = tmp_path / "bare"
-    with BagWriter(bag, WriterOptions(compression="lz4", chunk_size=512, flush_period=1.0,
-                                      fsync=False)) as writer:
+    with BagWriter(
+        bag, WriterOptions(compression="lz4", chunk_size=512, flush_period=1.0, fsync=False)
+    ) as writer:
         writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
         for i in range(200):
             writer.write("/stage_displacements", make_cdr("joint", i)[0], i, i)
     file = bag / "bare_0.mcap"
     whole = file.read_bytes()
-    file.write_bytes(whole[:len(whole) // 2])
+    file.write_bytes(whole[: len(whole) // 2])
     report = repair(file)
     assert report.repaired == [file]
     kept = report.kept_messages["bare_0.mcap"]
@@ -110,8 +116,9 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
 
 def test_cli_info_lists_topics_and_counts(tmp_path, make_cdr):
     bag = tmp_path / "shown"
-    with BagWriter(bag, WriterOptions(compression="zstd", chunk_size=4096, flush_period=1.0,
-                                      fsync=False)) as writer:
+    with BagWriter(
+        bag, WriterOptions(compression="zstd", chunk_size=4096, flush_period=1.0, fsync=False)
+    ) as writer:
         writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
         for i in range(7):
             writer.write("/voltage_cmd", make_cdr("float", i)[0], 10**9 + i, 10**9 + i)
@@ -122,6 +129,8 @@ def test_cli_info_lists_topics_and_counts(tmp_path, make_cdr):
 
 
 def test_bag_core_does_not_import_rclpy():
-    code = ("import sys, pfh_ros.bag, pfh_ros.bag.cli; "
-            "sys.exit(1 if any(m.split('.')[0] == 'rclpy' for m in sys.modules) else 0)")
+    code = (
+        "import sys, pfh_ros.bag, pfh_ros.cli.bag; "
+        "sys.exit(1 if any(m.split('.')[0] == 'rclpy' for m in sys.modules) else 0)"
+    )
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0

@@ -1,5 +1,6 @@
 """The bag writer's output, read by independent readers: rosbags (AnyReader) and mcap with
 mcap_ros2's decoder; plus what rosbag2's format requires of metadata.yaml and the channels."""
+
 import os
 import subprocess
 import sys
@@ -7,11 +8,11 @@ import textwrap
 
 import pytest
 import yaml
+from conftest import rosbag2_reference
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import rosbag2_reference
 from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions
 
 TOPICS = {"/stage_displacements": "joint", "/voltage_cmd": "float", "/diagnostics": "diag"}
@@ -45,15 +46,17 @@ def metadata_yaml(path):
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
-def test_rosbags_reads_every_message_and_counts_match_metadata(tmp_path, make_cdr, qos_yaml,
-                                                               compression):
+def test_rosbags_reads_every_message_and_counts_match_metadata(
+    tmp_path, make_cdr, qos_yaml, compression
+):
     bag = tmp_path / "run1"
     sent = write_bag(bag, make_cdr, qos_yaml, compression=compression)
     meta = metadata_yaml(bag)
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["relative_file_paths"] == ["run1_0.mcap"]
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["topics_with_message_count"]}
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]
+    }
     assert counts == {topic: 300 for topic in TOPICS}
     assert meta["message_count"] == 900
     assert meta["starting_time"]["nanoseconds_since_epoch"] == T0
@@ -96,7 +99,8 @@ def test_rosbag2_metadata_record_and_custom_data(tmp_path, make_cdr, qos_yaml):
     write_bag(bag, make_cdr, qos_yaml, count=5)
     meta = metadata_yaml(bag)
     assert meta["custom_data"] == {
-        "pfh_ros.parameters./actuator_node": "model:\n  d33: 1.334e-07\n"}
+        "pfh_ros.parameters./actuator_node": "model:\n  d33: 1.334e-07\n"
+    }
     with open(bag / "run3_0.mcap", "rb") as stream:
         records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
     assert records["pfh_ros.parameters"] == {"/actuator_node": "model:\n  d33: 1.334e-07\n"}
@@ -138,9 +142,16 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
         BagWriter(blocker / "bag", options())
 
 
-@pytest.mark.parametrize("field, value, allowed", [
-    ("compression", "gzip", "allowed"), ("chunk_size", 0, "> 0"), ("flush_period", 0.0, "> 0"),
-    ("max_file_size", 10, ">= 1024"), ("max_file_duration", -1.0, ">= 0")])
+@pytest.mark.parametrize(
+    "field, value, allowed",
+    [
+        ("compression", "gzip", "allowed"),
+        ("chunk_size", 0, "> 0"),
+        ("flush_period", 0.0, "> 0"),
+        ("max_file_size", 10, ">= 1024"),
+        ("max_file_duration", -1.0, ">= 0"),
+    ],
+)
 def test_bad_options_name_the_field_and_range(field, value, allowed):
     with pytest.raises(BagError, match=f"{field} .*{allowed}"):
         options(**{field: value})
@@ -181,8 +192,9 @@ def test_full_disk_stops_with_a_clear_error_and_keeps_what_reached_the_disk(tmp_
         except BagError as error:
             print("CLOSE", error)
     """)
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0, out.stderr
     assert "WRITE cannot write" in out.stdout and "File too large" in out.stdout
     assert "CLOSE cannot write" in out.stdout

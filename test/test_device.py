@@ -1,6 +1,7 @@
 """The device core (pfh_ros/device.py), fast and without DDS, against independent expectations:
 analytic step and ramp shapes, the model core's static values, a continuous-time integrator,
 and the clock arithmetic of the time lock."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -12,10 +13,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pfh_ros.config import ConfigError
-from pfh_ros.device import (DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, diagnose)
-from pfh_ros.model import ActuatorModel
+from pfh_ros.device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, diagnose
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.params import load_params
 from pfh_ros.nodes.common import config_defaults
-from pfh_ros.params import load_params
 
 MS = 1_000_000  # ns
 T0 = 1_700_000_000 * 10**9  # a wall-clock-like start instant, ns
@@ -61,28 +62,40 @@ def underdamped_step(p, volts, t):
     wd = wn * math.sqrt(1 - zeta**2)
     x_ss = p.d33 * volts
     t = np.asarray(t)
-    return x_ss * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)))
+    return x_ss * (
+        1
+        - np.exp(-zeta * wn * t)
+        * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    )
 
 
 # -- settings -----------------------------------------------------------------------------------
 
+
 def test_every_setting_has_its_default_in_the_config_file(defaults):
     assert (defaults.rate_hz, defaults.v_min, defaults.v_max) == (1000.0, 0.0, 150.0)
-    assert (defaults.slew_rate_limit, defaults.command_timeout, defaults.noise) == (0.0, 0.0, (0.0, 0.0, 0.0))
+    assert (defaults.slew_rate_limit, defaults.command_timeout, defaults.noise) == (
+        0.0,
+        0.0,
+        (0.0, 0.0, 0.0),
+    )
     assert defaults.joint_names == ["psa", "apa", "pha"]
 
 
-@pytest.mark.parametrize("change, key, words", [
-    ({"v_max": -5.0}, "v_max", "above v_min"),
-    ({"v_min": 150.0}, "v_max", "above v_min"),
-    ({"rate_hz": 0.0}, "rate_hz", ">= 1.0 Hz"),
-    ({"rate_hz": 1000}, "rate_hz", "expected a float"),
-    ({"slew_rate_limit": -1.0}, "slew_rate_limit", ">= 0.0"),
-    ({"command_timeout": math.nan}, "command_timeout", "not a finite"),
-    ({"timeout_action": "brake"}, "timeout_action", "one of hold, zero"),
-    ({"hold": "rk4"}, "hold", "one of zoh, foh"),
-    ({"noise_seed": -1}, "noise_seed", ">= 0"),
-])
+@pytest.mark.parametrize(
+    "change, key, words",
+    [
+        ({"v_max": -5.0}, "v_max", "above v_min"),
+        ({"v_min": 150.0}, "v_max", "above v_min"),
+        ({"rate_hz": 0.0}, "rate_hz", ">= 1.0 Hz"),
+        ({"rate_hz": 1000}, "rate_hz", "expected a float"),
+        ({"slew_rate_limit": -1.0}, "slew_rate_limit", ">= 0.0"),
+        ({"command_timeout": math.nan}, "command_timeout", "not a finite"),
+        ({"timeout_action": "brake"}, "timeout_action", "one of hold, zero"),
+        ({"hold": "rk4"}, "hold", "one of zoh, foh"),
+        ({"noise_seed": -1}, "noise_seed", ">= 0"),
+    ],
+)
 def test_a_bad_setting_names_the_key_and_the_allowed_range(defaults, change, key, words):
     with pytest.raises(ConfigError) as err:
         defaults.replace(**change)
@@ -96,6 +109,7 @@ def test_an_unknown_setting_is_refused(defaults):
 
 # -- outputs against the model core ----------------------------------------------------------------
 
+
 @pytest.mark.parametrize("loading", [False, True])
 def test_steady_state_of_every_stage_is_the_static_gain(params, defaults, loading):
     p = params.replace(flexure_loading=loading)
@@ -106,10 +120,14 @@ def test_steady_state_of_every_stage_is_the_static_gain(params, defaults, loadin
     expected = model.static_gain * 100.0 * np.array(p.stage_gains)
     np.testing.assert_allclose(last.position, expected, rtol=1e-9)
     np.testing.assert_allclose(last.velocity, 0.0, atol=1e-12)
-    np.testing.assert_allclose(last.effort, [p.psa_stiffness * p.d33 * 100.0 / g for g in p.stage_gains], rtol=1e-12)
+    np.testing.assert_allclose(
+        last.effort, [p.psa_stiffness * p.d33 * 100.0 / g for g in p.stage_gains], rtol=1e-12
+    )
     # Table 3 of the paper (row 1 of model.md section 4): 0.1334 / 0.8524 / 67.36 um per volt.
     if not loading:
-        np.testing.assert_allclose(np.array(last.position) / 100.0, [0.1334e-6, 0.8524e-6, 67.36e-6], rtol=1e-3)
+        np.testing.assert_allclose(
+            np.array(last.position) / 100.0, [0.1334e-6, 0.8524e-6, 67.36e-6], rtol=1e-3
+        )
 
 
 def test_the_sampled_step_response_follows_the_analytic_second_order_step(slow_params, defaults):
@@ -119,7 +137,9 @@ def test_the_sampled_step_response_follows_the_analytic_second_order_step(slow_p
     samples = run(device, 0.2, start_ns=T0 + MS)
     t = np.array([(s.stamp_ns - T0) / 1e9 for s in samples])
     x = np.array([s.position[0] for s in samples])
-    np.testing.assert_allclose(x, underdamped_step(slow_params, 150.0, t), rtol=0, atol=1e-9 * 150 * slow_params.d33)
+    np.testing.assert_allclose(
+        x, underdamped_step(slow_params, 150.0, t), rtol=0, atol=1e-9 * 150 * slow_params.d33
+    )
     assert x.max() > 1.1 * slow_params.d33 * 150.0  # it overshoots, as zeta ~ 0.47 must
 
 
@@ -137,6 +157,7 @@ def test_velocity_and_force_match_the_core_stage_signals(slow_params, defaults):
 
 # -- the time lock --------------------------------------------------------------------------------
 
+
 def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_params, defaults):
     rng = random.Random(1)
     jittery, steady = Device(slow_params, defaults), Device(slow_params, defaults)
@@ -151,15 +172,21 @@ def test_simulated_time_follows_the_clock_however_the_wake_ups_jitter(slow_param
         late_wakes += len(samples) > 1
         stamps += [s.stamp_ns for s in samples]
         if samples:
-            assert samples[-1].stamp_ns == T0 + (now - T0) // MS * MS  # the latest due instant, exactly
+            assert (
+                samples[-1].stamp_ns == T0 + (now - T0) // MS * MS
+            )  # the latest due instant, exactly
     c = jittery.counters
-    assert stamps == [T0 + k * MS for k in range((now - T0) // MS + 1)]  # every sample, once, in order
+    assert stamps == [
+        T0 + k * MS for k in range((now - T0) // MS + 1)
+    ]  # every sample, once, in order
     assert c.samples_due == c.published == len(stamps) and c.missed_samples == 0
     assert c.late_cycles == late_wakes > 0
     # the state depends on the simulated time only, not on how the wake-ups fell
     on_time = run(steady, (now - T0) // MS / 1000, start_ns=T0)[-1]
     assert jittery.simulated_ns == on_time.stamp_ns
-    np.testing.assert_allclose(at(jittery, now + MS).position, at(steady, now + MS).position, rtol=1e-12)
+    np.testing.assert_allclose(
+        at(jittery, now + MS).position, at(steady, now + MS).position, rtol=1e-12
+    )
 
 
 def test_a_stalled_cycle_publishes_what_it_stepped_through_late(slow_params, defaults):
@@ -169,10 +196,19 @@ def test_a_stalled_cycle_publishes_what_it_stepped_through_late(slow_params, def
     burst = device.tick(T0 + 50 * MS + 300_000)  # 50 periods and 0.3 ms late
     assert [s.stamp_ns for s in burst] == [T0 + k * MS for k in range(1, 51)]
     t = np.array([(s.stamp_ns - T0) / 1e9 for s in burst])
-    np.testing.assert_allclose([s.position[0] for s in burst], underdamped_step(slow_params, 100.0, t),
-                               rtol=0, atol=1e-9 * 100 * slow_params.d33)
+    np.testing.assert_allclose(
+        [s.position[0] for s in burst],
+        underdamped_step(slow_params, 100.0, t),
+        rtol=0,
+        atol=1e-9 * 100 * slow_params.d33,
+    )
     c = device.counters
-    assert (c.late_cycles, c.late_samples, c.missed_samples, c.worst_lateness_ns) == (1, 49, 0, 49 * MS + 300_000)
+    assert (c.late_cycles, c.late_samples, c.missed_samples, c.worst_lateness_ns) == (
+        1,
+        49,
+        0,
+        49 * MS + 300_000,
+    )
     assert device.tick(T0 + 50 * MS + 400_000) == []  # early: nothing new is due
     assert device.next_deadline_ns() == T0 + 51 * MS
 
@@ -183,7 +219,9 @@ def test_a_stall_beyond_the_late_window_misses_the_oldest_samples(slow_params, d
     device.command(100.0, T0)
     burst = device.tick(T0 + 200 * MS)
     assert [s.stamp_ns for s in burst] == [T0 + k * MS for k in range(151, 201)]  # the last 50 ms
-    np.testing.assert_allclose(burst[-1].position[0], underdamped_step(slow_params, 100.0, 0.2), rtol=1e-9)
+    np.testing.assert_allclose(
+        burst[-1].position[0], underdamped_step(slow_params, 100.0, 0.2), rtol=1e-9
+    )
     assert (device.counters.missed_samples, device.counters.late_samples) == (150, 49)
 
 
@@ -201,7 +239,9 @@ def test_a_simulated_clock_in_coarse_steps_gets_every_sample(slow_params, defaul
         d.command(100.0, T0)
     coarse = [s for k in range(1, 21) for s in device.tick(T0 + 10 * k * MS, every=True)]
     assert [s.stamp_ns for s in coarse] == [T0 + k * MS for k in range(1, 201)]
-    assert [s.position for s in coarse] == [s.position for s in run(reference, 0.199, start_ns=T0 + MS)]
+    assert [s.position for s in coarse] == [
+        s.position for s in run(reference, 0.199, start_ns=T0 + MS)
+    ]
     assert device.counters.missed_samples == device.counters.late_cycles == 0
 
 
@@ -220,10 +260,14 @@ def test_a_new_rate_continues_from_the_current_simulated_instant(params, default
     run(device, 0.01)
     device.reconfigure(settings=defaults.replace(rate_hz=2000.0))
     assert device.next_deadline_ns() == T0 + 10 * MS + MS // 2
-    assert [s.stamp_ns for s in device.tick(T0 + 11 * MS)] == [T0 + 10 * MS + MS // 2, T0 + 11 * MS]
+    assert [s.stamp_ns for s in device.tick(T0 + 11 * MS)] == [
+        T0 + 10 * MS + MS // 2,
+        T0 + 11 * MS,
+    ]
 
 
 # -- command path -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_a_non_finite_command_is_refused_and_the_last_valid_one_stays(params, defaults, bad):
@@ -255,7 +299,9 @@ def test_the_slew_limit_gives_the_analytic_ramp(params, defaults):
     device.command(40.0, T0)
     down = run(device, 0.1, start_ns=up[-1].stamp_ns + MS)
     t = np.array([(s.stamp_ns - up[-1].stamp_ns) / 1e9 for s in down])
-    np.testing.assert_allclose([s.voltage for s in down], np.maximum(40.0, 100.0 - 1000.0 * t), atol=1e-9)
+    np.testing.assert_allclose(
+        [s.voltage for s in down], np.maximum(40.0, 100.0 - 1000.0 * t), atol=1e-9
+    )
 
 
 def test_a_late_cycle_keeps_to_the_ramp(params, defaults):
@@ -280,7 +326,10 @@ def test_watchdog_hold_keeps_the_command_and_trips_after_the_timeout(params, def
 
 
 def test_watchdog_zero_drives_to_zero_after_the_timeout_through_the_slew_limit(params, defaults):
-    device = Device(params, defaults.replace(command_timeout=0.1, timeout_action="zero", slew_rate_limit=5000.0))
+    device = Device(
+        params,
+        defaults.replace(command_timeout=0.1, timeout_action="zero", slew_rate_limit=5000.0),
+    )
     at(device, T0)
     device.command(50.0, T0)
     samples = run(device, 0.2, start_ns=T0 + MS)
@@ -322,6 +371,7 @@ def test_reset_brings_the_model_back_to_rest_and_keeps_it_there(slow_params, def
 
 # -- run-time changes ---------------------------------------------------------------------------
 
+
 def test_new_parameters_continue_from_the_state_without_a_jump(slow_params, defaults):
     """Change the damping mid-transient: the trajectory is the continuous one with the
     parameters switched at that instant (integrated independently)."""
@@ -335,11 +385,21 @@ def test_new_parameters_continue_from_the_state_without_a_jump(slow_params, defa
 
     def rhs(p):
         e1 = p.psa_stiffness * p.d33 * 100.0
-        return lambda t, x: [-p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1] + e1, x[0] / p.psa_mass]
-    first = solve_ivp(rhs(slow_params), (0, 0.02), [0.0, 0.0], method="Radau", rtol=1e-11, atol=1e-16)
+        return lambda t, x: [
+            -p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1] + e1,
+            x[0] / p.psa_mass,
+        ]
+
+    first = solve_ivp(
+        rhs(slow_params), (0, 0.02), [0.0, 0.0], method="Radau", rtol=1e-11, atol=1e-16
+    )
     t = np.array([(s.stamp_ns - T0) / 1e9 - 0.02 for s in after])
-    second = solve_ivp(rhs(changed), (0, t[-1]), first.y[:, -1], method="Radau", rtol=1e-11, atol=1e-16, t_eval=t)
-    np.testing.assert_allclose([s.position[0] for s in after], second.y[1], atol=1e-7 * 100 * slow_params.d33)
+    second = solve_ivp(
+        rhs(changed), (0, t[-1]), first.y[:, -1], method="Radau", rtol=1e-11, atol=1e-16, t_eval=t
+    )
+    np.testing.assert_allclose(
+        [s.position[0] for s in after], second.y[1], atol=1e-7 * 100 * slow_params.d33
+    )
 
 
 def test_narrower_limits_apply_to_the_command_in_force(params, defaults):
@@ -356,8 +416,12 @@ def test_foh_ramps_the_input_over_one_step(slow_params, defaults):
     device.command(100.0, T0)
     s = at(device, T0 + MS)
     p = slow_params
-    ramp = lambda t, x: [-p.psa_damping / p.psa_mass * x[0] - p.psa_stiffness * x[1]  # noqa: E731
-                         + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3, x[0] / p.psa_mass]
+    ramp = lambda t, x: [
+        -p.psa_damping / p.psa_mass * x[0]
+        - p.psa_stiffness * x[1]  # noqa: E731
+        + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3,
+        x[0] / p.psa_mass,
+    ]
     exact = solve_ivp(ramp, (0, 1e-3), [0.0, 0.0], method="Radau", rtol=1e-12, atol=1e-18)
     assert s.position[0] == pytest.approx(exact.y[1, -1], rel=1e-7)
 
@@ -378,6 +442,7 @@ def test_noise_has_the_set_deviation_and_repeats_with_its_seed(params, defaults)
 
 # -- diagnostics ----------------------------------------------------------------------------------
 
+
 def window(device, seconds):
     first = device.status(T0)
     run(device, seconds)
@@ -388,7 +453,11 @@ def test_a_healthy_window_is_ok_and_reports_the_rate(params, defaults):
     level, message, values = window(Device(params, defaults), 1.0)
     values = dict(values)
     assert level == OK and message == "running at 1001.0 Hz"
-    assert values["missed_samples"] == "0" and values["enabled"] == "true" and values["watchdog"] == "off"
+    assert (
+        values["missed_samples"] == "0"
+        and values["enabled"] == "true"
+        and values["watchdog"] == "off"
+    )
 
 
 def test_diagnostics_levels_follow_the_rules(params, defaults):
@@ -432,6 +501,7 @@ def test_diagnostics_levels_follow_the_rules(params, defaults):
 
 # -- drive current and the non-ideal model --------------------------------------------------------
 
+
 def test_the_drive_current_carries_the_charge_of_a_step(slow_params, defaults):
     """Over a settled step the current integrates to C*dV + T_em*dx_p (the stack's charge)."""
     device = Device(slow_params, defaults)
@@ -440,9 +510,13 @@ def test_the_drive_current_carries_the_charge_of_a_step(slow_params, defaults):
     samples = run(device, 0.5, start_ns=T0 + MS)
     charge = sum(s.current for s in samples) * 1e-3
     p = slow_params
-    assert samples[0].current == pytest.approx(p.psa_capacitance * 100.0 / 1e-3 + p.transformer_ratio
-                                               * samples[0].position[0] / 1e-3, rel=1e-12)
-    assert charge == pytest.approx(p.psa_capacitance * 100.0 + p.transformer_ratio * p.d33 * 100.0, rel=1e-6)
+    assert samples[0].current == pytest.approx(
+        p.psa_capacitance * 100.0 / 1e-3 + p.transformer_ratio * samples[0].position[0] / 1e-3,
+        rel=1e-12,
+    )
+    assert charge == pytest.approx(
+        p.psa_capacitance * 100.0 + p.transformer_ratio * p.d33 * 100.0, rel=1e-6
+    )
     assert abs(samples[-1].current) < 1e-9
 
 
@@ -453,18 +527,27 @@ def loaded_params(params):
 
 
 def test_with_a_non_ideal_effect_the_device_runs_the_non_ideal_model(loaded_params, defaults):
-    from pfh_ros.nonideal import NonidealModel
+    from pfh_ros.model.nonideal import NonidealModel
+
     device = Device(loaded_params, defaults)
     at(device, T0)
     device.command(100.0, T0)
     samples = run(device, 0.1, start_ns=T0 + MS)
     core = NonidealModel(loaded_params).discretise(1e-3).simulate(np.full(len(samples) + 1, 100.0))
-    np.testing.assert_allclose([s.position for s in samples], core.stages.position[1:], rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose([s.current for s in samples], core.current[1:], rtol=1e-9, atol=1e-12)
-    assert max(s.position[2] for s in samples) > 1.5 * samples[-1].position[2]  # it rings at ~50 Hz
+    np.testing.assert_allclose(
+        [s.position for s in samples], core.stages.position[1:], rtol=1e-9, atol=1e-15
+    )
+    np.testing.assert_allclose(
+        [s.current for s in samples], core.current[1:], rtol=1e-9, atol=1e-12
+    )
+    assert (
+        max(s.position[2] for s in samples) > 1.5 * samples[-1].position[2]
+    )  # it rings at ~50 Hz
 
 
-def test_switching_an_effect_on_restarts_at_rest_under_the_applied_voltage(params, loaded_params, defaults):
+def test_switching_an_effect_on_restarts_at_rest_under_the_applied_voltage(
+    params, loaded_params, defaults
+):
     device = Device(params, defaults)
     device.command(100.0, T0)
     held = run(device, 0.02)[-1].position

@@ -1,6 +1,7 @@
 """Logged experiments with the project's own nodes as processes: recorder_node records
 waveform_node (and actuator_node, where installed), the bag holds their parameters, and
 pfh-analyze gives the paper's Table 3 from a recorded Fig. 2 experiment."""
+
 import json
 import subprocess
 import time
@@ -8,13 +9,14 @@ import time
 import pytest
 import rclpy
 import yaml
-from rclpy.executors import SingleThreadedExecutor
-from std_srvs.srv import Trigger
-
 from conftest import VENV_BIN
 from paper import assert_table3_row1
-from pfh_ros.bag import BagReader
+from rclpy.executors import SingleThreadedExecutor
 from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+from std_srvs.srv import Trigger
+
+from pfh_ros.bag import BagReader
+
 
 def _installed(name):
     try:
@@ -31,13 +33,29 @@ def record(folder, nodes, topics, seconds):
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("experiment_probe", context=context)
-    recorder = start([executable("recorder_node"), "--ros-args", "-p", f"output_folder:={folder}",
-                      "-p", "bag_name:=experiment"])
-    processes = [start([executable(n)] + (["--ros-args", "-p", "autostart:=false"]
-                                          if n == "waveform_node" else [])) for n in nodes]
+    recorder = start(
+        [
+            executable("recorder_node"),
+            "--ros-args",
+            "-p",
+            f"output_folder:={folder}",
+            "-p",
+            "bag_name:=experiment",
+        ]
+    )
+    processes = [
+        start(
+            [executable(n)]
+            + (["--ros-args", "-p", "autostart:=false"] if n == "waveform_node" else [])
+        )
+        for n in nodes
+    ]
     try:
-        wait_for(lambda: all(probe.count_subscribers(t) > 0 for t in topics), 30,
-                 what=f"the recorder to subscribe to {topics}")
+        wait_for(
+            lambda: all(probe.count_subscribers(t) > 0 for t in topics),
+            30,
+            what=f"the recorder to subscribe to {topics}",
+        )
         client = probe.create_client(Trigger, "/waveform_node/start")
         assert client.wait_for_service(timeout_sec=30)
         future = client.call_async(Trigger.Request())
@@ -51,8 +69,9 @@ def record(folder, nodes, topics, seconds):
         results = [stop(p) for p in processes] + [stop(recorder)]
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
-    assert [status for status, _, _ in results] == [0] * len(results), \
-        [err for _, _, err in results]
+    assert [status for status, _, _ in results] == [0] * len(results), [
+        err for _, _, err in results
+    ]
     return folder / "experiment"
 
 
@@ -68,17 +87,29 @@ def test_recorder_records_waveform_node_with_its_parameters(tmp_path):
         values = {t: [v.data for _, v in reader.decoded([t])] for t in counts}
     assert counts["/voltage_cmd"] >= 1000  # 1.5 s at 1 kHz
     assert counts["/voltage_cmd"] == pytest.approx(counts["/generator_output"], rel=0.01)
-    assert max(values["/voltage_cmd"]) - min(values["/voltage_cmd"]) == pytest.approx(150.0, rel=0.01)
+    assert max(values["/voltage_cmd"]) - min(values["/voltage_cmd"]) == pytest.approx(
+        150.0, rel=0.01
+    )
     assert max(values["/generator_output"]) == pytest.approx(15.0, rel=0.01)
 
 
-@pytest.mark.skipif(_installed("actuator_node") is None,
-                    reason="the actuator_node executable is not installed (not merged yet)")
+@pytest.mark.skipif(
+    _installed("actuator_node") is None,
+    reason="the actuator_node executable is not installed (not merged yet)",
+)
 def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
-    bag = record(tmp_path, ["actuator_node", "waveform_node"],
-                 ["/voltage_cmd", "/generator_output", "/stage_displacements"], 2.2)
-    out = subprocess.run([str(VENV_BIN / "pfh-analyze"), str(bag), "--json"],
-                         capture_output=True, text=True, timeout=300)
+    bag = record(
+        tmp_path,
+        ["actuator_node", "waveform_node"],
+        ["/voltage_cmd", "/generator_output", "/stage_displacements"],
+        2.2,
+    )
+    out = subprocess.run(
+        [str(VENV_BIN / "pfh-analyze"), str(bag), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert_table3_row1(summary)

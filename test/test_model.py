@@ -1,12 +1,13 @@
 """The model and its discretisation against independent references: model.md's figures, the
 analytic second-order system, scipy's cont2discrete, and solve_ivp at tight tolerance."""
+
 import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from pfh_ros.analysis import table3
-from pfh_ros.model import ActuatorModel
-from pfh_ros.params import load_params
+from pfh_ros.analysis.summary import table3
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.params import load_params
 
 PAPER = load_params()
 LOADED = PAPER.replace(flexure_loading=True)
@@ -33,16 +34,25 @@ def reference(model, voltage, dt, hold, x0):
     for k in range(len(voltage) - 1):
         u0 = voltage[k]
         slope = (voltage[k + 1] - u0) / (dt * w) if hold == "foh" else 0.0
-        sol = integrate.solve_ivp(lambda t, x: a @ x + b * (u0 + slope * t), (0.0, dt * w), states[-1],
-                                  method="LSODA", rtol=1e-10, atol=1e-12)
+        sol = integrate.solve_ivp(
+            lambda t, x: a @ x + b * (u0 + slope * t),
+            (0.0, dt * w),
+            states[-1],
+            method="LSODA",
+            rtol=1e-10,
+            atol=1e-12,
+        )
         states.append(sol.y[:, -1])
     return np.array(states) * scale
 
 
-@pytest.mark.parametrize("params, f_n, zeta, eigen", [
-    (PAPER, 18256.0, 0.1721, -19736.8 + 112997.1j),
-    (LOADED, 22934.0, 0.1370, -19736.8 + 142738.9j),
-])
+@pytest.mark.parametrize(
+    "params, f_n, zeta, eigen",
+    [
+        (PAPER, 18256.0, 0.1721, -19736.8 + 112997.1j),
+        (LOADED, 22934.0, 0.1370, -19736.8 + 142738.9j),
+    ],
+)
 def test_dynamics_match_model_md(params, f_n, zeta, eigen):
     m = ActuatorModel(params)
     assert m.natural_frequency == pytest.approx(f_n, rel=1e-4)
@@ -54,7 +64,9 @@ def test_dynamics_match_model_md(params, f_n, zeta, eigen):
 def test_static_gain_is_d33_exactly_or_loaded_by_the_flexure(model):
     assert model.static_gain == pytest.approx(PAPER.d33, rel=1e-15)
     loaded = ActuatorModel(LOADED).static_gain
-    assert loaded == pytest.approx(PAPER.psa_stiffness * PAPER.d33 / (PAPER.psa_stiffness + PAPER.flexure_stiffness))
+    assert loaded == pytest.approx(
+        PAPER.psa_stiffness * PAPER.d33 / (PAPER.psa_stiffness + PAPER.flexure_stiffness)
+    )
     # DC of the transfer function agrees with the equilibrium.
     h0 = model.frequency_response([1e-3])[0]
     assert h0.real == pytest.approx(PAPER.d33 * np.array(PAPER.stage_gains), rel=1e-9)
@@ -63,7 +75,7 @@ def test_static_gain_is_d33_exactly_or_loaded_by_the_flexure(model):
 def test_5khz_amplitude_ratio_against_the_analytic_transfer_function(model):
     f = 5000.0
     r = f / model.natural_frequency
-    analytic = 1.0 / abs(1 - r ** 2 + 2j * model.damping_ratio * r)
+    analytic = 1.0 / abs(1 - r**2 + 2j * model.damping_ratio * r)
     h = model.frequency_response([f])[0]
     assert abs(h[0]) / PAPER.d33 == pytest.approx(analytic, rel=1e-9)
     assert abs(h[0]) / PAPER.d33 == pytest.approx(1.0755, abs=1e-4)
@@ -71,14 +83,18 @@ def test_5khz_amplitude_ratio_against_the_analytic_transfer_function(model):
     assert np.angle(h) == pytest.approx(np.full(3, np.angle(h[0])))
     assert abs(h[2]) / abs(h[0]) == pytest.approx(6.39 * 79.02)
     # At the natural frequency the phase is -90 degrees.
-    assert np.degrees(np.angle(model.frequency_response([model.natural_frequency])[0, 0])) == pytest.approx(-90.0)
+    assert np.degrees(
+        np.angle(model.frequency_response([model.natural_frequency])[0, 0])
+    ) == pytest.approx(-90.0)
 
 
 @pytest.mark.parametrize("hold", ["zoh", "foh"])
 def test_discretisation_equals_scipy_cont2discrete(model, hold):
     dt = 1e-4
     d = model.discretise(dt, hold)
-    ad, bd, _, dd, _ = signal.cont2discrete((model.A, model.B, np.eye(2), np.zeros((2, 1))), dt, method=hold)
+    ad, bd, _, dd, _ = signal.cont2discrete(
+        (model.A, model.B, np.eye(2), np.zeros((2, 1))), dt, method=hold
+    )
     np.testing.assert_allclose(d.Phi, ad, rtol=1e-12, atol=1e-300)
     # cont2discrete's foh state is x - Gamma2 u: its D is Gamma2 and its B is Gamma1 + (Phi - I) Gamma2.
     np.testing.assert_allclose(d.Gamma2, dd, rtol=1e-12, atol=1e-300)
@@ -90,26 +106,36 @@ def test_step_response_against_the_analytic_second_order_system(model):
     traj = model.discretise(dt).simulate(np.full(400, v))
     t = traj.time
     wn, zeta = 2 * np.pi * model.natural_frequency, model.damping_ratio
-    wd = wn * np.sqrt(1 - zeta ** 2)
+    wd = wn * np.sqrt(1 - zeta**2)
     x_static = PAPER.d33 * v
-    analytic = x_static * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta ** 2) * np.sin(wd * t)))
+    analytic = x_static * (
+        1
+        - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t))
+    )
     x = traj.states[:, 1]
     assert np.max(np.abs(x - analytic)) < 1e-9 * x_static
     overshoot = x.max() / x_static - 1
-    assert overshoot == pytest.approx(np.exp(-zeta * np.pi / np.sqrt(1 - zeta ** 2)), abs=2e-3)
+    assert overshoot == pytest.approx(np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), abs=2e-3)
     assert overshoot == pytest.approx(0.578, abs=2e-3)
 
 
-@pytest.mark.parametrize("name, frequency, rate, samples, hold", [
-    ("step", None, 1e5, 300, "zoh"),
-    ("sine 1 Hz", 1.0, 1e3, 200, "zoh"),
-    ("sine 1 Hz foh", 1.0, 1e3, 200, "foh"),
-    ("sine 5 kHz", 5e3, 2e5, 400, "zoh"),
-    ("sine 5 kHz foh", 5e3, 2e5, 400, "foh"),
-])
+@pytest.mark.parametrize(
+    "name, frequency, rate, samples, hold",
+    [
+        ("step", None, 1e5, 300, "zoh"),
+        ("sine 1 Hz", 1.0, 1e3, 200, "zoh"),
+        ("sine 1 Hz foh", 1.0, 1e3, 200, "foh"),
+        ("sine 5 kHz", 5e3, 2e5, 400, "zoh"),
+        ("sine 5 kHz foh", 5e3, 2e5, 400, "foh"),
+    ],
+)
 def test_batch_simulation_against_solve_ivp(model, name, frequency, rate, samples, hold):
     t = np.arange(samples) / rate
-    voltage = np.full(samples, 150.0) if frequency is None else 75.0 + 75.0 * np.sin(2 * np.pi * frequency * t)
+    voltage = (
+        np.full(samples, 150.0)
+        if frequency is None
+        else 75.0 + 75.0 * np.sin(2 * np.pi * frequency * t)
+    )
     x0 = np.zeros(2)
     traj = model.discretise(1.0 / rate, hold).simulate(voltage, x0)
     ref = reference(model, voltage, 1.0 / rate, hold, x0)
@@ -176,10 +202,13 @@ def test_foh_removes_the_zoh_half_sample_lag(model):
     assert np.max(np.abs(foh - quasi_static)) / stroke < 1e-5
 
 
-@pytest.mark.parametrize("params, psa_pp, apa_pp, pha_pp, sens", [
-    (PAPER, 20.01e-6, 127.86e-6, 10.104e-3, (0.1334e-6, 0.8524e-6, 67.36e-6)),
-    (LOADED, 12.68e-6, 81.03e-6, 6.403e-3, (0.0845e-6, 0.5402e-6, 42.68e-6)),
-])
+@pytest.mark.parametrize(
+    "params, psa_pp, apa_pp, pha_pp, sens",
+    [
+        (PAPER, 20.01e-6, 127.86e-6, 10.104e-3, (0.1334e-6, 0.8524e-6, 67.36e-6)),
+        (LOADED, 12.68e-6, 81.03e-6, 6.403e-3, (0.0845e-6, 0.5402e-6, 42.68e-6)),
+    ],
+)
 def test_table3_in_both_readings(params, psa_pp, apa_pp, pha_pp, sens):
     m = ActuatorModel(params)
     rate = 1e4

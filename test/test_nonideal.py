@@ -1,16 +1,17 @@
 """The non-ideal actuator, each effect against its analytic figure or published range
 (../shared/reference/model.md §6), the linear part against solve_ivp on equations written here
 in physical coordinates, and the numerics: stability from 1 us to 10 ms, 1 kHz against 1 MHz."""
+
 import math
 
 import numpy as np
 import pytest
 from scipy import integrate
 
-from pfh_ros.analysis import hysteresis_width, table3
+from pfh_ros.analysis.summary import hysteresis_width, table3
 from pfh_ros.config import ConfigError, config_path
-from pfh_ros.nonideal import NonidealModel, PrandtlIshlinskii
-from pfh_ros.params import load_params
+from pfh_ros.model.nonideal import NonidealModel, PrandtlIshlinskii
+from pfh_ros.model.params import load_params
 
 PAPER = load_params()
 REALISTIC = load_params(config_path("actuator_realistic.yaml"))
@@ -19,7 +20,9 @@ G = PAPER.flexure_gain * PAPER.hydraulic_gain
 
 def sine(rate, pp, frequency, cycles, offset=None):
     t = np.arange(int(round(cycles / frequency * rate)) + 1) / rate
-    return t, (pp / 2 if offset is None else offset) + pp / 2 * np.sin(2 * np.pi * frequency * t - np.pi / 2)
+    return t, (pp / 2 if offset is None else offset) + pp / 2 * np.sin(
+        2 * np.pi * frequency * t - np.pi / 2
+    )
 
 
 def run(params, voltage, rate, hold="foh", start=None):
@@ -33,10 +36,13 @@ def last_cycle(t, frequency):
     return t >= t[-1] - 1.0 / frequency - 1e-12
 
 
-@pytest.mark.parametrize("params, psa, apa, pha", [
-    (PAPER, 20.01e-6, 127.86e-6, 10.104e-3),
-    (PAPER.replace(flexure_loading=True), 12.68e-6, 81.03e-6, 6.403e-3),
-])
+@pytest.mark.parametrize(
+    "params, psa, apa, pha",
+    [
+        (PAPER, 20.01e-6, 127.86e-6, 10.104e-3),
+        (PAPER.replace(flexure_loading=True), 12.68e-6, 81.03e-6, 6.403e-3),
+    ],
+)
 def test_every_effect_off_gives_table3(params, psa, apa, pha):
     assert params.effects == ()
     t = np.arange(20_000) / 1e4
@@ -55,8 +61,10 @@ def bouc_wen_reference(t, v, alpha, beta, gamma, scale):
     def rhs(time, h):
         dv = amp * omega * np.cos(omega * time - np.pi / 2)  # d/dt of mid + amp*sin(wt - pi/2)
         return [alpha * dv - beta * abs(dv) * h[0] - gamma * dv * abs(h[0])]
-    sol = integrate.solve_ivp(rhs, (t[0], t[-1]), [0.0], t_eval=t, method="LSODA", rtol=1e-10, atol=1e-12,
-                              max_step=1e-3)
+
+    sol = integrate.solve_ivp(
+        rhs, (t[0], t[-1]), [0.0], t_eval=t, method="LSODA", rtol=1e-10, atol=1e-12, max_step=1e-3
+    )
     assert mid == pytest.approx(v[0] + amp)
     return scale * (v - sol.y[0])
 
@@ -71,8 +79,14 @@ def test_bouc_wen_loop_width_in_the_published_range_and_against_solve_ivp(pp, lo
     assert low <= width[0] <= high
     assert width == pytest.approx(np.full(3, width[0]), rel=1e-9)  # the stages share the loop
     model = NonidealModel(params)
-    reference = bouc_wen_reference(t, v, params.bouc_wen_alpha, params.bouc_wen_beta, params.bouc_wen_gamma,
-                                   model.hysteresis_scale)
+    reference = bouc_wen_reference(
+        t,
+        v,
+        params.bouc_wen_alpha,
+        params.bouc_wen_beta,
+        params.bouc_wen_gamma,
+        model.hysteresis_scale,
+    )
     assert width[0] == pytest.approx(hysteresis_width(v[keep], reference[keep, None])[0], abs=2e-3)
     if pp == 150.0:  # the free stroke stays 20 um at the reference drive
         assert np.ptp(traj.stages.position[keep, 0]) == pytest.approx(PAPER.d33 * 150.0, rel=2e-3)
@@ -84,7 +98,9 @@ def test_bouc_wen_loop_shrinks_at_small_amplitude():
     for pp in (150.0, 30.0):
         t, v = sine(2e3, pp, 1.0, 3, offset=75.0)
         keep = last_cycle(t, 1.0)
-        widths.append(hysteresis_width(v[keep], run(params, v, 2e3, start=v[0]).stages.position[keep])[0])
+        widths.append(
+            hysteresis_width(v[keep], run(params, v, 2e3, start=v[0]).stages.position[keep])[0]
+        )
     assert widths[1] < 0.5 * widths[0]
 
 
@@ -130,9 +146,11 @@ def test_creep_per_decade_of_a_held_step():
 @pytest.mark.parametrize("loading", [False, True])
 @pytest.mark.parametrize("fluid", [0.0, 1.5e9])
 def test_reflected_mass_mode_against_the_analytic_frequency(loading, fluid):
-    params = PAPER.replace(flexure_loading=loading, output_piston_mass=2e-3, fluid_bulk_modulus=fluid)
+    params = PAPER.replace(
+        flexure_loading=loading, output_piston_mass=2e-3, fluid_bulk_modulus=fluid
+    )
     k = PAPER.psa_stiffness + (PAPER.flexure_stiffness if loading else 0.0)
-    analytic = math.sqrt(k / (2e-3 * G ** 2)) / (2 * math.pi)
+    analytic = math.sqrt(k / (2e-3 * G**2)) / (2 * math.pi)
     assert analytic == pytest.approx(63.0 if loading else 50.0, rel=0.02)  # model.md §6
     # Ring-down of the output after a voltage step, sampled at 20 kHz: period from zero crossings.
     rate = 2e4
@@ -154,31 +172,49 @@ def test_coulomb_friction_costs_two_fc_over_the_output_stiffness(loading):
     t, v = sine(1e3, 150.0, 1.0, 2, offset=75.0)
     keep = last_cycle(t, 1.0)
     free = np.ptp(run(base, v, 1e3, start=v[0]).stages.position[keep, 2])
-    stuck = np.ptp(run(base.replace(seal_coulomb_friction=0.2), v, 1e3, start=v[0]).stages.position[keep, 2])
-    k_out = (PAPER.psa_stiffness + (PAPER.flexure_stiffness if loading else 0.0)) / G ** 2
+    stuck = np.ptp(
+        run(base.replace(seal_coulomb_friction=0.2), v, 1e3, start=v[0]).stages.position[keep, 2]
+    )
+    k_out = (PAPER.psa_stiffness + (PAPER.flexure_stiffness if loading else 0.0)) / G**2
     assert free - stuck == pytest.approx(2 * 0.2 / k_out, rel=0.02)
-    assert free - stuck == pytest.approx(1.29e-3 if loading else 2.04e-3, rel=0.02)  # model.md §6: ~1.3 mm
+    assert free - stuck == pytest.approx(
+        1.29e-3 if loading else 2.04e-3, rel=0.02
+    )  # model.md §6: ~1.3 mm
 
 
 def energy(model, x, u):
     """Mechanical energy with the (constant) effort and load as potentials, from the physics."""
     p = model.params
     effort = p.transformer_ratio * u
-    k, m_out = model.stiffness, (p.output_piston_mass + p.load_mass) * G ** 2
-    k_load, load = p.load_stiffness * G ** 2, p.load_force * G
+    k, m_out = model.stiffness, (p.output_piston_mass + p.load_mass) * G**2
+    k_load, load = p.load_stiffness * G**2, p.load_force * G
     if model.two_body:
         x_p, v_p, y, v_y, delta = x[:, 0], x[:, 1], x[:, 2], x[:, 3], x[:, 4]
-        return (0.5 * p.psa_mass * v_p ** 2 + 0.5 * m_out * v_y ** 2 + 0.5 * k * x_p ** 2
-                + 0.5 * model.fluid_stiffness * delta ** 2 + 0.5 * k_load * y ** 2 - effort * x_p - load * y)
+        return (
+            0.5 * p.psa_mass * v_p**2
+            + 0.5 * m_out * v_y**2
+            + 0.5 * k * x_p**2
+            + 0.5 * model.fluid_stiffness * delta**2
+            + 0.5 * k_load * y**2
+            - effort * x_p
+            - load * y
+        )
     x_p, v_p = x[:, 0], x[:, 1]
-    return 0.5 * (p.psa_mass + m_out) * v_p ** 2 + 0.5 * (k + k_load) * x_p ** 2 - (effort + load) * x_p
+    return (
+        0.5 * (p.psa_mass + m_out) * v_p**2 + 0.5 * (k + k_load) * x_p**2 - (effort + load) * x_p
+    )
 
 
 @pytest.mark.parametrize("fluid", [0.0, 49e6])
 @pytest.mark.parametrize("dt", [1e-6, 1e-3, 1e-2])
 def test_friction_never_adds_energy_and_sticks_without_chatter(fluid, dt):
-    params = PAPER.replace(output_piston_mass=2e-3, seal_coulomb_friction=0.2, seal_viscous_friction=0.0,
-                           fluid_bulk_modulus=fluid, load_stiffness=50.0)
+    params = PAPER.replace(
+        output_piston_mass=2e-3,
+        seal_coulomb_friction=0.2,
+        seal_viscous_friction=0.0,
+        fluid_bulk_modulus=fluid,
+        load_stiffness=50.0,
+    )
     model = NonidealModel(params)
     d = model.discretise(dt, "zoh")
     state = model.rest_state(75.0)
@@ -200,23 +236,30 @@ def test_friction_never_adds_energy_and_sticks_without_chatter(fluid, dt):
     switches = np.count_nonzero(np.diff(np.array(modes) != 0))
     assert switches <= 40, "no chatter"
     last_stick = len(modes) - np.argmax(np.array(modes[::-1]) != 0)
-    tail = np.array(xs)[last_stick + 1:, model.velocity_index]
+    tail = np.array(xs)[last_stick + 1 :, model.velocity_index]
     assert np.all(tail == 0.0)
 
 
 def test_leakage_drift_time_constant():
     k_load, force = 1000.0, -1.0
-    params = PAPER.replace(output_piston_mass=2e-3, fluid_bulk_modulus=1.5e9, leakage_clearance=5e-6,
-                           leakage_length=5e-3, oil_viscosity=0.03, load_stiffness=k_load, load_force=force)
+    params = PAPER.replace(
+        output_piston_mass=2e-3,
+        fluid_bulk_modulus=1.5e9,
+        leakage_clearance=5e-6,
+        leakage_length=5e-3,
+        oil_viscosity=0.03,
+        load_stiffness=k_load,
+        load_force=force,
+    )
     rate = 2.0
     v = np.full(int(4000 * rate), 75.0)
     z = run(params, v, rate, hold="zoh").stages.position[:, 2]
-    area = math.pi / 4 * 40e-3 ** 2 / PAPER.hydraulic_gain
-    volume = math.pi / 4 * 41e-3 ** 2 * 4e-3
-    conductance = math.pi * 4.5e-3 * 5e-6 ** 3 / (12 * 0.03 * 5e-3)
-    k_out = PAPER.psa_stiffness / G ** 2
+    area = math.pi / 4 * 40e-3**2 / PAPER.hydraulic_gain
+    volume = math.pi / 4 * 41e-3**2 * 4e-3
+    conductance = math.pi * 4.5e-3 * 5e-6**3 / (12 * 0.03 * 5e-3)
+    k_out = PAPER.psa_stiffness / G**2
     k_eff = 1.0 / (1.0 / k_load + 1.0 / k_out)
-    tau = (area ** 2 / k_eff + volume / 1.5e9) / conductance
+    tau = (area**2 / k_eff + volume / 1.5e9) / conductance
     assert tau / 60 == pytest.approx(26.2, rel=0.01)  # minutes, as model.md §6 says
     final = force / k_load  # the load spring ends up carrying the load
     t = np.arange(v.size) / rate
@@ -224,7 +267,9 @@ def test_leakage_drift_time_constant():
     measured = (t[b] - t[a]) / math.log((z[a] - final) / (z[b] - final))
     assert measured == pytest.approx(tau, rel=0.01)
     # A sealed chamber holds the position.
-    sealed = run(params.replace(leakage_clearance=0.0), v[:200], rate, hold="zoh").stages.position[:, 2]
+    sealed = run(params.replace(leakage_clearance=0.0), v[:200], rate, hold="zoh").stages.position[
+        :, 2
+    ]
     assert np.ptp(sealed) < 1e-9
 
 
@@ -240,9 +285,13 @@ def test_current_limited_slew_is_i_over_c_and_current_is_reported():
     # i = C dV/dt + T_em dx_p/dt against the recorded voltage and velocity (below the limit).
     t, v = sine(1e5, 150.0, 100.0, 2, offset=75.0)
     traj = run(params, v, 1e5, start=v[0])
-    expected = PAPER.psa_capacitance * np.gradient(traj.stack_voltage, 1e-5) + \
-        PAPER.transformer_ratio * traj.stages.velocity[:, 0]
-    np.testing.assert_allclose(traj.current[5:-5], expected[5:-5], atol=2e-3 * np.max(abs(expected)))
+    expected = (
+        PAPER.psa_capacitance * np.gradient(traj.stack_voltage, 1e-5)
+        + PAPER.transformer_ratio * traj.stages.velocity[:, 0]
+    )
+    np.testing.assert_allclose(
+        traj.current[5:-5], expected[5:-5], atol=2e-3 * np.max(abs(expected))
+    )
 
 
 def reference_linear(params, voltage_step, duration):
@@ -250,12 +299,17 @@ def reference_linear(params, voltage_step, duration):
     output piston z, chamber pressure p, creep lags c_i, stack voltage behind R."""
     p = params
     model = NonidealModel(params)
-    a1 = math.pi / 4 * p.input_piston_diameter ** 2
+    a1 = math.pi / 4 * p.input_piston_diameter**2
     a2 = a1 / p.hydraulic_gain
-    v0 = math.pi / 4 * p.chamber_diameter ** 2 * p.chamber_depth
+    v0 = math.pi / 4 * p.chamber_diameter**2 * p.chamber_depth
     air = p.entrained_air_fraction
     beta = 1.0 / ((1 - air) / p.fluid_bulk_modulus + air / p.air_pressure)
-    leak = math.pi * p.output_piston_diameter * p.leakage_clearance ** 3 / (12 * p.oil_viscosity * p.leakage_length)
+    leak = (
+        math.pi
+        * p.output_piston_diameter
+        * p.leakage_clearance**3
+        / (12 * p.oil_viscosity * p.leakage_length)
+    )
     m_out = p.output_piston_mass + p.load_mass
     taus = p.creep_start_time * 10.0 ** (np.arange(5) + 0.5)
     norm = 1.0 / (1.0 + p.creep_per_decade * np.sum(1 - np.exp(-p.creep_start_time / taus)))
@@ -265,26 +319,46 @@ def reference_linear(params, voltage_step, duration):
         x, v, z, w, pr, vs = s[:6]
         c = s[6:]
         force = p.transformer_ratio * norm * (vs + p.creep_per_decade * np.sum(c))
-        return np.concatenate([[
-            v,
-            (force - p.psa_stiffness * x - p.psa_damping * v - p.flexure_gain * a1 * pr) / p.psa_mass,
-            w,
-            (pr * a2 - p.load_stiffness * z - p.seal_viscous_friction * w + p.load_force) / m_out,
-            beta / v0 * (a1 * p.flexure_gain * v - a2 * w - leak * pr),
-            (voltage_step - vs) / rc], (vs - c) / taus])
+        return np.concatenate(
+            [
+                [
+                    v,
+                    (force - p.psa_stiffness * x - p.psa_damping * v - p.flexure_gain * a1 * pr)
+                    / p.psa_mass,
+                    w,
+                    (pr * a2 - p.load_stiffness * z - p.seal_viscous_friction * w + p.load_force)
+                    / m_out,
+                    beta / v0 * (a1 * p.flexure_gain * v - a2 * w - leak * pr),
+                    (voltage_step - vs) / rc,
+                ],
+                (vs - c) / taus,
+            ]
+        )
+
     rest = model.rest_state(0.0)
     z0 = rest.x[2] * G
     pr0 = model.fluid_stiffness * rest.x[4] / (p.flexure_gain * a1)
     s0 = np.concatenate([[rest.x[0], 0.0, z0, 0.0, pr0, 0.0], np.zeros(5)])
     t = np.linspace(0.0, duration, 201)
-    sol = integrate.solve_ivp(rhs, (0.0, duration), s0, t_eval=t, method="Radau", rtol=1e-9, atol=1e-14)
+    sol = integrate.solve_ivp(
+        rhs, (0.0, duration), s0, t_eval=t, method="Radau", rtol=1e-9, atol=1e-14
+    )
     return t, sol.y[2]
 
 
 def test_linear_part_against_solve_ivp_in_physical_coordinates():
-    params = PAPER.replace(output_piston_mass=2e-3, load_mass=1e-3, load_stiffness=100.0, load_force=-0.5,
-                           fluid_bulk_modulus=1.5e9, entrained_air_fraction=0.002, seal_viscous_friction=0.42,
-                           leakage_clearance=5e-6, creep_per_decade=0.015, drive_resistance=10.0)
+    params = PAPER.replace(
+        output_piston_mass=2e-3,
+        load_mass=1e-3,
+        load_stiffness=100.0,
+        load_force=-0.5,
+        fluid_bulk_modulus=1.5e9,
+        entrained_air_fraction=0.002,
+        seal_viscous_friction=0.42,
+        leakage_clearance=5e-6,
+        creep_per_decade=0.015,
+        drive_resistance=10.0,
+    )
     t_ref, z_ref = reference_linear(params, 100.0, 0.05)
     rate = 1e5
     v = np.full(int(0.05 * rate) + 1, 100.0)
@@ -331,7 +405,9 @@ def test_stepper_matches_the_batch_simulator_and_reports_current():
     stepper = d.stepper(voltage=v[0])
     for k in range(1, v.size):
         stepper.step(v[k])
-    np.testing.assert_allclose(stepper.signals().position, batch.stages.position[-1], rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(
+        stepper.signals().position, batch.stages.position[-1], rtol=1e-12, atol=1e-18
+    )
     assert stepper.current == pytest.approx(batch.current[-1], rel=1e-12)
     # Catch-up steps: count steps of one held command equal count single steps.
     a, b = d.stepper(voltage=0.0), d.stepper(voltage=0.0)
@@ -343,15 +419,26 @@ def test_stepper_matches_the_batch_simulator_and_reports_current():
         a.step(float("nan"))
 
 
-@pytest.mark.parametrize("changes, key, fragment", [
-    ({"hysteresis_model": "bouc_wen", "bouc_wen_gamma": 0.02}, "bouc_wen_gamma", "within +-bouc_wen_beta"),
-    ({"leakage_clearance": 5e-6}, "fluid_bulk_modulus", "when leakage_clearance > 0"),
-    ({"fluid_bulk_modulus": 1.5e9}, "output_piston_mass", "when fluid_bulk_modulus > 0"),
-    ({"creep_end_time": 0.05}, "creep_end_time", "must be > creep_start_time"),
-    ({"hysteresis_model": "preisach"}, "hysteresis_model", "one of none, bouc_wen, prandtl_ishlinskii"),
-    ({"entrained_air_fraction": 1.0}, "entrained_air_fraction", "must be >= 0.0 and < 1.0"),
-    ({"drive_current_limit": -0.1}, "drive_current_limit", "must be >= 0.0 A"),
-])
+@pytest.mark.parametrize(
+    "changes, key, fragment",
+    [
+        (
+            {"hysteresis_model": "bouc_wen", "bouc_wen_gamma": 0.02},
+            "bouc_wen_gamma",
+            "within +-bouc_wen_beta",
+        ),
+        ({"leakage_clearance": 5e-6}, "fluid_bulk_modulus", "when leakage_clearance > 0"),
+        ({"fluid_bulk_modulus": 1.5e9}, "output_piston_mass", "when fluid_bulk_modulus > 0"),
+        ({"creep_end_time": 0.05}, "creep_end_time", "must be > creep_start_time"),
+        (
+            {"hysteresis_model": "preisach"},
+            "hysteresis_model",
+            "one of none, bouc_wen, prandtl_ishlinskii",
+        ),
+        ({"entrained_air_fraction": 1.0}, "entrained_air_fraction", "must be >= 0.0 and < 1.0"),
+        ({"drive_current_limit": -0.1}, "drive_current_limit", "must be >= 0.0 A"),
+    ],
+)
 def test_bad_nonideal_values_are_refused_by_name(changes, key, fragment):
     with pytest.raises(ConfigError) as info:
         PAPER.replace(**changes)
@@ -361,10 +448,35 @@ def test_bad_nonideal_values_are_refused_by_name(changes, key, fragment):
 
 def test_a_file_without_the_nonideal_keys_has_them_off(tmp_path):
     import yaml
-    values = {k: v for k, v in PAPER.as_dict().items() if k in (
-        "psa_mass", "psa_stiffness", "psa_damping", "psa_capacitance", "d33", "flexure_stiffness", "flexure_gain",
-        "input_piston_diameter", "output_piston_diameter", "chamber_diameter", "chamber_depth", "flexure_loading")}
+
+    values = {
+        k: v
+        for k, v in PAPER.as_dict().items()
+        if k
+        in (
+            "psa_mass",
+            "psa_stiffness",
+            "psa_damping",
+            "psa_capacitance",
+            "d33",
+            "flexure_stiffness",
+            "flexure_gain",
+            "input_piston_diameter",
+            "output_piston_diameter",
+            "chamber_diameter",
+            "chamber_depth",
+            "flexure_loading",
+        )
+    }
     path = tmp_path / "paper_only.yaml"
     path.write_text(yaml.safe_dump({"model": values}))
     assert load_params(path).effects == ()
-    assert set(REALISTIC.effects) == {"hysteresis", "creep", "output_mass", "fluid", "friction", "leakage", "drive"}
+    assert set(REALISTIC.effects) == {
+        "hysteresis",
+        "creep",
+        "output_mass",
+        "fluid",
+        "friction",
+        "leakage",
+        "drive",
+    }

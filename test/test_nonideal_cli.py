@@ -1,4 +1,5 @@
 """pfh-sim with the non-ideal model: the loop width it reports, the loop and Bode figures."""
+
 import json
 import subprocess
 import sys
@@ -9,12 +10,27 @@ from pfh_ros.config import config_path
 
 
 def pfh_sim(*args):
-    return subprocess.run([sys.executable, "-m", "pfh_ros.sim", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "pfh_ros.cli.sim", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_hysteresis_loop_width_reported_and_plotted(tmp_path):
     loop = tmp_path / "loop.png"
-    result = pfh_sim("--hysteresis", "bouc_wen", "--duration", "3", "--rate", "2000", "--json", "--loop", str(loop))
+    result = pfh_sim(
+        "--hysteresis",
+        "bouc_wen",
+        "--duration",
+        "3",
+        "--rate",
+        "2000",
+        "--json",
+        "--loop",
+        str(loop),
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["effects"] == ["hysteresis"]
@@ -24,10 +40,21 @@ def test_hysteresis_loop_width_reported_and_plotted(tmp_path):
 
 def test_realistic_preset_table_and_bode(tmp_path):
     bode = tmp_path / "bode.png"
-    result = pfh_sim("--params", str(config_path("actuator_realistic.yaml")), "--duration", "2", "--rate", "1000",
-                     "--bode", str(bode))
+    result = pfh_sim(
+        "--params",
+        str(config_path("actuator_realistic.yaml")),
+        "--duration",
+        "2",
+        "--rate",
+        "1000",
+        "--bode",
+        str(bode),
+    )
     assert result.returncode == 0, result.stderr
-    assert "non-ideal effects: hysteresis, creep, output_mass, fluid, friction, leakage, drive" in result.stdout
+    assert (
+        "non-ideal effects: hysteresis, creep, output_mass, fluid, friction, leakage, drive"
+        in result.stdout
+    )
     assert "loop width" in result.stdout
     assert bode.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,5 @@
 """The package installs both ways users install it, and runs from each install."""
+
 import json
 import os
 import re
@@ -7,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO, installed_env
 
 
@@ -22,7 +22,15 @@ def test_package_xml_declares_an_ament_python_package():
     assert '<package format="3">' in text
     assert "<build_type>ament_python</build_type>" in text
     assert re.search(r'<maintainer email="[^@"\s]+@[^@"\s]+\.[a-z]+">', text)
-    for dep in ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "std_srvs", "python3-numpy", "python3-scipy"):
+    for dep in (
+        "rclpy",
+        "std_msgs",
+        "sensor_msgs",
+        "diagnostic_msgs",
+        "std_srvs",
+        "python3-numpy",
+        "python3-scipy",
+    ):
         assert f"<exec_depend>{dep}</exec_depend>" in text
 
 
@@ -33,38 +41,101 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
     for name in scripts:
         assert (lib / name).is_file(), name
     env = installed_env(colcon_install)
-    where = subprocess.run([sys.executable, "-c", "import pfh_ros; print(pfh_ros.__file__)"],
-                           env=env, cwd=colcon_install, capture_output=True, text=True, check=True).stdout
+    where = subprocess.run(
+        [sys.executable, "-c", "import pfh_ros; print(pfh_ros.__file__)"],
+        env=env,
+        cwd=colcon_install,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert str(colcon_install) in where
-    assert (colcon_install / "pfh_ros" / "share" / "pfh_ros" / "config" / "actuator.yaml").is_file()
-    assert (colcon_install / "pfh_ros" / "share" / "ament_index" / "resource_index" / "packages" / "pfh_ros").is_file()
-    result = subprocess.run([str(lib / "pfh-sim"), "--json", "--duration", "1"], env=env,
-                            capture_output=True, text=True, timeout=120)
+    assert (
+        colcon_install / "pfh_ros" / "share" / "pfh_ros" / "config" / "actuator.yaml"
+    ).is_file()
+    assert (
+        colcon_install
+        / "pfh_ros"
+        / "share"
+        / "ament_index"
+        / "resource_index"
+        / "packages"
+        / "pfh_ros"
+    ).is_file()
+    result = subprocess.run(
+        [str(lib / "pfh-sim"), "--json", "--duration", "1"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
 
 
 def test_pip_install_runs_with_its_installed_config(tmp_path):
     prefix = tmp_path / "prefix"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--quiet", "--no-deps", "--no-build-isolation", "--ignore-installed",
-                    "--prefix", str(prefix), str(REPO)], check=True, capture_output=True, timeout=300)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--ignore-installed",
+            "--prefix",
+            str(prefix),
+            str(REPO),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     site = next(prefix.glob("lib/python3*/site-packages"))
     assert (prefix / "share" / "pfh_ros" / "config" / "actuator.yaml").is_file()
     env = dict(os.environ, PYTHONPATH=str(site))
     code = "import json, pfh_ros, pfh_ros.config as c; print(json.dumps([pfh_ros.__file__, str(c.config_path('actuator.yaml'))]))"
-    module, config = json.loads(subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
-                                               capture_output=True, text=True, check=True).stdout)
+    module, config = json.loads(
+        subprocess.run(
+            [sys.executable, "-c", code],
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    )
     assert Path(module).is_relative_to(prefix)
     assert Path(config).is_relative_to(prefix)
 
 
-
 def test_the_core_imports_no_rclpy():
-    core = ["pfh_ros.params", "pfh_ros.model", "pfh_ros.nonideal", "pfh_ros.device", "pfh_ros.waveforms",
-            "pfh_ros.generator", "pfh_ros.analysis", "pfh_ros.analyze", "pfh_ros.config", "pfh_ros.sim",
-            "pfh_ros.plots", "pfh_ros.bag", "pfh_ros.bag.cli", "pfh_ros.experiment"]
-    code = (f"import importlib, sys; [importlib.import_module(m) for m in {core!r}]; "
-            "loaded = [m for m in sys.modules if m.split('.')[0] == 'rclpy']; "
-            "sys.exit(f'rclpy modules loaded: {loaded[:3]}' if loaded else 0)")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    core = [
+        "pfh_ros.model.params",
+        "pfh_ros.model.linear",
+        "pfh_ros.model.nonideal",
+        "pfh_ros.device",
+        "pfh_ros.waveform.shapes",
+        "pfh_ros.waveform.generator",
+        "pfh_ros.analysis.summary",
+        "pfh_ros.cli.analyze",
+        "pfh_ros.analysis.recording",
+        "pfh_ros.config",
+        "pfh_ros.cli.sim",
+        "pfh_ros.analysis.plots",
+        "pfh_ros.bag",
+        "pfh_ros.cli.bag",
+        "pfh_ros.cli.experiment",
+    ]
+    code = (
+        f"import importlib, sys; [importlib.import_module(m) for m in {core!r}]; "
+        "loaded = [m for m in sys.modules if m.split('.')[0] == 'rclpy']; "
+        "sys.exit(f'rclpy modules loaded: {loaded[:3]}' if loaded else 0)"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
     assert result.returncode == 0, result.stderr

@@ -1,11 +1,12 @@
 """The parameter set: Tables 1 and 2 of the paper, and every kind of bad value refused by name."""
+
 import math
 
 import pytest
 import yaml
 
 from pfh_ros.config import ConfigError, config_path
-from pfh_ros.params import ActuatorParams, load_params
+from pfh_ros.model.params import ActuatorParams, load_params
 
 
 @pytest.fixture
@@ -52,21 +53,24 @@ def test_params_are_immutable():
         p.psa_mass = 1.0
 
 
-@pytest.mark.parametrize("key, value, fragment", [
-    ("psa_mass", -3.8e-3, "must be > 0.0 kg"),
-    ("psa_mass", 0.0, "must be > 0.0 kg"),
-    ("psa_stiffness", 0.0, "must be > 0.0 N/m"),
-    ("flexure_stiffness", -1.0, "must be > 0.0 N/m"),
-    ("flexure_gain", 0.0, "must be > 0.0"),
-    ("hydraulic_gain", -79.02, "must be > 0.0"),
-    ("psa_damping", -1.0, "must be >= 0.0 N*s/m"),
-    ("d33", math.nan, "not a finite number"),
-    ("psa_stiffness", math.inf, "not a finite number"),
-    ("psa_damping", 150, "is a int, expected a float (write 150.0)"),
-    ("psa_mass", "3.8 g", "is a str, expected a float"),
-    ("flexure_loading", 1.0, "is a float, expected a bool"),
-    ("hydraulic_gain", 60.0, "disagrees with the piston diameters"),
-])
+@pytest.mark.parametrize(
+    "key, value, fragment",
+    [
+        ("psa_mass", -3.8e-3, "must be > 0.0 kg"),
+        ("psa_mass", 0.0, "must be > 0.0 kg"),
+        ("psa_stiffness", 0.0, "must be > 0.0 N/m"),
+        ("flexure_stiffness", -1.0, "must be > 0.0 N/m"),
+        ("flexure_gain", 0.0, "must be > 0.0"),
+        ("hydraulic_gain", -79.02, "must be > 0.0"),
+        ("psa_damping", -1.0, "must be >= 0.0 N*s/m"),
+        ("d33", math.nan, "not a finite number"),
+        ("psa_stiffness", math.inf, "not a finite number"),
+        ("psa_damping", 150, "is a int, expected a float (write 150.0)"),
+        ("psa_mass", "3.8 g", "is a str, expected a float"),
+        ("flexure_loading", 1.0, "is a float, expected a bool"),
+        ("hydraulic_gain", 60.0, "disagrees with the piston diameters"),
+    ],
+)
 def test_bad_values_are_refused_by_name(table_values, key, value, fragment):
     table_values[key] = value
     with pytest.raises(ConfigError) as info:

@@ -1,24 +1,25 @@
 """recorder_node as a process, fed over DDS by this test: the bag it writes is read by rosbags
 and by mcap with mcap_ros2's decoder; SIGINT/SIGTERM finish it; SIGKILL then repair keeps all
 but the last flush_period; drops are counted; services and errors behave."""
+
 import signal
 import sys
 import time
 
 import pytest
 import yaml
+from conftest import rosbag2_reference
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
+from rosutil import executable, spinning_node, start, stop, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from conftest import rosbag2_reference
 from pfh_ros.bag import BagReader, repair
-from rosutil import executable, spinning_node, start, stop, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +32,7 @@ def ros():
 
 
 def recorder(folder, *params):
-    args = [f"output_folder:={folder}", "bag_name:=bag", "parameters_timeout:=3.0",
-            *params]
+    args = [f"output_folder:={folder}", "bag_name:=bag", "parameters_timeout:=3.0", *params]
     command = [executable("recorder_node"), "--ros-args"]
     for arg in args:
         command += ["-p", arg]
@@ -51,8 +51,11 @@ def call(node, service, timeout=20.0):
 
 
 def matched(*publishers, timeout=30.0):
-    wait_for(lambda: all(p.get_subscription_count() > 0 for p in publishers), timeout,
-             what="the recorder to subscribe")
+    wait_for(
+        lambda: all(p.get_subscription_count() > 0 for p in publishers),
+        timeout,
+        what="the recorder to subscribe",
+    )
 
 
 def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
@@ -63,8 +66,10 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
         matched(joints, volts)
         sent = {"/stage_displacements": [], "/voltage_cmd": []}
         for i in range(300):
-            for topic, publisher, kind in (("/stage_displacements", joints, "joint"),
-                                           ("/voltage_cmd", volts, "float")):
+            for topic, publisher, kind in (
+                ("/stage_displacements", joints, "joint"),
+                ("/voltage_cmd", volts, "float"),
+            ):
                 data = make_cdr(kind, i)[0]
                 publisher.publish(data)
                 sent[topic].append(data)
@@ -79,8 +84,9 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
     assert status == 0, err
     bag = tmp_path / "bag"
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["topics_with_message_count"]}
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]
+    }
     assert counts["/stage_displacements"] == 300 and counts["/voltage_cmd"] == 300
     assert counts["/diagnostics"] >= 2
     custom = meta["custom_data"]
@@ -134,16 +140,20 @@ def test_sigint_and_sigterm_finish_the_bag(ros, tmp_path, make_cdr, sig):
     assert "finished" in err
     with BagReader(tmp_path / "bag") as reader:
         assert reader.topics["/voltage_cmd"].message_count == 200
-        assert [m.data for m in reader.messages(["/voltage_cmd"])] == \
-            [make_cdr("float", i)[0] for i in range(200)]
+        assert [m.data for m in reader.messages(["/voltage_cmd"])] == [
+            make_cdr("float", i)[0] for i in range(200)
+        ]
 
 
 def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
     # A queue of 1 taken every 100 ms overflows under a burst: the gaps in the publisher's
     # sequence numbers are the drops, and recorded + dropped = sent.
     process = recorder(tmp_path, "queue_depth:=1", "poll_period:=0.1", "diagnostics_period:=0.2")
-    volts = ros.create_publisher(Float64, "generator_output", QoSProfile(
-        depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+    volts = ros.create_publisher(
+        Float64,
+        "generator_output",
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT),
+    )
     reports = []
     diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
     try:
@@ -154,8 +164,11 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
             volts.publish(make_cdr("float", i)[0])
         volts.publish(make_cdr("float", 501)[0])
         time.sleep(0.5)
-        wait_for(lambda: any(r.status[0].level == DiagnosticStatus.WARN for r in reports), 10,
-                 what="a WARN in /diagnostics")
+        wait_for(
+            lambda: any(r.status[0].level == DiagnosticStatus.WARN for r in reports),
+            10,
+            what="a WARN in /diagnostics",
+        )
         response = call(ros, "/recorder_node/stop")
         assert response.success
     finally:
@@ -164,8 +177,11 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
         ros.destroy_subscription(diagnostics)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
     info = meta["rosbag2_bagfile_information"]
-    recorded = next(t["message_count"] for t in info["topics_with_message_count"]
-                    if t["topic_metadata"]["name"] == "/generator_output")
+    recorded = next(
+        t["message_count"]
+        for t in info["topics_with_message_count"]
+        if t["topic_metadata"]["name"] == "/generator_output"
+    )
     dropped = int(info["custom_data"]["pfh_ros.drops./generator_output"])
     with BagReader(tmp_path / "bag") as reader:
         first = next(iter(reader.decoded(["/generator_output"])))[1].data
@@ -177,8 +193,13 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
 
 
 def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
-    process = recorder(tmp_path, "autostart:=false", "bag_name:=''",
-                       "parameters_from:=['/nobody']", "parameters_timeout:=0.0")
+    process = recorder(
+        tmp_path,
+        "autostart:=false",
+        "bag_name:=''",
+        "parameters_from:=['/nobody']",
+        "parameters_timeout:=0.0",
+    )
     volts = ros.create_publisher(Float64, "voltage_cmd", 10)
     try:
         assert not call(ros, "/recorder_node/stop").success
@@ -207,8 +228,10 @@ def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
     bags = sorted(p for p in tmp_path.iterdir() if p.name.startswith("pfh_"))
     assert len(bags) == 2
     with BagReader(bags[0]) as reader:
-        assert [m.data for m in reader.messages(["/voltage_cmd"])] == \
-            [make_cdr("float", 1)[0], make_cdr("float", 3)[0]]
+        assert [m.data for m in reader.messages(["/voltage_cmd"])] == [
+            make_cdr("float", 1)[0],
+            make_cdr("float", 3)[0],
+        ]
     with BagReader(bags[1]) as reader:
         assert [m.data for m in reader.messages(["/voltage_cmd"])] == [make_cdr("float", 4)[0]]
 
@@ -222,19 +245,28 @@ def test_unwritable_output_folder_is_a_clear_error(ros, tmp_path):
     finally:
         status, _, err = stop(process)
     assert not response.success
-    assert "cannot create the bag folder" in response.message and "not_a_folder" in response.message
+    assert (
+        "cannot create the bag folder" in response.message and "not_a_folder" in response.message
+    )
     assert status == 0, err
 
 
 def test_full_disk_stops_the_bag_with_an_error_in_diagnostics(ros, tmp_path, make_cdr):
     # A file size limit makes the kernel refuse the bag's writes (EFBIG), as a full disk does.
-    wrapper = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
-               "resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)); "
-               "from pfh_ros.nodes.recorder_node import main; sys.exit(main())")
+    wrapper = (
+        "import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000)); "
+        "from pfh_ros.nodes.recorder_node import main; sys.exit(main())"
+    )
     command = [sys.executable, "-c", wrapper, "--ros-args"]
-    for arg in (f"output_folder:={tmp_path}", "bag_name:=bag", "parameters_from:=['']",
-                "storage.compression:=none", "storage.chunk_size:=4096",
-                "diagnostics_period:=0.2"):
+    for arg in (
+        f"output_folder:={tmp_path}",
+        "bag_name:=bag",
+        "parameters_from:=['']",
+        "storage.compression:=none",
+        "storage.chunk_size:=4096",
+        "diagnostics_period:=0.2",
+    ):
         command += ["-p", arg]
     process = start(command)
     joints = ros.create_publisher(JointState, "stage_displacements", 1000)
@@ -243,14 +275,19 @@ def test_full_disk_stops_the_bag_with_an_error_in_diagnostics(ros, tmp_path, mak
     try:
         matched(joints)
         sent = 0
-        while sent < 20000 and not any(r.status[0].level == DiagnosticStatus.ERROR
-                                       for r in reports):
+        while sent < 20000 and not any(
+            r.status[0].level == DiagnosticStatus.ERROR for r in reports
+        ):
             joints.publish(make_cdr("joint", sent)[0])
             sent += 1
             time.sleep(0.0002)
-        error = wait_for(lambda: next((r.status[0] for r in reports
-                                       if r.status[0].level == DiagnosticStatus.ERROR), None),
-                         10, what="an ERROR in /diagnostics")
+        error = wait_for(
+            lambda: next(
+                (r.status[0] for r in reports if r.status[0].level == DiagnosticStatus.ERROR), None
+            ),
+            10,
+            what="an ERROR in /diagnostics",
+        )
         assert process.poll() is None  # the node stays up and can be asked for a new bag
     finally:
         status, _, err = stop(process)
@@ -287,8 +324,11 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
     assert not (bag / "metadata.yaml").exists()
     repair(bag)
     with AnyReader([bag]) as reader:
-        values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
-                  if c.topic == "/voltage_cmd"]
+        values = [
+            reader.deserialize(raw, c.msgtype).data
+            for c, _, raw in reader.messages()
+            if c.topic == "/voltage_cmd"
+        ]
     old_enough = sum(1 for t in sent_at if t < killed_at - flush_period * 1e9)
     assert values[:old_enough] == [0.5 * k for k in range(old_enough)]
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -1,17 +1,18 @@
 """Replay (``pfh-bag play``, which runs replay_node): a subscriber in this test receives the
 recorded bytes, in order, with the recorded spacing (scaled by the rate), on remapped topics,
 with /clock in bag time; and bad input is refused."""
+
 import time
 
 import numpy as np
 import pytest
+from conftest import VENV_BIN
 from rosgraph_msgs.msg import Clock
+from rosutil import spinning_node, start, stop, wait_for
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from conftest import VENV_BIN
 from pfh_ros.bag import BagWriter, WriterOptions
-from rosutil import spinning_node, start, stop, wait_for
 
 T0 = 1_700_000_000_000_000_000
 GAPS_MS = [20, 35, 10, 50, 25, 15, 40, 30, 20, 60, 10, 25] * 2  # irregular spacing
@@ -29,15 +30,20 @@ def bag(tmp_path, make_cdr):
     path = tmp_path / "played"
     log_times = T0 + 1_000_000 * np.cumsum([0] + GAPS_MS)
     sent = []
-    with BagWriter(path, WriterOptions(compression="zstd", chunk_size=1024, flush_period=1.0,
-                                       fsync=False)) as writer:
+    with BagWriter(
+        path, WriterOptions(compression="zstd", chunk_size=1024, flush_period=1.0, fsync=False)
+    ) as writer:
         writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
         writer.add_topic("/generator_output", "std_msgs/msg/Float64")
         for i, log_time in enumerate(log_times):
             data = make_cdr("float", i)[0]
             writer.write("/voltage_cmd", data, int(log_time), int(log_time) - 1000)
-            writer.write("/generator_output", make_cdr("float", 1000 + i)[0], int(log_time) + 1,
-                         int(log_time))
+            writer.write(
+                "/generator_output",
+                make_cdr("float", 1000 + i)[0],
+                int(log_time) + 1,
+                int(log_time),
+            )
             sent.append(data)
     return path, sent, (log_times - log_times[0]) * 1e-9
 
@@ -45,12 +51,14 @@ def bag(tmp_path, make_cdr):
 def listen(node, topic, received):
     def on_message(data, info):
         received.append((bytes(data), info["received_timestamp"]))
+
     return node.create_subscription(Float64, topic, on_message, 100, raw=True)
 
 
 def play(path, *options):
-    return start([str(VENV_BIN / "pfh-bag"), "play", str(path), "--wait-for-subscribers", "1",
-                  *options])
+    return start(
+        [str(VENV_BIN / "pfh-bag"), "play", str(path), "--wait-for-subscribers", "1", *options]
+    )
 
 
 def check_spacing(received, recorded_s, rate):
@@ -89,8 +97,17 @@ def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
     received, clocks = [], []
     subscription = listen(ros, "/replayed", received)
     clock_subscription = ros.create_subscription(Clock, "/clock", clocks.append, 100)
-    process = play(path, "--rate", "2", "--remap", "/voltage_cmd:=/replayed",
-                   "--topics", "/voltage_cmd", "--clock", "100")
+    process = play(
+        path,
+        "--rate",
+        "2",
+        "--remap",
+        "/voltage_cmd:=/replayed",
+        "--topics",
+        "/voltage_cmd",
+        "--clock",
+        "100",
+    )
     try:
         wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
         status = process.wait(timeout=15)

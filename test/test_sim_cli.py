@@ -1,4 +1,5 @@
 """pfh-sim end to end, as a user runs it: Table 3 in both readings, its outputs, its errors."""
+
 import csv
 import json
 import subprocess
@@ -11,7 +12,12 @@ from pfh_ros.config import config_path
 
 
 def pfh_sim(*args):
-    return subprocess.run([sys.executable, "-m", "pfh_ros.sim", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "pfh_ros.cli.sim", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_defaults_reproduce_table3_row1_as_json():
@@ -49,7 +55,9 @@ def test_table_names_every_stage_in_its_unit():
 
 def test_csv_and_plot(tmp_path):
     out_csv, out_png = tmp_path / "run.csv", tmp_path / "fig2.png"
-    result = pfh_sim("--duration", "0.5", "--rate", "2000", "--csv", str(out_csv), "--plot", str(out_png))
+    result = pfh_sim(
+        "--duration", "0.5", "--rate", "2000", "--csv", str(out_csv), "--plot", str(out_png)
+    )
     assert result.returncode == 0, result.stderr
     with out_csv.open() as f:
         rows = list(csv.DictReader(f))
@@ -62,20 +70,36 @@ def test_csv_and_plot(tmp_path):
 
 
 def test_options_override_the_config_drive():
-    summary = json.loads(pfh_sim("--json", "--waveform", "triangle", "--amplitude-pp", "30", "--offset", "15",
-                                 "--frequency", "5", "--duration", "1").stdout)
+    summary = json.loads(
+        pfh_sim(
+            "--json",
+            "--waveform",
+            "triangle",
+            "--amplitude-pp",
+            "30",
+            "--offset",
+            "15",
+            "--frequency",
+            "5",
+            "--duration",
+            "1",
+        ).stdout
+    )
     assert summary["voltage"]["pp_v"] == pytest.approx(30.0)
     assert summary["stages"]["psa"]["sensitivity_m_per_v"] == pytest.approx(0.1334e-6, rel=1e-3)
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["--waveform", "noise"], "invalid choice: 'noise'"),
-    (["--frequency", "fast"], "invalid float value: 'fast'"),
-    (["--frequency", "-1"], "frequency: -1.0 is out of range: must be > 0.0 Hz"),
-    (["--rate", "0"], "rate: 0.0 is out of range"),
-    (["--params", "/nonexistent/actuator.yaml"], "/nonexistent/actuator.yaml: cannot read"),
-    (["--duration", "0.0001", "--rate", "1000"], "duration"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--waveform", "noise"], "invalid choice: 'noise'"),
+        (["--frequency", "fast"], "invalid float value: 'fast'"),
+        (["--frequency", "-1"], "frequency: -1.0 is out of range: must be > 0.0 Hz"),
+        (["--rate", "0"], "rate: 0.0 is out of range"),
+        (["--params", "/nonexistent/actuator.yaml"], "/nonexistent/actuator.yaml: cannot read"),
+        (["--duration", "0.0001", "--rate", "1000"], "duration"),
+    ],
+)
 def test_bad_arguments_exit_2_with_a_message(args, fragment):
     result = pfh_sim(*args)
     assert result.returncode == 2
@@ -90,7 +114,10 @@ def test_bad_parameter_file_exits_2_naming_the_key(tmp_path):
     path.write_text(yaml.safe_dump(document))
     result = pfh_sim("--params", str(path))
     assert result.returncode == 2
-    assert f"{path}: model.psa_stiffness: -50000000.0 is out of range: must be > 0.0 N/m" in result.stderr
+    assert (
+        f"{path}: model.psa_stiffness: -50000000.0 is out of range: must be > 0.0 N/m"
+        in result.stderr
+    )
 
 
 def test_a_constant_drive_gives_the_static_stroke_and_no_ratios():

@@ -2,6 +2,7 @@
 every published value can be checked against the waveform worked out by hand at its instant;
 and as a process: bad parameters at start, the paper's drive, and the paper's Fig. 2
 experiment run live with actuator_node."""
+
 from __future__ import annotations
 
 import math
@@ -11,22 +12,22 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
+from rosutil import executable, isolate_ros_domain, start, stop, wait_for
 from scipy import signal as scipy_signal
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
-
-from paper import assert_table3_row1
-from pfh_ros.analysis import table3
-from pfh_ros.config import ConfigError
-from pfh_ros.model import STAGES
-from pfh_ros.nodes.waveform_node import WaveformNode
-from rosutil import executable, isolate_ros_domain, start, stop, wait_for
 from test_waveforms import SHAPE_CASES
+
+from pfh_ros.analysis.summary import table3
+from pfh_ros.config import ConfigError
+from pfh_ros.model.linear import STAGES
+from pfh_ros.nodes.waveform_node import WaveformNode
 
 T0 = 1000.0  # s, the simulated clock when a test's node first reads it (ns: values to ~1e-6 V)
 TWO_PI = 2.0 * math.pi
@@ -46,7 +47,9 @@ class Bench:
     clock, records both topics and calls the node's services and parameter service."""
 
     def __init__(self, context, **parameters):
-        overrides = [Parameter("use_sim_time", value=True)] + [Parameter(k, value=v) for k, v in parameters.items()]
+        overrides = [Parameter("use_sim_time", value=True)] + [
+            Parameter(k, value=v) for k, v in parameters.items()
+        ]
         self.node = WaveformNode(context=context, parameter_overrides=overrides)
         self.probe = rclpy.create_node("probe", context=context)
         self.executor = SingleThreadedExecutor(context=context)
@@ -54,8 +57,12 @@ class Bench:
         self.executor.add_node(self.probe)
         self.voltage: list[float] = []
         self.generator: list[float] = []
-        self.probe.create_subscription(Float64, "voltage_cmd", lambda m: self.voltage.append(m.data), 1000)
-        self.probe.create_subscription(Float64, "generator_output", lambda m: self.generator.append(m.data), 1000)
+        self.probe.create_subscription(
+            Float64, "voltage_cmd", lambda m: self.voltage.append(m.data), 1000
+        )
+        self.probe.create_subscription(
+            Float64, "generator_output", lambda m: self.generator.append(m.data), 1000
+        )
         self.clock = self.probe.create_publisher(Clock, "/clock", 10)
         self.parameters = AsyncParameterClient(self.probe, "waveform_node")
 
@@ -68,9 +75,11 @@ class Bench:
 
     def begin(self) -> tuple[float, float]:
         """Hold the clock at T0 until the node has published; its first (voltage, generator)."""
+
         def published():
             self.set_clock(T0)
             return self.voltage and self.generator
+
         wait_for(published, 10.0, self.spin, "the first message after the clock started")
         return self.voltage[0], self.generator[0]
 
@@ -78,8 +87,12 @@ class Bench:
         """Move the clock to T0 + t; the (voltage, generator) the node publishes for it."""
         counts = len(self.voltage), len(self.generator)
         self.set_clock(T0 + t)
-        wait_for(lambda: len(self.voltage) > counts[0] and len(self.generator) > counts[1], 5.0, self.spin,
-                 f"the message for t = {t} s")
+        wait_for(
+            lambda: len(self.voltage) > counts[0] and len(self.generator) > counts[1],
+            5.0,
+            self.spin,
+            f"the message for t = {t} s",
+        )
         return self.voltage[-1], self.generator[-1]
 
     def call(self, service: str) -> Trigger.Response:
@@ -92,8 +105,12 @@ class Bench:
 
     def set(self, **values):
         """Set parameters through the node's parameter service, atomically; the result."""
-        wait_for(lambda: self.parameters.services_are_ready(), 5.0, self.spin, "the parameter services")
-        future = self.parameters.set_parameters_atomically([Parameter(k, value=v) for k, v in values.items()])
+        wait_for(
+            lambda: self.parameters.services_are_ready(), 5.0, self.spin, "the parameter services"
+        )
+        future = self.parameters.set_parameters_atomically(
+            [Parameter(k, value=v) for k, v in values.items()]
+        )
         wait_for(future.done, 5.0, self.spin, "the parameter service's answer")
         return future.result().result
 
@@ -116,11 +133,14 @@ def bench(context):
         b.close()
 
 
-def sine(t: float, amplitude_pp: float = 15.0, offset: float = 7.5, cycles_per_s: float = 1.0) -> float:
+def sine(
+    t: float, amplitude_pp: float = 15.0, offset: float = 7.5, cycles_per_s: float = 1.0
+) -> float:
     return offset + amplitude_pp / 2 * math.sin(TWO_PI * cycles_per_s * t)
 
 
 # --- values at the published instants -------------------------------------------------------
+
 
 def test_default_is_the_papers_drive_at_every_published_instant(bench):
     b = bench()
@@ -145,8 +165,16 @@ def test_every_shape_at_the_published_instants(bench, kind):
 
 
 def test_chirp_at_the_published_instants(bench):
-    b = bench(waveform="chirp", amplitude_pp=2.0, offset=0.0, chirp_start_frequency=1.0, chirp_end_frequency=30.0,
-              chirp_time=2.0, chirp_sweep="logarithmic", out_min=-100.0)
+    b = bench(
+        waveform="chirp",
+        amplitude_pp=2.0,
+        offset=0.0,
+        chirp_start_frequency=1.0,
+        chirp_end_frequency=30.0,
+        chirp_time=2.0,
+        chirp_sweep="logarithmic",
+        out_min=-100.0,
+    )
     b.begin()
     for t in (0.013, 0.5, 1.1, 1.7, 1.95):
         expected = float(scipy_signal.chirp(t, 1.0, 2.0, 30.0, method="logarithmic", phi=-90.0))
@@ -158,11 +186,19 @@ def test_file_at_the_published_instants(bench, tmp_path):
     path.write_text("time_s, voltage_v\n0.0, 0.0\n0.1, 10.0\n0.4, 4.0\n")
     b = bench(waveform="file", file_path=str(path))
     assert b.begin() == pytest.approx((0.0, 0.0))
-    for t, expected in [(0.05, 5.0), (0.1, 10.0), (0.25, 7.0), (0.45, 5.0), (0.8, 0.0), (1.35, 9.0)]:
+    for t, expected in [
+        (0.05, 5.0),
+        (0.1, 10.0),
+        (0.25, 7.0),
+        (0.45, 5.0),
+        (0.8, 0.0),
+        (1.35, 9.0),
+    ]:
         assert b.at(t) == pytest.approx((10.0 * expected, expected)), t
 
 
 # --- changes at run time ----------------------------------------------------------------------
+
 
 def test_frequency_change_at_run_time_keeps_the_phase_continuous(bench):
     b = bench()
@@ -175,7 +211,9 @@ def test_frequency_change_at_run_time_keeps_the_phase_continuous(bench):
     assert just_after == pytest.approx(7.5 + 7.5 * math.sin(TWO_PI * (0.3 + 0.003)), abs=1e-6)
     assert abs(just_after - before) < 0.2
     for t in (0.42, 0.9, 2.05):
-        assert b.at(t)[1] == pytest.approx(7.5 + 7.5 * math.sin(TWO_PI * (0.3 + 3.0 * (t - 0.3))), abs=1e-6)
+        assert b.at(t)[1] == pytest.approx(
+            7.5 + 7.5 * math.sin(TWO_PI * (0.3 + 3.0 * (t - 0.3))), abs=1e-6
+        )
 
 
 def test_amplitude_sweep_levels_and_hold_times(bench):
@@ -197,19 +235,19 @@ def test_amplitude_sweep_levels_and_hold_times(bench):
 
 def test_start_stop_services_and_start_delay(bench):
     b = bench(autostart=False, start_delay=0.5, phase_deg=90.0, after="offset")
-    assert b.begin() == pytest.approx((75.0, 7.5))                    # idle: at the offset
+    assert b.begin() == pytest.approx((75.0, 7.5))  # idle: at the offset
     assert b.at(1.0) == pytest.approx((75.0, 7.5))
-    assert not b.call("stop").success                                 # nothing to stop
+    assert not b.call("stop").success  # nothing to stop
     answer = b.call("start")
     assert answer.success and "0.5 s" in answer.message
-    assert not b.call("start").success                                # already started
-    assert b.at(1.2)[1] == pytest.approx(7.5)                         # waiting out the delay
-    assert b.at(1.5)[1] == pytest.approx(15.0)                        # the run: cos from the peak
+    assert not b.call("start").success  # already started
+    assert b.at(1.2)[1] == pytest.approx(7.5)  # waiting out the delay
+    assert b.at(1.5)[1] == pytest.approx(15.0)  # the run: cos from the peak
     assert b.at(1.75)[1] == pytest.approx(7.5 + 7.5 * math.cos(TWO_PI * 0.25), abs=1e-6)
     assert b.at(1.9)[1] == pytest.approx(7.5 + 7.5 * math.cos(TWO_PI * 0.4), abs=1e-6)
     assert b.call("stop").success
-    assert b.at(2.0) == pytest.approx((75.0, 7.5))                    # after: offset
-    assert b.call("start").success                                    # a new run, from the beginning
+    assert b.at(2.0) == pytest.approx((75.0, 7.5))  # after: offset
+    assert b.call("start").success  # a new run, from the beginning
     assert b.at(2.5)[1] == pytest.approx(15.0)
 
 
@@ -218,7 +256,7 @@ def test_cycles_then_hold(bench):
     b.begin()
     assert b.at(0.49)[1] == pytest.approx(7.5 + 7.5 * math.cos(TWO_PI * 4.0 * 0.49), abs=1e-6)
     for t in (0.5, 0.6, 3.0):
-        assert b.at(t)[1] == pytest.approx(15.0)                      # held at the end: phase 2 + 1/4
+        assert b.at(t)[1] == pytest.approx(15.0)  # held at the end: phase 2 + 1/4
 
 
 # --- bad input at run time: refused, the reason returned, the old value kept -----------------
@@ -226,9 +264,9 @@ def test_cycles_then_hold(bench):
 RUN_TIME_BAD = [
     (dict(frequency=-1.0), "frequency", "> 0.0 Hz"),
     (dict(frequency=0.0), "frequency", "> 0.0 Hz"),
-    (dict(frequency=2), "", "Wrong parameter type"),                # refused by rclpy, whose reason has no name
+    (dict(frequency=2), "", "Wrong parameter type"),  # refused by rclpy, whose reason has no name
     (dict(duty_cycle=0.0), "duty_cycle", "> 0.0 and < 1.0"),
-    (dict(duty_cycle=1.5), "duty_cycle", "out of range"),             # refused by rclpy's range
+    (dict(duty_cycle=1.5), "duty_cycle", "out of range"),  # refused by rclpy's range
     (dict(amplitude_pp=-1.0), "amplitude_pp", ">= 0.0 V"),
     (dict(waveform="cosine"), "waveform", "one of sine"),
     (dict(waveform="file"), "file_path", "required"),
@@ -245,10 +283,14 @@ RUN_TIME_BAD = [
 def test_bad_input_at_run_time_is_refused_and_the_old_value_kept(bench, tmp_path):
     malformed = tmp_path / "bad.csv"
     malformed.write_text("0.0, 1.0\n0.1, volts\n")
-    cases = RUN_TIME_BAD + [(dict(waveform="file", file_path=str(malformed)), "file_path", "line 2")]
+    cases = RUN_TIME_BAD + [
+        (dict(waveform="file", file_path=str(malformed)), "file_path", "line 2")
+    ]
     b = bench()
     b.begin()
-    before = {name: b.node.get_parameter(name).value for changes, _, _ in cases for name in changes}
+    before = {
+        name: b.node.get_parameter(name).value for changes, _, _ in cases for name in changes
+    }
     for changes, key, words in cases:
         result = b.set(**changes)
         assert not result.successful, changes
@@ -259,22 +301,28 @@ def test_bad_input_at_run_time_is_refused_and_the_old_value_kept(bench, tmp_path
     assert b.at(0.2) == pytest.approx((10.0 * sine(0.2), sine(0.2)), abs=1e-5)
 
 
-@pytest.mark.parametrize("parameters, key", [
-    (dict(frequency=-1.0), "frequency"),
-    (dict(duty_cycle=0.0), "duty_cycle"),
-    (dict(amplitude_pp=-0.5), "amplitude_pp"),
-    (dict(waveform="noise"), "waveform"),
-    (dict(waveform="file", file_path="/nonexistent/wave.csv"), "file_path"),
-    (dict(out_min=10.0, out_max=10.0), "out_max"),
-    (dict(sweep_amplitudes_pp=[-1.0]), "sweep_amplitudes_pp[0]"),
-    (dict(waveform="ramp", cycles=1), "cycles"),
-])
+@pytest.mark.parametrize(
+    "parameters, key",
+    [
+        (dict(frequency=-1.0), "frequency"),
+        (dict(duty_cycle=0.0), "duty_cycle"),
+        (dict(amplitude_pp=-0.5), "amplitude_pp"),
+        (dict(waveform="noise"), "waveform"),
+        (dict(waveform="file", file_path="/nonexistent/wave.csv"), "file_path"),
+        (dict(out_min=10.0, out_max=10.0), "out_max"),
+        (dict(sweep_amplitudes_pp=[-1.0]), "sweep_amplitudes_pp[0]"),
+        (dict(waveform="ramp", cycles=1), "cycles"),
+    ],
+)
 def test_bad_input_in_process_at_start_is_refused(context, parameters, key):
     own = rclpy.Context()  # the half-built node goes with it
     rclpy.init(context=own)
     try:
         with pytest.raises(ConfigError) as info:
-            WaveformNode(context=own, parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+            WaveformNode(
+                context=own,
+                parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()],
+            )
     finally:
         rclpy.try_shutdown(context=own)
     assert info.value.key == key
@@ -282,13 +330,22 @@ def test_bad_input_in_process_at_start_is_refused(context, parameters, key):
 
 # --- as a process ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("arguments, words", [
-    (["-p", "frequency:=-1.0"], "frequency: -1.0 is out of range: must be > 0.0 Hz"),
-    (["-p", "duty_cycle:=1.5"], "duty_cycle"),
-    (["-p", "waveform:=noise"], "waveform: 'noise' is not allowed: must be one of sine, square"),
-    (["-p", "waveform:=file", "-p", "file_path:=/nonexistent/wave.csv"],
-     "file_path: /nonexistent/wave.csv: cannot read: No such file or directory"),
-])
+
+@pytest.mark.parametrize(
+    "arguments, words",
+    [
+        (["-p", "frequency:=-1.0"], "frequency: -1.0 is out of range: must be > 0.0 Hz"),
+        (["-p", "duty_cycle:=1.5"], "duty_cycle"),
+        (
+            ["-p", "waveform:=noise"],
+            "waveform: 'noise' is not allowed: must be one of sine, square",
+        ),
+        (
+            ["-p", "waveform:=file", "-p", "file_path:=/nonexistent/wave.csv"],
+            "file_path: /nonexistent/wave.csv: cannot read: No such file or directory",
+        ),
+    ],
+)
 def test_bad_input_at_start_exits_2_with_one_line(context, arguments, words):
     process = start([executable("waveform_node"), "--ros-args", *arguments])
     try:
@@ -304,8 +361,10 @@ class Drain:
     """Takes every queued message from subscriptions, without an executor (see platform.md)."""
 
     def __init__(self, node, topics: dict[str, type]):
-        self.subscriptions = {name: node.create_subscription(kind, name, lambda m: None, 1000)
-                              for name, kind in topics.items()}
+        self.subscriptions = {
+            name: node.create_subscription(kind, name, lambda m: None, 1000)
+            for name, kind in topics.items()
+        }
         self.received: list[tuple[str, object]] = []
 
     def __call__(self) -> None:
@@ -324,7 +383,11 @@ def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, si
     drain = Drain(probe, {"voltage_cmd": Float64, "generator_output": Float64})
     process = start([executable("waveform_node")])
     try:
-        wait_for(lambda: drain() or drain.count("voltage_cmd"), 30.0, what="voltage_cmd from waveform_node")
+        wait_for(
+            lambda: drain() or drain.count("voltage_cmd"),
+            30.0,
+            what="voltage_cmd from waveform_node",
+        )
         drain.received.clear()
         stamp = probe.get_clock().now()
         wait_for(lambda: drain() or (probe.get_clock().now() - stamp).nanoseconds > 1.2e9, 10.0)
@@ -341,6 +404,7 @@ def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, si
 
 # --- the paper's Fig. 2, live: waveform_node drives actuator_node -----------------------------
 
+
 def _actuator_node() -> str | None:
     try:
         return executable("actuator_node")
@@ -348,16 +412,22 @@ def _actuator_node() -> str | None:
         return None
 
 
-@pytest.mark.skipif(_actuator_node() is None, reason="the actuator_node executable is not installed "
-                                                     "(actuator_node not merged into this branch yet)")
+@pytest.mark.skipif(
+    _actuator_node() is None,
+    reason="the actuator_node executable is not installed "
+    "(actuator_node not merged into this branch yet)",
+)
 def test_fig2_live_with_actuator_node_gives_table3(context):
     probe = rclpy.create_node("fig2_probe", context=context)
     drain = Drain(probe, {"voltage_cmd": Float64, "stage_displacements": JointState})
     actuator = start([_actuator_node()])
     waveform = start([executable("waveform_node")])
     try:
-        wait_for(lambda: drain() or (drain.count("voltage_cmd") and drain.count("stage_displacements")), 30.0,
-                 what="voltage_cmd and stage_displacements")
+        wait_for(
+            lambda: drain() or (drain.count("voltage_cmd") and drain.count("stage_displacements")),
+            30.0,
+            what="voltage_cmd and stage_displacements",
+        )
         drain.received.clear()
         stamp = probe.get_clock().now()
         wait_for(lambda: drain() or (probe.get_clock().now() - stamp).nanoseconds > 2.2e9, 10.0)

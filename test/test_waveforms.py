@@ -1,5 +1,6 @@
 """The waveform functions and the generator's state machine against values worked out by hand
 (or by scipy's independent chirp), with no ROS."""
+
 from __future__ import annotations
 
 import math
@@ -9,8 +10,8 @@ import pytest
 from scipy import signal
 
 from pfh_ros.config import ConfigError, config_path, read_yaml, ros_parameters
-from pfh_ros.generator import SETTING_NAMES, Generator, GeneratorSettings
-from pfh_ros.waveforms import Waveform, load_drive
+from pfh_ros.waveform.generator import SETTING_NAMES, Generator, GeneratorSettings
+from pfh_ros.waveform.shapes import Waveform, load_drive
 
 TWO_PI = 2.0 * math.pi
 
@@ -37,9 +38,15 @@ def csv_file(tmp_path, text: str, name: str = "wave.csv") -> str:
 
 # --- the default: the paper's Fig. 1b --------------------------------------------------------
 
+
 def test_default_drive_is_the_papers_generator_and_amplifier():
     generator, gain = load_drive()
-    assert (generator.waveform, generator.amplitude_pp, generator.offset, generator.frequency) == ("sine", 15.0, 7.5, 1.0)
+    assert (generator.waveform, generator.amplitude_pp, generator.offset, generator.frequency) == (
+        "sine",
+        15.0,
+        7.5,
+        1.0,
+    )
     assert gain == 10.0
     drive = generator.scaled(gain)
     # 0 ... 150 V at the stack: 75 V at the start, the peak a quarter period later.
@@ -60,20 +67,50 @@ def test_generator_default_command_spans_0_to_150_v():
 
 # (changes, [(t, expected generator volts)]), every expected value worked out by hand.
 SHAPE_CASES = {
-    "sine": (dict(waveform="sine", amplitude_pp=4.0, offset=1.0, frequency=2.0, phase_deg=90.0),
-             [(0.0, 3.0), (0.125, 1.0), (0.25, -1.0), (0.375, 1.0), (0.5, 3.0), (1.0 / 24, 1.0 + 2.0 * math.cos(math.pi / 6))]),
-    "square": (dict(waveform="square", amplitude_pp=2.0, offset=5.0, frequency=1.0, duty_cycle=0.3),
-               [(0.0, 6.0), (0.29, 6.0), (0.31, 4.0), (0.99, 4.0), (1.0, 6.0), (1.2, 6.0), (1.5, 4.0)]),
-    "triangle": (dict(waveform="triangle", amplitude_pp=2.0, offset=0.0, frequency=1.0),
-                 [(0.0, 0.0), (0.125, 0.5), (0.25, 1.0), (0.375, 0.5), (0.5, 0.0), (0.75, -1.0), (0.875, -0.5),
-                  (1.25, 1.0)]),
-    "sawtooth": (dict(waveform="sawtooth", amplitude_pp=2.0, offset=0.0, frequency=0.5),
-                 [(0.0, 0.0), (0.5, 0.5), (0.98, 0.98), (1.0, -1.0), (1.5, -0.5), (2.0, 0.0)]),
-    "dc": (dict(waveform="dc", amplitude_pp=3.0, offset=2.5), [(0.0, 2.5), (0.3, 2.5), (7.0, 2.5)]),
-    "step": (dict(waveform="step", amplitude_pp=10.0, offset=5.0, step_time=0.5),
-             [(0.0, 0.0), (0.499, 0.0), (0.5, 10.0), (3.0, 10.0)]),
-    "ramp": (dict(waveform="ramp", amplitude_pp=10.0, offset=5.0, step_time=1.0, ramp_time=2.0),
-             [(0.0, 0.0), (1.0, 0.0), (1.5, 2.5), (2.0, 5.0), (3.0, 10.0), (9.0, 10.0)]),
+    "sine": (
+        dict(waveform="sine", amplitude_pp=4.0, offset=1.0, frequency=2.0, phase_deg=90.0),
+        [
+            (0.0, 3.0),
+            (0.125, 1.0),
+            (0.25, -1.0),
+            (0.375, 1.0),
+            (0.5, 3.0),
+            (1.0 / 24, 1.0 + 2.0 * math.cos(math.pi / 6)),
+        ],
+    ),
+    "square": (
+        dict(waveform="square", amplitude_pp=2.0, offset=5.0, frequency=1.0, duty_cycle=0.3),
+        [(0.0, 6.0), (0.29, 6.0), (0.31, 4.0), (0.99, 4.0), (1.0, 6.0), (1.2, 6.0), (1.5, 4.0)],
+    ),
+    "triangle": (
+        dict(waveform="triangle", amplitude_pp=2.0, offset=0.0, frequency=1.0),
+        [
+            (0.0, 0.0),
+            (0.125, 0.5),
+            (0.25, 1.0),
+            (0.375, 0.5),
+            (0.5, 0.0),
+            (0.75, -1.0),
+            (0.875, -0.5),
+            (1.25, 1.0),
+        ],
+    ),
+    "sawtooth": (
+        dict(waveform="sawtooth", amplitude_pp=2.0, offset=0.0, frequency=0.5),
+        [(0.0, 0.0), (0.5, 0.5), (0.98, 0.98), (1.0, -1.0), (1.5, -0.5), (2.0, 0.0)],
+    ),
+    "dc": (
+        dict(waveform="dc", amplitude_pp=3.0, offset=2.5),
+        [(0.0, 2.5), (0.3, 2.5), (7.0, 2.5)],
+    ),
+    "step": (
+        dict(waveform="step", amplitude_pp=10.0, offset=5.0, step_time=0.5),
+        [(0.0, 0.0), (0.499, 0.0), (0.5, 10.0), (3.0, 10.0)],
+    ),
+    "ramp": (
+        dict(waveform="ramp", amplitude_pp=10.0, offset=5.0, step_time=1.0, ramp_time=2.0),
+        [(0.0, 0.0), (1.0, 0.0), (1.5, 2.5), (2.0, 5.0), (3.0, 10.0), (9.0, 10.0)],
+    ),
 }
 
 
@@ -92,8 +129,15 @@ def test_shape_values_at_instants(kind):
 @pytest.mark.parametrize("sweep", ["linear", "logarithmic"])
 def test_chirp_follows_scipy_during_the_sweep_then_keeps_the_end_frequency(sweep):
     f0, f1, span = 2.0, 20.0, 1.5
-    w = wave(waveform="chirp", amplitude_pp=2.0, offset=0.0, chirp_start_frequency=f0, chirp_end_frequency=f1,
-             chirp_time=span, chirp_sweep=sweep)
+    w = wave(
+        waveform="chirp",
+        amplitude_pp=2.0,
+        offset=0.0,
+        chirp_start_frequency=f0,
+        chirp_end_frequency=f1,
+        chirp_time=span,
+        chirp_sweep=sweep,
+    )
     t = np.linspace(0.0, span, 3001)
     # scipy's chirp is cos(2*pi*phase + phi): phi = -90 deg makes it the sine we start with.
     assert w(t) == pytest.approx(signal.chirp(t, f0, span, f1, method=sweep, phi=-90.0), abs=1e-6)
@@ -105,14 +149,22 @@ def test_chirp_follows_scipy_during_the_sweep_then_keeps_the_end_frequency(sweep
 
 
 def test_chirp_without_change_of_frequency_is_a_sine():
-    w = wave(waveform="chirp", amplitude_pp=2.0, offset=0.0, chirp_start_frequency=3.0, chirp_end_frequency=3.0,
-             chirp_sweep="logarithmic")
+    w = wave(
+        waveform="chirp",
+        amplitude_pp=2.0,
+        offset=0.0,
+        chirp_start_frequency=3.0,
+        chirp_end_frequency=3.0,
+        chirp_sweep="logarithmic",
+    )
     t = np.linspace(0, 2, 101)
     assert w(t) == pytest.approx(np.sin(TWO_PI * 3.0 * t), abs=1e-9)
 
 
 def test_file_is_interpolated_and_repeated(tmp_path):
-    path = csv_file(tmp_path, "# a triangle, 2 s long\ntime_s, voltage_v\n0.0, 1.0\n0.5, 3.0\n\n2.0, 0.0\n")
+    path = csv_file(
+        tmp_path, "# a triangle, 2 s long\ntime_s, voltage_v\n0.0, 1.0\n0.5, 3.0\n\n2.0, 0.0\n"
+    )
     w = wave(waveform="file", file_path=path)
     t = np.array([0.0, 0.25, 0.5, 1.0, 1.5, 1.999, 2.0, 2.25, 4.5, 7.0])
     expected = [1.0, 2.0, 3.0, 2.0, 1.0, 0.002, 1.0, 2.0, 3.0, 2.0]
@@ -132,14 +184,17 @@ def test_file_cycles_count_the_files_periods(tmp_path):
 
 # --- the generator over time ------------------------------------------------------------------
 
+
 def test_start_delay_holds_the_first_value_then_plays_from_the_beginning():
     g = Generator(make(start_delay=0.5, phase_deg=90.0))
-    assert g.output(0.0).generator == pytest.approx(15.0)          # idle: the value the run starts with
+    assert g.output(0.0).generator == pytest.approx(15.0)  # idle: the value the run starts with
     g.start(2.0)
     assert g.output(2.4).state == "waiting"
     assert g.output(2.4).generator == pytest.approx(15.0)
     for t in (2.5, 2.6, 2.75, 3.1):
-        assert g.output(t).generator == pytest.approx(7.5 + 7.5 * math.cos(TWO_PI * (t - 2.5)), abs=1e-9)
+        assert g.output(t).generator == pytest.approx(
+            7.5 + 7.5 * math.cos(TWO_PI * (t - 2.5)), abs=1e-9
+        )
 
 
 def test_frequency_change_keeps_the_phase_continuous():
@@ -149,14 +204,16 @@ def test_frequency_change_keeps_the_phase_continuous():
     before = g.output(t_change - 1e-7).generator
     g.update(make(frequency=3.0), t_change)
     after = g.output(t_change + 1e-7).generator
-    assert abs(after - before) < 1e-4                                  # no jump (slope ~ 140 V/s)
+    assert abs(after - before) < 1e-4  # no jump (slope ~ 140 V/s)
     for t in (0.31, 0.5, 0.77, 2.0):
         expected = 7.5 + 7.5 * math.sin(TWO_PI * (1.0 * t_change + 3.0 * (t - t_change)))
         assert g.output(t).generator == pytest.approx(expected, abs=1e-9)
     # A second change continues from the cycles reached then.
     g.update(make(frequency=0.5), 2.0)
     cycles_at_2 = 0.3 + 3.0 * 1.7
-    assert g.output(2.4).generator == pytest.approx(7.5 + 7.5 * math.sin(TWO_PI * (cycles_at_2 + 0.5 * 0.4)), abs=1e-9)
+    assert g.output(2.4).generator == pytest.approx(
+        7.5 + 7.5 * math.sin(TWO_PI * (cycles_at_2 + 0.5 * 0.4)), abs=1e-9
+    )
 
 
 def test_phase_change_shifts_the_phase():
@@ -167,8 +224,15 @@ def test_phase_change_shifts_the_phase():
 
 
 def test_chirp_settings_change_keeps_the_phase_continuous():
-    chirp = dict(waveform="chirp", amplitude_pp=2.0, offset=0.0, chirp_start_frequency=1.0,
-                 chirp_end_frequency=5.0, chirp_time=2.0, chirp_sweep="linear")
+    chirp = dict(
+        waveform="chirp",
+        amplitude_pp=2.0,
+        offset=0.0,
+        chirp_start_frequency=1.0,
+        chirp_end_frequency=5.0,
+        chirp_time=2.0,
+        chirp_sweep="linear",
+    )
     g = Generator(make(**chirp))
     g.start(0.0)
     before = g.output(1.0).generator
@@ -176,8 +240,10 @@ def test_chirp_settings_change_keeps_the_phase_continuous():
     assert g.output(1.0).generator == pytest.approx(before, abs=1e-12)
     # From t = 1: the new chirp's phase from 1 s to 1.5 s, added to the 2.0 cycles reached
     # (1*1 + 4*1/(2*2)) by then: f0*t + (f1 - f0)*t^2/(2T) at 1.5 minus at 1.0 for f1 = 9.
-    new_advance = (1.0 * 1.5 + 8.0 * 1.5 ** 2 / 4.0) - (1.0 * 1.0 + 8.0 * 1.0 / 4.0)
-    assert g.output(1.5).generator == pytest.approx(math.sin(TWO_PI * (2.0 + new_advance)), abs=1e-9)
+    new_advance = (1.0 * 1.5 + 8.0 * 1.5**2 / 4.0) - (1.0 * 1.0 + 8.0 * 1.0 / 4.0)
+    assert g.output(1.5).generator == pytest.approx(
+        math.sin(TWO_PI * (2.0 + new_advance)), abs=1e-9
+    )
 
 
 def test_amplitude_sweep_levels_and_hold_times():
@@ -196,10 +262,12 @@ def test_amplitude_sweep_levels_and_hold_times():
     # The level changes exactly at the boundary: a quarter period after it, the new peak.
     fresh = Generator(sweep)
     fresh.start(1.0)
-    assert fresh.output(1.0 + 0.999).generator == pytest.approx(7.5 - 0.75 * math.sin(TWO_PI * 0.002), abs=1e-9)
+    assert fresh.output(1.0 + 0.999).generator == pytest.approx(
+        7.5 - 0.75 * math.sin(TWO_PI * 0.002), abs=1e-9
+    )
     assert fresh.output(1.0 + 1.125).generator == pytest.approx(7.5 + 3.0)
     assert g.output(4.0).state == "finished"
-    assert g.output(4.0).generator == pytest.approx(7.5)             # held: the last value, at phase 6 cycles
+    assert g.output(4.0).generator == pytest.approx(7.5)  # held: the last value, at phase 6 cycles
 
 
 def test_sweep_boundaries_follow_the_cycles_across_a_frequency_change():
@@ -236,7 +304,16 @@ def test_duration_ends_the_run_holding_the_value_at_its_end():
 
 
 def test_duration_ends_a_step():
-    g = Generator(make(waveform="step", amplitude_pp=10.0, offset=5.0, step_time=0.1, duration=0.2, after="zero"))
+    g = Generator(
+        make(
+            waveform="step",
+            amplitude_pp=10.0,
+            offset=5.0,
+            step_time=0.1,
+            duration=0.2,
+            after="zero",
+        )
+    )
     g.start(0.0)
     assert g.output(0.15).generator == 10.0
     assert g.output(0.2).generator == 0.0
@@ -244,9 +321,9 @@ def test_duration_ends_a_step():
 
 def test_stop_holds_the_value_then_start_plays_again_from_the_beginning():
     g = Generator(make())
-    assert not g.stop(0.0)                                           # not running
+    assert not g.stop(0.0)  # not running
     g.start(0.0)
-    assert not g.start(0.1)                                          # already running
+    assert not g.start(0.1)  # already running
     assert g.stop(0.125)
     held = 7.5 + 7.5 * math.sin(TWO_PI * 0.125)
     assert g.output(0.5).generator == pytest.approx(held)
@@ -258,9 +335,9 @@ def test_stop_holds_the_value_then_start_plays_again_from_the_beginning():
 def test_command_is_gain_times_output_clamped_to_the_range():
     g = Generator(make(amplitude_pp=20.0, out_min=-10.0, out_max=120.0))
     g.start(0.0)
-    assert g.output(0.25).command == 120.0                           # 175 V asked
-    assert g.output(0.75).command == -10.0                           # -25 V asked
-    assert g.output(0.25).generator == pytest.approx(17.5)           # the generator itself is not clamped
+    assert g.output(0.25).command == 120.0  # 175 V asked
+    assert g.output(0.75).command == -10.0  # -25 V asked
+    assert g.output(0.25).generator == pytest.approx(17.5)  # the generator itself is not clamped
     assert g.output(7.0 / 12).command == pytest.approx(75.0 - 100.0 * 0.5)
 
 
@@ -281,7 +358,11 @@ BAD = [
     (dict(duty_cycle=1.0), "duty_cycle", "> 0.0 and < 1.0"),
     (dict(duty_cycle=1.5), "duty_cycle", "> 0.0 and < 1.0"),
     (dict(amplitude_pp=-1.0), "amplitude_pp", ">= 0.0 V"),
-    (dict(waveform="cosine"), "waveform", "one of sine, square, triangle, sawtooth, dc, step, ramp, chirp, file"),
+    (
+        dict(waveform="cosine"),
+        "waveform",
+        "one of sine, square, triangle, sawtooth, dc, step, ramp, chirp, file",
+    ),
     (dict(chirp_sweep="quadratic"), "chirp_sweep", "one of linear, logarithmic"),
     (dict(chirp_time=0.0), "chirp_time", "> 0.0 s"),
     (dict(ramp_time=-1.0), "ramp_time", "> 0.0 s"),
@@ -309,7 +390,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("changes, key, words", BAD, ids=[f"{k}={list(c.values())[-1]!r}" for c, k, _ in BAD])
+@pytest.mark.parametrize(
+    "changes, key, words", BAD, ids=[f"{k}={list(c.values())[-1]!r}" for c, k, _ in BAD]
+)
 def test_bad_settings_are_refused_naming_the_field_and_range(changes, key, words):
     with pytest.raises(ConfigError) as info:
         make(**changes)
@@ -317,15 +400,18 @@ def test_bad_settings_are_refused_naming_the_field_and_range(changes, key, words
     assert words in str(info.value)
 
 
-@pytest.mark.parametrize("text, words", [
-    ("time_s, voltage_v\n0.0, 1.0\nzero, 2.0\n", "line 3: expected two finite numbers"),
-    ("0.0, 1.0\n1.0\n", "line 2: expected two finite numbers"),
-    ("0.0, 1.0, 3.0\n1.0, 2.0\n", "line 1"),
-    ("0.0, 1.0\n0.5, nan\n", "line 2"),
-    ("0.0, 1.0\n0.5, 2.0\n0.5, 3.0\n", "line 3: time 0.5 s does not follow 0.5 s"),
-    ("0.0, 1.0\n", "1 data row(s), at least 2 needed"),
-    ("", "0 data row(s)"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("time_s, voltage_v\n0.0, 1.0\nzero, 2.0\n", "line 3: expected two finite numbers"),
+        ("0.0, 1.0\n1.0\n", "line 2: expected two finite numbers"),
+        ("0.0, 1.0, 3.0\n1.0, 2.0\n", "line 1"),
+        ("0.0, 1.0\n0.5, nan\n", "line 2"),
+        ("0.0, 1.0\n0.5, 2.0\n0.5, 3.0\n", "line 3: time 0.5 s does not follow 0.5 s"),
+        ("0.0, 1.0\n", "1 data row(s), at least 2 needed"),
+        ("", "0 data row(s)"),
+    ],
+)
 def test_malformed_csv_is_refused_naming_the_line(tmp_path, text, words):
     path = csv_file(tmp_path, text)
     with pytest.raises(ConfigError) as info:

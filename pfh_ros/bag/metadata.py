@@ -5,12 +5,13 @@ The field names and order follow rosbag2_storage's ``yaml.hpp`` (``convert<BagMe
 ``{sec, nsec}``). One helper builds the mapping, :func:`dump_metadata_yaml` writes
 ``metadata.yaml``, :func:`serialized_metadata` the text of the MCAP ``rosbag2`` record.
 """
+
 import os
 from dataclasses import dataclass, field
 
 import yaml
 
-from .errors import BagError
+from pfh_ros.bag.errors import BagError
 
 VERSION = 9
 STORAGE_IDENTIFIER = "mcap"
@@ -19,8 +20,17 @@ ROS_DISTRO = "jazzy"
 METADATA_FILE = "metadata.yaml"
 TOP_KEY = "rosbag2_bagfile_information"
 
-QOS_KEYS = ("history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
-            "liveliness_lease_duration", "avoid_ros_namespace_conventions")
+QOS_KEYS = (
+    "history",
+    "depth",
+    "reliability",
+    "durability",
+    "deadline",
+    "lifespan",
+    "liveliness",
+    "liveliness_lease_duration",
+    "avoid_ros_namespace_conventions",
+)
 
 
 def qos_profiles_yaml(profiles):
@@ -35,8 +45,10 @@ def qos_profiles_yaml(profiles):
         missing = [k for k in QOS_KEYS if k not in profile]
         extra = [k for k in profile if k not in QOS_KEYS]
         if missing or extra:
-            raise BagError(f"QoS profile: missing keys {missing}, unknown keys {extra}; "
-                           f"expected exactly {list(QOS_KEYS)}")
+            raise BagError(
+                f"QoS profile: missing keys {missing}, unknown keys {extra}; "
+                f"expected exactly {list(QOS_KEYS)}"
+            )
         ordered.append({k: profile[k] for k in QOS_KEYS})
     return yaml.safe_dump(ordered, sort_keys=False, default_flow_style=False)
 
@@ -106,19 +118,30 @@ class BagInfo:
             "starting_time": {"nanoseconds_since_epoch": self.start_time},
             "message_count": self.message_count,
             "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type,
-                                    "serialization_format": t.serialization_format,
-                                    "offered_qos_profiles": t.offered_qos_profiles,
-                                    "type_description_hash": t.type_description_hash},
-                 "message_count": t.message_count}
-                for t in self.topics.values()],
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.type,
+                        "serialization_format": t.serialization_format,
+                        "offered_qos_profiles": t.offered_qos_profiles,
+                        "type_description_hash": t.type_description_hash,
+                    },
+                    "message_count": t.message_count,
+                }
+                for t in self.topics.values()
+            ],
             "compression_format": "",
             "compression_mode": "",
             "relative_file_paths": [f.path for f in self.files],
-            "files": [{"path": f.path,
-                       "starting_time": {"nanoseconds_since_epoch": f.start_time},
-                       "duration": {"nanoseconds": f.end_time - f.start_time},
-                       "message_count": f.message_count} for f in self.files],
+            "files": [
+                {
+                    "path": f.path,
+                    "starting_time": {"nanoseconds_since_epoch": f.start_time},
+                    "duration": {"nanoseconds": f.end_time - f.start_time},
+                    "message_count": f.message_count,
+                }
+                for f in self.files
+            ],
             "custom_data": dict(self.custom_data) or None,
             "ros_distro": self.ros_distro,
         }
@@ -180,31 +203,46 @@ def load_metadata_yaml(folder):
         if not isinstance(version, int) or not 1 <= version <= VERSION:
             raise BagError(f"{path}: version {version!r} is not a rosbag2 version in 1..{VERSION}")
         if data["storage_identifier"] != STORAGE_IDENTIFIER:
-            raise BagError(f"{path}: storage_identifier {data['storage_identifier']!r} is not "
-                           f"{STORAGE_IDENTIFIER!r}; only MCAP bags are read")
+            raise BagError(
+                f"{path}: storage_identifier {data['storage_identifier']!r} is not "
+                f"{STORAGE_IDENTIFIER!r}; only MCAP bags are read"
+            )
         topics = {}
         for entry in data["topics_with_message_count"]:
             meta = entry["topic_metadata"]
             topics[meta["name"]] = TopicInfo(
-                name=meta["name"], type=meta["type"],
+                name=meta["name"],
+                type=meta["type"],
                 serialization_format=meta["serialization_format"],
                 offered_qos_profiles=meta.get("offered_qos_profiles") or "",
                 type_description_hash=meta.get("type_description_hash") or "",
-                message_count=entry["message_count"])
-        files = [FileInfo(path=f["path"], message_count=f["message_count"],
-                          start_time=f["starting_time"]["nanoseconds_since_epoch"],
-                          end_time=f["starting_time"]["nanoseconds_since_epoch"]
-                          + f["duration"]["nanoseconds"]) for f in data.get("files") or []]
+                message_count=entry["message_count"],
+            )
+        files = [
+            FileInfo(
+                path=f["path"],
+                message_count=f["message_count"],
+                start_time=f["starting_time"]["nanoseconds_since_epoch"],
+                end_time=f["starting_time"]["nanoseconds_since_epoch"]
+                + f["duration"]["nanoseconds"],
+            )
+            for f in data.get("files") or []
+        ]
         if not files:
             files = [FileInfo(path=p) for p in data["relative_file_paths"]]
-        return BagInfo(topics=topics, files=files,
-                       custom_data={str(k): str(v) for k, v in (data.get("custom_data") or {}).items()},
-                       ros_distro=data.get("ros_distro") or "")
+        return BagInfo(
+            topics=topics,
+            files=files,
+            custom_data={str(k): str(v) for k, v in (data.get("custom_data") or {}).items()},
+            ros_distro=data.get("ros_distro") or "",
+        )
     except FileNotFoundError:
-        raise BagError(f"{path} is missing: the recorder was killed? run 'pfh-bag repair "
-                       f"{folder}'") from None
+        raise BagError(
+            f"{path} is missing: the recorder was killed? run 'pfh-bag repair {folder}'"
+        ) from None
     except OSError as error:
         raise BagError(f"cannot read {path}: {error.strerror or error}") from None
     except (yaml.YAMLError, KeyError, TypeError) as error:
-        raise BagError(f"{path} is not a valid rosbag2 metadata file ({type(error).__name__}: "
-                       f"{error})") from None
+        raise BagError(
+            f"{path} is not a valid rosbag2 metadata file ({type(error).__name__}: {error})"
+        ) from None

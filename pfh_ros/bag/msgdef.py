@@ -17,6 +17,7 @@ Packages are found like ``ament_index``: the first prefix in ``AMENT_PREFIX_PATH
 ``share/ament_index/resource_index/packages/<pkg>``, and the running interpreter's prefix (the
 venv of the PyPI wheels is an ament prefix) after those.
 """
+
 import functools
 import json
 import os
@@ -24,7 +25,7 @@ import re
 import sys
 from pathlib import Path
 
-from .errors import BagError
+from pfh_ros.bag.errors import BagError
 
 DELIMITER = "=" * 80 + "\n"
 MAX_DEPTH = 50
@@ -33,9 +34,24 @@ MAX_DEPTH = 50
 _MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 # rosbag2_cpp's IDL_FIELD_TYPE_REGEX: "foo_msgs/msg/Bar" in '#include "foo_msgs/msg/Bar.idl"'.
 _IDL_INCLUDE = re.compile(r"""(?:^|\n)#include\s+(?:"|<)([a-zA-Z0-9_/]+)\.idl(?:"|>)""")
-_PRIMITIVES = frozenset({
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8",
-    "int16", "uint16", "int32", "uint32", "int64", "uint64", "string"})
+_PRIMITIVES = frozenset(
+    {
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+    }
+)
 _ROS_NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
 _TYPE_NAME = re.compile(rf"^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$")
 
@@ -59,8 +75,9 @@ def share_directory(package):
         marker = Path(prefix, "share", "ament_index", "resource_index", "packages", package)
         if marker.is_file():
             return Path(prefix, "share", package)
-    raise _NoDefinition(f"ROS package {package!r} is not installed (looked in "
-                        f"AMENT_PREFIX_PATH and {sys.prefix})")
+    raise _NoDefinition(
+        f"ROS package {package!r} is not installed (looked in AMENT_PREFIX_PATH and {sys.prefix})"
+    )
 
 
 def split_type(type_name):
@@ -70,7 +87,9 @@ def split_type(type_name):
     """
     match = _TYPE_NAME.match(type_name)
     if not match:
-        raise BagError(f"invalid ROS type name {type_name!r}: expected 'pkg/msg/Name' or 'pkg/Name'")
+        raise BagError(
+            f"invalid ROS type name {type_name!r}: expected 'pkg/msg/Name' or 'pkg/Name'"
+        )
     package, namespace, name = match.groups()
     return package, namespace or "msg", name
 

@@ -5,6 +5,7 @@ in log_time order, file after file, and decodes them to Python objects with ``mc
 decoder (built from the schema text in the file). Everything that goes wrong is a
 :class:`~pfh_ros.bag.errors.BagError` saying what and where.
 """
+
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,8 +14,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from . import metadata as md
-from .errors import BagError
+from pfh_ros.bag import metadata as md
+from pfh_ros.bag.errors import BagError
 
 _READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError)
 
@@ -32,8 +33,10 @@ class BagMessage:
 
 
 def _truncated(path, error):
-    return BagError(f"{path} is truncated or damaged ({type(error).__name__}: {error}); if a "
-                    "recorder was killed, run 'pfh-bag repair' on the bag")
+    return BagError(
+        f"{path} is truncated or damaged ({type(error).__name__}: {error}); if a "
+        "recorder was killed, run 'pfh-bag repair' on the bag"
+    )
 
 
 class _McapFile:
@@ -55,8 +58,10 @@ class _McapFile:
             raise _truncated(self.path, error) from None
         if self.summary is None:
             self.close()
-            raise BagError(f"{self.path} has no summary section: the writer was killed? run "
-                           "'pfh-bag repair' on the bag")
+            raise BagError(
+                f"{self.path} has no summary section: the writer was killed? run "
+                "'pfh-bag repair' on the bag"
+            )
         if header.profile != "ros2":
             self.close()
             raise BagError(f"{self.path}: MCAP profile {header.profile!r}, not 'ros2'")
@@ -77,11 +82,13 @@ class _McapFile:
         for channel in self.summary.channels.values():
             schema = self.summary.schemas.get(channel.schema_id)
             topics[channel.topic] = md.TopicInfo(
-                name=channel.topic, type=schema.name if schema else "",
+                name=channel.topic,
+                type=schema.name if schema else "",
                 serialization_format=channel.message_encoding,
                 offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
                 type_description_hash=channel.metadata.get("topic_type_hash", ""),
-                message_count=counts.get(channel.id, 0))
+                message_count=counts.get(channel.id, 0),
+            )
         return topics
 
     def messages(self, topics):
@@ -121,9 +128,12 @@ class BagReader:
             stats = summary.statistics
             info_file = md.FileInfo(path=self.path.name)
             if stats and stats.message_count:
-                info_file = md.FileInfo(path=self.path.name, message_count=stats.message_count,
-                                        start_time=stats.message_start_time,
-                                        end_time=stats.message_end_time)
+                info_file = md.FileInfo(
+                    path=self.path.name,
+                    message_count=stats.message_count,
+                    start_time=stats.message_start_time,
+                    end_time=stats.message_end_time,
+                )
             self.info = md.BagInfo(topics=self._mcaps[0].topics(), files=[info_file])
         self.metadata_records = self._mcaps[0].metadata_records()
 
@@ -150,8 +160,10 @@ class BagReader:
         """
         info = self.topics.get(topic)
         if info is None:
-            raise BagError(f"{self.path}: no topic {topic!r} (the bag has "
-                           f"{', '.join(sorted(self.topics)) or 'no topics'})")
+            raise BagError(
+                f"{self.path}: no topic {topic!r} (the bag has "
+                f"{', '.join(sorted(self.topics)) or 'no topics'})"
+            )
         if info.type != type_name:
             raise BagError(f"{self.path}: topic {topic!r} holds {info.type}, not {type_name}")
         return info
@@ -161,14 +173,26 @@ class BagReader:
             topics = list(topics)
             for topic in topics:
                 if topic not in self.topics:
-                    raise BagError(f"{self.path}: no topic {topic!r} (the bag has "
-                                   f"{', '.join(sorted(self.topics)) or 'no topics'})")
+                    raise BagError(
+                        f"{self.path}: no topic {topic!r} (the bag has "
+                        f"{', '.join(sorted(self.topics)) or 'no topics'})"
+                    )
         for mcap in self._mcaps:
             for schema, channel, message in mcap.messages(topics):
-                yield mcap, schema, channel, message, BagMessage(
-                    topic=channel.topic, type=schema.name if schema else "", data=message.data,
-                    log_time=message.log_time, publish_time=message.publish_time,
-                    sequence=message.sequence)
+                yield (
+                    mcap,
+                    schema,
+                    channel,
+                    message,
+                    BagMessage(
+                        topic=channel.topic,
+                        type=schema.name if schema else "",
+                        data=message.data,
+                        log_time=message.log_time,
+                        publish_time=message.publish_time,
+                        sequence=message.sequence,
+                    ),
+                )
 
     def messages(self, topics=None):
         """Yield :class:`BagMessage` in log_time order within each file, file after file.
@@ -185,20 +209,27 @@ class BagReader:
         """
         for mcap, schema, channel, message, bag_message in self._records(topics):
             if schema is None or channel.message_encoding != "cdr":
-                raise BagError(f"{mcap.path}: topic {channel.topic!r} has no ROS 2 schema "
-                               "(cannot decode)")
+                raise BagError(
+                    f"{mcap.path}: topic {channel.topic!r} has no ROS 2 schema (cannot decode)"
+                )
             try:
                 decoder = mcap.decoders.decoder_for(channel.message_encoding, schema)
             except Exception as error:  # the schema parser may raise any type
-                raise BagError(f"{mcap.path}: the schema of {schema.name!r} does not parse "
-                               f"({type(error).__name__}: {error})") from None
+                raise BagError(
+                    f"{mcap.path}: the schema of {schema.name!r} does not parse "
+                    f"({type(error).__name__}: {error})"
+                ) from None
             if decoder is None:
-                raise BagError(f"{mcap.path}: schema {schema.name!r} has encoding "
-                               f"{schema.encoding!r}, which cannot be decoded")
+                raise BagError(
+                    f"{mcap.path}: schema {schema.name!r} has encoding "
+                    f"{schema.encoding!r}, which cannot be decoded"
+                )
             try:
                 value = decoder(message.data)
             except Exception as error:  # the generated decoder may raise any type
-                raise BagError(f"{mcap.path}: a {schema.name} message on {channel.topic!r} at "
-                               f"log_time {message.log_time} does not decode "
-                               f"({type(error).__name__}: {error})") from None
+                raise BagError(
+                    f"{mcap.path}: a {schema.name} message on {channel.topic!r} at "
+                    f"log_time {message.log_time} does not decode "
+                    f"({type(error).__name__}: {error})"
+                ) from None
             yield bag_message, value

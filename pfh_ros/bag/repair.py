@@ -8,6 +8,7 @@ summary, and a ``rosbag2`` record), keeps the damaged original next to it as
 ``<file>.damaged``, and writes ``metadata.yaml`` from all files (``custom_data`` rebuilt from
 their metadata records). Complete files are left as they are.
 """
+
 import os
 import re
 import struct
@@ -22,12 +23,15 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 from zstandard import ZstdError
 
-from . import metadata as md
-from .errors import BagError
-from .reader import BagReader
+from pfh_ros.bag import metadata as md
+from pfh_ros.bag.errors import BagError
+from pfh_ros.bag.reader import BagReader
 
-_COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                 "": CompressionType.NONE}
+_COMPRESSIONS = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "": CompressionType.NONE,
+}
 # Decompressing a damaged chunk raises zstandard.ZstdError or lz4's RuntimeError.
 _DAMAGE = (McapError, struct.error, EOFError, ValueError, zlib.error, ZstdError, RuntimeError)
 
@@ -101,8 +105,11 @@ def _salvage(path):
 def _rewrite(path, salvage, info_for_record):
     """Write ``salvage`` as a complete MCAP file at ``path`` (which must not exist)."""
     with open(path, "xb") as stream:
-        writer = Writer(stream, chunk_size=max(salvage.chunk_size, 1024),
-                        compression=_COMPRESSIONS.get(salvage.compression, CompressionType.ZSTD))
+        writer = Writer(
+            stream,
+            chunk_size=max(salvage.chunk_size, 1024),
+            compression=_COMPRESSIONS.get(salvage.compression, CompressionType.ZSTD),
+        )
         writer.start(salvage.header.profile, salvage.header.library)
         schema_ids = {}
         for old_id, schema in salvage.schemas.items():
@@ -110,19 +117,33 @@ def _rewrite(path, salvage, info_for_record):
         channel_ids = {}
         for old_id, channel in salvage.channels.items():
             channel_ids[old_id] = writer.register_channel(
-                channel.topic, channel.message_encoding, schema_ids.get(channel.schema_id, 0),
-                dict(channel.metadata))
+                channel.topic,
+                channel.message_encoding,
+                schema_ids.get(channel.schema_id, 0),
+                dict(channel.metadata),
+            )
         for record in salvage.metadata:
             writer.add_metadata(record.name, dict(record.metadata))
         for attachment in salvage.attachments:
-            writer.add_attachment(attachment.create_time, attachment.log_time, attachment.name,
-                                  attachment.media_type, attachment.data)
+            writer.add_attachment(
+                attachment.create_time,
+                attachment.log_time,
+                attachment.name,
+                attachment.media_type,
+                attachment.data,
+            )
         for message in salvage.messages:
-            writer.add_message(channel_ids[message.channel_id], message.log_time, message.data,
-                               message.publish_time, message.sequence)
+            writer.add_message(
+                channel_ids[message.channel_id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
         if info_for_record is not None:
-            writer.add_metadata("rosbag2",
-                                {"serialized_metadata": md.serialized_metadata(info_for_record)})
+            writer.add_metadata(
+                "rosbag2", {"serialized_metadata": md.serialized_metadata(info_for_record)}
+            )
         writer.finish()
         stream.flush()
         os.fsync(stream.fileno())
@@ -134,10 +155,12 @@ def _salvage_info(salvage, relative):
     for channel in salvage.channels.values():
         schema = salvage.schemas.get(channel.schema_id)
         info.topics[channel.topic] = md.TopicInfo(
-            name=channel.topic, type=schema.name if schema else "",
+            name=channel.topic,
+            type=schema.name if schema else "",
             serialization_format=channel.message_encoding,
             offered_qos_profiles=channel.metadata.get("offered_qos_profiles", ""),
-            type_description_hash=channel.metadata.get("topic_type_hash", ""))
+            type_description_hash=channel.metadata.get("topic_type_hash", ""),
+        )
     by_id = {cid: c.topic for cid, c in salvage.channels.items()}
     for message in salvage.messages:
         file_info.add(message.log_time)
@@ -173,8 +196,10 @@ def _bag_files(folder):
         if match:
             numbered.append((int(match.group(1)), entry))
     if not numbered:
-        raise BagError(f"{folder} holds no {folder.name}_<N>.mcap file: not a bag of this "
-                       "recorder or of rosbag2")
+        raise BagError(
+            f"{folder} holds no {folder.name}_<N>.mcap file: not a bag of this "
+            "recorder or of rosbag2"
+        )
     return [entry for _, entry in sorted(numbered)]
 
 
@@ -205,10 +230,16 @@ def repair(path):
         for file in files:
             with BagReader(file) as reader:
                 for name, topic in reader.topics.items():
-                    known = info.topics.setdefault(name, md.TopicInfo(
-                        name=name, type=topic.type, offered_qos_profiles=topic.offered_qos_profiles,
-                        type_description_hash=topic.type_description_hash,
-                        serialization_format=topic.serialization_format))
+                    known = info.topics.setdefault(
+                        name,
+                        md.TopicInfo(
+                            name=name,
+                            type=topic.type,
+                            offered_qos_profiles=topic.offered_qos_profiles,
+                            type_description_hash=topic.type_description_hash,
+                            serialization_format=topic.serialization_format,
+                        ),
+                    )
                     known.message_count += topic.message_count
                 file_info = reader.info.files[0]
                 file_info.path = file.name

@@ -14,6 +14,7 @@ Crash safety: a background thread closes the open chunk and flushes (and, with `
 the file every half ``flush_period``, so that a SIGKILL or power cut loses at most the last
 ``flush_period`` of messages; ``pfh-bag repair`` then completes the bag.
 """
+
 import os
 import threading
 from dataclasses import dataclass
@@ -21,15 +22,18 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from . import metadata as md
-from .errors import BagError
-from .msgdef import message_definition, type_hash
+from pfh_ros.bag import metadata as md
+from pfh_ros.bag.errors import BagError
+from pfh_ros.bag.msgdef import message_definition, type_hash
 
 PROFILE = "ros2"
 MESSAGE_ENCODING = "cdr"
 MIN_SPLIT_SIZE = 1024  # bytes: rosbag2 MCAP storage's get_minimum_split_file_size()
-COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}
+COMPRESSIONS = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
 
 
 @dataclass(frozen=True)
@@ -60,12 +64,16 @@ class WriterOptions:
         if not self.flush_period > 0:
             raise BagError(f"flush_period {self.flush_period!r}: must be > 0 (s)")
         if not isinstance(self.max_file_size, int) or not (
-                self.max_file_size == 0 or self.max_file_size >= MIN_SPLIT_SIZE):
-            raise BagError(f"max_file_size {self.max_file_size!r}: must be 0 (no split) or an "
-                           f"integer >= {MIN_SPLIT_SIZE} (bytes)")
+            self.max_file_size == 0 or self.max_file_size >= MIN_SPLIT_SIZE
+        ):
+            raise BagError(
+                f"max_file_size {self.max_file_size!r}: must be 0 (no split) or an "
+                f"integer >= {MIN_SPLIT_SIZE} (bytes)"
+            )
         if not self.max_file_duration >= 0:
-            raise BagError(f"max_file_duration {self.max_file_duration!r}: must be >= 0 (s, 0 "
-                           "for no split)")
+            raise BagError(
+                f"max_file_duration {self.max_file_duration!r}: must be >= 0 (s, 0 for no split)"
+            )
 
 
 @dataclass
@@ -109,8 +117,9 @@ class BagWriter:
         self._error = None
         self._closed = False
         if os.path.lexists(self.path):
-            raise BagError(f"bag {self.path} already exists: choose another name (bags are "
-                           "never overwritten)")
+            raise BagError(
+                f"bag {self.path} already exists: choose another name (bags are never overwritten)"
+            )
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.mkdir()
@@ -146,8 +155,11 @@ class BagWriter:
     @property
     def info(self):
         """A :class:`~pfh_ros.bag.metadata.BagInfo` of what has been written so far."""
-        return md.BagInfo(topics={n: t.info for n, t in self._topics.items()},
-                          files=list(self._files), custom_data=dict(self.custom_data))
+        return md.BagInfo(
+            topics={n: t.info for n, t in self._topics.items()},
+            files=list(self._files),
+            custom_data=dict(self.custom_data),
+        )
 
     def add_topic(self, name, type_name, offered_qos_profiles="", type_description_hash=None):
         """Declare a topic before its first message.
@@ -160,15 +172,27 @@ class BagWriter:
         with self._lock:
             if name in self._topics:
                 if self._topics[name].info.type != type_name:
-                    raise BagError(f"topic {name!r} is already in the bag with type "
-                                   f"{self._topics[name].info.type}, not {type_name}")
+                    raise BagError(
+                        f"topic {name!r} is already in the bag with type "
+                        f"{self._topics[name].info.type}, not {type_name}"
+                    )
                 return
             encoding, definition = message_definition(type_name)
-            digest = type_description_hash if type_description_hash is not None \
+            digest = (
+                type_description_hash
+                if type_description_hash is not None
                 else type_hash(type_name)
-            topic = _Topic(md.TopicInfo(name=name, type=type_name,
-                                        offered_qos_profiles=offered_qos_profiles,
-                                        type_description_hash=digest), encoding, definition)
+            )
+            topic = _Topic(
+                md.TopicInfo(
+                    name=name,
+                    type=type_name,
+                    offered_qos_profiles=offered_qos_profiles,
+                    type_description_hash=digest,
+                ),
+                encoding,
+                definition,
+            )
             self._topics[name] = topic
             self._guard(self._register, topic)
 
@@ -199,13 +223,17 @@ class BagWriter:
             current = self._files[-1]
             opts = self.options
             if current.message_count and (
-                    (opts.max_file_size and self._stream.tell() >= opts.max_file_size)
-                    or (opts.max_file_duration
-                        and log_time - current.start_time >= opts.max_file_duration * 1e9)):
+                (opts.max_file_size and self._stream.tell() >= opts.max_file_size)
+                or (
+                    opts.max_file_duration
+                    and log_time - current.start_time >= opts.max_file_duration * 1e9
+                )
+            ):
                 self._guard(self._split)
                 current = self._files[-1]
-            self._guard(self._mcap.add_message, entry.channel_id, log_time, data, publish_time,
-                        sequence)
+            self._guard(
+                self._mcap.add_message, entry.channel_id, log_time, data, publish_time, sequence
+            )
             current.add(log_time)
             entry.info.message_count += 1
             self._unflushed = True
@@ -269,8 +297,11 @@ class BagWriter:
             raise _os_error("create", self.path / relative, error) from None
         self._files.append(md.FileInfo(path=relative))
         self._schema_ids = {}
-        self._mcap = Writer(self._stream, chunk_size=self.options.chunk_size,
-                            compression=COMPRESSIONS[self.options.compression])
+        self._mcap = Writer(
+            self._stream,
+            chunk_size=self.options.chunk_size,
+            compression=COMPRESSIONS[self.options.compression],
+        )
         self._guard(self._mcap.start, PROFILE, self._library)
         for topic in self._topics.values():
             self._guard(self._register, topic)
@@ -281,13 +312,19 @@ class BagWriter:
     def _register(self, topic):
         schema_id = self._schema_ids.get(topic.info.type)
         if schema_id is None:
-            schema_id = self._mcap.register_schema(topic.info.type, topic.encoding,
-                                                   topic.definition.encode())
+            schema_id = self._mcap.register_schema(
+                topic.info.type, topic.encoding, topic.definition.encode()
+            )
             self._schema_ids[topic.info.type] = schema_id
         topic.channel_id = self._mcap.register_channel(
-            topic.info.name, MESSAGE_ENCODING, schema_id,
-            {"offered_qos_profiles": topic.info.offered_qos_profiles,
-             "topic_type_hash": topic.info.type_description_hash})
+            topic.info.name,
+            MESSAGE_ENCODING,
+            schema_id,
+            {
+                "offered_qos_profiles": topic.info.offered_qos_profiles,
+                "topic_type_hash": topic.info.type_description_hash,
+            },
+        )
 
     def _flush_file(self):
         self._mcap.flush()
@@ -296,7 +333,9 @@ class BagWriter:
         self._unflushed = False
 
     def _finish_file(self):
-        self._mcap.add_metadata("rosbag2", {"serialized_metadata": md.serialized_metadata(self.info)})
+        self._mcap.add_metadata(
+            "rosbag2", {"serialized_metadata": md.serialized_metadata(self.info)}
+        )
         self._mcap.finish()
         self._stream.flush()
         if self.options.fsync:

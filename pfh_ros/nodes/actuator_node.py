@@ -13,6 +13,7 @@ it stepped through, see :meth:`pfh_ros.device.Device.tick`). The executor in the
 serves only services, parameters, the diagnostics timer and ``/clock``; it never sees the
 command subscription.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,10 +36,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
-from ..config import ConfigError
-from ..device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, Sample, Status, diagnose
-from ..params import MODEL_SPECS, SECTION, ActuatorParams
-from .common import config_defaults, declare_from_specs, run
+from pfh_ros.config import ConfigError
+from pfh_ros.device import (
+    DEVICE_SPECS,
+    ERROR,
+    OK,
+    WARN,
+    Device,
+    DeviceSettings,
+    Sample,
+    Status,
+    diagnose,
+)
+from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
 
 NODE_NAME = "actuator_node"
 MODEL_PREFIX = f"{SECTION}."
@@ -129,7 +140,9 @@ class ActuatorNode(Node):
     def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
         super().__init__(node_name, **kwargs)
         defaults = config_defaults("actuator.yaml")
-        params = ActuatorParams.from_mapping(declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX))
+        params = ActuatorParams.from_mapping(
+            declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
+        )
         settings = DeviceSettings.from_mapping(declare_from_specs(self, DEVICE_SPECS, defaults))
         self._refuse_unknown_overrides()
         self._device = Device(params, settings)
@@ -140,11 +153,17 @@ class ActuatorNode(Node):
         self._joints = self.create_publisher(JointState, "stage_displacements", reliable)
         self._applied = self.create_publisher(Float64, "applied_voltage", reliable)
         self._current = self.create_publisher(Float64, "drive_current", reliable)
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH)
+        self._diagnostics = self.create_publisher(
+            DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH
+        )
         # The executor never calls this subscription's callback (see _TakenByLoop).
         self._commands = self.create_subscription(
-            Float64, "voltage_cmd", lambda msg: None,
-            QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE), callback_group=_TakenByLoop())
+            Float64,
+            "voltage_cmd",
+            lambda msg: None,
+            QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE),
+            callback_group=_TakenByLoop(),
+        )
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -156,8 +175,11 @@ class ActuatorNode(Node):
         self._running = True
         self._wake = threading.Event()
         self._jump = self._clock.create_jump_callback(
-            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1)),
-            post_callback=lambda jump: self._wake.set())
+            JumpThreshold(
+                min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1)
+            ),
+            post_callback=lambda jump: self._wake.set(),
+        )
         self._thread = threading.Thread(target=self._loop, name="actuator_loop", daemon=True)
         if start_loop:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL)
@@ -165,15 +187,19 @@ class ActuatorNode(Node):
         effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
             f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
-            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}{effects}")
+            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}{effects}"
+        )
 
     def _refuse_unknown_overrides(self) -> None:
         """A parameter given to this node (file or command line) that it does not declare is
         a typo that rclpy would silently ignore: refuse it."""
         unknown = sorted(set(self._parameter_overrides) - set(self._parameters))
         if unknown:
-            raise ConfigError(unknown[0], "unknown parameter; known: model.<key> for "
-                              f"{', '.join(MODEL_SPECS)}, and {', '.join(DEVICE_SPECS)}")
+            raise ConfigError(
+                unknown[0],
+                "unknown parameter; known: model.<key> for "
+                f"{', '.join(MODEL_SPECS)}, and {', '.join(DEVICE_SPECS)}",
+            )
 
     # -- the real-time loop -------------------------------------------------------------------
 
@@ -200,7 +226,8 @@ class ActuatorNode(Node):
         except OSError as exc:
             self.get_logger().warning(
                 f"realtime_priority {priority} not granted ({exc.strerror}): the loop runs under the normal "
-                "scheduler and may miss samples on a busy machine; set realtime_priority 0 to silence this")
+                "scheduler and may miss samples on a busy machine; set realtime_priority 0 to silence this"
+            )
 
     def _sleep(self) -> None:
         """Until the next sample is due on the node's clock: a sleep to the absolute deadline
@@ -239,12 +266,17 @@ class ActuatorNode(Node):
                         clamped = value
             samples = self._device.tick(now, every=simulated)
         if refused is not None:
-            self.get_logger().warning(f"voltage_cmd {refused!r} refused: not a finite number; "
-                                      "the last valid command stays", throttle_duration_sec=WARNING_THROTTLE)
+            self.get_logger().warning(
+                f"voltage_cmd {refused!r} refused: not a finite number; "
+                "the last valid command stays",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
         if clamped is not None:
             s = self._device.settings
-            self.get_logger().warning(f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
-                                      throttle_duration_sec=WARNING_THROTTLE)
+            self.get_logger().warning(
+                f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
         for sample in samples:
             self._joints.publish(self._joint_bytes.pack(sample))
             self._applied.publish(float64_bytes(sample.voltage))
@@ -273,20 +305,35 @@ class ActuatorNode(Node):
         self._last_status = status
         array = DiagnosticArray()
         array.header.stamp = now.to_msg()
-        array.status = [DiagnosticStatus(
-            level=_LEVELS[level], name=f"{self.get_fully_qualified_name()}: actuator", message=message,
-            hardware_id=self._device.settings.hardware_id, values=[KeyValue(key=k, value=v) for k, v in values])]
+        array.status = [
+            DiagnosticStatus(
+                level=_LEVELS[level],
+                name=f"{self.get_fully_qualified_name()}: actuator",
+                message=message,
+                hardware_id=self._device.settings.hardware_id,
+                values=[KeyValue(key=k, value=v) for k, v in values],
+            )
+        ]
         self._diagnostics.publish(array)
 
     # -- parameters at run time -----------------------------------------------------------------
 
-    def _proposed(self, parameters: list[Parameter]) -> tuple[ActuatorParams | None, DeviceSettings | None]:
+    def _proposed(
+        self, parameters: list[Parameter]
+    ) -> tuple[ActuatorParams | None, DeviceSettings | None]:
         """The model parameters and settings that ``parameters`` would give, validated by the
         core (ConfigError naming the parameter if not); None for a part they leave alone."""
-        model = {p.name[len(MODEL_PREFIX):]: p.value for p in parameters
-                 if p.name.startswith(MODEL_PREFIX) and p.name[len(MODEL_PREFIX):] in MODEL_SPECS}
+        model = {
+            p.name[len(MODEL_PREFIX) :]: p.value
+            for p in parameters
+            if p.name.startswith(MODEL_PREFIX) and p.name[len(MODEL_PREFIX) :] in MODEL_SPECS
+        }
         device = {p.name: p.value for p in parameters if p.name in DEVICE_SPECS}
-        params = ActuatorParams.from_mapping({**self._device.params.as_dict(), **model}) if model else None
+        params = (
+            ActuatorParams.from_mapping({**self._device.params.as_dict(), **model})
+            if model
+            else None
+        )
         settings = self._device.settings.replace(**device) if device else None
         return params, settings
 

@@ -5,6 +5,7 @@ A node's parameters are declared once, from :class:`~pfh_ros.config.ParamSpec` t
 core also validates against; their default values come from the node's installed YAML in
 ``config/``, and ``--ros-args --params-file`` overrides them as usual.
 """
+
 from __future__ import annotations
 
 import sys
@@ -13,14 +14,18 @@ from typing import Any, Callable, Mapping, Sequence
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from ..config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
+from pfh_ros.config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
 
-_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
-          bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+_TYPES = {
+    float: ParameterType.PARAMETER_DOUBLE,
+    int: ParameterType.PARAMETER_INTEGER,
+    bool: ParameterType.PARAMETER_BOOL,
+    str: ParameterType.PARAMETER_STRING,
+}
 
 
 def config_defaults(file_name: str) -> dict[str, Any]:
@@ -32,19 +37,29 @@ def config_defaults(file_name: str) -> dict[str, Any]:
 def descriptor(spec: ParamSpec, name: str | None = None) -> ParameterDescriptor:
     """A ROS parameter descriptor for a spec: type, description with unit and range, and
     the range itself where ROS can express it (rclpy then enforces it)."""
-    text = spec.description + (f" [{spec.unit}]" if spec.unit else "") + f"; allowed: {spec.range_text()}"
+    text = (
+        spec.description
+        + (f" [{spec.unit}]" if spec.unit else "")
+        + f"; allowed: {spec.range_text()}"
+    )
     d = ParameterDescriptor(name=name or spec.name, type=_TYPES[spec.kind], description=text)
     if spec.kind in (float, int) and spec.minimum is not None and spec.maximum is not None:
         if spec.kind is float:
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
-                                                         to_value=float(spec.maximum), step=0.0)]
+            d.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0
+                )
+            ]
         else:
-            d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+            d.integer_range = [
+                IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)
+            ]
     return d
 
 
-def declare_from_specs(node: Node, specs: Mapping[str, ParamSpec], defaults: Mapping[str, Any],
-                       prefix: str = "") -> dict[str, Any]:
+def declare_from_specs(
+    node: Node, specs: Mapping[str, ParamSpec], defaults: Mapping[str, Any], prefix: str = ""
+) -> dict[str, Any]:
     """Declare ``prefix + name`` for every spec with its default from ``defaults`` (the
     node's config file; a spec without a default there is a ConfigError). Returns the
     values in force after overrides, keyed by spec name, each checked against its spec."""

@@ -13,6 +13,7 @@ Services (std_srvs/Trigger): ``~/start``, ``~/stop``, ``~/pause``, ``~/resume``.
 SIGTERM finish the bag. A write error (unwritable folder, full disk) stops the bag with an
 ERROR in ``/diagnostics``; what reached the disk can be completed with ``pfh-bag repair``.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -39,43 +40,96 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from ..bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
-from ..config import ConfigError, ParamSpec
-from .common import config_defaults, declare_from_specs, run
+from pfh_ros.bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
+from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
 
 CONFIG = "recorder.yaml"
 
-RECORDER_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("topics_regex", str, "record every topic this regular expression fully matches, "
-              "as well as 'topics' (empty: only 'topics')"),
-    ParamSpec("discovery_period", float, "period of the search for new topics", "s",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("autostart", bool, "start a bag when the node starts"),
-    ParamSpec("output_folder", str, "folder in which bags are created"),
-    ParamSpec("bag_name", str, "name of the next bag (empty: pfh_<local time>)"),
-    ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
-    ParamSpec("poll_period", float, "sleep of the receive thread when all queues are empty", "s",
-              minimum=0.0, exclusive_minimum=True, maximum=0.1),
-    ParamSpec("idle_poll_period", float, "longest sleep of the receive thread: its sleep doubles "
-              "from poll_period up to this while nothing arrives", "s", minimum=0.0,
-              exclusive_minimum=True, maximum=1.0),
-    ParamSpec("parameters_timeout", float, "wait for the parameters of 'parameters_from'", "s",
-              minimum=0.0),
-    ParamSpec("diagnostics_period", float, "period of the /diagnostics reports", "s",
-              minimum=0.0, exclusive_minimum=True),
-)}
+RECORDER_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "topics_regex",
+            str,
+            "record every topic this regular expression fully matches, "
+            "as well as 'topics' (empty: only 'topics')",
+        ),
+        ParamSpec(
+            "discovery_period",
+            float,
+            "period of the search for new topics",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+        ParamSpec("autostart", bool, "start a bag when the node starts"),
+        ParamSpec("output_folder", str, "folder in which bags are created"),
+        ParamSpec("bag_name", str, "name of the next bag (empty: pfh_<local time>)"),
+        ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
+        ParamSpec(
+            "poll_period",
+            float,
+            "sleep of the receive thread when all queues are empty",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=0.1,
+        ),
+        ParamSpec(
+            "idle_poll_period",
+            float,
+            "longest sleep of the receive thread: its sleep doubles "
+            "from poll_period up to this while nothing arrives",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "parameters_timeout",
+            float,
+            "wait for the parameters of 'parameters_from'",
+            "s",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "diagnostics_period",
+            float,
+            "period of the /diagnostics reports",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+    )
+}
 
-STORAGE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("compression", str, "chunk compression", choices=("zstd", "lz4", "none")),
-    ParamSpec("chunk_size", int, "bytes of messages per chunk", "B", minimum=1),
-    ParamSpec("flush_period", float, "longest time between flushes to the disk", "s",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("fsync", bool, "sync the file to the disk at each flush"),
-    ParamSpec("max_bag_size", int, "bytes per file before a split (0: no split)", "B",
-              minimum=0),
-    ParamSpec("max_bag_duration", float, "seconds per file before a split (0: no split)", "s",
-              minimum=0.0),
-)}
+STORAGE_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("compression", str, "chunk compression", choices=("zstd", "lz4", "none")),
+        ParamSpec("chunk_size", int, "bytes of messages per chunk", "B", minimum=1),
+        ParamSpec(
+            "flush_period",
+            float,
+            "longest time between flushes to the disk",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+        ParamSpec("fsync", bool, "sync the file to the disk at each flush"),
+        ParamSpec(
+            "max_bag_size", int, "bytes per file before a split (0: no split)", "B", minimum=0
+        ),
+        ParamSpec(
+            "max_bag_duration",
+            float,
+            "seconds per file before a split (0: no split)",
+            "s",
+            minimum=0.0,
+        ),
+    )
+}
 
 LIST_PARAMETERS = {
     "topics": "topics to record; relative names resolve in the node's namespace",
@@ -147,10 +201,12 @@ def _duration(value) -> dict[str, int]:
 def qos_dict(profile: QoSProfile) -> dict[str, Any]:
     """A publisher's QoS as rosbag2 (metadata version 9) stores it."""
     return {
-        "history": profile.history.name.lower(), "depth": profile.depth,
+        "history": profile.history.name.lower(),
+        "depth": profile.depth,
         "reliability": profile.reliability.name.lower(),
         "durability": profile.durability.name.lower(),
-        "deadline": _duration(profile.deadline), "lifespan": _duration(profile.lifespan),
+        "deadline": _duration(profile.deadline),
+        "lifespan": _duration(profile.lifespan),
         "liveliness": profile.liveliness.name.lower(),
         "liveliness_lease_duration": _duration(profile.liveliness_lease_duration),
         "avoid_ros_namespace_conventions": profile.avoid_ros_namespace_conventions,
@@ -161,12 +217,15 @@ def adapted_qos(offers: list[QoSProfile], depth: int) -> QoSProfile:
     """rosbag2's ``adapt_request_to_offers``: reliable only if every publisher is, transient
     local only if every publisher is, so that the subscription matches all of them."""
     reliable = bool(offers) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offers)
-    latched = bool(offers) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable
-                      else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                      else DurabilityPolicy.VOLATILE)
+    latched = bool(offers) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def package_version() -> str:
@@ -188,21 +247,32 @@ class RecorderNode(Node):
         for name, text in LIST_PARAMETERS.items():
             if name not in defaults:
                 raise ConfigError(name, "no default in the node's config file")
-            value = self.declare_parameter(name, defaults[name], ParameterDescriptor(
-                name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=text)).value
+            value = self.declare_parameter(
+                name,
+                defaults[name],
+                ParameterDescriptor(
+                    name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=text
+                ),
+            ).value
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                 raise ConfigError(name, f"{value!r} is not a list of strings")
             self.settings[name] = [v for v in value if v]  # [''] is how ROS says "none"
         try:
-            self._regex = re.compile(self.settings["topics_regex"]) \
-                if self.settings["topics_regex"] else None
+            self._regex = (
+                re.compile(self.settings["topics_regex"])
+                if self.settings["topics_regex"]
+                else None
+            )
         except re.error as exc:
             raise ConfigError("topics_regex", f"not a regular expression: {exc}") from None
         self._options = WriterOptions(
-            compression=self.storage["compression"], chunk_size=self.storage["chunk_size"],
-            flush_period=self.storage["flush_period"], fsync=self.storage["fsync"],
+            compression=self.storage["compression"],
+            chunk_size=self.storage["chunk_size"],
+            flush_period=self.storage["flush_period"],
+            fsync=self.storage["fsync"],
             max_file_size=self.storage["max_bag_size"],
-            max_file_duration=self.storage["max_bag_duration"])
+            max_file_duration=self.storage["max_bag_duration"],
+        )
         self._wanted = {self.resolve_topic_name(t) for t in self.settings["topics"]}
         self._lock = threading.Lock()
         self._recorded: list[_Recorded] = []
@@ -214,16 +284,21 @@ class RecorderNode(Node):
         self._not_spun = _NotSpun()
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        for name, handler in (("start", self._on_start), ("stop", self._on_stop),
-                              ("pause", self._on_pause), ("resume", self._on_resume)):
+        for name, handler in (
+            ("start", self._on_start),
+            ("stop", self._on_stop),
+            ("pause", self._on_pause),
+            ("resume", self._on_resume),
+        ):
             self.create_service(Trigger, f"~/{name}", handler)
         if self.settings["autostart"]:
             ok, message = self.start()
             if not ok:
                 self.get_logger().error(message)
         self._stop_event = threading.Event()
-        self._receiver = threading.Thread(target=self._receive_loop, name="recorder-rx",
-                                          daemon=True)
+        self._receiver = threading.Thread(
+            target=self._receive_loop, name="recorder-rx", daemon=True
+        )
         self._receiver.start()
         self._discover()
         self.create_timer(self.settings["discovery_period"], self._discover)
@@ -239,14 +314,23 @@ class RecorderNode(Node):
                 return False, f"already recording to {self._bag.writer.path}"
             folder = Path(os.path.expanduser(self.settings["output_folder"]))
             try:
-                writer = BagWriter(self._bag_path(folder), self._options,
-                                   library=f"pfh_ros/{package_version()} recorder_node")
+                writer = BagWriter(
+                    self._bag_path(folder),
+                    self._options,
+                    library=f"pfh_ros/{package_version()} recorder_node",
+                )
                 now = time.time_ns()
-                writer.add_metadata(RECORD, {
-                    "version": package_version(), "start_time": str(now),
-                    "start_time_utc": datetime.datetime.fromtimestamp(
-                        now / 1e9, tz=datetime.timezone.utc).isoformat(),
-                    "recorder": self.get_fully_qualified_name()})
+                writer.add_metadata(
+                    RECORD,
+                    {
+                        "version": package_version(),
+                        "start_time": str(now),
+                        "start_time_utc": datetime.datetime.fromtimestamp(
+                            now / 1e9, tz=datetime.timezone.utc
+                        ).isoformat(),
+                        "recorder": self.get_fully_qualified_name(),
+                    },
+                )
                 for entry in self._recorded:
                     writer.add_topic(entry.topic, entry.type_name, entry.qos_text)
             except BagError as exc:
@@ -254,11 +338,15 @@ class RecorderNode(Node):
                 return False, str(exc)
             for entry in self._recorded:
                 entry.drops = 0
-            self._bag = _Bag(writer=writer, started=time.monotonic(),
-                             deadline=time.monotonic() + self.settings["parameters_timeout"],
-                             parameter_requests=[
-                                 _ParameterRequest(node=n, client=self._parameter_client(n))
-                                 for n in self.settings["parameters_from"]])
+            self._bag = _Bag(
+                writer=writer,
+                started=time.monotonic(),
+                deadline=time.monotonic() + self.settings["parameters_timeout"],
+                parameter_requests=[
+                    _ParameterRequest(node=n, client=self._parameter_client(n))
+                    for n in self.settings["parameters_from"]
+                ],
+            )
             self._paused = False
             self._error = ""
             self._last_bag = str(writer.path)
@@ -343,9 +431,14 @@ class RecorderNode(Node):
         drops = {e.topic: e.drops for e in self._recorded if e.single_publisher}
         unknown = [e.topic for e in self._recorded if not e.single_publisher]
         try:
-            writer.add_metadata(DROPS_RECORD, {**{t: str(n) for t, n in drops.items()},
-                                               "total": str(sum(drops.values())),
-                                               "not_detected": " ".join(unknown)})
+            writer.add_metadata(
+                DROPS_RECORD,
+                {
+                    **{t: str(n) for t, n in drops.items()},
+                    "total": str(sum(drops.values())),
+                    "not_detected": " ".join(unknown),
+                },
+            )
             writer.close()
         except BagError as exc:
             self._error = str(exc)
@@ -354,12 +447,15 @@ class RecorderNode(Node):
             except BagError:
                 pass
             return False, f"bag {writer.path} stopped by an error: {exc}"
-        return True, (f"finished {writer.path}: {writer.message_count} messages, "
-                      f"{sum(drops.values())} dropped")
+        return True, (
+            f"finished {writer.path}: {writer.message_count} messages, "
+            f"{sum(drops.values())} dropped"
+        )
 
     def _matches(self, topic: str) -> bool:
-        return topic in self._wanted or (self._regex is not None and
-                                         self._regex.fullmatch(topic) is not None)
+        return topic in self._wanted or (
+            self._regex is not None and self._regex.fullmatch(topic) is not None
+        )
 
     def _discover(self):
         known = {e.topic: e for e in self._recorded}
@@ -381,10 +477,15 @@ class RecorderNode(Node):
             offers = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if not offers:
                 continue
-            added.append(_Recorded(topic=topic, type_name=types[0],
-                                   subscription=self._subscribe(python_class, topic, offers),
-                                   qos_text=qos_profiles_yaml([qos_dict(p) for p in offers]),
-                                   single_publisher=len(offers) == 1))
+            added.append(
+                _Recorded(
+                    topic=topic,
+                    type_name=types[0],
+                    subscription=self._subscribe(python_class, topic, offers),
+                    qos_text=qos_profiles_yaml([qos_dict(p) for p in offers]),
+                    single_publisher=len(offers) == 1,
+                )
+            )
         if not added:
             return
         with self._lock:
@@ -400,9 +501,13 @@ class RecorderNode(Node):
 
     def _subscribe(self, python_class, topic: str, offers: list[QoSProfile]):
         return self.create_subscription(
-            python_class, topic, lambda *_: None,
+            python_class,
+            topic,
+            lambda *_: None,
             adapted_qos(offers, self.settings["queue_depth"]),
-            callback_group=self._not_spun, raw=True)
+            callback_group=self._not_spun,
+            raw=True,
+        )
 
     def _follow_publishers(self, entry: _Recorded):
         """Count the publishers (drops are only attributed with one), and subscribe again if
@@ -422,9 +527,11 @@ class RecorderNode(Node):
             old, entry.subscription = entry.subscription, replacement
             entry.last_sequence = None
         self.destroy_subscription(old)
-        self.get_logger().info(f"{entry.topic}: subscribed again with "
-                               f"{wanted.reliability.name.lower()} reliability, "
-                               f"{wanted.durability.name.lower()} durability for new publishers")
+        self.get_logger().info(
+            f"{entry.topic}: subscribed again with "
+            f"{wanted.reliability.name.lower()} reliability, "
+            f"{wanted.durability.name.lower()} durability for new publishers"
+        )
 
     def _refuse(self, topic: str, why: str):
         self._refused.add(topic)
@@ -464,14 +571,18 @@ class RecorderNode(Node):
     def _store_locked(self, entry: _Recorded, data: bytes, info: dict):
         sequence = info.get("publication_sequence_number")
         if sequence is not None:
-            if entry.last_sequence is not None and sequence > entry.last_sequence + 1 \
-                    and entry.single_publisher:
+            if (
+                entry.last_sequence is not None
+                and sequence > entry.last_sequence + 1
+                and entry.single_publisher
+            ):
                 entry.drops += sequence - entry.last_sequence - 1
             entry.last_sequence = sequence
         if self._bag is None or self._paused:
             return
-        self._bag.writer.write(entry.topic, data, info["received_timestamp"],
-                               info["source_timestamp"], sequence or 0)
+        self._bag.writer.write(
+            entry.topic, data, info["received_timestamp"], info["source_timestamp"], sequence or 0
+        )
 
     def _fail_locked(self, exc: BagError):
         bag, self._bag = self._bag, None
@@ -497,20 +608,29 @@ class RecorderNode(Node):
             if request.client.services_are_ready():
                 request.requested = True
                 request.client.list_parameters(
-                    callback=lambda future, r=request, b=bag: self._on_list(future, r, b))
+                    callback=lambda future, r=request, b=bag: self._on_list(future, r, b)
+                )
             elif late:
                 self._store_parameters(bag, request, None)
 
     def _on_list(self, future, request, bag):
         names = list(future.result().result.names) if future.result() else []
         request.client.get_parameters(
-            names, callback=lambda f, r=request, b=bag, n=names: self._on_get(f, r, b, n))
+            names, callback=lambda f, r=request, b=bag, n=names: self._on_get(f, r, b, n)
+        )
 
     def _on_get(self, future, request, bag, names):
         values = future.result().values if future.result() else None
-        self._store_parameters(bag, request, None if values is None else {
-            name: json.dumps(parameter_value_to_python(value), default=list)
-            for name, value in zip(names, values)})
+        self._store_parameters(
+            bag,
+            request,
+            None
+            if values is None
+            else {
+                name: json.dumps(parameter_value_to_python(value), default=list)
+                for name, value in zip(names, values)
+            },
+        )
 
     def _store_parameters(self, bag, request, values):
         if request.done:
@@ -540,13 +660,22 @@ class RecorderNode(Node):
         else:
             status.level = DiagnosticStatus.OK
             status.message = "paused" if paused else "recording" if bag else "idle"
-        values = {"state": "paused" if paused else "recording" if bag else "idle", "bag": path,
-                  "messages": str(written), "dropped": str(drops),
-                  "messages_per_s": f"{written / elapsed:.1f}" if elapsed > 0 else "0.0",
-                  "topics": " ".join(e.topic for e in recorded)}
+        values = {
+            "state": "paused" if paused else "recording" if bag else "idle",
+            "bag": path,
+            "messages": str(written),
+            "dropped": str(drops),
+            "messages_per_s": f"{written / elapsed:.1f}" if elapsed > 0 else "0.0",
+            "topics": " ".join(e.topic for e in recorded),
+        }
         values.update({f"dropped {e.topic}": str(e.drops) for e in recorded if e.drops})
-        values.update({f"drops not detected {e.topic}": "several publishers"
-                       for e in recorded if not e.single_publisher})
+        values.update(
+            {
+                f"drops not detected {e.topic}": "several publishers"
+                for e in recorded
+                if not e.single_publisher
+            }
+        )
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

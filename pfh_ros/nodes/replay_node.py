@@ -7,6 +7,7 @@ played and divided by ``rate``; the bag is read lazily (a chunk at a time). ``/c
 ``adapt_offer_to_recorded_offers``). ``~/pause`` and ``~/resume`` (std_srvs/Trigger) hold and
 continue playback. The node ends when the bag is played (unless ``loop``).
 """
+
 from __future__ import annotations
 
 import re
@@ -21,28 +22,52 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from ..bag import BagError, BagReader
-from ..config import ConfigError, ParamSpec
-from .common import config_defaults, declare_from_specs, run
-from .recorder_node import message_class
+from pfh_ros.bag import BagError, BagReader
+from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.nodes.recorder_node import message_class
 
 CONFIG = "replay.yaml"
 
-REPLAY_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("bag", str, "the bag folder or .mcap file to play"),
-    ParamSpec("rate", float, "playback speed factor", minimum=0.0, exclusive_minimum=True,
-              maximum=1000.0),
-    ParamSpec("loop", bool, "start again at the end"),
-    ParamSpec("start_offset", float, "time after the bag's first message where playback starts",
-              "s", minimum=0.0),
-    ParamSpec("topics_regex", str, "play only the topics this fully matches (empty: all)"),
-    ParamSpec("clock_frequency", float, "rate of /clock in bag time (0: none)", "Hz",
-              minimum=0.0, maximum=10000.0),
-    ParamSpec("queue_depth", int, "history depth of the publishers", minimum=1),
-    ParamSpec("wait_for_subscribers", int, "subscribers per topic to wait for before playing",
-              minimum=0),
-    ParamSpec("start_paused", bool, "wait for ~/resume before playing"),
-)}
+REPLAY_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("bag", str, "the bag folder or .mcap file to play"),
+        ParamSpec(
+            "rate",
+            float,
+            "playback speed factor",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1000.0,
+        ),
+        ParamSpec("loop", bool, "start again at the end"),
+        ParamSpec(
+            "start_offset",
+            float,
+            "time after the bag's first message where playback starts",
+            "s",
+            minimum=0.0,
+        ),
+        ParamSpec("topics_regex", str, "play only the topics this fully matches (empty: all)"),
+        ParamSpec(
+            "clock_frequency",
+            float,
+            "rate of /clock in bag time (0: none)",
+            "Hz",
+            minimum=0.0,
+            maximum=10000.0,
+        ),
+        ParamSpec("queue_depth", int, "history depth of the publishers", minimum=1),
+        ParamSpec(
+            "wait_for_subscribers",
+            int,
+            "subscribers per topic to wait for before playing",
+            minimum=0,
+        ),
+        ParamSpec("start_paused", bool, "wait for ~/resume before playing"),
+    )
+}
 
 _LONGEST_SLEEP = 0.05  # s: how long the player sleeps at most before looking at pause/stop
 _ACK_TIMEOUT = 1.0  # s: at the end, how long reliable subscribers may take to acknowledge
@@ -57,12 +82,14 @@ def recorded_qos(offered_qos_profiles: str, depth: int) -> QoSProfile:
         profiles = []
     reliable = all(str(p.get("reliability")).lower() in ("reliable", "1") for p in profiles)
     latched = bool(profiles) and all(
-        str(p.get("durability")).lower() in ("transient_local", "1") for p in profiles)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable
-                      else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                      else DurabilityPolicy.VOLATILE)
+        str(p.get("durability")).lower() in ("transient_local", "1") for p in profiles
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 class ReplayNode(Node):
@@ -84,21 +111,30 @@ class ReplayNode(Node):
         self._played = [t for t in self._reader.topics.values() if pattern.fullmatch(t.name)]
         if not self._played:
             self._reader.close()
-            raise ConfigError("topics_regex", f"{self.settings['topics_regex']!r} matches none of "
-                              f"the bag's topics {sorted(self._reader.topics)}")
+            raise ConfigError(
+                "topics_regex",
+                f"{self.settings['topics_regex']!r} matches none of "
+                f"the bag's topics {sorted(self._reader.topics)}",
+            )
         self._outputs = {}
         for topic in self._played:
             try:
                 python_class = message_class(topic.type)
             except (ImportError, AttributeError, ValueError):
                 self._reader.close()
-                raise ConfigError("bag", f"{topic.name}: type {topic.type} is not installed") \
-                    from None
+                raise ConfigError(
+                    "bag", f"{topic.name}: type {topic.type} is not installed"
+                ) from None
             self._outputs[topic.name] = self.create_publisher(
-                python_class, topic.name,
-                recorded_qos(topic.offered_qos_profiles, self.settings["queue_depth"]))
-        self._clock_out = self.create_publisher(Clock, "/clock", 10) \
-            if self.settings["clock_frequency"] > 0 else None
+                python_class,
+                topic.name,
+                recorded_qos(topic.offered_qos_profiles, self.settings["queue_depth"]),
+            )
+        self._clock_out = (
+            self.create_publisher(Clock, "/clock", 10)
+            if self.settings["clock_frequency"] > 0
+            else None
+        )
         self._paused = threading.Event()
         if self.settings["start_paused"]:
             self._paused.set()
@@ -144,8 +180,11 @@ class ReplayNode(Node):
 
     def _wait_for_subscribers(self):
         wanted = self.settings["wait_for_subscribers"]
-        while wanted and not self._stopping.is_set() and any(
-                p.get_subscription_count() < wanted for p in self._outputs.values()):
+        while (
+            wanted
+            and not self._stopping.is_set()
+            and any(p.get_subscription_count() < wanted for p in self._outputs.values())
+        ):
             time.sleep(0.01)
 
     def _play_once(self):

@@ -2,7 +2,7 @@
 
 Publishes ``voltage_cmd`` (the amplifier's output, clamped to [out_min, out_max]) and
 ``generator_output`` (the generator's signal), std_msgs/Float64, reliable, at ``rate_hz``.
-Each value is the generator's (:mod:`pfh_ros.generator`) at the clock time of publishing,
+Each value is the generator's (:mod:`pfh_ros.waveform.generator`) at the clock time of publishing,
 counted from the node's first valid clock reading: jitter and ``use_sim_time`` do not distort
 the waveform. Services ``~/start`` and ``~/stop`` (std_srvs/Trigger) start and end a run;
 ``autostart`` starts one at the first valid clock reading. Every parameter is declared from
@@ -15,6 +15,7 @@ costs twice the CPU of this plain wait, a jump callback and an event per call). 
 deadlines at once, up to :data:`MAX_LAG_NS`, so the count of messages holds. Under ``use_sim_time`` the thread still wakes at
 ``rate_hz`` of wall time but publishes only when the ROS clock has advanced by a period.
 """
+
 from __future__ import annotations
 
 import threading
@@ -28,19 +29,39 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from ..config import ConfigError, ParamSpec
-from ..generator import GENERATOR_SPECS, SETTING_NAMES, SWEEP_AMPLITUDE, Generator, GeneratorSettings
-from ..waveforms import WAVEFORM_SPECS
-from .common import config_defaults, declare_from_specs, descriptor, run
+from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, descriptor, run
+from pfh_ros.waveform.generator import (
+    GENERATOR_SPECS,
+    SETTING_NAMES,
+    SWEEP_AMPLITUDE,
+    Generator,
+    GeneratorSettings,
+)
+from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 
 NODE_NAME = "waveform_node"
 CONFIG_FILE = "waveform.yaml"
 
-NODE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("rate_hz", float, "publishing rate of voltage_cmd and generator_output", "Hz",
-              minimum=0.0, exclusive_minimum=True, maximum=10000.0),
-    ParamSpec("autostart", bool, "start a run at the first valid clock reading; false: wait for ~/start"),
-)}
+NODE_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "rate_hz",
+            float,
+            "publishing rate of voltage_cmd and generator_output",
+            "Hz",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=10000.0,
+        ),
+        ParamSpec(
+            "autostart",
+            bool,
+            "start a run at the first valid clock reading; false: wait for ~/start",
+        ),
+    )
+}
 #: The scalar parameters; ``sweep_amplitudes_pp`` (a list of doubles) is declared beside them.
 SCALAR_SPECS: dict[str, ParamSpec] = {**WAVEFORM_SPECS, **GENERATOR_SPECS, **NODE_SPECS}
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -73,9 +94,12 @@ class WaveformNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
             f"{settings.waveform.describe()}, gain {settings.amplifier_gain:g}, at {values['rate_hz']:g} Hz"
-            + ("" if values["autostart"] else "; waiting for ~/start"))
+            + ("" if values["autostart"] else "; waiting for ~/start")
+        )
         self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="waveform_node publisher", daemon=True)
+        self._thread = threading.Thread(
+            target=self._loop, name="waveform_node publisher", daemon=True
+        )
         self._thread.start()
 
     def _declare_sweep(self, defaults: dict[str, Any]) -> tuple[float, ...]:
@@ -145,11 +169,16 @@ class WaveformNode(Node):
         with self._lock:
             t = self._seconds(self.get_clock().now().nanoseconds)
             if t is None:
-                response.success, response.message = False, "the clock has not started (use_sim_time, no /clock yet)"
+                response.success, response.message = (
+                    False,
+                    "the clock has not started (use_sim_time, no /clock yet)",
+                )
             elif self._generator.start(t):
                 delay = self._generator.settings.start_delay
                 response.success = True
-                response.message = f"started; the run begins in {delay:g} s" if delay else "started"
+                response.message = (
+                    f"started; the run begins in {delay:g} s" if delay else "started"
+                )
             else:
                 response.success, response.message = False, "already running; call ~/stop first"
         return response
@@ -159,7 +188,9 @@ class WaveformNode(Node):
             t = self._seconds(self.get_clock().now().nanoseconds)
             stopped = t is not None and self._generator.stop(t)
         response.success = stopped
-        response.message = f"stopped; output: {self._values['after']}" if stopped else "not running"
+        response.message = (
+            f"stopped; output: {self._values['after']}" if stopped else "not running"
+        )
         return response
 
     # --- parameters --------------------------------------------------------------------------

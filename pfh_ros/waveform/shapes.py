@@ -7,8 +7,9 @@ quarter cycle), then scaled: ``value = offset + amplitude_pp/2 * shape``. ``cycl
 and ``t / period`` for ``file``, whose CSV samples give the value itself (in volts, not scaled).
 ``step`` and ``ramp`` follow the time alone. The same code serves ``pfh-sim`` and waveform_node,
 which accumulates the cycles itself so that a frequency change keeps the phase continuous
-(:mod:`pfh_ros.generator`).
+(:mod:`pfh_ros.waveform.generator`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -19,7 +20,14 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml, ros_parameters
+from pfh_ros.config import (
+    ConfigError,
+    ParamSpec,
+    check_mapping,
+    config_path,
+    read_yaml,
+    ros_parameters,
+)
 
 
 def sine_shape(phase: np.ndarray, duty_cycle: float = 0.5) -> np.ndarray:
@@ -66,25 +74,69 @@ CHIRP_SWEEPS: tuple[str, ...] = ("linear", "logarithmic")
 
 _POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
 
-WAVEFORM_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("waveform", str, "the shape", choices=KINDS),
-    ParamSpec("amplitude_pp", float, "peak-to-peak amplitude (step, ramp: the rise; file: not used)", "V",
-              minimum=0.0),
-    ParamSpec("offset", float, "DC offset, the mean of the periodic shapes (file: not used)", "V"),
-    ParamSpec("frequency", float, "frequency of the periodic shapes", "Hz", **_POSITIVE),
-    ParamSpec("phase_deg", float, "phase at the start (periodic shapes, chirp, file)", "deg"),
-    ParamSpec("duty_cycle", float, "square: fraction of each cycle spent high", "",
-              minimum=0.0, exclusive_minimum=True, maximum=1.0, exclusive_maximum=True),
-    ParamSpec("step_time", float, "step, ramp: when the rise begins, after the start", "s", minimum=0.0),
-    ParamSpec("ramp_time", float, "ramp: duration of the rise from low to high", "s", **_POSITIVE),
-    ParamSpec("chirp_start_frequency", float, "chirp: frequency at the start", "Hz", **_POSITIVE),
-    ParamSpec("chirp_end_frequency", float, "chirp: frequency reached after chirp_time, and kept", "Hz",
-              **_POSITIVE),
-    ParamSpec("chirp_time", float, "chirp: duration of the sweep from start to end frequency", "s", **_POSITIVE),
-    ParamSpec("chirp_sweep", str, "chirp: how the frequency changes with time", choices=CHIRP_SWEEPS),
-    ParamSpec("file_path", str, "file: CSV of time (s) and voltage (V) rows, one period, repeated; "
-                                "empty: none"),
-)}
+WAVEFORM_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("waveform", str, "the shape", choices=KINDS),
+        ParamSpec(
+            "amplitude_pp",
+            float,
+            "peak-to-peak amplitude (step, ramp: the rise; file: not used)",
+            "V",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "offset", float, "DC offset, the mean of the periodic shapes (file: not used)", "V"
+        ),
+        ParamSpec("frequency", float, "frequency of the periodic shapes", "Hz", **_POSITIVE),
+        ParamSpec("phase_deg", float, "phase at the start (periodic shapes, chirp, file)", "deg"),
+        ParamSpec(
+            "duty_cycle",
+            float,
+            "square: fraction of each cycle spent high",
+            "",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0,
+            exclusive_maximum=True,
+        ),
+        ParamSpec(
+            "step_time",
+            float,
+            "step, ramp: when the rise begins, after the start",
+            "s",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "ramp_time", float, "ramp: duration of the rise from low to high", "s", **_POSITIVE
+        ),
+        ParamSpec(
+            "chirp_start_frequency", float, "chirp: frequency at the start", "Hz", **_POSITIVE
+        ),
+        ParamSpec(
+            "chirp_end_frequency",
+            float,
+            "chirp: frequency reached after chirp_time, and kept",
+            "Hz",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "chirp_time",
+            float,
+            "chirp: duration of the sweep from start to end frequency",
+            "s",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "chirp_sweep", str, "chirp: how the frequency changes with time", choices=CHIRP_SWEEPS
+        ),
+        ParamSpec(
+            "file_path",
+            str,
+            "file: CSV of time (s) and voltage (V) rows, one period, repeated; empty: none",
+        ),
+    )
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,14 +184,22 @@ def read_waveform_csv(path: str | Path, key: str = "file_path") -> SampledWavefo
                 continue
         header_allowed = False
         if len(values) != 2 or not all(math.isfinite(v) for v in values):
-            raise ConfigError(key, f"{path} line {number}: expected two finite numbers 'time_s, voltage_v', "
-                                   f"got {content!r}")
+            raise ConfigError(
+                key,
+                f"{path} line {number}: expected two finite numbers 'time_s, voltage_v', "
+                f"got {content!r}",
+            )
         if rows and values[0] <= rows[-1][0]:
-            raise ConfigError(key, f"{path} line {number}: time {values[0]!r} s does not follow "
-                                   f"{rows[-1][0]!r} s (times must increase strictly)")
+            raise ConfigError(
+                key,
+                f"{path} line {number}: time {values[0]!r} s does not follow "
+                f"{rows[-1][0]!r} s (times must increase strictly)",
+            )
         rows.append((values[0], values[1]))
     if len(rows) < 2:
-        raise ConfigError(key, f"{path}: {len(rows)} data row(s), at least 2 needed ('time_s, voltage_v')")
+        raise ConfigError(
+            key, f"{path}: {len(rows)} data row(s), at least 2 needed ('time_s, voltage_v')"
+        )
     table = np.array(rows)
     return SampledWaveform(times=table[:, 0].copy(), voltages=table[:, 1].copy())
 
@@ -169,7 +229,9 @@ class Waveform:
     def __post_init__(self) -> None:
         check_mapping(WAVEFORM_SPECS, self.settings())
         if self.waveform == "file" and not self.file_path:
-            raise ConfigError("file_path", "required with waveform 'file': a CSV of 'time_s, voltage_v' rows")
+            raise ConfigError(
+                "file_path", "required with waveform 'file': a CSV of 'time_s, voltage_v' rows"
+            )
         if self.file_path:
             object.__setattr__(self, "samples", read_waveform_csv(self.file_path))
 
@@ -188,8 +250,10 @@ class Waveform:
             return f"file {self.file_path} ({self.samples.period:g} s period)"
         level = f"{self.amplitude_pp:g} Vpp, {self.offset:g} V offset"
         if self.waveform == "chirp":
-            return (f"chirp, {level}, {self.chirp_start_frequency:g} to {self.chirp_end_frequency:g} Hz "
-                    f"in {self.chirp_time:g} s ({self.chirp_sweep})")
+            return (
+                f"chirp, {level}, {self.chirp_start_frequency:g} to {self.chirp_end_frequency:g} Hz "
+                f"in {self.chirp_time:g} s ({self.chirp_sweep})"
+            )
         if self.waveform in ("step", "ramp"):
             rise = f" over {self.ramp_time:g} s" if self.waveform == "ramp" else ""
             return f"{self.waveform}, {level}, rising at {self.step_time:g} s{rise}"
@@ -200,9 +264,14 @@ class Waveform:
 
         ``file`` is refused: its voltages come from the CSV, not from amplitude and offset."""
         if self.waveform == "file":
-            raise ConfigError("waveform", "'file' plays the CSV's voltages, which amplitude_pp and offset "
-                                          "cannot scale; multiply the values by the gain instead")
-        return dataclasses.replace(self, amplitude_pp=self.amplitude_pp * gain, offset=self.offset * gain)
+            raise ConfigError(
+                "waveform",
+                "'file' plays the CSV's voltages, which amplitude_pp and offset "
+                "cannot scale; multiply the values by the gain instead",
+            )
+        return dataclasses.replace(
+            self, amplitude_pp=self.amplitude_pp * gain, offset=self.offset * gain
+        )
 
     def cycles(self, t: np.ndarray | float) -> np.ndarray:
         """Cycles completed ``t`` seconds after the start, ``phase_deg`` not included; zero for
@@ -220,7 +289,7 @@ class Waveform:
         f0, f1, span = self.chirp_start_frequency, self.chirp_end_frequency, self.chirp_time
         during = np.minimum(t, span)
         if self.chirp_sweep == "linear":
-            swept = f0 * during + (f1 - f0) * during ** 2 / (2.0 * span)
+            swept = f0 * during + (f1 - f0) * during**2 / (2.0 * span)
         elif f1 == f0:
             swept = f0 * during
         else:
@@ -246,15 +315,25 @@ class Waveform:
             shape = 2.0 * np.clip((t - self.step_time) / self.ramp_time, 0.0, 1.0) - 1.0
         else:
             phase = np.asarray(cycles, dtype=float) + self.phase_deg / 360.0
-            shape = sine_shape(phase) if self.waveform == "chirp" else SHAPES[self.waveform](phase, self.duty_cycle)
+            shape = (
+                sine_shape(phase)
+                if self.waveform == "chirp"
+                else SHAPES[self.waveform](phase, self.duty_cycle)
+            )
         return self.offset + 0.5 * self.amplitude_pp * shape
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         return self.at(t, self.cycles(t))
 
 
-AMPLIFIER_GAIN = ParamSpec("amplifier_gain", float, "voltage amplifier gain after the generator", "V/V",
-                           minimum=0.0, exclusive_minimum=True)
+AMPLIFIER_GAIN = ParamSpec(
+    "amplifier_gain",
+    float,
+    "voltage amplifier gain after the generator",
+    "V/V",
+    minimum=0.0,
+    exclusive_minimum=True,
+)
 
 
 def load_drive(path: str | Path | None = None) -> tuple[Waveform, float]:
@@ -263,7 +342,9 @@ def load_drive(path: str | Path | None = None) -> tuple[Waveform, float]:
     path = Path(path) if path is not None else config_path("waveform.yaml")
     parameters = ros_parameters(read_yaml(path), str(path))
     try:
-        generator = Waveform.from_mapping({k: v for k, v in parameters.items() if k in WAVEFORM_SPECS})
+        generator = Waveform.from_mapping(
+            {k: v for k, v in parameters.items() if k in WAVEFORM_SPECS}
+        )
         if AMPLIFIER_GAIN.name not in parameters:
             raise ConfigError(AMPLIFIER_GAIN.name, "missing")
         gain = AMPLIFIER_GAIN.check(parameters[AMPLIFIER_GAIN.name])

@@ -10,6 +10,7 @@ completed cycles as its state: a change of settings during a run (:meth:`Generat
 continues from the cycles reached then, so a frequency change keeps the phase continuous.
 The command is ``amplifier_gain`` times the generator's output, clamped to ``[out_min, out_max]``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,29 +18,58 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .config import ConfigError, ParamSpec, check_mapping
-from .waveforms import AMPLIFIER_GAIN, CYCLIC_KINDS, SHAPES, WAVEFORM_SPECS, Waveform
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+from pfh_ros.waveform.shapes import AMPLIFIER_GAIN, CYCLIC_KINDS, SHAPES, WAVEFORM_SPECS, Waveform
 
 #: What the output does after a run and while stopped.
 AFTER_CHOICES: tuple[str, ...] = ("hold", "offset", "zero")
 #: The kinds whose amplitude an amplitude sweep can step.
 SWEEP_KINDS: tuple[str, ...] = (*(k for k in SHAPES if k != "dc"), "chirp")
 
-GENERATOR_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    AMPLIFIER_GAIN,
-    ParamSpec("out_min", float, "lowest voltage_cmd: the amplifier's output is clamped to [out_min, out_max]", "V"),
-    ParamSpec("out_max", float, "highest voltage_cmd, above out_min", "V"),
-    ParamSpec("start_delay", float, "from the start to the beginning of the run", "s", minimum=0.0),
-    ParamSpec("cycles", int, "length of the run in periods of the waveform; 0: not limited by cycles", "",
-              minimum=0),
-    ParamSpec("duration", float, "length of the run; 0.0: not limited by time", "s", minimum=0.0),
-    ParamSpec("after", str, "the output after the run and while stopped", choices=AFTER_CHOICES),
-    ParamSpec("sweep_cycles", int, "amplitude sweep: periods per amplitude; 0: no sweep", "", minimum=0),
-)}
+GENERATOR_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        AMPLIFIER_GAIN,
+        ParamSpec(
+            "out_min",
+            float,
+            "lowest voltage_cmd: the amplifier's output is clamped to [out_min, out_max]",
+            "V",
+        ),
+        ParamSpec("out_max", float, "highest voltage_cmd, above out_min", "V"),
+        ParamSpec(
+            "start_delay", float, "from the start to the beginning of the run", "s", minimum=0.0
+        ),
+        ParamSpec(
+            "cycles",
+            int,
+            "length of the run in periods of the waveform; 0: not limited by cycles",
+            "",
+            minimum=0,
+        ),
+        ParamSpec(
+            "duration", float, "length of the run; 0.0: not limited by time", "s", minimum=0.0
+        ),
+        ParamSpec(
+            "after", str, "the output after the run and while stopped", choices=AFTER_CHOICES
+        ),
+        ParamSpec(
+            "sweep_cycles",
+            int,
+            "amplitude sweep: periods per amplitude; 0: no sweep",
+            "",
+            minimum=0,
+        ),
+    )
+}
 #: The spec of each element of the list parameter ``sweep_amplitudes_pp``.
-SWEEP_AMPLITUDE = ParamSpec("sweep_amplitudes_pp", float,
-                            "amplitude sweep: the amplitude_pp of each level in turn, at the generator", "V",
-                            minimum=0.0)
+SWEEP_AMPLITUDE = ParamSpec(
+    "sweep_amplitudes_pp",
+    float,
+    "amplitude sweep: the amplitude_pp of each level in turn, at the generator",
+    "V",
+    minimum=0.0,
+)
 #: Every setting of the generator: the waveform's, the amplifier's and the run's.
 SETTING_NAMES: tuple[str, ...] = (*WAVEFORM_SPECS, *GENERATOR_SPECS, SWEEP_AMPLITUDE.name)
 _RUN_LIMITS = ("cycles", "duration", "sweep_cycles")
@@ -75,32 +105,50 @@ class GeneratorSettings:
         check_mapping(GENERATOR_SPECS, {k: getattr(self, k) for k in GENERATOR_SPECS})
         check_sweep_amplitudes(self.sweep_amplitudes_pp)
         if not self.out_min < self.out_max:
-            raise ConfigError("out_max", f"{self.out_max!r} V is not above out_min = {self.out_min!r} V: "
-                                         "the output range needs out_min < out_max")
+            raise ConfigError(
+                "out_max",
+                f"{self.out_max!r} V is not above out_min = {self.out_min!r} V: "
+                "the output range needs out_min < out_max",
+            )
         limits = [k for k in _RUN_LIMITS if getattr(self, k) != 0]
         if len(limits) > 1:
-            raise ConfigError(limits[1], f"cannot be combined with {limits[0]} = {getattr(self, limits[0])!r}: "
-                                         "a run is limited by at most one of cycles, duration and sweep_cycles "
-                                         "(0 = not used)")
+            raise ConfigError(
+                limits[1],
+                f"cannot be combined with {limits[0]} = {getattr(self, limits[0])!r}: "
+                "a run is limited by at most one of cycles, duration and sweep_cycles "
+                "(0 = not used)",
+            )
         kind = self.waveform.waveform
         if self.cycles and kind not in CYCLIC_KINDS:
-            raise ConfigError("cycles", f"waveform {kind!r} has no cycles to count: limit it with duration")
+            raise ConfigError(
+                "cycles", f"waveform {kind!r} has no cycles to count: limit it with duration"
+            )
         if self.sweep_cycles and kind not in SWEEP_KINDS:
-            raise ConfigError("sweep_cycles", f"the sweep steps amplitude_pp of {', '.join(SWEEP_KINDS)}, "
-                                              f"not of waveform {kind!r}")
+            raise ConfigError(
+                "sweep_cycles",
+                f"the sweep steps amplitude_pp of {', '.join(SWEEP_KINDS)}, "
+                f"not of waveform {kind!r}",
+            )
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> "GeneratorSettings":
         """Build from a mapping holding exactly the keys of :data:`SETTING_NAMES`."""
         unknown = sorted(set(values) - set(SETTING_NAMES))
         if unknown:
-            raise ConfigError(unknown[0], f"unknown parameter; known: {', '.join(sorted(SETTING_NAMES))}")
+            raise ConfigError(
+                unknown[0], f"unknown parameter; known: {', '.join(sorted(SETTING_NAMES))}"
+            )
         waveform = Waveform.from_mapping({k: v for k, v in values.items() if k in WAVEFORM_SPECS})
-        run = check_mapping(GENERATOR_SPECS, {k: v for k, v in values.items() if k in GENERATOR_SPECS})
+        run = check_mapping(
+            GENERATOR_SPECS, {k: v for k, v in values.items() if k in GENERATOR_SPECS}
+        )
         if SWEEP_AMPLITUDE.name not in values:
             raise ConfigError(SWEEP_AMPLITUDE.name, "missing")
-        return cls(waveform=waveform, sweep_amplitudes_pp=check_sweep_amplitudes(values[SWEEP_AMPLITUDE.name]),
-                   **run)
+        return cls(
+            waveform=waveform,
+            sweep_amplitudes_pp=check_sweep_amplitudes(values[SWEEP_AMPLITUDE.name]),
+            **run,
+        )
 
     def command(self, generator_value: float) -> float:
         """The amplifier's output for a generator value: gain times it, clamped to the range."""
@@ -235,4 +283,7 @@ def _levels(settings: GeneratorSettings) -> tuple[Waveform, ...]:
     """The waveform of each sweep level (the waveform itself when there is no sweep)."""
     if not settings.sweep_cycles:
         return (settings.waveform,)
-    return tuple(dataclasses.replace(settings.waveform, amplitude_pp=a) for a in settings.sweep_amplitudes_pp)
+    return tuple(
+        dataclasses.replace(settings.waveform, amplitude_pp=a)
+        for a in settings.sweep_amplitudes_pp
+    )

@@ -20,8 +20,9 @@ hysteresis), the load force ``F`` and the seal friction ``f`` as inputs::
 with k = k_p (+ k_s with flexure loading), 1/beta_e = (1 - a)/beta + a/p_air,
 G_leak = pi*d_2*h^3/(12*eta*l), V_0 = pi/4*D_c^2*h_c and A_1 = pi/4*d_1^2. The drive: the
 stack voltage V_s charges C through R from the command with the current limit; the drive
-current is i = C*dV_s/dt + T_em*dx_p/dt. :mod:`pfh_ros.nonideal.kernel` holds the update.
+current is i = C*dV_s/dt + T_em*dx_p/dt. :mod:`pfh_ros.model.nonideal.kernel` holds the update.
 """
+
 from __future__ import annotations
 
 import math
@@ -30,10 +31,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from ..model import HOLDS, StageSignals
-from ..params import ActuatorParams
-from . import kernel
-from .hysteresis import PrandtlIshlinskii, bouc_wen_scale
+from pfh_ros.model.linear import HOLDS, StageSignals
+from pfh_ros.model.nonideal import kernel
+from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_scale
+from pfh_ros.model.params import ActuatorParams
 
 #: Binary fractions of a substep at which a stopping slide is cut: 2**-(LEVELS-1).
 LEVELS = 7
@@ -53,19 +54,28 @@ class NonidealModel:
         self.stiffness = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
         self.output_mass = p.output_piston_mass + p.load_mass
         self.two_body = p.fluid_bulk_modulus > 0.0
-        area_in = math.pi / 4.0 * p.input_piston_diameter ** 2
-        self.chamber_volume = math.pi / 4.0 * p.chamber_diameter ** 2 * p.chamber_depth
+        area_in = math.pi / 4.0 * p.input_piston_diameter**2
+        self.chamber_volume = math.pi / 4.0 * p.chamber_diameter**2 * p.chamber_depth
         self.output_area = area_in / p.hydraulic_gain
         self.bulk_modulus = 0.0
         if self.two_body:
             a = p.entrained_air_fraction
             self.bulk_modulus = 1.0 / ((1.0 - a) / p.fluid_bulk_modulus + a / p.air_pressure)
-        self.fluid_stiffness = (p.flexure_gain * area_in) ** 2 * self.bulk_modulus / self.chamber_volume
-        self.leak_conductance = (math.pi * p.output_piston_diameter * p.leakage_clearance ** 3
-                                 / (12.0 * p.oil_viscosity * p.leakage_length))
+        self.fluid_stiffness = (
+            (p.flexure_gain * area_in) ** 2 * self.bulk_modulus / self.chamber_volume
+        )
+        self.leak_conductance = (
+            math.pi
+            * p.output_piston_diameter
+            * p.leakage_clearance**3
+            / (12.0 * p.oil_viscosity * p.leakage_length)
+        )
         self.creep_times = self._creep_times()
-        self.creep_norm = 1.0 / (1.0 + p.creep_per_decade * float(np.sum(
-            1.0 - np.exp(-p.creep_start_time / self.creep_times))))
+        self.creep_norm = 1.0 / (
+            1.0
+            + p.creep_per_decade
+            * float(np.sum(1.0 - np.exp(-p.creep_start_time / self.creep_times)))
+        )
         self.hysteresis_kind, self.hysteresis_params, self.hysteresis_size = self._hysteresis()
         self._build()
 
@@ -79,14 +89,27 @@ class NonidealModel:
     def _hysteresis(self) -> tuple[int, np.ndarray, int]:
         p = self.params
         if p.hysteresis_model == "bouc_wen":
-            scale = bouc_wen_scale(p.hysteresis_reference_pp, p.bouc_wen_alpha, p.bouc_wen_beta, p.bouc_wen_gamma)
-            return kernel.BOUC_WEN, np.array([scale, p.bouc_wen_alpha, p.bouc_wen_beta, p.bouc_wen_gamma]), 1
+            scale = bouc_wen_scale(
+                p.hysteresis_reference_pp, p.bouc_wen_alpha, p.bouc_wen_beta, p.bouc_wen_gamma
+            )
+            return (
+                kernel.BOUC_WEN,
+                np.array([scale, p.bouc_wen_alpha, p.bouc_wen_beta, p.bouc_wen_gamma]),
+                1,
+            )
         if p.hysteresis_model == "prandtl_ishlinskii":
-            plain = PrandtlIshlinskii.from_params(p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction)
+            plain = PrandtlIshlinskii.from_params(
+                p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction
+            )
             scale = p.hysteresis_reference_pp / plain.loop_stroke(p.hysteresis_reference_pp)
             op = self.prandtl_ishlinskii = PrandtlIshlinskii.from_params(
-                p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction, scale)
-            return kernel.PRANDTL_ISHLINSKII, np.concatenate([[op.w0], op.weights, op.thresholds]), op.thresholds.size
+                p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction, scale
+            )
+            return (
+                kernel.PRANDTL_ISHLINSKII,
+                np.concatenate([[op.w0], op.weights, op.thresholds]),
+                op.thresholds.size,
+            )
         return kernel.NO_HYSTERESIS, np.zeros(1), 1
 
     @property
@@ -97,7 +120,8 @@ class NonidealModel:
         if self.hysteresis_kind == kernel.PRANDTL_ISHLINSKII:
             p = self.params
             return p.hysteresis_reference_pp / PrandtlIshlinskii.from_params(
-                p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction).loop_stroke(p.hysteresis_reference_pp)
+                p.pi_operator_count, p.pi_threshold_max, p.pi_hysteretic_fraction
+            ).loop_stroke(p.hysteresis_reference_pp)
         return 1.0
 
     def _build(self) -> None:
@@ -111,10 +135,10 @@ class NonidealModel:
         effort_row = np.zeros(n)
         effort_row[mech:] = t_em * self.creep_norm * p.creep_per_decade
         effort_u = t_em * self.creep_norm
-        viscous = p.seal_viscous_friction * g ** 2
-        spring = p.load_stiffness * g ** 2
+        viscous = p.seal_viscous_friction * g**2
+        spring = p.load_stiffness * g**2
         if self.two_body:
-            mass = self.output_mass * g ** 2
+            mass = self.output_mass * g**2
             a[0, 1] = 1.0
             a[1, :] += effort_row / p.psa_mass
             a[1, 0] -= self.stiffness / p.psa_mass
@@ -131,7 +155,7 @@ class NonidealModel:
                 a[4, 4] = -self.bulk_modulus * self.leak_conductance / self.chamber_volume
             self.position_index, self.velocity_index, self.body_mass = 2, 3, mass
         else:
-            mass = p.psa_mass + self.output_mass * g ** 2
+            mass = p.psa_mass + self.output_mass * g**2
             a[0, 1] = 1.0
             a[1, :] += effort_row / mass
             a[1, 0] -= (self.stiffness + spring) / mass
@@ -173,12 +197,21 @@ class NonidealModel:
         hyst = np.zeros(self.hysteresis_size)
         if self.hysteresis_kind == kernel.PRANDTL_ISHLINSKII:
             hyst[:] = voltage
-        u = float(kernel.hysteresis_output(self.hysteresis_kind, hyst, float(voltage), self.hysteresis_params))
-        effort = p.transformer_ratio * self.creep_norm * u * (1.0 + p.creep_per_decade * self.creep_times.size)
+        u = float(
+            kernel.hysteresis_output(
+                self.hysteresis_kind, hyst, float(voltage), self.hysteresis_params
+            )
+        )
+        effort = (
+            p.transformer_ratio
+            * self.creep_norm
+            * u
+            * (1.0 + p.creep_per_decade * self.creep_times.size)
+        )
         x = np.zeros(self.A.shape[0])
-        x[self.mechanical_states:] = u
+        x[self.mechanical_states :] = u
         load = g * p.load_force
-        spring = p.load_stiffness * g ** 2
+        spring = p.load_stiffness * g**2
         if self.two_body:
             k, kf = self.stiffness, self.fluid_stiffness
             # k x_p + kf d = E;  kf d - spring y + load = 0;  d = x_p - y
@@ -186,8 +219,12 @@ class NonidealModel:
             x[0], x[2], x[4] = np.linalg.solve(m, [effort, -load, 0.0])
         else:
             x[0] = (effort + load) / (self.stiffness + spring)
-        return NonidealState(x=x, electrical=np.array([float(voltage), 0.0, u]), hysteresis=hyst,
-                             friction=np.zeros(1, dtype=np.int64))
+        return NonidealState(
+            x=x,
+            electrical=np.array([float(voltage), 0.0, u]),
+            hysteresis=hyst,
+            friction=np.zeros(1, dtype=np.int64),
+        )
 
     def stage_signals(self, record: np.ndarray) -> StageSignals:
         """Per-stage position, velocity and force from recorded rows (columns of :data:`OUTPUTS`)."""
@@ -216,7 +253,9 @@ class NonidealModel:
         drive = 1.0 / (1.0 + s * self.params.drive_resistance * self.params.psa_capacitance)
         h = x * (drive * self.small_signal_gain())[:, None]
         gains = np.array(self.params.stage_gains)
-        return np.stack([h[:, 0], gains[1] * h[:, 0], gains[2] * h[:, self.position_index]], axis=-1)
+        return np.stack(
+            [h[:, 0], gains[1] * h[:, 0], gains[2] * h[:, self.position_index]], axis=-1
+        )
 
     def substep_limit(self) -> float:
         """The longest substep for the seal friction (s; infinite without Coulomb friction)."""
@@ -246,20 +285,24 @@ class NonidealState:
     friction: np.ndarray
 
     def copy(self) -> "NonidealState":
-        return NonidealState(self.x.copy(), self.electrical.copy(), self.hysteresis.copy(), self.friction.copy())
+        return NonidealState(
+            self.x.copy(), self.electrical.copy(), self.hysteresis.copy(), self.friction.copy()
+        )
 
 
-def _expm_blocks(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _expm_blocks(
+    a: np.ndarray, b: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phi, Gamma (held inputs) and the ramp column of input 0, from one matrix exponential of
     the augmented system, balanced first (the states span many orders of magnitude)."""
     n, m = b.shape
     aug = np.zeros((n + m + 1, n + m + 1))
     aug[:n, :n] = a * dt
-    aug[:n, n:n + m] = b * dt
+    aug[:n, n : n + m] = b * dt
     aug[n, n + m] = 1.0
     balanced, (scale, _) = linalg.matrix_balance(aug, permute=False, separate=True)
     blocks = linalg.expm(balanced) * scale[:, None] / scale[None, :]
-    return blocks[:n, :n], blocks[:n, n:n + m], blocks[:n, n + m]
+    return blocks[:n, :n], blocks[:n, n : n + m], blocks[:n, n + m]
 
 
 class NonidealDiscrete:
@@ -283,21 +326,45 @@ class NonidealDiscrete:
         levels = LEVELS if model.params.seal_coulomb_friction > 0.0 else 1
         for level in range(levels):
             for mode, (a, b) in enumerate(modes):
-                self.phi[level, mode], self.gam[level, mode], self.ramp[level, mode] = _expm_blocks(
-                    a, b, sub / 2 ** level)
+                self.phi[level, mode], self.gam[level, mode], self.ramp[level, mode] = (
+                    _expm_blocks(a, b, sub / 2**level)
+                )
         v = model.velocity_index
         self.holdrow = np.concatenate([model.A[v], model.B[v, :2], [model.body_mass / model.gain]])
         p = model.params
-        self._ideal_zoh = hold == "zoh" and p.drive_resistance == 0.0 and p.drive_current_limit == 0.0
+        self._ideal_zoh = (
+            hold == "zoh" and p.drive_resistance == 0.0 and p.drive_current_limit == 0.0
+        )
 
     def run(self, commands: np.ndarray, state: NonidealState, record: np.ndarray) -> None:
         """Advance ``state`` in place over ``commands.size - 1`` steps, rows written to ``record``."""
         m, p = self.model, self.model.params
-        kernel.advance(commands, self.hold == "foh", self.n_sub, self.dt, state.x, state.electrical,
-                       state.hysteresis, state.friction, self.phi, self.gam, self.ramp, self.holdrow,
-                       p.seal_coulomb_friction, p.load_force, m.velocity_index, m.hysteresis_kind,
-                       m.hysteresis_params, p.psa_capacitance, p.drive_resistance, p.drive_current_limit,
-                       self._ideal_zoh, m.C, m.D, record)
+        kernel.advance(
+            commands,
+            self.hold == "foh",
+            self.n_sub,
+            self.dt,
+            state.x,
+            state.electrical,
+            state.hysteresis,
+            state.friction,
+            self.phi,
+            self.gam,
+            self.ramp,
+            self.holdrow,
+            p.seal_coulomb_friction,
+            p.load_force,
+            m.velocity_index,
+            m.hysteresis_kind,
+            m.hysteresis_params,
+            p.psa_capacitance,
+            p.drive_resistance,
+            p.drive_current_limit,
+            self._ideal_zoh,
+            m.C,
+            m.D,
+            record,
+        )
 
     def record_now(self, state: NonidealState) -> np.ndarray:
         """One row of :data:`OUTPUTS` for ``state``."""
@@ -305,9 +372,11 @@ class NonidealDiscrete:
         linear = m.C @ state.x + m.D * state.electrical[2]
         return np.concatenate([linear, [state.electrical[0], state.electrical[1] + linear[5]]])
 
-    def simulate(self, voltage: np.ndarray, state: NonidealState | None = None) -> "NonidealTrajectory":
+    def simulate(
+        self, voltage: np.ndarray, state: NonidealState | None = None
+    ) -> "NonidealTrajectory":
         """Run the command record ``voltage[k]`` (V at t = k*dt) from ``state`` (default: rest
-        at 0 V). Sample k is the state at t = k*dt, as :meth:`pfh_ros.model.DiscreteModel.simulate`."""
+        at 0 V). Sample k is the state at t = k*dt, as :meth:`pfh_ros.model.linear.DiscreteModel.simulate`."""
         u = np.ascontiguousarray(voltage, dtype=float)
         if u.ndim != 1 or u.size == 0:
             raise ValueError("voltage: expected a non-empty 1-D array")
@@ -320,7 +389,9 @@ class NonidealDiscrete:
             self.run(u, state, record[1:])
         return NonidealTrajectory(self, u, record, state)
 
-    def stepper(self, state: NonidealState | None = None, voltage: float = 0.0) -> "NonidealStepper":
+    def stepper(
+        self, state: NonidealState | None = None, voltage: float = 0.0
+    ) -> "NonidealStepper":
         """A real-time stepper from ``state`` (default: rest at ``voltage``)."""
         return NonidealStepper(self, state, voltage)
 
@@ -358,10 +429,12 @@ class NonidealTrajectory:
 
 class NonidealStepper:
     """The real-time stepper of the non-ideal model, with the interface of
-    :class:`pfh_ros.model.Stepper`: :meth:`step`, :meth:`signals`, :meth:`rebind`, :meth:`reset`,
+    :class:`pfh_ros.model.linear.Stepper`: :meth:`step`, :meth:`signals`, :meth:`rebind`, :meth:`reset`,
     plus :attr:`current` (the drive current, A)."""
 
-    def __init__(self, discrete: NonidealDiscrete, state: NonidealState | None = None, voltage: float = 0.0):
+    def __init__(
+        self, discrete: NonidealDiscrete, state: NonidealState | None = None, voltage: float = 0.0
+    ):
         self.steps = 0
         self.rebind(discrete)
         self.reset(state, voltage)
@@ -371,9 +444,11 @@ class NonidealStepper:
         hold or values). A model of another structure (other effects on) starts from rest."""
         old = getattr(self, "discrete", None)
         self.discrete = discrete
-        same = old is not None and (old.model.A.shape == discrete.model.A.shape
-                                    and old.model.hysteresis_kind == discrete.model.hysteresis_kind
-                                    and old.model.hysteresis_size == discrete.model.hysteresis_size)
+        same = old is not None and (
+            old.model.A.shape == discrete.model.A.shape
+            and old.model.hysteresis_kind == discrete.model.hysteresis_kind
+            and old.model.hysteresis_size == discrete.model.hysteresis_size
+        )
         if old is not None and not same:
             self.reset(None, self.voltage)
 
@@ -420,11 +495,19 @@ class NonidealStepper:
 
 
 def make_model(params: ActuatorParams):
-    """The model the parameters call for: :class:`pfh_ros.model.ActuatorModel` when no
+    """The model the parameters call for: :class:`pfh_ros.model.linear.ActuatorModel` when no
     non-ideal effect is on (the paper's, exact and fastest), else :class:`NonidealModel`."""
-    from ..model import ActuatorModel
+    from pfh_ros.model.linear import ActuatorModel
+
     return NonidealModel(params) if params.effects else ActuatorModel(params)
 
 
-__all__ = ["NonidealModel", "NonidealDiscrete", "NonidealStepper", "NonidealState", "NonidealTrajectory",
-           "OUTPUTS", "make_model"]
+__all__ = [
+    "NonidealModel",
+    "NonidealDiscrete",
+    "NonidealStepper",
+    "NonidealState",
+    "NonidealTrajectory",
+    "OUTPUTS",
+    "make_model",
+]

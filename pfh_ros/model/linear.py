@@ -11,6 +11,7 @@ gives ``e1 = k_p*d33*V``::
 Outputs ``y = [x_p (m), v_p (m/s), F (N)]``, F being the generated force e1. The stages follow
 through the ideal gains: APA = AF_f*x_p, PHA = AF_h*APA, forces divided by the same gains.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,7 +20,7 @@ from typing import Literal
 import numpy as np
 from scipy import linalg, signal
 
-from .params import ActuatorParams
+from pfh_ros.model.params import ActuatorParams
 
 STAGES = ("psa", "apa", "pha")
 Hold = Literal["zoh", "foh"]
@@ -80,7 +81,9 @@ class ActuatorModel:
         x_p = state[..., 1:2]
         v_p = state[..., 0:1] / self.params.psa_mass
         force = self.params.transformer_ratio * np.asarray(voltage, dtype=float)[..., None]
-        return StageSignals(position=x_p * self.gains, velocity=v_p * self.gains, force=force / self.gains)
+        return StageSignals(
+            position=x_p * self.gains, velocity=v_p * self.gains, force=force / self.gains
+        )
 
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """Displacement of each stage per volt, complex, shape ``(len(f), 3)`` (m/V)."""
@@ -114,12 +117,12 @@ class DiscreteModel:
         n, m = model.B.shape
         augmented = np.zeros((n + 2 * m, n + 2 * m))
         augmented[:n, :n] = model.A * dt
-        augmented[:n, n:n + m] = model.B * dt
-        augmented[n:n + m, n + m:] = np.eye(m)
+        augmented[:n, n : n + m] = model.B * dt
+        augmented[n : n + m, n + m :] = np.eye(m)
         blocks = linalg.expm(augmented)
         self.Phi = blocks[:n, :n]
-        self.Gamma1 = blocks[:n, n:n + m]
-        self.Gamma2 = blocks[:n, n + m:] if hold == "foh" else np.zeros((n, m))
+        self.Gamma1 = blocks[:n, n : n + m]
+        self.Gamma2 = blocks[:n, n + m :] if hold == "foh" else np.zeros((n, m))
         # The batch simulator runs on xi = x - Gamma2 u, a plain state space in u:
         # xi[k+1] = Phi xi[k] + Bxi u[k].
         self._Bxi = self.Gamma1 + (self.Phi - np.eye(n)) @ self.Gamma2
@@ -136,10 +139,14 @@ class DiscreteModel:
         n = self.Phi.shape[0]
         row = np.eye(n)[j]
         trace = np.trace(self.Phi)
-        num = np.array([0.0, row @ self._Bxi[:, 0], row @ (self.Phi - trace * np.eye(n)) @ self._Bxi[:, 0]])
+        num = np.array(
+            [0.0, row @ self._Bxi[:, 0], row @ (self.Phi - trace * np.eye(n)) @ self._Bxi[:, 0]]
+        )
         den = np.array([1.0, -trace, np.exp(np.trace(self.model.A) * self.dt)])
         # lfilter's state zi that reproduces the free response row @ Phi^k @ xi0, k < n.
-        basis = np.column_stack([signal.lfilter(num, den, np.zeros(n), zi=e)[0] for e in np.eye(n)])
+        basis = np.column_stack(
+            [signal.lfilter(num, den, np.zeros(n), zi=e)[0] for e in np.eye(n)]
+        )
         observe = np.vstack([row @ np.linalg.matrix_power(self.Phi, k) for k in range(n)])
         return num, den, np.linalg.solve(basis, observe)
 
@@ -157,7 +164,9 @@ class DiscreteModel:
         x0 = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
         gamma2 = self.Gamma2[:, 0]
         xi0 = x0 - gamma2 * u[0]
-        rows = np.empty((2, u.size))  # one contiguous row per state; .T gives (N, 2) without a copy
+        rows = np.empty(
+            (2, u.size)
+        )  # one contiguous row per state; .T gives (N, 2) without a copy
         for j, (num, den, zi_map) in enumerate(self._filters):
             rows[j], _ = signal.lfilter(num, den, u, zi=zi_map @ xi0)
             if gamma2[j] != 0.0:
@@ -195,7 +204,9 @@ class Stepper:
     parameters or step without a jump. Plain floats: a step costs about 1 µs.
     """
 
-    def __init__(self, discrete: DiscreteModel, x0: np.ndarray | None = None, voltage: float = 0.0):
+    def __init__(
+        self, discrete: DiscreteModel, x0: np.ndarray | None = None, voltage: float = 0.0
+    ):
         x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
         self.p2, self.q3 = float(x[0]), float(x[1])
         self.voltage = float(voltage)
@@ -239,8 +250,10 @@ class Stepper:
         held = self.voltage if self.discrete.hold == "foh" else u
         ramp = u - held
         p2, q3 = self.p2, self.q3
-        p2, q3 = (a11 * p2 + a12 * q3 + g1a * held + g2a * ramp,
-                  a21 * p2 + a22 * q3 + g1b * held + g2b * ramp)
+        p2, q3 = (
+            a11 * p2 + a12 * q3 + g1a * held + g2a * ramp,
+            a21 * p2 + a22 * q3 + g1b * held + g2b * ramp,
+        )
         for _ in range(count - 1):
             p2, q3 = a11 * p2 + a12 * q3 + g1a * u, a21 * p2 + a22 * q3 + g1b * u
         self.p2, self.q3, self.voltage = p2, q3, u

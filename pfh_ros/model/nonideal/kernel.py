@@ -13,12 +13,13 @@ it. Each step is split into ``n_sub`` equal substeps; in each:
    matrices are precomputed; the rest of the substep is stuck. Friction thus never pushes the
    output along its motion: it never adds energy.
 
-Layout of the arrays (see :class:`pfh_ros.nonideal.model.NonidealDiscrete`):
+Layout of the arrays (see :class:`pfh_ros.model.nonideal.model.NonidealDiscrete`):
 ``phi[level, mode]`` (n x n), ``gam[level, mode]`` (n x 3: effective voltage, load force,
 friction force, held), ``ramp[level, mode]`` (n: effective voltage, linear), mode 0 sliding,
 1 stuck, level l the substep times 2**-l. ``el = [V_s, i_amp, u_eff]``, ``fr[0]`` the
 friction state: 0 stuck, +1 or -1 sliding in that direction.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .hysteresis import bouc_wen_update
+from pfh_ros.model.nonideal.hysteresis import bouc_wen_update
 
 #: Hysteresis kinds in the kernel.
 NO_HYSTERESIS, BOUC_WEN, PRANDTL_ISHLINSKII = 0, 1, 2
@@ -155,7 +156,9 @@ def _span(x, work, phi, gam, ramp, level, mode, done, top, u0, u1, force, fricti
     span = 1 << (top - level)
     ua = u0 + (u1 - u0) * done / total
     ub = u0 + (u1 - u0) * (done + span) / total
-    _propagate(x, work, phi[level, mode], gam[level, mode], ramp[level, mode], ua, ub, force, friction)
+    _propagate(
+        x, work, phi[level, mode], gam[level, mode], ramp[level, mode], ua, ub, force, friction
+    )
 
 
 @njit(cache=True)
@@ -194,7 +197,9 @@ def _phase(x, work, trial, mode, vel, phi, gam, ramp, holdrow, done, top, u0, u1
             for i in range(n):
                 trial[i] = x[i]
             _span(trial, work, phi, gam, ramp, finer, mode, done, top, u0, u1, force, friction)
-            if _holds(trial, mode, vel, holdrow, u0 + (u1 - u0) * (done + piece) / total, force, fc, sign):
+            if _holds(
+                trial, mode, vel, holdrow, u0 + (u1 - u0) * (done + piece) / total, force, fc, sign
+            ):
                 for i in range(n):
                     x[i] = trial[i]
                 done += piece
@@ -225,7 +230,9 @@ def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel
     for _ in range(TRANSITIONS):
         if fr[0] == 0:
             x[vel] = 0.0
-            done = _phase(x, work, trial, 1, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, 0.0)
+            done = _phase(
+                x, work, trial, 1, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, 0.0
+            )
             if done >= total:
                 return
             hold = _hold_force(x, holdrow, u0 + (u1 - u0) * done / total, force)
@@ -237,7 +244,24 @@ def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel
                     return
                 hold = _hold_force(x, holdrow, u0 + (u1 - u0) * done / total, force)
             fr[0] = -1 if hold > 0.0 else 1
-        done = _phase(x, work, trial, 0, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, float(fr[0]))
+        done = _phase(
+            x,
+            work,
+            trial,
+            0,
+            vel,
+            phi,
+            gam,
+            ramp,
+            holdrow,
+            done,
+            top,
+            u0,
+            u1,
+            force,
+            fc,
+            float(fr[0]),
+        )
         if done >= total:
             return
         x[vel] = 0.0
@@ -253,8 +277,32 @@ def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel
 
 
 @njit(cache=True)
-def advance(commands, foh, n_sub, dt, x, el, hyst, fr, phi, gam, ramp, holdrow, fc, force, vel,
-            kind, hp, cap, res, limit, ideal_zoh, cout, dout, record):
+def advance(
+    commands,
+    foh,
+    n_sub,
+    dt,
+    x,
+    el,
+    hyst,
+    fr,
+    phi,
+    gam,
+    ramp,
+    holdrow,
+    fc,
+    force,
+    vel,
+    kind,
+    hp,
+    cap,
+    res,
+    limit,
+    ideal_zoh,
+    cout,
+    dout,
+    record,
+):
     """Advance ``commands.size - 1`` steps; step k takes the command from commands[k] to
     commands[k+1] (foh) or holds commands[k+1] (zoh). Writes the outputs after each step to
     ``record[k]``: ``cout @ x + dout * u_eff`` then the stack voltage and the drive current."""
@@ -277,7 +325,9 @@ def advance(commands, foh, n_sub, dt, x, el, hyst, fr, phi, gam, ramp, holdrow, 
             u1 = hysteresis_output(kind, hyst, v1, hp)
             if ideal_zoh:
                 u0 = u1
-            mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels)
+            mechanics_substep(
+                x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels
+            )
             el[0], el[1], el[2] = v1, current, u1
         for r in range(rows):
             acc = dout[r] * el[2]

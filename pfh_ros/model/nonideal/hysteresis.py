@@ -15,6 +15,7 @@ Prandtl-Ishlinskii, play operators ``z_i`` of thresholds ``r_i = i*r_max/n``::
 ``s`` scales each so that a symmetric loop of the reference peak-to-peak voltage keeps the free
 stroke ``d33*Vpp`` (the paper's 20 um at 150 Vpp).
 """
+
 from __future__ import annotations
 
 import math
@@ -33,7 +34,9 @@ def bouc_wen_rise(h: float, rise: float, alpha: float, beta: float, gamma: float
         k = beta - gamma
         to_zero = -h / alpha if k == 0.0 else math.log1p(-k * h / alpha) / k
         if rise < to_zero:
-            return h + alpha * rise if k == 0.0 else alpha / k + (h - alpha / k) * math.exp(-k * rise)
+            return (
+                h + alpha * rise if k == 0.0 else alpha / k + (h - alpha / k) * math.exp(-k * rise)
+            )
         rise -= to_zero
         h = 0.0
     k = beta + gamma
@@ -52,8 +55,12 @@ def bouc_wen_loop_amplitude(pp: float, alpha: float, beta: float, gamma: float) 
     """H of the symmetric steady loop between V0 and V0 + pp: h runs from -H to +H."""
     if alpha == 0.0:
         return 0.0
-    return optimize.brentq(lambda big_h: bouc_wen_rise(-big_h, pp, alpha, beta, gamma) - big_h,
-                           0.0, alpha * pp, xtol=1e-14)
+    return optimize.brentq(
+        lambda big_h: bouc_wen_rise(-big_h, pp, alpha, beta, gamma) - big_h,
+        0.0,
+        alpha * pp,
+        xtol=1e-14,
+    )
 
 
 def bouc_wen_scale(pp: float, alpha: float, beta: float, gamma: float) -> float:
@@ -76,10 +83,14 @@ class PrandtlIshlinskii:
         if self.w0 <= 0.0 or np.any(np.diff(self.thresholds) <= 0) or np.any(self.thresholds <= 0):
             raise ValueError("PrandtlIshlinskii: needs w0 > 0 and increasing thresholds > 0")
         if np.any(self.w0 + np.cumsum(self.weights) <= 0):
-            raise ValueError("PrandtlIshlinskii: every partial slope w0 + w_1 + ... + w_j must be > 0")
+            raise ValueError(
+                "PrandtlIshlinskii: every partial slope w0 + w_1 + ... + w_j must be > 0"
+            )
 
     @classmethod
-    def from_params(cls, count: int, threshold_max: float, fraction: float, scale: float = 1.0) -> "PrandtlIshlinskii":
+    def from_params(
+        cls, count: int, threshold_max: float, fraction: float, scale: float = 1.0
+    ) -> "PrandtlIshlinskii":
         """The operator of the parameter file: ``count`` plays evenly up to ``threshold_max``,
         weight ``fraction`` shared among them, the rest linear, all times ``scale``."""
         thresholds = threshold_max * np.arange(1, count + 1) / count
@@ -87,7 +98,9 @@ class PrandtlIshlinskii:
 
     def loop_stroke(self, pp: float) -> float:
         """Peak-to-peak output of the steady loop of a ``pp`` volt input."""
-        return self.w0 * pp + float(np.sum(self.weights * np.maximum(pp - 2.0 * self.thresholds, 0.0)))
+        return self.w0 * pp + float(
+            np.sum(self.weights * np.maximum(pp - 2.0 * self.thresholds, 0.0))
+        )
 
     def __call__(self, voltage: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
         v = np.asarray(voltage, dtype=float)
@@ -104,6 +117,8 @@ class PrandtlIshlinskii:
         w'_j = -w_j / ((w0 + sum_{i<=j} w_i) * (w0 + sum_{i<j} w_i))."""
         r, w = self.thresholds, self.weights
         cumulative = self.w0 + np.concatenate([[0.0], np.cumsum(w)])
-        thresholds = np.array([self.w0 * r[j] + np.sum(w[:j] * (r[j] - r[:j])) for j in range(r.size)])
+        thresholds = np.array(
+            [self.w0 * r[j] + np.sum(w[:j] * (r[j] - r[:j])) for j in range(r.size)]
+        )
         weights = -w / (cumulative[1:] * cumulative[:-1])
         return PrandtlIshlinskii(1.0 / self.w0, thresholds, weights)

@@ -1,42 +1,55 @@
-"""``pfh-analyze``: the paper's Table 3, Fig. 2 and (for an amplitude sweep) Fig. 3 from a bag.
+"""The signals of a recorded experiment and what they show: the paper's Table 3, and Fig. 3
+when the drive amplitude changes over the recording (an amplitude sweep).
 
 Reads a bag folder of recorder_node (or any rosbag2 MCAP bag, or a bare ``.mcap`` file): the
 stage displacements (sensor_msgs/JointState, joints psa/apa/pha, position in m) and the voltage
 at the stack (std_msgs/Float64, V). The voltage is interpolated at the displacement samples'
-publish times, and :func:`pfh_ros.analysis.table3` gives the same summary as ``pfh-sim``
-(``--json`` prints the same object). When the drive amplitude changes over the recording (an
-amplitude sweep), the summary also holds ``sweep``: per drive period the peak-to-peak voltage and
-displacements, and per stage a linear fit (sensitivity, intercept, R²), plotted as Fig. 3.
+publish times, and :func:`pfh_ros.analysis.summary.table3` gives the same summary as
+``pfh-sim``. An amplitude sweep adds ``sweep``: per drive period the peak-to-peak voltage and
+displacements, and per stage a linear fit (sensitivity, intercept, R²).
 
 Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
 """
+
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 from scipy import stats
 
-from .analysis import format_table3, peak_to_peak, table3
-from .bag import BagError, BagReader
-from .config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
-from .model import STAGES
+from pfh_ros.analysis.summary import peak_to_peak, table3
+from pfh_ros.bag import BagError, BagReader
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from pfh_ros.model.linear import STAGES
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
 
-ANALYZE_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
-    ParamSpec("sweep_min_span", float, "smallest span of the drive's pp voltage, as a fraction of "
-              "its largest value, for a sweep", minimum=0.0, maximum=1.0),
-    ParamSpec("sweep_min_levels", int, "fewest distinct drive levels for a sweep", minimum=2),
-    ParamSpec("sweep_level_tolerance", float, "relative difference below which two periods have "
-              "the same drive level", minimum=0.0, exclusive_minimum=True, maximum=1.0),
-)}
+ANALYZE_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
+        ParamSpec(
+            "sweep_min_span",
+            float,
+            "smallest span of the drive's pp voltage, as a fraction of "
+            "its largest value, for a sweep",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec("sweep_min_levels", int, "fewest distinct drive levels for a sweep", minimum=2),
+        ParamSpec(
+            "sweep_level_tolerance",
+            float,
+            "relative difference below which two periods have the same drive level",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0,
+        ),
+    )
+}
 
 
 def load_settings(path: str | Path | None = None) -> dict[str, Any]:
@@ -45,8 +58,14 @@ def load_settings(path: str | Path | None = None) -> dict[str, Any]:
     document = dict(read_yaml(path) or {})
     try:
         topics = document.pop("voltage_topics", None)
-        if not isinstance(topics, list) or not topics or not all(isinstance(t, str) for t in topics):
-            raise ConfigError("voltage_topics", f"{topics!r}: expected a non-empty list of topic names")
+        if (
+            not isinstance(topics, list)
+            or not topics
+            or not all(isinstance(t, str) for t in topics)
+        ):
+            raise ConfigError(
+                "voltage_topics", f"{topics!r}: expected a non-empty list of topic names"
+            )
         settings = check_mapping(ANALYZE_SPECS, document)
     except ConfigError as exc:
         raise exc.in_file(path) from None
@@ -59,7 +78,7 @@ class Recording:
 
     :ivar time: s since the first displacement sample, shape ``(N,)``.
     :ivar voltage: V at the stack, interpolated at those times, shape ``(N,)``.
-    :ivar positions: m, shape ``(N, 3)``, stages in :data:`~pfh_ros.model.STAGES` order.
+    :ivar positions: m, shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order.
     """
 
     def __init__(self, time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, source: str):
@@ -69,7 +88,9 @@ class Recording:
         self.source = source
 
 
-def read_recording(path: str | Path, displacements_topic: str, voltage_topics: Sequence[str]) -> Recording:
+def read_recording(
+    path: str | Path, displacements_topic: str, voltage_topics: Sequence[str]
+) -> Recording:
     """Read the experiment's signals from the bag at ``path``.
 
     :raises BagError: for an unreadable bag, a missing topic, another type on a topic, JointState
@@ -79,8 +100,10 @@ def read_recording(path: str | Path, displacements_topic: str, voltage_topics: S
         reader.require(displacements_topic, JOINT_STATE)
         present = [t for t in voltage_topics if t in reader.topics]
         if not present:
-            raise BagError(f"{path}: none of the voltage topics {', '.join(voltage_topics)} is in "
-                           f"the bag (it has {', '.join(sorted(reader.topics))})")
+            raise BagError(
+                f"{path}: none of the voltage topics {', '.join(voltage_topics)} is in "
+                f"the bag (it has {', '.join(sorted(reader.topics))})"
+            )
         voltage_topic = present[0]
         reader.require(voltage_topic, FLOAT64)
         v_time, v_value, p_time, p_value = [], [], [], []
@@ -94,12 +117,16 @@ def read_recording(path: str | Path, displacements_topic: str, voltage_topics: S
                 names = list(value.name)
                 missing = [s for s in STAGES if s not in names]
                 if missing:
-                    raise BagError(f"{path}: {displacements_topic} at log_time {message.log_time} "
-                                   f"has joints {names}, not {', '.join(missing)}")
+                    raise BagError(
+                        f"{path}: {displacements_topic} at log_time {message.log_time} "
+                        f"has joints {names}, not {', '.join(missing)}"
+                    )
                 index = [names.index(s) for s in STAGES]
             if len(value.position) != len(names):
-                raise BagError(f"{path}: {displacements_topic} at log_time {message.log_time} has "
-                               f"{len(value.position)} positions for {len(names)} joints")
+                raise BagError(
+                    f"{path}: {displacements_topic} at log_time {message.log_time} has "
+                    f"{len(value.position)} positions for {len(names)} joints"
+                )
             p_time.append(message.publish_time)
             p_value.append([value.position[i] for i in index])
     for topic, times in ((displacements_topic, p_time), (voltage_topic, v_time)):
@@ -109,8 +136,12 @@ def read_recording(path: str | Path, displacements_topic: str, voltage_topics: S
     p_time = np.asarray(p_time, dtype=np.int64)
     order = np.argsort(v_time, kind="stable")
     voltage = np.interp(p_time, v_time[order], np.asarray(v_value, dtype=float)[order])
-    return Recording((p_time - p_time[0]) * 1e-9, voltage, np.asarray(p_value, dtype=float),
-                     f"{displacements_topic} and {voltage_topic}")
+    return Recording(
+        (p_time - p_time[0]) * 1e-9,
+        voltage,
+        np.asarray(p_value, dtype=float),
+        f"{displacements_topic} and {voltage_topic}",
+    )
 
 
 def _drive_period(time: np.ndarray, voltage: np.ndarray) -> float | None:
@@ -141,8 +172,12 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
         inside = (recording.time >= start) & (recording.time < end)
         if inside.sum() < 4:
             continue
-        points.append((peak_to_peak(recording.voltage[inside]),
-                       [peak_to_peak(c) for c in recording.positions[inside].T]))
+        points.append(
+            (
+                peak_to_peak(recording.voltage[inside]),
+                [peak_to_peak(c) for c in recording.positions[inside].T],
+            )
+        )
     if len(points) < settings["sweep_min_levels"]:
         return None
     pp_v = np.array([p[0] for p in points])
@@ -158,12 +193,19 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
     pp_x = np.array([p[1] for p in points])
     for j, name in enumerate(STAGES):
         fit = stats.linregress(pp_v, pp_x[:, j])
-        fits[name] = {"sensitivity_m_per_v": float(fit.slope), "intercept_m": float(fit.intercept),
-                      "r_squared": float(fit.rvalue ** 2)}
-    return {"period_s": float(period),
-            "points": [{"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs)}}
-                       for v, xs in points],
-            "fit": fits}
+        fits[name] = {
+            "sensitivity_m_per_v": float(fit.slope),
+            "intercept_m": float(fit.intercept),
+            "r_squared": float(fit.rvalue**2),
+        }
+    return {
+        "period_s": float(period),
+        "points": [
+            {"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs)}}
+            for v, xs in points
+        ],
+        "fit": fits,
+    }
 
 
 def analyze(path: str | Path, settings: dict[str, Any]) -> tuple[dict[str, Any], Recording]:
@@ -183,54 +225,8 @@ def format_sweep(sweep: dict[str, Any]) -> str:
     """The sweep's fits as text."""
     lines = [f"amplitude sweep: {len(sweep['points'])} periods of {sweep['period_s']:.4g} s"]
     for name, fit in sweep["fit"].items():
-        lines.append(f"{name.upper():<6}sensitivity {fit['sensitivity_m_per_v'] * 1e6:.4f} um/V, "
-                     f"intercept {fit['intercept_m'] * 1e6:.4f} um, R^2 {fit['r_squared']:.6f}")
+        lines.append(
+            f"{name.upper():<6}sensitivity {fit['sensitivity_m_per_v'] * 1e6:.4f} um/V, "
+            f"intercept {fit['intercept_m'] * 1e6:.4f} um, R^2 {fit['r_squared']:.6f}"
+        )
     return "\n".join(lines)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``pfh-analyze`` argument parser."""
-    parser = argparse.ArgumentParser(
-        prog="pfh-analyze",
-        description="Table 3 (and Fig. 2, Fig. 3 for an amplitude sweep) of the paper from a "
-                    "recorded bag. Topics default to config/analyze.yaml.")
-    parser.add_argument("bag", type=Path, help="a bag folder or a .mcap file")
-    parser.add_argument("--json", action="store_true", help="print one JSON object (as pfh-sim --json)")
-    parser.add_argument("--plot", type=Path, metavar="OUT.png",
-                        help="write Fig. 2 there (and Fig. 3 beside it as OUT_fig3.png for a sweep)")
-    parser.add_argument("--displacements-topic", metavar="TOPIC", help="JointState topic")
-    parser.add_argument("--voltage-topic", metavar="TOPIC", help="Float64 voltage topic")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``pfh-analyze``; bad input exits 2 with one line on stderr."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        settings = load_settings()
-        if args.displacements_topic:
-            settings["displacements_topic"] = args.displacements_topic
-        if args.voltage_topic:
-            settings["voltage_topics"] = [args.voltage_topic]
-        summary, recording = analyze(args.bag, settings)
-        if args.plot:
-            from .plots import plot_fig2, plot_fig3
-            plot_fig2(recording.time, recording.voltage, recording.positions, args.plot,
-                      f"{args.bag.name}: {recording.source}")
-            if "sweep" in summary:
-                plot_fig3(summary["sweep"], args.plot.with_name(
-                    f"{args.plot.stem}_fig3{args.plot.suffix}"), args.bag.name)
-    except (BagError, ConfigError, OSError) as exc:
-        parser.exit(2, f"pfh-analyze: error: {exc}\n")
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(format_table3(summary))
-        if "sweep" in summary:
-            print(format_sweep(summary["sweep"]))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -3,13 +3,14 @@
 ``table3`` takes a voltage record and the per-stage displacement records (a simulation or a
 recording alike) and returns the JSON-ready summary that ``pfh-sim --json`` prints.
 """
+
 from __future__ import annotations
 
 from typing import Any, Mapping
 
 import numpy as np
 
-from .model import STAGES
+from pfh_ros.model.linear import STAGES
 
 
 def peak_to_peak(x: np.ndarray) -> float:
@@ -28,14 +29,20 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
     """Table 3 of the paper for one record.
 
     ``voltage``: shape ``(N,)`` in V; ``positions``: shape ``(N, 3)`` in m, stages in the
-    order of :data:`~pfh_ros.model.STAGES`. Per stage: peak to peak (m), offset (m),
+    order of :data:`~pfh_ros.model.linear.STAGES`. Per stage: peak to peak (m), offset (m),
     sensitivity (pp displacement per pp volt, m/V) and amplification (pp over the previous
     stage's pp; 1 for the PSA). A ratio of swings where either is zero (a constant drive) is None.
     """
     voltage = np.asarray(voltage, dtype=float)
     positions = np.asarray(positions, dtype=float)
-    if positions.ndim != 2 or positions.shape[1] != len(STAGES) or positions.shape[0] != voltage.shape[0]:
-        raise ValueError(f"positions: expected shape ({voltage.shape[0]}, {len(STAGES)}), got {positions.shape}")
+    if (
+        positions.ndim != 2
+        or positions.shape[1] != len(STAGES)
+        or positions.shape[0] != voltage.shape[0]
+    ):
+        raise ValueError(
+            f"positions: expected shape ({voltage.shape[0]}, {len(STAGES)}), got {positions.shape}"
+        )
     pp_v = _swing(voltage)
     stages: dict[str, dict[str, float | None]] = {}
     previous = None
@@ -45,10 +52,15 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
             "pp_m": pp,
             "offset_m": offset(column),
             "sensitivity_m_per_v": None if pp_v is None else pp / pp_v,
-            "amplification": 1.0 if name == STAGES[0] else (None if previous is None else pp / previous),
+            "amplification": 1.0
+            if name == STAGES[0]
+            else (None if previous is None else pp / previous),
         }
         previous = _swing(column)
-    return {"voltage": {"pp_v": peak_to_peak(voltage), "offset_v": offset(voltage)}, "stages": stages}
+    return {
+        "voltage": {"pp_v": peak_to_peak(voltage), "offset_v": offset(voltage)},
+        "stages": stages,
+    }
 
 
 def _swing(x: np.ndarray) -> float | None:
@@ -86,23 +98,36 @@ def hysteresis_width(voltage: np.ndarray, positions: np.ndarray, trim: float = 0
 
 
 #: How each stage is printed: (label, unit name, metres per unit).
-DISPLAY_UNITS = {"psa": ("PSA", "um", 1e-6), "apa": ("APA", "um", 1e-6), "pha": ("PHA", "mm", 1e-3)}
+DISPLAY_UNITS = {
+    "psa": ("PSA", "um", 1e-6),
+    "apa": ("APA", "um", 1e-6),
+    "pha": ("PHA", "mm", 1e-3),
+}
 
 
 def format_table3(summary: Mapping[str, Any]) -> str:
     """A text table in the layout of the paper's Table 3."""
     v = summary["voltage"]
-    lines = [f"drive: {v['pp_v']:.2f} Vpp, offset {v['offset_v']:.2f} V",
-             f"{'stage':<6}{'displacement':>16}{'offset':>16}{'sensitivity':>16}{'amplification':>15}"]
+    lines = [
+        f"drive: {v['pp_v']:.2f} Vpp, offset {v['offset_v']:.2f} V",
+        f"{'stage':<6}{'displacement':>16}{'offset':>16}{'sensitivity':>16}{'amplification':>15}",
+    ]
     for name, row in summary["stages"].items():
         label, unit, scale = DISPLAY_UNITS[name]
         sensitivity, amplification = row["sensitivity_m_per_v"], row["amplification"]
-        lines.append(f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
-                     + (f"{sensitivity * 1e6:>11.4f} um/V" if sensitivity is not None else f"{'n/a':>16}")
-                     + (f"{amplification:>15.3f}" if amplification is not None else f"{'n/a':>15}"))
+        lines.append(
+            f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
+            + (f"{sensitivity * 1e6:>11.4f} um/V" if sensitivity is not None else f"{'n/a':>16}")
+            + (f"{amplification:>15.3f}" if amplification is not None else f"{'n/a':>15}")
+        )
     if "loop_width" in summary:
-        lines.append("loop width (last cycle, of the pp stroke): " + ", ".join(
-            f"{DISPLAY_UNITS[name][0]} {width:.2%}" for name, width in summary["loop_width"].items()))
+        lines.append(
+            "loop width (last cycle, of the pp stroke): "
+            + ", ".join(
+                f"{DISPLAY_UNITS[name][0]} {width:.2%}"
+                for name, width in summary["loop_width"].items()
+            )
+        )
     if summary.get("effects"):
         lines.append("non-ideal effects: " + ", ".join(summary["effects"]))
     return "\n".join(lines)

@@ -5,23 +5,26 @@ completes a bag left by a killed recorder; ``pfh-bag play BAG`` runs replay_node
 subcommand that needs ROS: rclpy is imported for it alone). A bag that cannot be read exits with
 status 2 and a one-line message.
 """
+
 import argparse
 import datetime
 import json
 import re
 import sys
 
-from .errors import BagError
-from .reader import BagReader
-from .repair import repair
+from pfh_ros.bag.errors import BagError
+from pfh_ros.bag.reader import BagReader
+from pfh_ros.bag.repair import repair
 
 CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
 
 def _stamp(ns):
     when = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
-    return f"{when:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns // 1_000_000_000}." \
-           f"{ns % 1_000_000_000:09d})"
+    return (
+        f"{when:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns // 1_000_000_000}."
+        f"{ns % 1_000_000_000:09d})"
+    )
 
 
 def _size(n):
@@ -45,8 +48,11 @@ def info_text(path):
             f"End:               {_stamp(info.end_time)}",
             f"Messages:          {info.message_count}",
         ]
-        topics = [f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
-                  f"Serialization Format: {t.serialization_format}" for t in info.topics.values()]
+        topics = [
+            f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
+            f"Serialization Format: {t.serialization_format}"
+            for t in info.topics.values()
+        ]
         lines.append("Topic information: " + ("\n                   ".join(topics) or "none"))
         if info.custom_data:
             lines.append("Custom data:")
@@ -64,8 +70,10 @@ def _repair(args):
         print(f"{args.bag}: complete, nothing to repair ({report.message_count} messages)")
         return
     for path in report.repaired:
-        print(f"repaired {path}: kept {report.kept_messages[path.name]} messages "
-              f"(the damaged original is {path.name}.damaged)")
+        print(
+            f"repaired {path}: kept {report.kept_messages[path.name]} messages "
+            f"(the damaged original is {path.name}.damaged)"
+        )
     if report.metadata_written:
         print(f"wrote {args.bag}/metadata.yaml")
     print(f"{args.bag}: {report.message_count} messages")
@@ -74,10 +82,16 @@ def _repair(args):
 def play_arguments(args):
     """The ``--ros-args`` of replay_node for the options of ``pfh-bag play``; options left out
     keep replay_node's defaults (``config/replay.yaml``)."""
-    values = {"bag": str(args.bag), "rate": args.rate, "loop": args.loop or None,
-              "start_offset": args.start_offset, "start_paused": args.start_paused or None,
-              "wait_for_subscribers": args.wait_for_subscribers, "clock_frequency": args.clock,
-              "topics_regex": "|".join(re.escape(t) for t in args.topics) if args.topics else None}
+    values = {
+        "bag": str(args.bag),
+        "rate": args.rate,
+        "loop": args.loop or None,
+        "start_offset": args.start_offset,
+        "start_paused": args.start_paused or None,
+        "wait_for_subscribers": args.wait_for_subscribers,
+        "clock_frequency": args.clock,
+        "topics_regex": "|".join(re.escape(t) for t in args.topics) if args.topics else None,
+    }
     ros_args = ["--ros-args"]
     for name, value in values.items():
         if value is not None:
@@ -88,7 +102,8 @@ def play_arguments(args):
 
 
 def _play(args):
-    from ..nodes.replay_node import main as replay_main
+    from pfh_ros.nodes.replay_node import main as replay_main
+
     BagReader(args.bag).close()
     status = replay_main(["pfh-bag"] + play_arguments(args))
     if status:
@@ -109,17 +124,37 @@ def parser():
     play.add_argument("bag", help="a bag folder or a .mcap file")
     play.add_argument("--rate", type=float, help="speed factor")
     play.add_argument("--loop", action="store_true", help="start again at the end")
-    play.add_argument("--start-offset", type=float, metavar="S",
-                      help="start S seconds after the bag's first message")
+    play.add_argument(
+        "--start-offset",
+        type=float,
+        metavar="S",
+        help="start S seconds after the bag's first message",
+    )
     play.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
-    play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
-                      help="publish topic FROM as TO (repeatable)")
-    play.add_argument("--clock", type=float, nargs="?", const=CLOCK_HZ, metavar="HZ",
-                      help=f"publish /clock in bag time, at HZ ({CLOCK_HZ:g} Hz if not given)")
-    play.add_argument("--wait-for-subscribers", type=int, metavar="N",
-                      help="wait until every topic has N subscribers before playing")
-    play.add_argument("--start-paused", action="store_true",
-                      help="wait for the ~/resume service before playing")
+    play.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish topic FROM as TO (repeatable)",
+    )
+    play.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=CLOCK_HZ,
+        metavar="HZ",
+        help=f"publish /clock in bag time, at HZ ({CLOCK_HZ:g} Hz if not given)",
+    )
+    play.add_argument(
+        "--wait-for-subscribers",
+        type=int,
+        metavar="N",
+        help="wait until every topic has N subscribers before playing",
+    )
+    play.add_argument(
+        "--start-paused", action="store_true", help="wait for the ~/resume service before playing"
+    )
     play.set_defaults(run=_play)
     return top
 

@@ -1,20 +1,23 @@
 """Figures: the paper's Fig. 2 (voltage and the three stages against time), Fig. 3 (each
 stage's stroke against the drive amplitude), the hysteresis loop and the Bode diagram."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from .analysis import DISPLAY_UNITS
-from .model import STAGES
+from pfh_ros.analysis.summary import DISPLAY_UNITS
+from pfh_ros.model.linear import STAGES
 
 
 def _pyplot():
     """matplotlib's pyplot on the headless Agg backend, imported only when a figure is asked for."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -26,8 +29,9 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
-def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path,
-              title: str = "") -> Path:
+def plot_fig2(
+    time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path, title: str = ""
+) -> Path:
     """Write a PNG of four stacked panels: voltage (V), PSA (um), APA (um), PHA (mm) against time (s)."""
     plt = _pyplot()
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5), constrained_layout=True)
@@ -45,8 +49,13 @@ def plot_fig2(time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path
     return _save(fig, path)
 
 
-def plot_loop(voltage: np.ndarray, positions: np.ndarray, widths: np.ndarray, path: str | Path,
-              title: str = "") -> Path:
+def plot_loop(
+    voltage: np.ndarray,
+    positions: np.ndarray,
+    widths: np.ndarray,
+    path: str | Path,
+    title: str = "",
+) -> Path:
     """Write a PNG of three panels: PSA (um), APA (um), PHA (mm) against the stack voltage (V),
     each titled with its loop width (fraction of the peak-to-peak stroke)."""
     plt = _pyplot()
@@ -63,7 +72,9 @@ def plot_loop(voltage: np.ndarray, positions: np.ndarray, widths: np.ndarray, pa
     return _save(fig, path)
 
 
-def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+def plot_bode(
+    frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: str | Path, title: str = ""
+) -> Path:
     """Write a PNG of the Bode diagram of each stage: magnitude (m/V, log) and phase (degrees)
     against frequency, one line per model in ``responses`` (label -> complex ``(len(f), 3)``)."""
     plt = _pyplot()
@@ -72,7 +83,9 @@ def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: 
         label = DISPLAY_UNITS[name][0]
         for model, h in responses.items():
             axes[0, j].loglog(frequency_hz, np.abs(h[:, j]), lw=1.2, label=model)
-            axes[1, j].semilogx(frequency_hz, np.degrees(np.unwrap(np.angle(h[:, j]))), lw=1.2, label=model)
+            axes[1, j].semilogx(
+                frequency_hz, np.degrees(np.unwrap(np.angle(h[:, j]))), lw=1.2, label=model
+            )
         axes[0, j].set_title(label)
         axes[0, j].set_ylabel("|displacement / voltage| (m/V)")
         axes[1, j].set_ylabel("phase (degrees)")
@@ -88,7 +101,7 @@ def plot_bode(frequency_hz: np.ndarray, responses: dict[str, np.ndarray], path: 
 def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     """Write a PNG of three panels, as the paper's Fig. 3: each stage's peak-to-peak
     displacement against the drive's peak-to-peak voltage, with the fitted line, its slope
-    (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analyze.amplitude_sweep` returns it)."""
+    (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analysis.recording.amplitude_sweep` returns it)."""
     plt = _pyplot()
     pp_v = np.array([p["pp_v"] for p in sweep["points"]])
     line = np.linspace(0.0, pp_v.max() * 1.05, 50)
@@ -97,8 +110,12 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
         label, unit, scale = DISPLAY_UNITS[name]
         fit = sweep["fit"][name]
         ax.plot(pp_v, [p[f"{name}_pp_m"] / scale for p in sweep["points"]], "o", ms=4)
-        ax.plot(line, (fit["sensitivity_m_per_v"] * line + fit["intercept_m"]) / scale, lw=1,
-                label=f"{fit['sensitivity_m_per_v'] * 1e6:.4f} µm/V, R² = {fit['r_squared']:.5f}")
+        ax.plot(
+            line,
+            (fit["sensitivity_m_per_v"] * line + fit["intercept_m"]) / scale,
+            lw=1,
+            label=f"{fit['sensitivity_m_per_v'] * 1e6:.4f} µm/V, R² = {fit['r_squared']:.5f}",
+        )
         ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')} pp)")
         ax.legend(loc="upper left")
         ax.grid(True, alpha=0.3)

@@ -10,6 +10,7 @@ Fig. 2 beside the bag.
 The nodes run in the caller's ROS domain; set ``ROS_DOMAIN_ID`` to keep them apart from
 another experiment. Defaults: ``config/experiment.yaml``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,18 +21,45 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from .config import ConfigError, ParamSpec, check_mapping, load_settings
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
 
-EXPERIMENT_SPECS: dict[str, ParamSpec] = {s.name: s for s in (
-    ParamSpec("duration", float, "recorded time of the waveform", "s", minimum=0.0, exclusive_minimum=True),
-    ParamSpec("output_folder", str, "where the bag folder is created"),
-    ParamSpec("startup_timeout", float, "how long the nodes may take to start and discover each other", "s",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("stop_timeout", float, "how long a node may take to exit after SIGINT", "s",
-              minimum=0.0, exclusive_minimum=True),
-)}
+EXPERIMENT_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "duration",
+            float,
+            "recorded time of the waveform",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+        ParamSpec("output_folder", str, "where the bag folder is created"),
+        ParamSpec(
+            "startup_timeout",
+            float,
+            "how long the nodes may take to start and discover each other",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+        ParamSpec(
+            "stop_timeout",
+            float,
+            "how long a node may take to exit after SIGINT",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+    )
+}
 #: The topics the recorder must have subscribed to before the waveform starts.
-EXPERIMENT_TOPICS = ("/voltage_cmd", "/generator_output", "/applied_voltage", "/stage_displacements")
+EXPERIMENT_TOPICS = (
+    "/voltage_cmd",
+    "/generator_output",
+    "/applied_voltage",
+    "/stage_displacements",
+)
 RECORDER = "recorder_node"
 
 
@@ -39,15 +67,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pfh-experiment",
         description="Run the paper's experiment (waveform_node -> actuator_node, recorded by recorder_node), "
-                    "then print Table 3 of the bag and write its Fig. 2. Options left out come from "
-                    "config/experiment.yaml; the nodes take their own config/ files unless given others.")
-    parser.add_argument("--duration", type=float, metavar="S", help="recorded time (default: experiment.yaml)")
-    parser.add_argument("--output", type=Path, metavar="DIR", help="folder for the bag (default: experiment.yaml)")
+        "then print Table 3 of the bag and write its Fig. 2. Options left out come from "
+        "config/experiment.yaml; the nodes take their own config/ files unless given others.",
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="recorded time (default: experiment.yaml)"
+    )
+    parser.add_argument(
+        "--output", type=Path, metavar="DIR", help="folder for the bag (default: experiment.yaml)"
+    )
     parser.add_argument("--name", help="bag name (default: the recorder's timestamped name)")
-    parser.add_argument("--actuator-params", type=Path, metavar="FILE", help="parameter file for actuator_node")
-    parser.add_argument("--waveform-params", type=Path, metavar="FILE", help="parameter file for waveform_node")
-    parser.add_argument("--recorder-params", type=Path, metavar="FILE", help="parameter file for recorder_node")
-    parser.add_argument("--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)")
+    parser.add_argument(
+        "--actuator-params", type=Path, metavar="FILE", help="parameter file for actuator_node"
+    )
+    parser.add_argument(
+        "--waveform-params", type=Path, metavar="FILE", help="parameter file for waveform_node"
+    )
+    parser.add_argument(
+        "--recorder-params", type=Path, metavar="FILE", help="parameter file for recorder_node"
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)"
+    )
     return parser
 
 
@@ -78,8 +119,9 @@ class _Nodes:
 
     def stop(self, first: Sequence[str] = ()) -> dict[str, int]:
         """SIGINT to the nodes named in ``first``, then to the rest; each one's exit status."""
-        order = ([p for p in self.processes if p[0] in first]
-                 + [p for p in reversed(self.processes) if p[0] not in first])
+        order = [p for p in self.processes if p[0] in first] + [
+            p for p in reversed(self.processes) if p[0] not in first
+        ]
         status = {}
         for name, process in order:
             if process.poll() is None:
@@ -95,11 +137,19 @@ class _Nodes:
 def _wait_until_ready(node, executor, deadline: float, nodes: _Nodes) -> None:
     """Until the recorder subscribes to every experiment topic, the actuator publishes and the
     generator's ~/start is served; raises RuntimeError naming what is missing at the deadline."""
+
     def missing() -> list[str]:
-        absent = [t for t in EXPERIMENT_TOPICS
-                  if not any(i.node_name == RECORDER for i in node.get_subscriptions_info_by_topic(t))]
+        absent = [
+            t
+            for t in EXPERIMENT_TOPICS
+            if not any(i.node_name == RECORDER for i in node.get_subscriptions_info_by_topic(t))
+        ]
         return [f"the recorder's subscription to {t}" for t in absent] + (
-            [] if node.count_publishers("/stage_displacements") else ["actuator_node's stage_displacements"])
+            []
+            if node.count_publishers("/stage_displacements")
+            else ["actuator_node's stage_displacements"]
+        )
+
     while True:
         failure = nodes.failed()
         if failure:
@@ -122,15 +172,22 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
     output.mkdir(parents=True, exist_ok=True)
     before = {p for p in output.iterdir()}
     nodes = _Nodes(settings["stop_timeout"])
-    recorder_overrides = [f"output_folder:={output}"] + ([f"bag_name:={args.name}"] if args.name else [])
+    recorder_overrides = [f"output_folder:={output}"] + (
+        [f"bag_name:={args.name}"] if args.name else []
+    )
     rclpy.init(args=[])
     probe = rclpy.create_node("pfh_experiment")
     executor = SingleThreadedExecutor()
     executor.add_node(probe)
     try:
-        nodes.start(RECORDER, _node_command("recorder_node", args.recorder_params, *recorder_overrides))
+        nodes.start(
+            RECORDER, _node_command("recorder_node", args.recorder_params, *recorder_overrides)
+        )
         nodes.start("actuator_node", _node_command("actuator_node", args.actuator_params))
-        nodes.start("waveform_node", _node_command("waveform_node", args.waveform_params, "autostart:=false"))
+        nodes.start(
+            "waveform_node",
+            _node_command("waveform_node", args.waveform_params, "autostart:=false"),
+        )
         deadline = time.monotonic() + settings["startup_timeout"]
         _wait_until_ready(probe, executor, deadline, nodes)
         client = probe.create_client(Trigger, "/waveform_node/start")
@@ -139,7 +196,9 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
         future = client.call_async(Trigger.Request())
         executor.spin_until_future_complete(future, timeout_sec=settings["startup_timeout"])
         if future.result() is None or not future.result().success:
-            raise RuntimeError(f"waveform_node did not start: {future.result() and future.result().message}")
+            raise RuntimeError(
+                f"waveform_node did not start: {future.result() and future.result().message}"
+            )
         print(f"pfh-experiment: recording {settings['duration']:g} s", file=sys.stderr)
         end = time.monotonic() + settings["duration"]
         while time.monotonic() < end:
@@ -164,10 +223,15 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    overrides = {"duration": args.duration, "output_folder": None if args.output is None else str(args.output)}
+    overrides = {
+        "duration": args.duration,
+        "output_folder": None if args.output is None else str(args.output),
+    }
     try:
         settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml")
-        settings = check_mapping(EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}})
+        settings = check_mapping(
+            EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
+        )
         for path in (args.actuator_params, args.waveform_params, args.recorder_params):
             if path is not None and not path.is_file():
                 raise ConfigError(str(path), "no such file")
@@ -177,7 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         bag = run(args, settings)
     except (OSError, RuntimeError) as exc:
         parser.exit(1, f"pfh-experiment: failed: {exc}\n")
-    from .analyze import main as analyze
+    from pfh_ros.cli.analyze import main as analyze
+
     figure = bag / "fig2.png"
     status = analyze([str(bag), "--plot", str(figure)] + (["--json"] if args.json else []))
     print(f"bag: {bag}\nFig. 2: {figure}", file=sys.stderr if args.json else sys.stdout)

@@ -1,0 +1,446 @@
+"""The actuator's physical parameters (the paper's Tables 1 and 2), typed, immutable, validated.
+
+The schema is :data:`MODEL_SPECS`; the values live in ``config/actuator.yaml`` under
+``model``, the same keys that actuator_node declares as ``model.<key>`` parameters.
+
+Beyond the paper, :data:`NONIDEAL_SPECS` (part of the same schema) describe the non-ideal
+actuator of :mod:`pfh_ros.model.nonideal`: hysteresis, creep, output load, fluid compliance, seal
+friction, leakage and drive electronics. Every one is off in ``config/actuator.yaml`` (a zero
+or ``none`` means off), so the paper's Table 3 is unchanged; ``config/actuator_realistic.yaml``
+turns them on. A file may leave them out: the values of ``config/actuator.yaml`` then apply.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from pfh_ros.config import (
+    ConfigError,
+    ParamSpec,
+    check_mapping,
+    config_path,
+    read_yaml,
+    ros_parameters,
+)
+
+SECTION = "model"
+
+#: Relative tolerance within which a given hydraulic gain must match (d_1/d_2)^2. The paper's
+#: 79.02 is the table's rounding of 79.012 (1e-4 apart).
+HYDRAULIC_GAIN_TOLERANCE = 1e-3
+
+_POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
+_NON_NEGATIVE = {"minimum": 0.0}
+
+#: The hysteresis models of :mod:`pfh_ros.model.nonideal.hysteresis`.
+HYSTERESIS_MODELS = ("none", "bouc_wen", "prandtl_ishlinskii")
+
+MODEL_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "psa_mass", float, "PSA mass m_p, the bond graph's I element", "kg", **_POSITIVE
+        ),
+        ParamSpec(
+            "psa_stiffness",
+            float,
+            "PSA stiffness k_p (the C element is 1/k_p)",
+            "N/m",
+            **_POSITIVE,
+        ),
+        ParamSpec("psa_damping", float, "PSA damping c_p, the R element", "N*s/m", minimum=0.0),
+        ParamSpec(
+            "psa_capacitance",
+            float,
+            "PSA capacitance C (not used by the paper's model)",
+            "F",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "d33",
+            float,
+            "electromechanical coupling d33 (free stroke per volt)",
+            "m/V",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "flexure_stiffness",
+            float,
+            "flexural amplifier stiffness k_s along x",
+            "N/m",
+            **_POSITIVE,
+        ),
+        ParamSpec("flexure_gain", float, "flexural amplification factor AF_f", "", **_POSITIVE),
+        ParamSpec(
+            "hydraulic_gain",
+            float,
+            "hydraulic amplification factor AF_h; left out, it is (d_1/d_2)^2",
+            "",
+            **_POSITIVE,
+        ),
+        ParamSpec("input_piston_diameter", float, "input piston diameter d_1", "m", **_POSITIVE),
+        ParamSpec("output_piston_diameter", float, "output piston diameter d_2", "m", **_POSITIVE),
+        ParamSpec("chamber_diameter", float, "chamber diameter D_c", "m", **_POSITIVE),
+        ParamSpec("chamber_depth", float, "chamber depth h_c", "m", **_POSITIVE),
+        ParamSpec(
+            "flexure_loading",
+            bool,
+            "true: the flexure stiffness k_s loads the stack (Section 2.2.2); "
+            "false: the bond graph of Fig. 1a, which reproduces Table 3",
+        ),
+    )
+}
+
+#: The non-ideal effects (see the module docstring); zero or ``none`` switches each off.
+NONIDEAL_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "hysteresis_model",
+            str,
+            "stack hysteresis: none, bouc_wen or prandtl_ishlinskii",
+            choices=HYSTERESIS_MODELS,
+        ),
+        ParamSpec(
+            "hysteresis_reference_pp",
+            float,
+            "peak-to-peak voltage at which the hysteretic stack keeps the free stroke d33*Vpp",
+            "V",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "bouc_wen_alpha",
+            float,
+            "Bouc-Wen alpha: initial slope of the hysteretic voltage",
+            minimum=0.0,
+            maximum=1.0,
+            exclusive_maximum=True,
+        ),
+        ParamSpec("bouc_wen_beta", float, "Bouc-Wen beta (>= |gamma|)", "1/V", **_NON_NEGATIVE),
+        ParamSpec("bouc_wen_gamma", float, "Bouc-Wen gamma (|gamma| <= beta)", "1/V"),
+        ParamSpec(
+            "pi_operator_count",
+            int,
+            "Prandtl-Ishlinskii: number of play operators",
+            minimum=1,
+            maximum=100,
+        ),
+        ParamSpec(
+            "pi_threshold_max",
+            float,
+            "Prandtl-Ishlinskii: largest play threshold (thresholds evenly spaced)",
+            "V",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "pi_hysteretic_fraction",
+            float,
+            "Prandtl-Ishlinskii: weight of the play operators (the rest is linear)",
+            minimum=0.0,
+            maximum=1.0,
+            exclusive_maximum=True,
+        ),
+        ParamSpec(
+            "creep_per_decade",
+            float,
+            "logarithmic creep gamma_c: growth of a step's displacement per decade of time (0: off)",
+            minimum=0.0,
+            maximum=0.2,
+        ),
+        ParamSpec(
+            "creep_start_time",
+            float,
+            "creep reference time t_0: the displacement is nominal there",
+            "s",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "creep_end_time",
+            float,
+            "creep modelled up to this time (one lag per decade)",
+            "s",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "output_piston_mass",
+            float,
+            "output piston mass m_o (0: the paper's massless stages)",
+            "kg",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "load_mass",
+            float,
+            "external load mass moving with the output piston",
+            "kg",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "load_stiffness",
+            float,
+            "external load spring at the output piston",
+            "N/m",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "load_force",
+            float,
+            "constant external force on the output piston, + along the stroke",
+            "N",
+        ),
+        ParamSpec(
+            "fluid_bulk_modulus",
+            float,
+            "bulk modulus of the oil (0: rigid fluid)",
+            "Pa",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "entrained_air_fraction",
+            float,
+            "volume fraction of entrained air in the oil",
+            minimum=0.0,
+            maximum=1.0,
+            exclusive_maximum=True,
+        ),
+        ParamSpec(
+            "air_pressure",
+            float,
+            "absolute pressure of the entrained air (isothermal bulk modulus)",
+            "Pa",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "seal_coulomb_friction",
+            float,
+            "Coulomb (and static) friction of the output seal (0: off)",
+            "N",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "seal_viscous_friction",
+            float,
+            "viscous friction of the output seal",
+            "N*s/m",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "leakage_clearance",
+            float,
+            "radial clearance of the output piston for laminar leakage (0: off)",
+            "m",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "leakage_length",
+            float,
+            "length of the leakage gap along the output piston",
+            "m",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "oil_viscosity",
+            float,
+            "dynamic viscosity of the oil in the leakage gap",
+            "Pa*s",
+            **_POSITIVE,
+        ),
+        ParamSpec(
+            "drive_resistance",
+            float,
+            "amplifier output resistance (0: ideal voltage source)",
+            "ohm",
+            **_NON_NEGATIVE,
+        ),
+        ParamSpec(
+            "drive_current_limit",
+            float,
+            "amplifier current limit (0: unlimited)",
+            "A",
+            **_NON_NEGATIVE,
+        ),
+    )
+}
+MODEL_SPECS.update(NONIDEAL_SPECS)
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """The paper's model parameters in SI units. Build with :meth:`from_mapping` or
+    :func:`load_params`, which validate; change with :meth:`replace`, which validates again."""
+
+    psa_mass: float
+    psa_stiffness: float
+    psa_damping: float
+    psa_capacitance: float
+    d33: float
+    flexure_stiffness: float
+    flexure_gain: float
+    hydraulic_gain: float
+    input_piston_diameter: float
+    output_piston_diameter: float
+    chamber_diameter: float
+    chamber_depth: float
+    flexure_loading: bool
+    hysteresis_model: str
+    hysteresis_reference_pp: float
+    bouc_wen_alpha: float
+    bouc_wen_beta: float
+    bouc_wen_gamma: float
+    pi_operator_count: int
+    pi_threshold_max: float
+    pi_hysteretic_fraction: float
+    creep_per_decade: float
+    creep_start_time: float
+    creep_end_time: float
+    output_piston_mass: float
+    load_mass: float
+    load_stiffness: float
+    load_force: float
+    fluid_bulk_modulus: float
+    entrained_air_fraction: float
+    air_pressure: float
+    seal_coulomb_friction: float
+    seal_viscous_friction: float
+    leakage_clearance: float
+    leakage_length: float
+    oil_viscosity: float
+    drive_resistance: float
+    drive_current_limit: float
+
+    @classmethod
+    def from_mapping(
+        cls, values: Mapping[str, Any], prefix: str = f"{SECTION}."
+    ) -> "ActuatorParams":
+        """Validate a mapping of the ``model`` keys; ``hydraulic_gain`` may be left out, and
+        so may the non-ideal keys (they then take the values of ``config/actuator.yaml``).
+
+        Raises :class:`~pfh_ros.config.ConfigError` naming the first bad key.
+        """
+        checked = check_mapping(
+            MODEL_SPECS, values, prefix, optional=("hydraulic_gain", *NONIDEAL_SPECS)
+        )
+        left_out = [k for k in NONIDEAL_SPECS if k not in checked]
+        if left_out:
+            defaults = _default_model_section()
+            checked.update({k: NONIDEAL_SPECS[k].check(defaults[k], prefix + k) for k in left_out})
+        _check_nonideal(checked, prefix)
+        from_diameters = (
+            checked["input_piston_diameter"] / checked["output_piston_diameter"]
+        ) ** 2
+        given = checked.get("hydraulic_gain")
+        if given is None:
+            checked["hydraulic_gain"] = from_diameters
+        elif abs(given - from_diameters) > HYDRAULIC_GAIN_TOLERANCE * from_diameters:
+            raise ConfigError(
+                prefix + "hydraulic_gain",
+                f"{given!r} disagrees with the piston diameters, (d_1/d_2)^2 = {from_diameters:.4f}: "
+                f"give one or make them agree to {HYDRAULIC_GAIN_TOLERANCE:.1%}",
+            )
+        return cls(**checked)
+
+    def replace(self, **changes: Any) -> "ActuatorParams":
+        """A copy with ``changes`` applied and validated as a whole.
+
+        Changing a piston diameter without the gain re-derives the gain from the diameters.
+        """
+        values = dataclasses.asdict(self)
+        if {
+            "input_piston_diameter",
+            "output_piston_diameter",
+        } & changes.keys() and "hydraulic_gain" not in changes:
+            del values["hydraulic_gain"]
+        values.update(changes)
+        return ActuatorParams.from_mapping(values)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The parameters as the ``model`` mapping of ``config/actuator.yaml``."""
+        return dataclasses.asdict(self)
+
+    @property
+    def transformer_ratio(self) -> float:
+        """T_em = k_p * d33 (N/V): the force the stack generates per volt."""
+        return self.psa_stiffness * self.d33
+
+    @property
+    def stage_gains(self) -> tuple[float, float, float]:
+        """Displacement of each stage (PSA, APA, PHA) per metre of stack displacement."""
+        return (1.0, self.flexure_gain, self.flexure_gain * self.hydraulic_gain)
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """The non-ideal effects switched on, by name (empty: the paper's linear model)."""
+        on = {
+            "hysteresis": self.hysteresis_model != "none",
+            "creep": self.creep_per_decade > 0.0,
+            "output_mass": self.output_piston_mass + self.load_mass > 0.0,
+            "load": self.load_stiffness > 0.0 or self.load_force != 0.0,
+            "fluid": self.fluid_bulk_modulus > 0.0,
+            "friction": self.seal_coulomb_friction > 0.0 or self.seal_viscous_friction > 0.0,
+            "leakage": self.leakage_clearance > 0.0,
+            "drive": self.drive_resistance > 0.0 or self.drive_current_limit > 0.0,
+        }
+        return tuple(name for name, enabled in on.items() if enabled)
+
+
+def _default_model_section() -> Mapping[str, Any]:
+    """The ``model`` mapping of the installed ``config/actuator.yaml``."""
+    path = config_path("actuator.yaml")
+    model = ros_parameters(read_yaml(path), str(path)).get(SECTION)
+    if not isinstance(model, Mapping) or not set(NONIDEAL_SPECS) <= set(model):
+        raise ConfigError(str(path), "the default model section must give every non-ideal key")
+    return model
+
+
+def _check_nonideal(values: Mapping[str, Any], prefix: str) -> None:
+    """The conditions between non-ideal keys that no single range expresses."""
+    if abs(values["bouc_wen_gamma"]) > values["bouc_wen_beta"]:
+        raise ConfigError(
+            prefix + "bouc_wen_gamma",
+            f"{values['bouc_wen_gamma']!r} is out of range: must be within "
+            f"+-bouc_wen_beta = +-{values['bouc_wen_beta']!r} 1/V",
+        )
+    if (
+        values["hysteresis_model"] == "bouc_wen"
+        and values["bouc_wen_beta"] + values["bouc_wen_gamma"] <= 0.0
+    ):
+        raise ConfigError(
+            prefix + "bouc_wen_beta", "beta + gamma must be > 0 for the bouc_wen model"
+        )
+    if values["creep_end_time"] <= values["creep_start_time"]:
+        raise ConfigError(
+            prefix + "creep_end_time",
+            f"{values['creep_end_time']!r} is out of range: must be > creep_start_time "
+            f"= {values['creep_start_time']!r} s",
+        )
+    if values["leakage_clearance"] > 0.0 and values["fluid_bulk_modulus"] == 0.0:
+        raise ConfigError(
+            prefix + "fluid_bulk_modulus",
+            "0.0 is out of range: must be > 0.0 Pa when leakage_clearance > 0 "
+            "(the leak relaxes the chamber's pressure)",
+        )
+    two_body = values["fluid_bulk_modulus"] > 0.0
+    if two_body and values["output_piston_mass"] + values["load_mass"] == 0.0:
+        raise ConfigError(
+            prefix + "output_piston_mass",
+            "0.0 is out of range: must be > 0.0 kg (with load_mass) when fluid_bulk_modulus > 0 "
+            "(the fluid's compliance separates the output piston from the stack)",
+        )
+
+
+def load_params(path: str | Path | None = None) -> ActuatorParams:
+    """Load the ``model`` section of an actuator parameter file (default: ``config/actuator.yaml``)."""
+    path = Path(path) if path is not None else config_path("actuator.yaml")
+    parameters = ros_parameters(read_yaml(path), str(path))
+    model = parameters.get(SECTION)
+    if not isinstance(model, Mapping):
+        raise ConfigError(
+            SECTION, "missing: the file has no 'model' mapping of parameters"
+        ).in_file(path)
+    try:
+        return ActuatorParams.from_mapping(model)
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
