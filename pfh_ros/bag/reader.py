@@ -4,20 +4,79 @@
 in log_time order, file after file, and decodes them to Python objects with ``mcap_ros2``'s
 decoder (built from the schema text in the file). Everything that goes wrong is a
 :class:`~pfh_ros.bag.errors.BagError` saying what and where.
+
+Damage is refused, never read as other numbers: the summary section (schemas, channels,
+chunk indexes) is checked against the footer's CRC when the file is opened, and every chunk
+against its own CRC when it is read (``mcap``'s reader, ``validate_crcs``). A chunk that fails
+either way, or does not decompress, ends the read with a BagError naming the chunk; ``pfh-bag
+repair`` then keeps the intact chunks (see :mod:`pfh_ros.bag.repair`).
 """
 
 import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
+from zstandard import ZstdError
 
 from pfh_ros.bag import metadata as md
 from pfh_ros.bag.errors import BagError
 
-_READ_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError)
+#: What reading damaged bytes raises: the mcap reader's own errors, a CRC mismatch (a
+#: ValueError), a short read, zstd's and lz4's (RuntimeError) decompression errors, a huge
+#: length field, a seek before the start of a short file.
+READ_ERRORS = (
+    McapError,
+    struct.error,
+    EOFError,
+    ValueError,
+    KeyError,
+    ZstdError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
+    OSError,
+)
+#: The footer record: opcode, length, summary_start, summary_offset_start, summary_crc; then
+#: the 8 bytes of the closing magic.
+_FOOTER = struct.Struct("<BQQQI")
+_MAGIC_SIZE = 8
+
+
+def one_line(error: BaseException) -> str:
+    """``Type: text`` of an exception on one line."""
+    return f"{type(error).__name__}: {' '.join(str(error).split())}".rstrip(": ")
+
+
+def chunk_label(number: int, count: int, offset: int, start: int, end: int) -> str:
+    """How a chunk is named in messages: its number, its byte offset and its log times."""
+    return f"chunk {number} of {count} (byte {offset}, log time {start} to {end} ns)"
+
+
+def summary_crc_error(stream, size: int) -> str | None:
+    """Why the summary section of an MCAP file of ``size`` bytes does not match the CRC in its
+    footer, or None when it matches (or the writer stored no CRC)."""
+    if size < _FOOTER.size + _MAGIC_SIZE:
+        return "the file is too short for a footer"
+    stream.seek(size - _FOOTER.size - _MAGIC_SIZE)
+    footer = stream.read(_FOOTER.size)
+    _, _, start, _, crc = _FOOTER.unpack(footer)
+    if crc == 0 or start == 0:
+        return None
+    if not 0 < start <= size - _FOOTER.size - _MAGIC_SIZE:
+        return f"the footer points the summary at byte {start}, outside the file"
+    stream.seek(start)
+    summary = stream.read(size - _FOOTER.size - _MAGIC_SIZE - start)
+    actual = zlib.crc32(footer[:-4], zlib.crc32(summary))
+    if actual != crc:
+        return f"summary CRC mismatch (footer says {crc:#010x}, the bytes give {actual:#010x})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -34,7 +93,7 @@ class BagMessage:
 
 def _truncated(path, error):
     return BagError(
-        f"{path} is truncated or damaged ({type(error).__name__}: {error}); if a "
+        f"{path} is truncated or damaged ({one_line(error)}); if a "
         "recorder was killed, run 'pfh-bag repair' on the bag"
     )
 
@@ -50,12 +109,19 @@ class _McapFile:
         except OSError as error:
             raise BagError(f"cannot read {self.path}: {error.strerror or error}") from None
         try:
-            self._reader = make_reader(self._stream)
+            self._reader = make_reader(self._stream, validate_crcs=True)
             header = self._reader.get_header()
             self.summary = self._reader.get_summary()
-        except _READ_ERRORS as error:
+            damage = self.summary and summary_crc_error(self._stream, self.path.stat().st_size)
+        except READ_ERRORS as error:
             self.close()
             raise _truncated(self.path, error) from None
+        if damage:
+            self.close()
+            raise BagError(
+                f"{self.path}: the summary section is damaged ({damage}): refused rather than "
+                "read wrong; 'pfh-bag repair' rebuilds it from the chunks"
+            )
         if self.summary is None:
             self.close()
             raise BagError(
@@ -72,7 +138,7 @@ class _McapFile:
     def metadata_records(self):
         try:
             return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
-        except _READ_ERRORS as error:
+        except READ_ERRORS as error:
             raise _truncated(self.path, error) from None
 
     def topics(self):
@@ -95,8 +161,30 @@ class _McapFile:
         try:
             for schema, channel, message in self._reader.iter_messages(topics=topics):
                 yield schema, channel, message
-        except _READ_ERRORS as error:
-            raise _truncated(self.path, error) from None
+        except READ_ERRORS as error:
+            raise self._damage(error) from None
+
+    def _damage(self, error):
+        """The BagError for a read that failed with ``error``: naming the first chunk that
+        does not decompress or fails its CRC, found by checking each in turn."""
+        indexes = sorted(self.summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        for number, index in enumerate(indexes, 1):
+            try:
+                self._stream.seek(index.chunk_start_offset + 1 + 8)
+                breakup_chunk(Chunk.read(ReadDataStream(self._stream)), validate_crc=True)
+            except READ_ERRORS as chunk_error:
+                label = chunk_label(
+                    number,
+                    len(indexes),
+                    index.chunk_start_offset,
+                    index.message_start_time,
+                    index.message_end_time,
+                )
+                return BagError(
+                    f"{self.path}: {label} is damaged ({one_line(chunk_error)}): refused rather "
+                    "than read wrong; 'pfh-bag repair' keeps the intact chunks"
+                )
+        return _truncated(self.path, error)
 
 
 class BagReader:

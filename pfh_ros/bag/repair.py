@@ -1,57 +1,126 @@
-"""Completing a bag left by a killed writer.
+"""Completing a bag left by a killed writer, and salvaging a damaged one.
 
 A killed writer leaves ``.mcap`` files without summary and footer (whatever was in the open
-chunk is lost) and no ``metadata.yaml``. :func:`repair` reads each incomplete file linearly up
-to the last record that reached the disk whole (chunks are checked against their CRC), writes a
+chunk is lost) and no ``metadata.yaml``; a disk or a copy can damage any byte. :func:`repair`
+walks each file record by record and checks every one it needs: the framing (a record's length
+field must match what it holds), every chunk against its CRC (after decompressing it), and the
+summary against the footer's CRC. A file that passes every check is left as it is. Otherwise
+it keeps every intact chunk, also those after a damaged region (the walk resynchronises on the
+next chunk that passes its CRC, and on the chunk offsets of an intact summary), and writes a
 complete file with the same schemas, channels, messages and metadata records (new indexes,
-summary, and a ``rosbag2`` record), keeps the damaged original next to it as
-``<file>.damaged``, and writes ``metadata.yaml`` from all files (``custom_data`` rebuilt from
-their metadata records). Complete files are left as they are.
+summary, and a ``rosbag2`` record); the damaged original stays next to it as
+``<file>.damaged``. The report says what was dropped: each damaged chunk with its message
+count and log times where the file still tells them, each unreadable region, and the log-time
+gap it leaves between the kept messages. ``metadata.yaml`` is written from all files
+(``custom_data`` rebuilt from their metadata records) when a file was rewritten or it is
+missing or unreadable.
 """
 
+from __future__ import annotations
+
+import mmap
 import os
 import re
 import struct
-import zlib
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
-from mcap.exceptions import McapError
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
-from zstandard import ZstdError
 
 from pfh_ros.bag import metadata as md
 from pfh_ros.bag.errors import BagError
-from pfh_ros.bag.reader import BagReader
+from pfh_ros.bag.reader import READ_ERRORS, BagReader, one_line, summary_crc_error
 
 _COMPRESSIONS = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
     "": CompressionType.NONE,
 }
-# Decompressing a damaged chunk raises zstandard.ZstdError or lz4's RuntimeError.
-_DAMAGE = (McapError, struct.error, EOFError, ValueError, zlib.error, ZstdError, RuntimeError)
+_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")
+#: A chunk's fixed fields after its record head: start and end time, uncompressed size and
+#: CRC, then the length of the compression name.
+_CHUNK_FIXED = struct.Struct("<QQQII")
+
+
+@dataclass
+class Dropped:
+    """One thing a repair could not keep: a damaged chunk, or a region of the file it could
+    not read (``chunk`` is then None). ``messages`` and the log times (ns) are those the file
+    still tells (the chunk index of an intact summary, else the chunk's own header and its
+    message indexes), None where it does not; ``gap`` is the log-time interval between the
+    kept messages before and after it (a None end: the file's start or end), itself None when
+    no message was lost there (a rebuilt summary)."""
+
+    offset: int
+    reason: str
+    chunk: int | None = None
+    end: int | None = None
+    messages: int | None = None
+    start_time: int | None = None
+    end_time: int | None = None
+    gap: tuple[int | None, int | None] | None = None
+
+    def describe(self, chunks: int) -> str:
+        """One line for the report."""
+        if self.chunk is not None:
+            what = f"chunk {self.chunk} of {chunks} (byte {self.offset})"
+        else:
+            what = f"bytes {self.offset} to {self.end}"
+        count = "" if self.messages is None else f", {self.messages} messages"
+        times = (
+            ""
+            if self.start_time is None
+            else f", log time {self.start_time} to {self.end_time} ns"
+        )
+        gap = ""
+        if self.gap is not None:
+            before, after = (
+                "the start" if self.gap[0] is None else f"log time {self.gap[0]}",
+                "the end" if self.gap[1] is None else f"log time {self.gap[1]}",
+            )
+            gap = f"; no message kept between {before} and {after}"
+        return f"dropped {what}: {self.reason}{count}{times}{gap}"
+
+
+@dataclass
+class FileRepair:
+    """What :func:`repair` found and did in one ``.mcap`` file."""
+
+    path: Path
+    kept_messages: int = 0
+    kept_chunks: int = 0
+    chunks: int = 0
+    expected_messages: int | None = None
+    dropped: list = field(default_factory=list)
 
 
 @dataclass
 class RepairReport:
-    """What :func:`repair` did: the files rewritten, the messages they kept, the bag's total."""
+    """What :func:`repair` did: the files rewritten (with what each kept and dropped), the
+    bag's message count after it, and whether ``metadata.yaml`` was written."""
 
     repaired: list = field(default_factory=list)
     kept_messages: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
     message_count: int = 0
     metadata_written: bool = False
-
-
-def _is_complete(path):
-    try:
-        with open(path, "rb") as stream:
-            return make_reader(stream).get_summary() is not None
-    except _DAMAGE:
-        return False
 
 
 @dataclass
@@ -64,47 +133,200 @@ class _Salvage:
     attachments: list = field(default_factory=list)
     compression: str = "zstd"
     chunk_size: int = 0
+    footer: bool = False
 
 
-def _salvage(path):
-    """Everything of ``path`` up to the first record that did not reach the disk whole."""
-    found = _Salvage()
-    with open(path, "rb") as stream:
-        reader = StreamReader(stream, emit_chunks=True)
-        records = reader.records
-        while True:
+class _Damage(Exception):
+    """A record that cannot be read where the walk stands."""
+
+
+def _record_at(data, pos: int):
+    """The record starting at ``pos`` and the offset after it; _Damage if it does not parse
+    or its length field disagrees with what it holds."""
+    if pos + _RECORD_HEAD.size > len(data):
+        raise _Damage("an incomplete record at the end of the file")
+    opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+    end = pos + _RECORD_HEAD.size + length
+    if end > len(data):
+        raise _Damage(f"a record of {length} bytes runs past the end of the file")
+    if opcode not in Opcode.__members__.values():
+        raise _Damage(f"unknown record type {opcode:#04x}")
+    try:
+        reader = StreamReader(
+            BytesIO(data[pos:end]), skip_magic=True, emit_chunks=True, record_size_limit=None
+        )
+        record = next(reader.records)
+        builder = RecordBuilder()
+        record.write(builder)
+    except (*READ_ERRORS, StopIteration) as error:
+        raise _Damage(one_line(error)) from None
+    if len(builder.end()) != end - pos:
+        raise _Damage(f"the length field of a {type(record).__name__} record is wrong")
+    return record, end
+
+
+def _chunk_at(data, pos: int):
+    """The chunk whose record starts at ``pos`` (its type byte not trusted), decompressed and
+    checked against its CRC: ``(chunk, records, end)``, or None."""
+    head = pos + _RECORD_HEAD.size
+    if head + _CHUNK_FIXED.size > len(data):
+        return None
+    _, length = _RECORD_HEAD.unpack_from(data, pos)
+    *_, name_length = _CHUNK_FIXED.unpack_from(data, head)
+    if name_length > 4 or length > len(data) - head:
+        return None
+    try:
+        stream = ReadDataStream(BytesIO(data[head : head + length]))
+        chunk = Chunk.read(stream)
+        if stream.count != length or chunk.uncompressed_crc == 0:
+            return None
+        return chunk, breakup_chunk(chunk, validate_crc=True), head + length
+    except READ_ERRORS:
+        return None
+
+
+def _next_chunk(data, start: int, known: set) -> int | None:
+    """The first offset from ``start`` where an intact chunk starts (a chunk offset of an
+    intact summary, or a chunk record found by its type byte that passes its CRC)."""
+    ahead = sorted(o for o in known if o >= start)
+    pos = start
+    while pos < len(data):
+        candidate = data.find(bytes([Opcode.CHUNK]), pos)
+        if ahead and (candidate < 0 or ahead[0] <= candidate):
+            return ahead[0]
+        if candidate < 0:
+            return None
+        if _chunk_at(data, candidate) is not None:
+            return candidate
+        pos = candidate + 1
+    return ahead[0] if ahead else None
+
+
+def _intact_summary(path: Path):
+    """The summary of ``path`` if it is there and matches its CRC, else None."""
+    try:
+        with open(path, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+            if summary is None or summary_crc_error(stream, path.stat().st_size):
+                return None
+            return summary
+    except READ_ERRORS:
+        return None
+
+
+def _scan(path: Path, data) -> tuple[_Salvage, FileRepair]:
+    """Walk ``data`` (the bytes of ``path``) and keep everything intact; see the module
+    docstring."""
+    found, result = _Salvage(), FileRepair(path)
+    summary = _intact_summary(path)
+    indexes = {}
+    if summary is not None:
+        indexes = {c.chunk_start_offset: c for c in summary.chunk_indexes}
+        if summary.statistics is not None:
+            result.expected_messages = summary.statistics.message_count
+    numbers = {offset: n for n, offset in enumerate(sorted(indexes), 1)}
+    seen, pending, dropped = set(), None, []
+
+    def keep(records, chunk=True):
+        result.kept_chunks += chunk
+        for item in records:
+            if isinstance(item, Schema):
+                found.schemas.setdefault(item.id, item)
+            elif isinstance(item, Channel):
+                found.channels.setdefault(item.id, item)
+            elif isinstance(item, Message) and item.channel_id in found.channels:
+                found.messages.append(item)
+
+    def drop(offset, reason, chunk=None, end=None):
+        entry = Dropped(offset=offset, reason=reason, end=end)
+        if chunk is not None:
+            entry.chunk = numbers.get(offset, len(seen))
+            entry.start_time, entry.end_time = chunk.message_start_time, chunk.message_end_time
+            entry.messages = 0
+        index = indexes.get(offset)
+        if index is not None:
+            entry.chunk = numbers[offset]
+            entry.start_time, entry.end_time = index.message_start_time, index.message_end_time
+        dropped.append((len(found.messages), entry))
+        return entry
+
+    if data[: len(_MAGIC)] != _MAGIC:
+        drop(0, "the MCAP magic at the start is damaged", end=len(_MAGIC))
+    pos = len(_MAGIC)
+    while pos < len(data) and not found.footer:
+        try:
+            record, end = _record_at(data, pos)
+        except _Damage as damage:
+            salvaged = pos in indexes and _chunk_at(data, pos)
+            if salvaged:  # an intact chunk under a damaged record head
+                seen.add(pos)
+                keep(salvaged[1])
+                pos = salvaged[2]
+                continue
+            resume = _next_chunk(data, pos + 1, indexes.keys() - seen)
+            pending = None
+            drop(pos, str(damage), end=resume if resume is not None else len(data))
+            if resume is None:
+                break
+            pos = resume
+            continue
+        if isinstance(record, Chunk):
+            seen.add(pos)
+            found.compression = record.compression
+            found.chunk_size = max(found.chunk_size, record.uncompressed_size)
             try:
-                record = next(records)
-                inner = [record]
-                if isinstance(record, Chunk):
-                    inner = breakup_chunk(record, validate_crc=True)
-                    found.compression = record.compression
-                    found.chunk_size = max(found.chunk_size, record.uncompressed_size)
-            except StopIteration:
-                break
-            except _DAMAGE:
-                break
-            for item in inner:
-                if isinstance(item, Header):
-                    found.header = item
-                elif isinstance(item, Schema):
-                    found.schemas[item.id] = item
-                elif isinstance(item, Channel):
-                    found.channels[item.id] = item
-                elif isinstance(item, Message) and item.channel_id in found.channels:
-                    found.messages.append(item)
-                elif isinstance(item, Metadata) and item.name != "rosbag2":
-                    found.metadata.append(item)
-                elif isinstance(item, Attachment):
-                    found.attachments.append(item)
-    if found.header is None:
-        raise BagError(f"{path} holds no MCAP header: nothing reached the disk to repair")
-    return found
+                records = breakup_chunk(record, validate_crc=True)
+            except READ_ERRORS as error:
+                pending = drop(pos, one_line(error), chunk=record)
+            else:
+                pending = None
+                keep(records)
+        elif isinstance(record, MessageIndex):
+            if pending is not None and pending.messages is not None:
+                pending.messages += len(record.records)
+        else:
+            pending = None
+            if isinstance(record, Header):
+                found.header = record
+            elif isinstance(record, (Schema, Channel)):
+                keep([record], chunk=False)
+            elif isinstance(record, Metadata) and record.name != "rosbag2":
+                found.metadata.append(record)
+            elif isinstance(record, Attachment):
+                found.attachments.append(record)
+            elif isinstance(record, Footer):
+                found.footer = True
+        pos = end
+    for offset in sorted(indexes.keys() - seen):  # chunks the walk could not reach
+        salvaged = _chunk_at(data, offset)
+        if salvaged:
+            keep(salvaged[1])
+        else:
+            drop(offset, "the chunk the summary lists there does not read", chunk=None)
+    result.chunks = len(indexes) or len(seen)
+    result.kept_messages = len(found.messages)
+    times = [m.log_time for m in found.messages]
+    for kept_before, entry in dropped:
+        before, after = times[:kept_before], times[kept_before:]
+        entry.gap = (max(before) if before else None, min(after) if after else None)
+        result.dropped.append(entry)
+    return found, result
+
+
+def _check_footer(found: _Salvage, result: FileRepair, size: int) -> None:
+    """A walk that ended without a footer lost the file's end: say so, unless a dropped
+    region already covers it."""
+    if found.footer or any(d.end == size for d in result.dropped):
+        return
+    last = max((m.log_time for m in found.messages), default=None)
+    result.dropped.append(
+        Dropped(offset=size, end=size, reason="no footer: the writer stopped", gap=(last, None))
+    )
 
 
 def _rewrite(path, salvage, info_for_record):
-    """Write ``salvage`` as a complete MCAP file at ``path`` (which must not exist)."""
-    with open(path, "xb") as stream:
+    """Write ``salvage`` as a complete MCAP file at ``path`` (a stale one is replaced)."""
+    with open(path, "wb") as stream:
         writer = Writer(
             stream,
             chunk_size=max(salvage.chunk_size, 1024),
@@ -170,22 +392,45 @@ def _salvage_info(salvage, relative):
     return info
 
 
-def _repair_file(path, relative):
-    salvage = _salvage(path)
-    info = _salvage_info(salvage, relative)
+def _examine(path: Path) -> tuple[_Salvage, FileRepair]:
+    """Walk the file at ``path``; see :func:`_scan`."""
+    try:
+        with open(path, "rb") as stream:
+            size = os.fstat(stream.fileno()).st_size
+            if size == 0:
+                raise BagError(f"{path} is empty: nothing reached the disk to repair")
+            with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                found, result = _scan(path, data)
+    except OSError as error:
+        raise BagError(f"cannot read {path}: {error.strerror or error}") from None
+    _check_footer(found, result, size)
+    if found.footer and _intact_summary(path) is None:
+        result.dropped.append(
+            Dropped(offset=size, end=size, reason="the summary section is damaged (rebuilt)")
+        )
+    return found, result
+
+
+def _repair_file(path: Path, relative: str) -> FileRepair | None:
+    """Rewrite ``path`` if it is damaged or incomplete; None if it is whole."""
+    found, result = _examine(path)
+    if not result.dropped:
+        return None
+    if found.header is None:
+        raise BagError(f"{path} holds no MCAP header: nothing reached the disk to repair")
+    info = _salvage_info(found, relative)
     fixed = path.with_name(path.name + ".repairing")
     damaged = path.with_name(path.name + ".damaged")
     if damaged.exists():
         raise BagError(f"{damaged} exists: a repair was interrupted? move it away and retry")
     try:
-        _rewrite(fixed, salvage, info)
+        _rewrite(fixed, found, info)
         os.replace(path, damaged)
         os.replace(fixed, path)
-    except FileExistsError:
-        raise BagError(f"{fixed} exists: a repair was interrupted? remove it and retry") from None
     except OSError as error:
+        fixed.unlink(missing_ok=True)
         raise BagError(f"cannot repair {path}: {error.strerror or error}") from None
-    return len(salvage.messages)
+    return result
 
 
 def _bag_files(folder):
@@ -203,8 +448,24 @@ def _bag_files(folder):
     return [entry for _, entry in sorted(numbered)]
 
 
+def _note(report: RepairReport, result: FileRepair | None) -> None:
+    if result is not None:
+        report.repaired.append(result.path)
+        report.files[result.path.name] = result
+        report.kept_messages[result.path.name] = result.kept_messages
+
+
+def _metadata_readable(folder: Path) -> bool:
+    try:
+        md.load_metadata_yaml(folder)
+    except BagError:
+        return False
+    return True
+
+
 def repair(path):
-    """Complete the bag folder or bare ``.mcap`` file at ``path``; see the module docstring.
+    """Complete or salvage the bag folder or bare ``.mcap`` file at ``path``; see the module
+    docstring.
 
     :returns: a :class:`RepairReport`.
     :raises BagError: if ``path`` is not a bag, or a file cannot be read or written.
@@ -212,9 +473,7 @@ def repair(path):
     path = Path(path)
     report = RepairReport()
     if path.is_file():
-        if not _is_complete(path):
-            report.kept_messages[path.name] = _repair_file(path, path.name)
-            report.repaired.append(path)
+        _note(report, _repair_file(path, path.name))
         with BagReader(path) as reader:
             report.message_count = reader.info.message_count
         return report
@@ -222,10 +481,8 @@ def repair(path):
         raise BagError(f"{path}: no such bag folder or .mcap file")
     files = _bag_files(path)
     for file in files:
-        if not _is_complete(file):
-            report.kept_messages[file.name] = _repair_file(file, file.name)
-            report.repaired.append(file)
-    if report.repaired or not (path / md.METADATA_FILE).is_file():
+        _note(report, _repair_file(file, file.name))
+    if report.repaired or not _metadata_readable(path):
         info = md.BagInfo()
         for file in files:
             with BagReader(file) as reader:
@@ -250,3 +507,6 @@ def repair(path):
     with BagReader(path) as reader:
         report.message_count = reader.info.message_count
     return report
+
+
+__all__ = ["Dropped", "FileRepair", "RepairReport", "repair"]

@@ -67,13 +67,20 @@ def _info(args):
 def _repair(args):
     report = repair(args.bag)
     if not report.repaired and not report.metadata_written:
-        print(f"{args.bag}: complete, nothing to repair ({report.message_count} messages)")
+        print(
+            f"{args.bag}: complete, nothing to repair ({report.message_count} messages; "
+            "every chunk and the summary pass their CRC)"
+        )
         return
     for path in report.repaired:
+        result = report.files[path.name]
+        of = "" if result.expected_messages is None else f" of {result.expected_messages}"
         print(
-            f"repaired {path}: kept {report.kept_messages[path.name]} messages "
-            f"(the damaged original is {path.name}.damaged)"
+            f"repaired {path}: kept {result.kept_messages}{of} messages in "
+            f"{result.kept_chunks} chunks (the damaged original is {path.name}.damaged)"
         )
+        for dropped in result.dropped:
+            print(f"  {dropped.describe(result.chunks)}")
     if report.metadata_written:
         print(f"wrote {args.bag}/metadata.yaml")
     print(f"{args.bag}: {report.message_count} messages")
