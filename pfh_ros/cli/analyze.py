@@ -15,6 +15,7 @@ from typing import Sequence
 from pfh_ros.analysis.recording import analyze, format_sweep, load_settings
 from pfh_ros.analysis.summary import format_table3
 from pfh_ros.bag import BagError
+from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError
 
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pfh-analyze``; bad input exits 2 with one line on stderr."""
     parser = build_parser()

@@ -15,6 +15,7 @@ import sys
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.reader import BagReader
 from pfh_ros.bag.repair import repair
+from pfh_ros.cli.output import closed_stdout_ok
 
 CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
@@ -166,6 +167,7 @@ def parser():
     return top
 
 
+@closed_stdout_ok
 def main(argv=None):
     """Entry point of ``pfh-bag``; returns the exit status."""
     args = parser().parse_args(argv)

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
 
 EXPERIMENT_SPECS: dict[str, ParamSpec] = {
@@ -66,9 +67,10 @@ RECORDER = "recorder_node"
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pfh-experiment",
-        description="Run the paper's experiment (waveform_node -> actuator_node, recorded by recorder_node), "
-        "then print Table 3 of the bag and write its Fig. 2. Options left out come from "
-        "config/experiment.yaml; the nodes take their own config/ files unless given others.",
+        description="Run the paper's experiment (waveform_node -> actuator_node, recorded by "
+        "recorder_node), then print Table 3 of the bag and write its Fig. 2. Options left out "
+        "come from config/experiment.yaml; the nodes take their own config/ files unless "
+        "given others.",
     )
     parser.add_argument(
         "--duration", type=float, metavar="S", help="recorded time (default: experiment.yaml)"
@@ -220,6 +222,7 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
     return created[0]
 
 
+@closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

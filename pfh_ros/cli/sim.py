@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from pfh_ros.analysis.summary import format_table3, hysteresis_width, table3
+from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
 from pfh_ros.model.params import HYSTERESIS_MODELS, load_params
@@ -42,15 +43,16 @@ SIM_SPECS: dict[str, ParamSpec] = {
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pfh-sim",
-        description="Simulate the piezo-flexural-hydraulic actuator offline and print the paper's Table 3. "
-        "Options left out take their values from the package's config/ files.",
+        description="Simulate the piezo-flexural-hydraulic actuator offline and print the "
+        "paper's Table 3. Options left out take their values from the package's config/ files.",
     )
     parser.add_argument("--waveform", choices=KINDS, help="drive shape (default: waveform.yaml)")
     parser.add_argument(
         "--amplitude-pp",
         type=float,
         metavar="V",
-        help="drive amplitude at the stack, peak to peak (default: waveform.yaml x amplifier gain)",
+        help="drive amplitude at the stack, peak to peak "
+        "(default: waveform.yaml x amplifier gain)",
     )
     parser.add_argument(
         "--offset", type=float, metavar="V", help="drive offset at the stack (default: as above)"
@@ -214,6 +216,7 @@ def run(args: argparse.Namespace) -> dict:
     return summary
 
 
+@closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
