@@ -52,17 +52,38 @@ def config_path(name: str) -> Path:
     )
 
 
-def read_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; a missing or malformed file is a ConfigError naming it."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), f"cannot read: {exc.strerror}") from None
+def parse_yaml(text: bytes | str, source: str) -> Any:
+    """Parse YAML text from ``source`` (a file name, for the message); anything that is not
+    YAML (binary bytes, a syntax error, nesting too deep to parse) is a one-line ConfigError."""
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                source, f"not a YAML text file (byte {exc.start} is not UTF-8)"
+            ) from None
     try:
         return yaml.safe_load(text)
+    except RecursionError:
+        raise ConfigError(source, "not valid YAML: nested too deeply to parse") from None
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = " ".join(str(exc.problem or exc.context or "").split())
+        raise ConfigError(source, f"not valid YAML{where}: {problem}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f"not valid YAML: {exc}") from None
+        raise ConfigError(source, f"not valid YAML: {' '.join(str(exc).split())}") from None
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; a missing, unreadable or malformed file is a one-line ConfigError
+    naming it (see :func:`parse_yaml`)."""
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read: {exc.strerror}") from None
+    return parse_yaml(text, str(path))
 
 
 def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
@@ -90,7 +111,8 @@ def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
 
 
 def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested mappings to ROS-style dotted names: ``{"model": {"d33": x}}`` -> ``{"model.d33": x}``."""
+    """Nested mappings to ROS-style dotted names: ``{"model": {"d33": x}}`` becomes
+    ``{"model.d33": x}``."""
     flat: dict[str, Any] = {}
     for key, value in mapping.items():
         name = f"{prefix}{key}"

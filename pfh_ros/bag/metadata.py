@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from pfh_ros.bag.errors import BagError
+from pfh_ros.config import ConfigError, parse_yaml
 
 VERSION = 9
 STORAGE_IDENTIFIER = "mcap"
@@ -197,8 +198,8 @@ def load_metadata_yaml(folder):
     """
     path = os.path.join(folder, METADATA_FILE)
     try:
-        with open(path) as stream:
-            data = yaml.safe_load(stream)[TOP_KEY]
+        with open(path, "rb") as stream:
+            data = parse_yaml(stream.read(), path)[TOP_KEY]
         version = data["version"]
         if not isinstance(version, int) or not 1 <= version <= VERSION:
             raise BagError(f"{path}: version {version!r} is not a rosbag2 version in 1..{VERSION}")
@@ -242,7 +243,9 @@ def load_metadata_yaml(folder):
         ) from None
     except OSError as error:
         raise BagError(f"cannot read {path}: {error.strerror or error}") from None
-    except (yaml.YAMLError, KeyError, TypeError) as error:
+    except ConfigError as error:
+        raise BagError(f"{error}; 'pfh-bag repair' rewrites it from the .mcap files") from None
+    except (KeyError, TypeError) as error:
         raise BagError(
             f"{path} is not a valid rosbag2 metadata file ({type(error).__name__}: {error})"
         ) from None
