@@ -19,12 +19,23 @@ import dataclasses
 import math
 import random
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping, NamedTuple
 
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+import numpy as np
+
+from pfh_ros.config import (
+    ConfigError,
+    ParamSpec,
+    check_mapping,
+    config_path,
+    flatten,
+    read_yaml,
+    ros_parameters,
+)
 from pfh_ros.model.linear import HOLDS, STAGES
 from pfh_ros.model.nonideal import make_model
-from pfh_ros.model.params import ActuatorParams
+from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
@@ -200,6 +211,94 @@ class DeviceSettings:
         return (self.noise_psa, self.noise_apa, self.noise_pha)
 
 
+#: How far outside the unit circle an eigenvalue of the discretised model may lie and still
+#: count as stable: the rounding of an undamped mode (|lambda| = 1 exactly).
+STABILITY_TOLERANCE = 1e-9
+
+
+def check_discretisation(discrete: Any) -> None:
+    """Refuse a discretised model (of either kind) that cannot be stepped: matrices that are
+    not finite, or a transition matrix with an eigenvalue outside the unit circle (the state
+    would grow without bound). ConfigError naming the model, so a caller keeps the old one.
+
+    The paper's model steps with ``Phi``; the non-ideal one with ``phi[0, 0]`` (a whole
+    substep, the friction body free: clamping it only removes modes).
+    """
+    if hasattr(discrete, "Phi"):
+        matrices, transition = (discrete.Phi, discrete.Gamma1, discrete.Gamma2), discrete.Phi
+    else:
+        matrices, transition = (discrete.phi, discrete.gam, discrete.ramp), discrete.phi[0, 0]
+    if not all(np.all(np.isfinite(m)) for m in matrices):
+        raise ConfigError(
+            SECTION,
+            "these values make the discretised model overflow (not finite): the model is not "
+            "changed",
+        )
+    radius = float(np.max(np.abs(np.linalg.eigvals(transition))))
+    if not radius <= 1.0 + STABILITY_TOLERANCE:
+        raise ConfigError(
+            SECTION,
+            f"these values make the discretised model unstable (spectral radius {radius:.6g} "
+            "> 1): the model is not changed",
+        )
+
+
+def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, DeviceSettings]:
+    """actuator_node's parameters from flat names (``model.<key>`` and the settings of
+    :data:`DEVICE_SPECS`) over the defaults of ``config/actuator.yaml``, validated as the node
+    validates them: an unknown name, a bad value or a model that cannot be stepped is a
+    ConfigError naming it. The one check of a parameter file for the node and the tools."""
+    known = {f"{SECTION}.{k}" for k in MODEL_SPECS} | set(DEVICE_SPECS)
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(
+            unknown[0],
+            f"unknown parameter; known: {SECTION}.<key> for {', '.join(MODEL_SPECS)}, and "
+            f"{', '.join(DEVICE_SPECS)}",
+        )
+    path = config_path("actuator.yaml")
+    merged = {**flatten(ros_parameters(read_yaml(path), str(path))), **values}
+    prefix = f"{SECTION}."
+    params = ActuatorParams.from_mapping(
+        {k[len(prefix) :]: v for k, v in merged.items() if k.startswith(prefix)}
+    )
+    settings = DeviceSettings.from_mapping({k: v for k, v in merged.items() if k in DEVICE_SPECS})
+    check_discretisation(make_model(params).discretise(settings.period, settings.hold))
+    return params, settings
+
+
+#: The node-name keys of a parameter file whose ``ros__parameters`` reach actuator_node (run
+#: under its default name, without a namespace).
+NODE_KEYS = ("/**", "/*", "actuator_node", "/actuator_node", "/**/actuator_node")
+
+
+def load_actuator_file(path: str | Path) -> tuple[ActuatorParams, DeviceSettings]:
+    """An actuator parameter file (``--params-file`` of actuator_node, ``--params`` of
+    pfh-sim) read as rcl and the node read it: its top level maps node names to
+    ``ros__parameters`` (rcl refuses anything else), the sections for actuator_node
+    (:data:`NODE_KEYS`) apply in file order, and :func:`actuator_parameters` checks the
+    result. An empty file gives the defaults; an error names the file and the key."""
+    document = read_yaml(path)
+    try:
+        if document is None:
+            return actuator_parameters({})
+        if not isinstance(document, Mapping):
+            raise ConfigError("", "expected node names mapped to ros__parameters")
+        values: dict[str, Any] = {}
+        for node, section in document.items():
+            if not isinstance(section, Mapping) or not isinstance(
+                section.get("ros__parameters"), Mapping
+            ):
+                raise ConfigError(
+                    str(node), "expected a node name holding ros__parameters (as rcl reads it)"
+                )
+            if node in NODE_KEYS:
+                values.update(flatten(section["ros__parameters"]))
+        return actuator_parameters(values)
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
+
+
 class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
@@ -230,6 +329,7 @@ class Counters:
     refused_commands: int = 0
     watchdog_trips: int = 0
     clock_jumps: int = 0
+    withheld_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -245,6 +345,7 @@ class Status:
     command_age: float | None
     target_voltage: float
     applied_voltage: float
+    model_fault: bool = False
 
 
 class Device:
@@ -266,10 +367,14 @@ class Device:
         self._step = 0
         self._period_ns = 1e9 / settings.rate_hz
         self._model = make_model(params)
-        self._stepper = self._model.discretise(settings.period, settings.hold).stepper()
+        discrete = self._model.discretise(settings.period, settings.hold)
+        check_discretisation(discrete)
+        self._stepper = discrete.stepper()
         self._bind_outputs()
         self._before = (0.0, 0.0)
         self._rng = random.Random(settings.noise_seed)
+        #: The model's state stopped being finite: no sample is published until a reset.
+        self.model_fault = False
 
     # -- commands and modes -------------------------------------------------------------------
 
@@ -298,10 +403,12 @@ class Device:
         self.enabled = bool(enabled)
 
     def reset(self) -> None:
-        """The model back to rest: state zero, applied voltage and command 0 V."""
+        """The model back to rest: state zero, applied voltage and command 0 V (this also
+        clears a model fault)."""
         self._stepper.reset()
         self._command = 0.0
         self._before = (0.0, 0.0)
+        self.model_fault = False
 
     def reconfigure(
         self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None
@@ -310,20 +417,27 @@ class Device:
         state: the model is discretised again and continues from where it is. A change of the
         model's structure (a non-ideal effect switched on or off) starts it at rest under the
         applied voltage instead. A new rate restarts the time lock from the current simulated
-        instant."""
+        instant.
+
+        Raises ConfigError, changing nothing, if the new model cannot be stepped (see
+        :func:`check_discretisation`)."""
         old = self.settings
         restructured = params is not None and bool(params.effects) != bool(self.params.effects)
+        new = settings if settings is not None else old
+        discrete = None
+        if params is not None or any(getattr(old, k) != getattr(new, k) for k in _DISCRETISATION):
+            model = make_model(params) if params is not None else self._model
+            discrete = model.discretise(new.period, new.hold)
+            check_discretisation(discrete)
+            self._model = model
         if params is not None:
             self.params = params
-            self._model = make_model(params)
-        if settings is not None:
-            self.settings = settings
-        if restructured:
+        self.settings = new
+        if restructured or (discrete is not None and self.model_fault):
             self._restart_at_rest()
-        elif params is not None or any(
-            getattr(old, k) != getattr(self.settings, k) for k in _DISCRETISATION
-        ):
-            self._stepper.rebind(self._model.discretise(self.settings.period, self.settings.hold))
+            self.model_fault = False
+        elif discrete is not None:
+            self._stepper.rebind(discrete)
         self._bind_outputs()
         if old.rate_hz != self.settings.rate_hz:
             if self._anchor_ns is not None:
@@ -383,7 +497,7 @@ class Device:
             if self._linear:
                 self._before = (self._stepper.q3, self._stepper.voltage)
             self.counters.samples_due += 1
-            return [self._sample()]
+            return self._finite([self._sample()])
         due = self._due(now_ns)
         behind = due - self._step
         if behind > MAX_CATCH_UP * self.settings.rate_hz or behind < -1:
@@ -414,7 +528,20 @@ class Device:
                 self._before = (self._stepper.q3, self._stepper.voltage)
             self._advance(1)
             samples.append(self._sample())
-        return samples
+        return self._finite(samples)
+
+    def _finite(self, samples: list[Sample]) -> list[Sample]:
+        """``samples`` if the model's state is finite; else none (counted as withheld, and a
+        model fault until :meth:`reset`): a NaN or inf is never published."""
+        last = samples[-1]
+        if not self.model_fault and math.isfinite(
+            sum(last.position) + sum(last.velocity) + last.current
+        ):
+            return samples
+        self.model_fault = True
+        self.counters.withheld_samples += len(samples)
+        self.counters.published -= len(samples)
+        return []
 
     def _watchdog(self, now_ns: int) -> None:
         """Trip the watchdog once no valid command has come for ``command_timeout``."""
@@ -509,6 +636,7 @@ class Device:
             command_age=age,
             target_voltage=min(max(self._command, self.settings.v_min), self.settings.v_max),
             applied_voltage=self._stepper.voltage,
+            model_fault=self.model_fault,
         )
 
 
@@ -518,7 +646,8 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
 
     Rules, over the window:
 
-    - ERROR: the watchdog has tripped; or more than :data:`ERROR_MISSED_FRACTION` of the
+    - ERROR: the model's state is not finite (its samples withheld); the watchdog has
+      tripped; or more than :data:`ERROR_MISSED_FRACTION` of the
       samples due were not published.
     - WARN: any sample missed; more than :data:`WARN_LATE_FRACTION` of them published late;
       a command refused (NaN/inf) or clamped; a clock jump; the drive disabled.
@@ -532,6 +661,10 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
     seconds = (status.now_ns - previous.now_ns) / 1e9 if previous is not None else 0.0
     achieved = window["published"] / seconds if seconds > 0 else 0.0
     errors, warnings = [], []
+    if status.model_fault:
+        errors.append(
+            f"model state not finite: {now.withheld_samples} samples withheld; call ~/reset"
+        )
     if status.watchdog_tripped:
         since = "since start" if status.command_age is None else f"for {status.command_age:.3f} s"
         errors.append(f"watchdog: no valid command {since}")
@@ -575,6 +708,7 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         ),
         ("watchdog_trips", str(c.watchdog_trips)),
         ("clock_jumps", str(c.clock_jumps)),
+        ("withheld_samples", str(c.withheld_samples)),
         ("enabled", str(status.enabled).lower()),
         ("target_voltage_v", f"{status.target_voltage:.6g}"),
         ("applied_voltage_v", f"{status.applied_voltage:.6g}"),

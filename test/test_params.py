@@ -56,12 +56,12 @@ def test_params_are_immutable():
 @pytest.mark.parametrize(
     "key, value, fragment",
     [
-        ("psa_mass", -3.8e-3, "must be > 0.0 kg"),
-        ("psa_mass", 0.0, "must be > 0.0 kg"),
-        ("psa_stiffness", 0.0, "must be > 0.0 N/m"),
-        ("flexure_stiffness", -1.0, "must be > 0.0 N/m"),
-        ("flexure_gain", 0.0, "must be > 0.0"),
-        ("hydraulic_gain", -79.02, "must be > 0.0"),
+        ("psa_mass", -3.8e-3, "must be >= 1e-06 kg"),
+        ("psa_mass", 0.0, "must be >= 1e-06 kg"),
+        ("psa_stiffness", 0.0, "must be >= 1000.0 N/m"),
+        ("flexure_stiffness", -1.0, "must be >= 1000.0 N/m"),
+        ("flexure_gain", 0.0, "must be >= 0.01"),
+        ("hydraulic_gain", -79.02, "must be >= 0.01"),
         ("psa_damping", -1.0, "must be >= 0.0 N*s/m"),
         ("d33", math.nan, "not a finite number"),
         ("psa_stiffness", math.inf, "not a finite number"),

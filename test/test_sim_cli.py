@@ -115,7 +115,7 @@ def test_bad_parameter_file_exits_2_naming_the_key(tmp_path):
     result = pfh_sim("--params", str(path))
     assert result.returncode == 2
     assert (
-        f"{path}: model.psa_stiffness: -50000000.0 is out of range: must be > 0.0 N/m"
+        f"{path}: model.psa_stiffness: -50000000.0 is out of range: must be >= 1000.0 N/m"
         in result.stderr
     )
 

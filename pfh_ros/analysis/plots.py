@@ -3,6 +3,7 @@ stage's stroke against the drive amplitude), the hysteresis loop and the Bode di
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,8 @@ from pfh_ros.model.linear import STAGES
 
 
 def _pyplot():
-    """matplotlib's pyplot on the headless Agg backend, imported only when a figure is asked for."""
+    """matplotlib's pyplot on the headless Agg backend, imported only when a figure is asked
+    for."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -22,17 +24,30 @@ def _pyplot():
 
 
 def _save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as a PNG at ``path``, release it, and return the path."""
+    """Write ``fig`` as a PNG at ``path``, release it, and return the path.
+
+    The PNG is rendered in memory and written here, so that a write that fails (a full disk,
+    ``/dev/full``, a missing folder) raises OSError naming the path; matplotlib's own writer
+    does not always report it."""
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, dpi=110, format="png")
+    finally:
+        _pyplot().close(fig)
+    try:
+        with open(path, "wb") as stream:
+            stream.write(buffer.getvalue())
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     return path
 
 
 def plot_fig2(
     time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path, title: str = ""
 ) -> Path:
-    """Write a PNG of four stacked panels: voltage (V), PSA (um), APA (um), PHA (mm) against time (s)."""
+    """Write a PNG of four stacked panels: voltage (V), PSA (um), APA (um), PHA (mm) against
+    time (s)."""
     plt = _pyplot()
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5), constrained_layout=True)
     axes[0].plot(time, voltage, color="black", lw=1.2)
@@ -101,7 +116,8 @@ def plot_bode(
 def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     """Write a PNG of three panels, as the paper's Fig. 3: each stage's peak-to-peak
     displacement against the drive's peak-to-peak voltage, with the fitted line, its slope
-    (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analysis.recording.amplitude_sweep` returns it)."""
+    (sensitivity) and R² (``sweep`` as :func:`pfh_ros.analysis.recording.amplitude_sweep`
+    returns it)."""
     plt = _pyplot()
     pp_v = np.array([p["pp_v"] for p in sweep["points"]])
     line = np.linspace(0.0, pp_v.max() * 1.05, 50)

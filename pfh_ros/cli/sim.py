@@ -17,9 +17,11 @@ import numpy as np
 
 from pfh_ros.analysis.summary import format_table3, hysteresis_width, table3
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, load_settings
+from pfh_ros.device import check_discretisation, load_actuator_file
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
-from pfh_ros.model.params import HYSTERESIS_MODELS, load_params
+from pfh_ros.model.nonideal import make_model
+from pfh_ros.model.params import HYSTERESIS_MODELS
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
 
 SIM_SPECS: dict[str, ParamSpec] = {
@@ -38,6 +40,12 @@ SIM_SPECS: dict[str, ParamSpec] = {
         ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
     )
 }
+
+
+#: The most samples one run may have (duration * rate): a run holds about 120 bytes a sample
+#: (measured: 1e6 samples peak at 220 MB), so this bounds it near 600 MB; longer runs are
+#: refused before anything is allocated.
+MAX_SAMPLES = 5_000_000
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,13 +132,22 @@ def run(args: argparse.Namespace) -> dict:
     settings = check_mapping(
         SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
     )
-    params = load_params(args.params)
+    params, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
     if args.flexure_loading:
         params = params.replace(flexure_loading=True)
     if args.hysteresis:
         params = params.replace(hysteresis_model=args.hysteresis)
     drive = _drive(args)
-    samples = int(round(settings["duration"] * settings["rate"]))
+    check_discretisation(
+        make_model(params).discretise(1.0 / settings["rate"], settings["discretisation"])
+    )
+    samples = round(settings["duration"] * settings["rate"])
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            "duration",
+            f"{settings['duration']!r} s at {settings['rate']!r} Hz is {samples} samples, more "
+            f"than the {MAX_SAMPLES} one run may hold (MAX_SAMPLES): shorten it or lower the rate",
+        )
     if samples < 2:
         raise ConfigError(
             "duration",
@@ -170,14 +187,17 @@ def run(args: argparse.Namespace) -> dict:
             + [f"{s}_velocity_m_per_s" for s in STAGES]
             + [f"{s}_force_n" for s in STAGES]
         )
-        np.savetxt(
-            args.csv,
-            np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
-            delimiter=",",
-            header=header,
-            comments="",
-            fmt="%.10g",
-        )
+        try:
+            np.savetxt(
+                args.csv,
+                np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
+                delimiter=",",
+                header=header,
+                comments="",
+                fmt="%.10g",
+            )
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(args.csv)) from None
     if args.plot:
         from pfh_ros.analysis.plots import plot_fig2
 
@@ -222,9 +242,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = run(args)
-    except (ConfigError, OSError) as exc:
+        text = json.dumps(summary, indent=2, allow_nan=False) if args.json else None
+    except ConfigError as exc:
         parser.exit(2, f"pfh-sim: error: {exc}\n")
-    print(json.dumps(summary, indent=2) if args.json else format_table3(summary))
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        parser.exit(2, f"pfh-sim: error: {where}cannot write: {exc.strerror or exc}\n")
+    except ValueError:
+        parser.exit(2, "pfh-sim: error: the simulation gave a value that is not finite\n")
+    print(text if args.json else format_table3(summary))
     return 0
 
 

@@ -32,59 +32,101 @@ SECTION = "model"
 #: 79.02 is the table's rounding of 79.012 (1e-4 apart).
 HYDRAULIC_GAIN_TOLERANCE = 1e-3
 
-_POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
-_NON_NEGATIVE = {"minimum": 0.0}
-
 #: The hysteresis models of :mod:`pfh_ros.model.nonideal.hysteresis`.
 HYSTERESIS_MODELS = ("none", "bouc_wen", "prandtl_ishlinskii")
 
+#: Every number has a range that a real device of this kind could have, bounded above as well
+#: as below and wide on purpose (orders of magnitude around the paper's values): a value outside
+#: it is a slip of unit or exponent, and one like 1e+308 N/m or 5e-324 kg would make the
+#: discretised model overflow to NaN. (psa_mass goes up to the tonnes that an output mass
+#: reflected through the gains weighs at the stack: 2 g look like 510 kg.)
 MODEL_SPECS: dict[str, ParamSpec] = {
     s.name: s
     for s in (
         ParamSpec(
-            "psa_mass", float, "PSA mass m_p, the bond graph's I element", "kg", **_POSITIVE
+            "psa_mass",
+            float,
+            "PSA mass m_p, the bond graph's I element",
+            "kg",
+            minimum=1e-6,
+            maximum=1e4,
         ),
         ParamSpec(
             "psa_stiffness",
             float,
             "PSA stiffness k_p (the C element is 1/k_p)",
             "N/m",
-            **_POSITIVE,
+            minimum=1e3,
+            maximum=1e11,
         ),
-        ParamSpec("psa_damping", float, "PSA damping c_p, the R element", "N*s/m", minimum=0.0),
+        ParamSpec(
+            "psa_damping",
+            float,
+            "PSA damping c_p, the R element",
+            "N*s/m",
+            minimum=0.0,
+            maximum=1e6,
+        ),
         ParamSpec(
             "psa_capacitance",
             float,
             "PSA capacitance C (not used by the paper's model)",
             "F",
-            **_POSITIVE,
+            minimum=1e-12,
+            maximum=1e-2,
         ),
         ParamSpec(
             "d33",
             float,
             "electromechanical coupling d33 (free stroke per volt)",
             "m/V",
-            **_POSITIVE,
+            minimum=1e-12,
+            maximum=1e-4,
         ),
         ParamSpec(
             "flexure_stiffness",
             float,
             "flexural amplifier stiffness k_s along x",
             "N/m",
-            **_POSITIVE,
+            minimum=1e3,
+            maximum=1e11,
         ),
-        ParamSpec("flexure_gain", float, "flexural amplification factor AF_f", "", **_POSITIVE),
+        ParamSpec(
+            "flexure_gain",
+            float,
+            "flexural amplification factor AF_f",
+            "",
+            minimum=1e-2,
+            maximum=1e3,
+        ),
         ParamSpec(
             "hydraulic_gain",
             float,
             "hydraulic amplification factor AF_h; left out, it is (d_1/d_2)^2",
             "",
-            **_POSITIVE,
+            minimum=1e-2,
+            maximum=1e6,
         ),
-        ParamSpec("input_piston_diameter", float, "input piston diameter d_1", "m", **_POSITIVE),
-        ParamSpec("output_piston_diameter", float, "output piston diameter d_2", "m", **_POSITIVE),
-        ParamSpec("chamber_diameter", float, "chamber diameter D_c", "m", **_POSITIVE),
-        ParamSpec("chamber_depth", float, "chamber depth h_c", "m", **_POSITIVE),
+        ParamSpec(
+            "input_piston_diameter",
+            float,
+            "input piston diameter d_1",
+            "m",
+            minimum=1e-4,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "output_piston_diameter",
+            float,
+            "output piston diameter d_2",
+            "m",
+            minimum=1e-4,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "chamber_diameter", float, "chamber diameter D_c", "m", minimum=1e-4, maximum=1.0
+        ),
+        ParamSpec("chamber_depth", float, "chamber depth h_c", "m", minimum=1e-5, maximum=1.0),
         ParamSpec(
             "flexure_loading",
             bool,
@@ -109,7 +151,8 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
             float,
             "peak-to-peak voltage at which the hysteretic stack keeps the free stroke d33*Vpp",
             "V",
-            **_POSITIVE,
+            minimum=1e-3,
+            maximum=1e4,
         ),
         ParamSpec(
             "bouc_wen_alpha",
@@ -119,8 +162,17 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
             maximum=1.0,
             exclusive_maximum=True,
         ),
-        ParamSpec("bouc_wen_beta", float, "Bouc-Wen beta (>= |gamma|)", "1/V", **_NON_NEGATIVE),
-        ParamSpec("bouc_wen_gamma", float, "Bouc-Wen gamma (|gamma| <= beta)", "1/V"),
+        ParamSpec(
+            "bouc_wen_beta", float, "Bouc-Wen beta (>= |gamma|)", "1/V", minimum=0.0, maximum=10.0
+        ),
+        ParamSpec(
+            "bouc_wen_gamma",
+            float,
+            "Bouc-Wen gamma (|gamma| <= beta)",
+            "1/V",
+            minimum=-10.0,
+            maximum=10.0,
+        ),
         ParamSpec(
             "pi_operator_count",
             int,
@@ -133,7 +185,8 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
             float,
             "Prandtl-Ishlinskii: largest play threshold (thresholds evenly spaced)",
             "V",
-            **_POSITIVE,
+            minimum=1e-3,
+            maximum=1e4,
         ),
         ParamSpec(
             "pi_hysteretic_fraction",
@@ -146,7 +199,8 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
         ParamSpec(
             "creep_per_decade",
             float,
-            "logarithmic creep gamma_c: growth of a step's displacement per decade of time (0: off)",
+            "logarithmic creep gamma_c: growth of a step's displacement per decade of time "
+            "(0: off)",
             minimum=0.0,
             maximum=0.2,
         ),
@@ -155,48 +209,56 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
             float,
             "creep reference time t_0: the displacement is nominal there",
             "s",
-            **_POSITIVE,
+            minimum=1e-6,
+            maximum=1e3,
         ),
         ParamSpec(
             "creep_end_time",
             float,
             "creep modelled up to this time (one lag per decade)",
             "s",
-            **_POSITIVE,
+            minimum=1e-6,
+            maximum=1e8,
         ),
         ParamSpec(
             "output_piston_mass",
             float,
             "output piston mass m_o (0: the paper's massless stages)",
             "kg",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=10.0,
         ),
         ParamSpec(
             "load_mass",
             float,
             "external load mass moving with the output piston",
             "kg",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e3,
         ),
         ParamSpec(
             "load_stiffness",
             float,
             "external load spring at the output piston",
             "N/m",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e9,
         ),
         ParamSpec(
             "load_force",
             float,
             "constant external force on the output piston, + along the stroke",
             "N",
+            minimum=-1e5,
+            maximum=1e5,
         ),
         ParamSpec(
             "fluid_bulk_modulus",
             float,
             "bulk modulus of the oil (0: rigid fluid)",
             "Pa",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e11,
         ),
         ParamSpec(
             "entrained_air_fraction",
@@ -211,56 +273,64 @@ NONIDEAL_SPECS: dict[str, ParamSpec] = {
             float,
             "absolute pressure of the entrained air (isothermal bulk modulus)",
             "Pa",
-            **_POSITIVE,
+            minimum=1e2,
+            maximum=1e9,
         ),
         ParamSpec(
             "seal_coulomb_friction",
             float,
             "Coulomb (and static) friction of the output seal (0: off)",
             "N",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e4,
         ),
         ParamSpec(
             "seal_viscous_friction",
             float,
             "viscous friction of the output seal",
             "N*s/m",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e6,
         ),
         ParamSpec(
             "leakage_clearance",
             float,
             "radial clearance of the output piston for laminar leakage (0: off)",
             "m",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e-3,
         ),
         ParamSpec(
             "leakage_length",
             float,
             "length of the leakage gap along the output piston",
             "m",
-            **_POSITIVE,
+            minimum=1e-6,
+            maximum=1.0,
         ),
         ParamSpec(
             "oil_viscosity",
             float,
             "dynamic viscosity of the oil in the leakage gap",
             "Pa*s",
-            **_POSITIVE,
+            minimum=1e-6,
+            maximum=1e4,
         ),
         ParamSpec(
             "drive_resistance",
             float,
             "amplifier output resistance (0: ideal voltage source)",
             "ohm",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e6,
         ),
         ParamSpec(
             "drive_current_limit",
             float,
             "amplifier current limit (0: unlimited)",
             "A",
-            **_NON_NEGATIVE,
+            minimum=0.0,
+            maximum=1e3,
         ),
     )
 }
@@ -337,8 +407,9 @@ class ActuatorParams:
         elif abs(given - from_diameters) > HYDRAULIC_GAIN_TOLERANCE * from_diameters:
             raise ConfigError(
                 prefix + "hydraulic_gain",
-                f"{given!r} disagrees with the piston diameters, (d_1/d_2)^2 = {from_diameters:.4f}: "
-                f"give one or make them agree to {HYDRAULIC_GAIN_TOLERANCE:.1%}",
+                f"{given!r} disagrees with the piston diameters, (d_1/d_2)^2 = "
+                f"{from_diameters:.4f}: give one or make them agree to "
+                f"{HYDRAULIC_GAIN_TOLERANCE:.1%}",
             )
         return cls(**checked)
 
@@ -432,7 +503,8 @@ def _check_nonideal(values: Mapping[str, Any], prefix: str) -> None:
 
 
 def load_params(path: str | Path | None = None) -> ActuatorParams:
-    """Load the ``model`` section of an actuator parameter file (default: ``config/actuator.yaml``)."""
+    """Load the ``model`` section of an actuator parameter file (default:
+    ``config/actuator.yaml``)."""
     path = Path(path) if path is not None else config_path("actuator.yaml")
     parameters = ros_parameters(read_yaml(path), str(path))
     model = parameters.get(SECTION)

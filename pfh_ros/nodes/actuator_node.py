@@ -16,6 +16,7 @@ command subscription.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import struct
 import sys
@@ -46,6 +47,7 @@ from pfh_ros.device import (
     DeviceSettings,
     Sample,
     Status,
+    actuator_parameters,
     diagnose,
 )
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
@@ -140,11 +142,18 @@ class ActuatorNode(Node):
     def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
         super().__init__(node_name, **kwargs)
         defaults = config_defaults("actuator.yaml")
-        params = ActuatorParams.from_mapping(
-            declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
+        model = declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
+        device = declare_from_specs(self, DEVICE_SPECS, defaults)
+        # A parameter given to this node that it does not declare is a typo that rclpy would
+        # silently ignore: actuator_parameters refuses it, as it refuses it in a file.
+        undeclared = {
+            name: parameter.value
+            for name, parameter in self._parameter_overrides.items()
+            if name not in self._parameters
+        }
+        params, settings = actuator_parameters(
+            {**{MODEL_PREFIX + k: v for k, v in model.items()}, **device, **undeclared}
         )
-        settings = DeviceSettings.from_mapping(declare_from_specs(self, DEVICE_SPECS, defaults))
-        self._refuse_unknown_overrides()
         self._device = Device(params, settings)
         self._lock = threading.Lock()
         self._clock = self.get_clock()
@@ -189,17 +198,6 @@ class ActuatorNode(Node):
             f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
             f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}{effects}"
         )
-
-    def _refuse_unknown_overrides(self) -> None:
-        """A parameter given to this node (file or command line) that it does not declare is
-        a typo that rclpy would silently ignore: refuse it."""
-        unknown = sorted(set(self._parameter_overrides) - set(self._parameters))
-        if unknown:
-            raise ConfigError(
-                unknown[0],
-                "unknown parameter; known: model.<key> for "
-                f"{', '.join(MODEL_SPECS)}, and {', '.join(DEVICE_SPECS)}",
-            )
 
     # -- the real-time loop -------------------------------------------------------------------
 
@@ -322,20 +320,19 @@ class ActuatorNode(Node):
         self, parameters: list[Parameter]
     ) -> tuple[ActuatorParams | None, DeviceSettings | None]:
         """The model parameters and settings that ``parameters`` would give, validated by the
-        core (ConfigError naming the parameter if not); None for a part they leave alone."""
-        model = {
-            p.name[len(MODEL_PREFIX) :]: p.value
-            for p in parameters
-            if p.name.startswith(MODEL_PREFIX) and p.name[len(MODEL_PREFIX) :] in MODEL_SPECS
+        core as a start would be (ConfigError naming the parameter if not, or saying that the
+        model could not be stepped); None for a part they leave alone."""
+        current = {
+            **{MODEL_PREFIX + k: v for k, v in self._device.params.as_dict().items()},
+            **dataclasses.asdict(self._device.settings),
         }
-        device = {p.name: p.value for p in parameters if p.name in DEVICE_SPECS}
-        params = (
-            ActuatorParams.from_mapping({**self._device.params.as_dict(), **model})
-            if model
-            else None
-        )
-        settings = self._device.settings.replace(**device) if device else None
-        return params, settings
+        changes = {p.name: p.value for p in parameters if p.name in current}
+        if not changes:
+            return None, None
+        params, settings = actuator_parameters({**current, **changes})
+        model_changed = any(name.startswith(MODEL_PREFIX) for name in changes)
+        device_changed = any(not name.startswith(MODEL_PREFIX) for name in changes)
+        return params if model_changed else None, settings if device_changed else None
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
