@@ -517,7 +517,7 @@ def test_a_signal_ends_the_node_cleanly(actuator, probe, sig):
         (
             [],
             {"model": {"psa_mass": 0.0}},
-            "model.psa_mass: 0.0 is out of range: must be >= 1e-06 kg",
+            "model.psa_mass out of range",  # rclpy checks the descriptor range first
         ),
         ([], {"timeout_action": "brake"}, "timeout_action: 'brake' is not allowed"),
         ([], {"rate": 10.0}, "rate: unknown parameter"),

@@ -143,13 +143,20 @@ def node_verdict(path):
     return False
 
 
+def config_with(change):
+    """config/actuator.yaml as YAML text after ``change(document)``."""
+    document = yaml.safe_load(config_path("actuator.yaml").read_text())
+    change(document)
+    return yaml.safe_dump(document)
+
+
 @pytest.mark.parametrize(
     "document",
     [
-        "/**:\n  ros__parameters:\n    rate_hz: 500.0\nextra_key: 1\n",
-        "/**:\n  ros__parameters:\n    rate_hz: 0.0\n",
+        config_with(lambda d: d.update(extra_key=1)),
+        config_with(lambda d: d["/**"]["ros__parameters"].update(rate_hz=0.0)),
         "",
-        "/**:\n  ros__parameters:\n    not_a_parameter: 1.0\n",
+        config_with(lambda d: d["/**"]["ros__parameters"].update(not_a_parameter=1.0)),
         "/**:\n  ros__parameters:\n    model:\n      d33: 1.0e-7\n",
     ],
     ids=["unknown-top-level-key", "rate-zero", "empty", "unknown-parameter", "one-override"],
