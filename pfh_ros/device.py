@@ -2,8 +2,9 @@
 
 :class:`Device` wraps the model's stepper (:class:`~pfh_ros.model.linear.Stepper`, or
 :class:`~pfh_ros.model.nonideal.NonidealStepper` when a non-ideal effect is on, as
-:func:`~pfh_ros.model.nonideal.make_model` chooses) with what a real drive adds around its physics: command validation (NaN and inf refused, the last valid command kept),
-clamping to ``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
+:func:`~pfh_ros.model.nonideal.make_model` chooses) with what a real drive adds around its
+physics: command validation (NaN and inf refused, the last valid command kept), clamping to
+``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
 reset. It locks simulated time to a clock: every call to :meth:`Device.tick` with the clock's
 time steps the model to exactly that instant (to one step), so a late wake-up steps through the
 samples it missed instead of stretching time. Counters and :func:`diagnose` give the
@@ -181,7 +182,8 @@ class DeviceSettings:
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> "DeviceSettings":
-        """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad one."""
+        """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad
+        one."""
         checked = check_mapping(DEVICE_SPECS, values, prefix)
         if not checked["v_min"] < checked["v_max"]:
             raise ConfigError(
@@ -303,8 +305,8 @@ class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
     ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
-    order of :data:`~pfh_ros.model.linear.STAGES`; ``voltage`` is the applied voltage (V), ``current``
-    the drive current over the last step, C*dV/dt + T_em*dx_p/dt (A)."""
+    order of :data:`~pfh_ros.model.linear.STAGES`; ``voltage`` is the applied voltage (V),
+    ``current`` the drive current over the last step, C*dV/dt + T_em*dx_p/dt (A)."""
 
     stamp_ns: int
     position: tuple[float, float, float]
@@ -477,7 +479,8 @@ class Device:
 
     @property
     def simulated_ns(self) -> int | None:
-        """The simulated instant of the model's state (ns on the clock); None before the first tick."""
+        """The simulated instant of the model's state (ns on the clock); None before the first
+        tick."""
         return None if self._anchor_ns is None else self._stamp(self._step)
 
     def tick(self, now_ns: int, every: bool = False) -> list[Sample]:

@@ -566,7 +566,9 @@ FLOOD = textwrap.dedent("""
     from std_msgs.msg import Float64
     rclpy.init()
     node = rclpy.create_node("flood")
-    pub = node.create_publisher(Float64, "voltage_cmd", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    pub = node.create_publisher(
+        Float64, "voltage_cmd", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     while pub.get_subscription_count() == 0:
         time.sleep(0.01)
     rate, seconds = 20000, float(sys.argv[1])

@@ -196,7 +196,8 @@ class ActuatorNode(Node):
         effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
             f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
-            f"{'flexure-loaded stack' if params.flexure_loading else 'bond graph of Fig. 1a'}{effects}"
+            + ("flexure-loaded stack" if params.flexure_loading else "bond graph of Fig. 1a")
+            + effects
         )
 
     # -- the real-time loop -------------------------------------------------------------------
@@ -223,8 +224,9 @@ class ActuatorNode(Node):
             os.sched_setscheduler(0, policy, os.sched_param(priority))
         except OSError as exc:
             self.get_logger().warning(
-                f"realtime_priority {priority} not granted ({exc.strerror}): the loop runs under the normal "
-                "scheduler and may miss samples on a busy machine; set realtime_priority 0 to silence this"
+                f"realtime_priority {priority} not granted ({exc.strerror}): the loop runs under "
+                "the normal scheduler and may miss samples on a busy machine; set "
+                "realtime_priority 0 to silence this"
             )
 
     def _sleep(self) -> None:
