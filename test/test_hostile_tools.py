@@ -15,7 +15,6 @@ import yaml
 from conftest import VENV_BIN
 
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, repair
-from pfh_ros.bag import repair as repair_module
 from pfh_ros.cli import bag as bag_cli
 from pfh_ros.cli import sim as sim_cli
 from pfh_ros.config import ConfigError, config_path
@@ -184,7 +183,7 @@ def test_a_repair_that_fails_on_a_full_disk_leaves_nothing_that_blocks_a_retry(
     def full(fd):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(repair_module.os, "fsync", full)
+    monkeypatch.setattr(os, "fsync", full)  # the repaired file's last step: the disk is full
     with pytest.raises(BagError, match="No space left on device"):
         repair(small_bag)
     assert not file.with_name("small_0.mcap.repairing").exists()
