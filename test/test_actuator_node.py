@@ -517,7 +517,7 @@ def test_a_signal_ends_the_node_cleanly(actuator, probe, sig):
         (
             [],
             {"model": {"psa_mass": 0.0}},
-            "model.psa_mass: 0.0 is out of range: must be > 0.0 kg",
+            "model.psa_mass out of range",  # rclpy checks the descriptor range first
         ),
         ([], {"timeout_action": "brake"}, "timeout_action: 'brake' is not allowed"),
         ([], {"rate": 10.0}, "rate: unknown parameter"),
@@ -566,7 +566,9 @@ FLOOD = textwrap.dedent("""
     from std_msgs.msg import Float64
     rclpy.init()
     node = rclpy.create_node("flood")
-    pub = node.create_publisher(Float64, "voltage_cmd", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    pub = node.create_publisher(
+        Float64, "voltage_cmd", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     while pub.get_subscription_count() == 0:
         time.sleep(0.01)
     rate, seconds = 20000, float(sys.argv[1])

@@ -15,6 +15,7 @@ import sys
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.reader import BagReader
 from pfh_ros.bag.repair import repair
+from pfh_ros.cli.output import closed_stdout_ok
 
 CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
@@ -67,13 +68,20 @@ def _info(args):
 def _repair(args):
     report = repair(args.bag)
     if not report.repaired and not report.metadata_written:
-        print(f"{args.bag}: complete, nothing to repair ({report.message_count} messages)")
+        print(
+            f"{args.bag}: complete, nothing to repair ({report.message_count} messages; "
+            "every chunk and the summary pass their CRC)"
+        )
         return
     for path in report.repaired:
+        result = report.files[path.name]
+        of = "" if result.expected_messages is None else f" of {result.expected_messages}"
         print(
-            f"repaired {path}: kept {report.kept_messages[path.name]} messages "
-            f"(the damaged original is {path.name}.damaged)"
+            f"repaired {path}: kept {result.kept_messages}{of} messages in "
+            f"{result.kept_chunks} chunks (the damaged original is {path.name}.damaged)"
         )
+        for dropped in result.dropped:
+            print(f"  {dropped.describe(result.chunks)}")
     if report.metadata_written:
         print(f"wrote {args.bag}/metadata.yaml")
     print(f"{args.bag}: {report.message_count} messages")
@@ -159,6 +167,7 @@ def parser():
     return top
 
 
+@closed_stdout_ok
 def main(argv=None):
     """Entry point of ``pfh-bag``; returns the exit status."""
     args = parser().parse_args(argv)

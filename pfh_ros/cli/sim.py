@@ -16,9 +16,12 @@ from typing import Sequence
 import numpy as np
 
 from pfh_ros.analysis.summary import format_table3, hysteresis_width, table3
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
+from pfh_ros.cli.output import closed_stdout_ok
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, load_settings
+from pfh_ros.device import check_discretisation, load_actuator_file
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
-from pfh_ros.model.params import HYSTERESIS_MODELS, load_params
+from pfh_ros.model.nonideal import make_model
+from pfh_ros.model.params import HYSTERESIS_MODELS
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
 
 SIM_SPECS: dict[str, ParamSpec] = {
@@ -39,18 +42,25 @@ SIM_SPECS: dict[str, ParamSpec] = {
 }
 
 
+#: The most samples one run may have (duration * rate): a run holds about 120 bytes a sample
+#: (measured: 1e6 samples peak at 220 MB), so this bounds it near 600 MB; longer runs are
+#: refused before anything is allocated.
+MAX_SAMPLES = 5_000_000
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pfh-sim",
-        description="Simulate the piezo-flexural-hydraulic actuator offline and print the paper's Table 3. "
-        "Options left out take their values from the package's config/ files.",
+        description="Simulate the piezo-flexural-hydraulic actuator offline and print the "
+        "paper's Table 3. Options left out take their values from the package's config/ files.",
     )
     parser.add_argument("--waveform", choices=KINDS, help="drive shape (default: waveform.yaml)")
     parser.add_argument(
         "--amplitude-pp",
         type=float,
         metavar="V",
-        help="drive amplitude at the stack, peak to peak (default: waveform.yaml x amplifier gain)",
+        help="drive amplitude at the stack, peak to peak "
+        "(default: waveform.yaml x amplifier gain)",
     )
     parser.add_argument(
         "--offset", type=float, metavar="V", help="drive offset at the stack (default: as above)"
@@ -122,13 +132,22 @@ def run(args: argparse.Namespace) -> dict:
     settings = check_mapping(
         SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
     )
-    params = load_params(args.params)
+    params, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
     if args.flexure_loading:
         params = params.replace(flexure_loading=True)
     if args.hysteresis:
         params = params.replace(hysteresis_model=args.hysteresis)
     drive = _drive(args)
-    samples = int(round(settings["duration"] * settings["rate"]))
+    check_discretisation(
+        make_model(params).discretise(1.0 / settings["rate"], settings["discretisation"])
+    )
+    samples = round(settings["duration"] * settings["rate"])
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            "duration",
+            f"{settings['duration']!r} s at {settings['rate']!r} Hz is {samples} samples, more "
+            f"than the {MAX_SAMPLES} one run may hold (MAX_SAMPLES): shorten it or lower the rate",
+        )
     if samples < 2:
         raise ConfigError(
             "duration",
@@ -168,14 +187,17 @@ def run(args: argparse.Namespace) -> dict:
             + [f"{s}_velocity_m_per_s" for s in STAGES]
             + [f"{s}_force_n" for s in STAGES]
         )
-        np.savetxt(
-            args.csv,
-            np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
-            delimiter=",",
-            header=header,
-            comments="",
-            fmt="%.10g",
-        )
+        try:
+            np.savetxt(
+                args.csv,
+                np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
+                delimiter=",",
+                header=header,
+                comments="",
+                fmt="%.10g",
+            )
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(args.csv)) from None
     if args.plot:
         from pfh_ros.analysis.plots import plot_fig2
 
@@ -214,14 +236,21 @@ def run(args: argparse.Namespace) -> dict:
     return summary
 
 
+@closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         summary = run(args)
-    except (ConfigError, OSError) as exc:
+        text = json.dumps(summary, indent=2, allow_nan=False) if args.json else None
+    except ConfigError as exc:
         parser.exit(2, f"pfh-sim: error: {exc}\n")
-    print(json.dumps(summary, indent=2) if args.json else format_table3(summary))
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        parser.exit(2, f"pfh-sim: error: {where}cannot write: {exc.strerror or exc}\n")
+    except ValueError:
+        parser.exit(2, "pfh-sim: error: the simulation gave a value that is not finite\n")
+    print(text if args.json else format_table3(summary))
     return 0
 
 
