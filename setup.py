@@ -1,6 +1,8 @@
 """Packaging for pfh_ros: an ament_python package that also installs with pip.
 
-The version is read from package.xml, its one home.
+The version is read from package.xml and the runtime dependencies from requirements.txt, their
+one home each. ``scripts/setup`` installs the requirements itself and this package with
+``--no-deps``; a plain ``pip install .`` resolves them from install_requires.
 """
 
 import glob
@@ -13,6 +15,13 @@ PACKAGE = "pfh_ros"
 HERE = Path(__file__).resolve().parent
 VERSION = re.search(r"<version>([^<]+)</version>", (HERE / "package.xml").read_text()).group(1)
 
+
+def requirements(name: str) -> list[str]:
+    """The requirement lines of ``name``: comments, blank lines and ``-r`` includes left out."""
+    lines = (line.split("#")[0].strip() for line in (HERE / name).read_text().splitlines())
+    return [line for line in lines if line and not line.startswith("-")]
+
+
 setup(
     name=PACKAGE,
     version=VERSION,
@@ -23,7 +32,7 @@ setup(
         (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml"))),
         (f"share/{PACKAGE}/launch", sorted(glob.glob("launch/*.launch.py"))),
     ],
-    install_requires=["setuptools"],
+    install_requires=requirements("requirements.txt"),
     zip_safe=True,
     maintainer="pfh_ros maintainers",
     maintainer_email="maintainers@pfh-ros.dev",
