@@ -40,13 +40,15 @@
       # false: the bond graph of Fig. 1a as the paper simulated it (reproduces Table 3).
       # true: Section 2.2.2's reading, the flexure stiffness k_s loads the stack (k_p + k_s).
       flexure_loading: false
-      # ---- Beyond the paper: the non-ideal actuator (pfh_ros.nonideal). Every effect is off
-      # here (zero, or none), so Table 3 is unchanged; config/actuator_realistic.yaml turns them
-      # on, with the source of each value. The shape keys below an off switch are not used.
+      # ---- Beyond the paper: the non-ideal actuator (pfh_ros.model.nonideal). Every effect is
+      # off here (zero, or none), so Table 3 is unchanged; config/actuator_realistic.yaml, an
+      # overlay on this file, turns them on with the source of each value. The shape keys below
+      # an off switch are not used here; the overlay uses them as they are.
       hysteresis_model: none        #           none, bouc_wen or prandtl_ishlinskii
       hysteresis_reference_pp: 150.0    # V     free stroke kept at d33*Vpp for this pp drive
-      bouc_wen_alpha: 0.3           #           dh/dV = alpha - beta*sgn(dV)*h - gamma*|h|
-      bouc_wen_beta: 0.01           # 1/V
+      bouc_wen_alpha: 0.3           #           dh/dV = alpha - beta*sgn(dV)*h - gamma*|h|; fitted
+                                    #           to PI's 10-15 % loop width at 150 Vpp
+      bouc_wen_beta: 0.01           # 1/V       beta = gamma: the common symmetric choice
       bouc_wen_gamma: 0.01          # 1/V
       pi_operator_count: 10         #           play operators, thresholds evenly spaced
       pi_threshold_max: 60.0        # V
@@ -64,7 +66,7 @@
       seal_coulomb_friction: 0.0    # N         0: off
       seal_viscous_friction: 0.0    # N*s/m
       leakage_clearance: 0.0        # m         0: sealed
-      leakage_length: 5.0e-3        # m
-      oil_viscosity: 0.03           # Pa*s
+      leakage_length: 5.0e-3        # m         the output piston's guided length
+      oil_viscosity: 0.03           # Pa*s      ISO VG 32 at 40 C: 32 mm^2/s * 870 kg/m^3 = 0.028
       drive_resistance: 0.0         # ohm       0: ideal voltage source
       drive_current_limit: 0.0      # A         0: unlimited

@@ -274,31 +274,39 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
 NODE_KEYS = ("/**", "/*", "actuator_node", "/actuator_node", "/**/actuator_node")
 
 
-def load_actuator_file(path: str | Path) -> tuple[ActuatorParams, DeviceSettings]:
-    """An actuator parameter file (``--params-file`` of actuator_node, ``--params`` of
-    pfh-sim) read as rcl and the node read it: its top level maps node names to
-    ``ros__parameters`` (rcl refuses anything else), the sections for actuator_node
-    (:data:`NODE_KEYS`) apply in file order, and :func:`actuator_parameters` checks the
-    result. An empty file gives the defaults; an error names the file and the key."""
-    document = read_yaml(path)
+def load_actuator_file(*paths: str | Path) -> tuple[ActuatorParams, DeviceSettings]:
+    """Actuator parameter files (the ``--params-file`` arguments of actuator_node, the
+    ``--params`` of pfh-sim) read as rcl and the node read them: each file's top level maps
+    node names to ``ros__parameters`` (rcl refuses anything else), the sections for
+    actuator_node (:data:`NODE_KEYS`) apply in file order, the files in turn over the defaults
+    of ``config/actuator.yaml``, and :func:`actuator_parameters` checks the result. No file or
+    an empty one gives the defaults; an error names the file that gave the key."""
+    values: dict[str, Any] = {}
+    origin: dict[str, Path] = {}
+    for path in map(Path, paths):
+        document = read_yaml(path)
+        try:
+            if document is not None and not isinstance(document, Mapping):
+                raise ConfigError("", "expected node names mapped to ros__parameters")
+            for node, section in (document or {}).items():
+                if not isinstance(section, Mapping) or not isinstance(
+                    section.get("ros__parameters"), Mapping
+                ):
+                    raise ConfigError(
+                        str(node), "expected a node name holding ros__parameters (as rcl reads it)"
+                    )
+                if node in NODE_KEYS:
+                    flat = flatten(section["ros__parameters"])
+                    values.update(flat)
+                    origin.update(dict.fromkeys(flat, path))
+        except ConfigError as exc:
+            raise exc.in_file(path) from None
     try:
-        if document is None:
-            return actuator_parameters({})
-        if not isinstance(document, Mapping):
-            raise ConfigError("", "expected node names mapped to ros__parameters")
-        values: dict[str, Any] = {}
-        for node, section in document.items():
-            if not isinstance(section, Mapping) or not isinstance(
-                section.get("ros__parameters"), Mapping
-            ):
-                raise ConfigError(
-                    str(node), "expected a node name holding ros__parameters (as rcl reads it)"
-                )
-            if node in NODE_KEYS:
-                values.update(flatten(section["ros__parameters"]))
         return actuator_parameters(values)
     except ConfigError as exc:
-        raise exc.in_file(path) from None
+        if not paths:
+            raise
+        raise exc.in_file(origin.get(exc.key, Path(paths[-1]))) from None
 
 
 class Sample(NamedTuple):

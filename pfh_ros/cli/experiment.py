@@ -80,13 +80,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--name", help="bag name (default: the recorder's timestamped name)")
     parser.add_argument(
-        "--actuator-params", type=Path, metavar="FILE", help="parameter file for actuator_node"
+        "--actuator-params",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="parameter file for actuator_node (again: a further --params-file over it)",
     )
     parser.add_argument(
-        "--waveform-params", type=Path, metavar="FILE", help="parameter file for waveform_node"
+        "--waveform-params",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="parameter file for waveform_node (again: a further --params-file over it)",
     )
     parser.add_argument(
-        "--recorder-params", type=Path, metavar="FILE", help="parameter file for recorder_node"
+        "--recorder-params",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="parameter file for recorder_node (again: a further --params-file over it)",
     )
     parser.add_argument(
         "--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)"
@@ -94,10 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _node_command(module: str, params: Path | None, *overrides: str) -> list[str]:
+def _node_command(module: str, params: list[Path], *overrides: str) -> list[str]:
     command = [sys.executable, "-m", f"pfh_ros.nodes.{module}", "--ros-args"]
-    if params is not None:
-        command += ["--params-file", str(params)]
+    for path in params:
+        command += ["--params-file", str(path)]
     for override in overrides:
         command += ["-p", override]
     return command
@@ -235,8 +250,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = check_mapping(
             EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
         )
-        for path in (args.actuator_params, args.waveform_params, args.recorder_params):
-            if path is not None and not path.is_file():
+        for path in (*args.actuator_params, *args.waveform_params, *args.recorder_params):
+            if not path.is_file():
                 raise ConfigError(str(path), "no such file")
     except ConfigError as exc:
         parser.exit(2, f"pfh-experiment: error: {exc}\n")

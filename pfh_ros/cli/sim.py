@@ -17,7 +17,7 @@ import numpy as np
 
 from pfh_ros.analysis.summary import format_table3, hysteresis_width, table3
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, load_settings
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
 from pfh_ros.device import check_discretisation, load_actuator_file
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
 from pfh_ros.model.nonideal import make_model
@@ -80,8 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--params",
         type=Path,
+        action="append",
+        default=[],
         metavar="FILE",
-        help="actuator parameter file (default: actuator.yaml)",
+        help="actuator parameter file laid over actuator.yaml; give it again to lay another "
+        "over that (e.g. actuator_realistic.yaml)",
     )
     parser.add_argument(
         "--flexure-loading",
@@ -132,7 +135,7 @@ def run(args: argparse.Namespace) -> dict:
     settings = check_mapping(
         SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
     )
-    params, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
+    params, _ = load_actuator_file(*args.params)
     if args.flexure_loading:
         params = params.replace(flexure_loading=True)
     if args.hysteresis:

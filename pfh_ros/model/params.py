@@ -6,8 +6,9 @@ The schema is :data:`MODEL_SPECS`; the values live in ``config/actuator.yaml`` u
 Beyond the paper, :data:`NONIDEAL_SPECS` (part of the same schema) describe the non-ideal
 actuator of :mod:`pfh_ros.model.nonideal`: hysteresis, creep, output load, fluid compliance, seal
 friction, leakage and drive electronics. Every one is off in ``config/actuator.yaml`` (a zero
-or ``none`` means off), so the paper's Table 3 is unchanged; ``config/actuator_realistic.yaml``
-turns them on. A file may leave them out: the values of ``config/actuator.yaml`` then apply.
+or ``none`` means off), so the paper's Table 3 is unchanged; ``config/actuator_realistic.yaml``,
+an overlay on it, turns them on. A file may leave them out: the values of
+``config/actuator.yaml`` then apply.
 """
 
 from __future__ import annotations
@@ -502,17 +503,26 @@ def _check_nonideal(values: Mapping[str, Any], prefix: str) -> None:
         )
 
 
-def load_params(path: str | Path | None = None) -> ActuatorParams:
-    """Load the ``model`` section of an actuator parameter file (default:
-    ``config/actuator.yaml``)."""
-    path = Path(path) if path is not None else config_path("actuator.yaml")
-    parameters = ros_parameters(read_yaml(path), str(path))
-    model = parameters.get(SECTION)
-    if not isinstance(model, Mapping):
-        raise ConfigError(
-            SECTION, "missing: the file has no 'model' mapping of parameters"
-        ).in_file(path)
+def load_params(*paths: str | Path) -> ActuatorParams:
+    """The ``model`` section of ``config/actuator.yaml`` with that of each file in ``paths``
+    laid over it in turn, as a node applies several ``--params-file`` arguments.
+
+    A file therefore gives only the keys it changes (``config/actuator_realistic.yaml`` turns
+    on the non-ideal effects); an error names the file that gave the bad value.
+    """
+    files = [config_path("actuator.yaml"), *map(Path, paths)]
+    model: dict[str, Any] = {}
+    origin: dict[str, Path] = {}
+    for path in files:
+        section = ros_parameters(read_yaml(path), str(path)).get(SECTION)
+        if not isinstance(section, Mapping):
+            raise ConfigError(
+                SECTION, "missing: the file has no 'model' mapping of parameters"
+            ).in_file(path)
+        model.update(section)
+        origin.update(dict.fromkeys(section, path))
     try:
         return ActuatorParams.from_mapping(model)
     except ConfigError as exc:
-        raise exc.in_file(path) from None
+        key = exc.key.removeprefix(f"{SECTION}.")
+        raise exc.in_file(origin.get(key, files[-1])) from None
