@@ -12,7 +12,7 @@ Designs (the same node and device, only the loop differs):
   on), for its CPU beside the paper model's.
 
 The observer is this process: it takes every message from its subscriptions per wake-up
-(a wait set on the raw subscriptions, as platform.md recommends) and counts distinct sample
+(a wait set on the raw subscriptions) and counts distinct sample
 stamps against the rate (delivered / expected). From the publisher's source timestamps it
 times the period and each sample's lateness (publish time minus the sample's instant; late
 when beyond one period, i.e. after the next sample was due: the node publishes what a late
@@ -20,7 +20,7 @@ wake-up stepped through, so a stall shows as late samples rather than lost ones)
 it sends a new voltage and times the first ``applied_voltage`` that carries it. The node's own
 diagnostics give its count of missed samples and late cycles.
 
-    .venv/bin/python bench/bench_actuator.py                      # 60 s at 1 kHz, 20 s per searched rate
+    .venv/bin/python bench/bench_actuator.py         # 60 s at 1 kHz, 20 s per searched rate
     .venv/bin/python bench/bench_actuator.py --duration 5 --search-duration 3   # a quick look
 """
 
@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import struct
 import sys
 import time
@@ -39,6 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
+from timing import cpu_seconds, percentile, ratio  # noqa: E402
 
 from pfh_ros.config import config_path  # noqa: E402
 
@@ -65,15 +65,6 @@ def serve_timer() -> None:
                 self._device.tick(time.time_ns() + round(period * 1e9) // 2)
 
     raise SystemExit(run(TimerActuatorNode))
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def percentile(values, q) -> float:
-    return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
 class Observer:
@@ -168,7 +159,8 @@ def measure(observer: Observer, design: str, rate: float, seconds: float, latenc
         while not observer.take_joints() or observer.commands.get_subscription_count() == 0:
             if proc.poll() is not None or time.monotonic() - start > 30:
                 raise RuntimeError(
-                    f"{design} node did not start: {proc.stderr.read() if proc.poll() is not None else ''}"
+                    f"{design} node did not start: "
+                    f"{proc.stderr.read() if proc.poll() is not None else ''}"
                 )
             observer.wait(0.1)
         end_warm = time.monotonic() + WARM_UP
@@ -311,7 +303,8 @@ def report(results: dict, designs: list[str], args) -> None:
         (
             "delivered / expected",
             lambda r: (
-                f"{r['delivered']}/{r['expected']} ({100 * r['delivered'] / max(r['expected'], 1):.3f} %)"
+                f"{r['delivered']}/{r['expected']} "
+                f"({100 * r['delivered'] / max(r['expected'], 1):.3f} %)"
             ),
         ),
         (
@@ -337,7 +330,8 @@ def report(results: dict, designs: list[str], args) -> None:
     ]
     main = results["main"]
     print(
-        f"actuator_node at 1 kHz for {args.duration:g} s; search {args.rates} Hz, {args.search_duration:g} s each"
+        f"actuator_node at 1 kHz for {args.duration:g} s; "
+        f"search {args.rates} Hz, {args.search_duration:g} s each"
     )
     print(f"{'':30s}" + "".join(f"{d:>28s}" for d in designs))
     for label, fmt in rows:
@@ -348,14 +342,18 @@ def report(results: dict, designs: list[str], args) -> None:
             m, b = main[d], main["timer"]
             lost = lambda r: r["expected"] - r["delivered"]  # noqa: E731
             print(
-                f"  {d}: samples lost {lost(m)} vs {lost(b)}; late x{m['late'] / max(b['late'], 1):.2f}; "
-                f"lateness p99 x{m['lateness_p99_s'] / b['lateness_p99_s']:.2f}; "
-                f"period p99 x{m['period_p99_s'] / b['period_p99_s']:.2f}; "
-                f"CPU x{m['cpu_percent'] / b['cpu_percent']:.2f}; latency p99 x{m['latency_p99_s'] / b['latency_p99_s']:.2f}; "
-                f"rate none lost x{m['max_complete_rate_hz'] / max(b['max_complete_rate_hz'], 1):.2f}"
+                f"  {d}: samples lost {lost(m)} vs {lost(b)}; "
+                f"late {ratio(m['late'], max(b['late'], 1))}; "
+                f"lateness p99 {ratio(m['lateness_p99_s'], b['lateness_p99_s'])}; "
+                f"period p99 {ratio(m['period_p99_s'], b['period_p99_s'])}; "
+                f"CPU {ratio(m['cpu_percent'], b['cpu_percent'])}; "
+                f"latency p99 {ratio(m['latency_p99_s'], b['latency_p99_s'])}; "
+                f"rate none lost "
+                f"{ratio(m['max_complete_rate_hz'], max(b['max_complete_rate_hz'], 1))}"
             )
     print(
-        f"search (delivered / expected, late; held = all delivered, <= {100 * args.late_tolerance:g} % late):"
+        "search (delivered / expected, late; held = all delivered, "
+        f"<= {100 * args.late_tolerance:g} % late):"
     )
     for d in designs:
         print(

@@ -11,23 +11,14 @@ second (the share of one core the node's model would take at that rate).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import best_of
 
 from pfh_ros.config import config_path
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
-
-
-def best_of(repeat: int, fn) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def main() -> None:
@@ -41,7 +32,8 @@ def main() -> None:
     realistic = NonidealModel(load_params(config_path("actuator_realistic.yaml")))
     paper = ActuatorModel(load_params())
     print(
-        f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} {'stepper steps/s':>16}"
+        f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} "
+        f"{'stepper steps/s':>16}"
         f" {'stepper CPU %':>14}"
     )
     for rate in args.rates:
@@ -53,12 +45,12 @@ def main() -> None:
             if name == "realistic":
                 d = model.discretise(1.0 / rate, "foh")
                 d.simulate(v[:10], model.rest_state(v[0]))  # compiled before timing
-                batch = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
+                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
                 stepper = d.stepper(voltage=v[0])
                 substeps = d.n_sub
             else:
                 d = model.discretise(1.0 / rate, "foh")
-                batch = best_of(args.repeat, lambda: d.simulate(v, model.equilibrium(v[0])))
+                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.equilibrium(v[0])))
                 stepper = d.stepper(model.equilibrium(v[0]), v[0])
                 substeps = 1
 
@@ -67,7 +59,7 @@ def main() -> None:
                     stepper.step(v[k])
                     stepper.signals()
 
-            per_step = best_of(1, drive_stepper) / stepped
+            per_step = best_of(1, drive_stepper)[0] / stepped
             print(
                 f"{rate:>10.0f} {name:>10} {substeps:>9} {n / batch:>14.3g} {1 / per_step:>16.3g}"
                 f" {100 * per_step * rate:>13.2f}%"

@@ -12,22 +12,13 @@ and the largest difference in stack displacement relative to the stroke.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 from scipy import integrate
+from timing import best_of, ratio
 
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
-
-
-def best_of(repeat: int, fn):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def main() -> None:
@@ -74,12 +65,14 @@ def main() -> None:
     batch_rate, ivp_rate = samples / batch_s, samples / ivp_s
     print(f"drive: 150 Vpp 1 Hz sine, {args.duration:g} s at {args.rate:g} Hz = {samples} steps")
     print(
-        f"batch simulator (foh, lfilter): {batch_rate:12.4g} steps/s  ({batch_s * 1e3:.3f} ms, best of {args.repeat})"
+        f"batch simulator (foh, lfilter): {batch_rate:12.4g} steps/s  "
+        f"({batch_s * 1e3:.3f} ms, best of {args.repeat})"
     )
     print(
-        f"solve_ivp LSODA rtol 1e-9:      {ivp_rate:12.4g} steps/s  ({ivp_s * 1e3:.1f} ms, {solution.nfev} evaluations)"
+        f"solve_ivp LSODA rtol 1e-9:      {ivp_rate:12.4g} steps/s  "
+        f"({ivp_s * 1e3:.1f} ms, {solution.nfev} evaluations)"
     )
-    print(f"ratio batch / solve_ivp:        {batch_rate / ivp_rate:12.4g}")
+    print(f"ratio batch / solve_ivp:        {ratio(batch_rate, ivp_rate):>12s}")
     print(f"largest difference:             {difference:12.3g} of the stroke")
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from std_msgs.msg import Float64
+from timing import cpu_seconds, percentile
 
 
 def main() -> int:
@@ -39,12 +40,12 @@ def main() -> int:
             _drain(sub, stamps)
             time.sleep(0.0005)
         stamps.clear()
-        cpu_start, wall_start = _cpu_seconds(process.pid), time.monotonic()
+        cpu_start, wall_start = cpu_seconds(process.pid), time.monotonic()
         end = wall_start + args.seconds
         while time.monotonic() < end:
             _drain(sub, stamps)
             time.sleep(0.0005)
-        cpu = (_cpu_seconds(process.pid) - cpu_start) / (time.monotonic() - wall_start)
+        cpu = (cpu_seconds(process.pid) - cpu_start) / (time.monotonic() - wall_start)
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(10)
@@ -55,18 +56,14 @@ def main() -> int:
     span = (source[-1] - source[0]) / 1e9
     expected = span * args.rate_hz + 1
     print(
-        f"rate {args.rate_hz:g} Hz, {span:.3f} s: {len(source)} messages of {expected:.0f} expected "
-        f"({100 * len(source) / expected:.2f} %); period p50 {np.percentile(periods_us, 50):.0f} us, "
-        f"p99 {np.percentile(periods_us, 99):.0f} us, max {periods_us.max():.0f} us; "
-        f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}; node CPU {100 * cpu:.0f} %"
+        f"rate {args.rate_hz:g} Hz, {span:.3f} s: "
+        f"{len(source)} messages of {expected:.0f} expected "
+        f"({100 * len(source) / expected:.2f} %); period p50 {percentile(periods_us, 50):.0f} us, "
+        f"p99 {percentile(periods_us, 99):.0f} us, max {periods_us.max():.0f} us; "
+        f"gaps > 1.5 periods: {int(np.sum(periods_us > 1.5e6 / args.rate_hz))}; "
+        f"node CPU {100 * cpu:.0f} %"
     )
     return 0
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User and system CPU time of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _drain(sub, stamps: list) -> None:

@@ -10,8 +10,8 @@ counted. Two recorders, one after the other, on the same machine and load:
 
 Printed per recorder: sent, received (in the bag), lost, received / sent, CPU % of the
 recorder process (user + system over the sending time), bag MB/s; then the ratios of
-recorder_node to the baseline. Run: ``.venv/bin/python bench/recorder_throughput.py``
-(``--duration 30`` is the figure quoted in the README; a few seconds checks it works).
+recorder_node to the baseline. Run: ``.venv/bin/python bench/bench_recorder.py``
+(``--duration 30`` is the figure quoted in docs/benchmarks.md; a few seconds checks it works).
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from timing import ratio
 
 TOPIC = "/bench_joints"
 VENV_BIN = Path(sys.executable).parent
@@ -141,6 +143,11 @@ def measure(name: str, command: list[str], bag: Path, rate: float, duration: flo
     }
 
 
+def per_message(run: dict) -> float:
+    """CPU % of a recorder per message it received."""
+    return run["cpu_percent"] / max(run["received"], 1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rate", type=float, default=10000.0, help="messages/s sent")
@@ -187,8 +194,8 @@ def main() -> None:
         )
     print(
         f"sent at {ours['sent'] / ours['elapsed_s']:.0f} messages/s for {args.duration:g} s; "
-        f"recorder_node / baseline: received x{ours['received'] / max(base['received'], 1):.2f}, "
-        f"CPU per received message x{(ours['cpu_percent'] / max(ours['received'], 1)) / (base['cpu_percent'] / max(base['received'], 1)):.2f}"
+        f"recorder_node / baseline: received {ratio(ours['received'], base['received'])}, "
+        "CPU per received message " + ratio(per_message(ours), per_message(base))
     )
 
 
