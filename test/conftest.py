@@ -1,18 +1,31 @@
-"""Shared fixtures: a colcon build of the package (built once per test session); CDR bytes
-made by an independent serializer (rosbags' typestore); and the schema text rosbag2 writes,
-assembled by hand from the installed ``.msg`` files."""
+"""The test session's set-up and shared fixtures.
 
-import os
+The ROS domain is isolated once, before any test module is imported (``pytest_configure``):
+a ``ROS_DOMAIN_ID`` that no other test run on this machine holds, and localhost-only discovery
+(test/rosutil.py). Fixtures: a colcon build of the package (built once per session); CDR bytes
+made by an independent serializer (rosbags' typestore); a rosbag2 QoS profile; and writing a
+test bag. Plain helpers (paths, the installed environment, rosbag2's schema text) are in
+test/support.py.
+"""
+
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rosutil
 from rosbags.typesys import Stores, get_typestore
+from support import REPO, writer_options
 
-REPO = Path(__file__).resolve().parents[1]
+from pfh_ros.bag import BagWriter
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Claim this run's ROS domain before the test modules (and rclpy) are imported."""
+    rosutil.isolate_ros_domain()
 
 
 @pytest.fixture(scope="session")
@@ -48,54 +61,6 @@ def colcon_install(tmp_path_factory):
     )
     assert result.returncode == 0, result.stdout + result.stderr
     return base / "install"
-
-
-def installed_env(install_base: Path) -> dict:
-    """The environment ``source install/setup.bash`` would give for running pfh_ros from it."""
-    site = next((install_base / "pfh_ros" / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(site), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        [str(install_base / "pfh_ros"), env.get("AMENT_PREFIX_PATH", "")]
-    ).rstrip(os.pathsep)
-    return env
-
-
-VENV_BIN = Path(sys.executable).parent
-SHARE = Path(sys.prefix, "share")
-DELIMITER = "=" * 80 + "\n"
-
-# What rosbag2 writes for these types, written out by hand from rosbag2_cpp's
-# LocalMessageDefinitionSource (get_full_text): the top-level file, then each dependency once,
-# depth first, the dependencies of one file in sorted order, each after "\n", 80 '=' and
-# "MSG: <name as written in the .msg>". Each entry: (name in the delimiter, .msg file).
-ROSBAG2_ORDER = {
-    "std_msgs/msg/Float64": [(None, "std_msgs/msg/Float64.msg")],
-    "sensor_msgs/msg/JointState": [
-        (None, "sensor_msgs/msg/JointState.msg"),
-        ("std_msgs/Header", "std_msgs/msg/Header.msg"),
-        ("builtin_interfaces/Time", "builtin_interfaces/msg/Time.msg"),
-    ],
-    "diagnostic_msgs/msg/DiagnosticArray": [
-        (None, "diagnostic_msgs/msg/DiagnosticArray.msg"),
-        # "DiagnosticStatus[] status" is unqualified: it takes the package of DiagnosticArray.
-        # "diagnostic_msgs/..." sorts before "std_msgs/...", and KeyValue (a dependency of
-        # DiagnosticStatus) comes right after DiagnosticStatus, before Header.
-        ("diagnostic_msgs/DiagnosticStatus", "diagnostic_msgs/msg/DiagnosticStatus.msg"),
-        ("diagnostic_msgs/KeyValue", "diagnostic_msgs/msg/KeyValue.msg"),
-        ("std_msgs/Header", "std_msgs/msg/Header.msg"),
-        ("builtin_interfaces/Time", "builtin_interfaces/msg/Time.msg"),
-    ],
-}
-
-
-def rosbag2_reference(type_name):
-    """The schema text of ``type_name`` assembled from :data:`ROSBAG2_ORDER`."""
-    text = ""
-    for name, file in ROSBAG2_ORDER[type_name]:
-        body = (SHARE / file).read_bytes().decode()
-        text += body if name is None else "\n" + DELIMITER + f"MSG: {name}\n" + body
-    return text
 
 
 @pytest.fixture(scope="session")
@@ -159,3 +124,35 @@ def qos_yaml():
             }
         ]
     )
+
+
+@pytest.fixture
+def write_bag():
+    """``write_bag(path, messages, qos="", metadata=None, **options)``: a bag at ``path``
+    written with :func:`support.writer_options` (``options`` override them). ``messages`` are
+    (topic, type name, CDR bytes, log_time, publish_time) in write order; each topic is added
+    before the first message, with the offered QoS profile text ``qos``, then the ``metadata``
+    records ({name: {key: value}}). Returns {topic: [CDR bytes in write order]}."""
+
+    def write(
+        path: Path,
+        messages: Iterable[tuple[str, str, bytes, int, int]],
+        qos: str = "",
+        metadata: dict | None = None,
+        **options,
+    ) -> dict[str, list[bytes]]:
+        messages = list(messages)
+        sent: dict[str, list[bytes]] = {}
+        with BagWriter(path, writer_options(**options)) as writer:
+            for topic, type_name, *_ in messages:
+                if topic not in sent:
+                    writer.add_topic(topic, type_name, qos)
+                    sent[topic] = []
+            for name, record in (metadata or {}).items():
+                writer.add_metadata(name, record)
+            for topic, _, data, log_time, publish_time in messages:
+                writer.write(topic, data, log_time, publish_time)
+                sent[topic].append(data)
+        return sent
+
+    return write

@@ -1,5 +1,5 @@
-"""The paper's figures the tests hold the code to: model.md section 4, first row (the bond
-graph as the paper simulated it, which reproduces Table 3), at 150 Vpp and 75 V offset."""
+"""The paper's figures the tests hold the code to: the first of docs/model.md's two readings (the
+bond graph as the paper simulated it, which reproduces Table 3), at 150 Vpp and 75 V offset."""
 
 import pytest
 
@@ -12,7 +12,7 @@ TABLE3_ROW1 = {
 
 def assert_table3_row1(summary, rel=0.01):
     """A Table 3 summary (as ``table3`` and ``--json`` give it) of the paper's Fig. 2 drive:
-    the drive and every stage's pp, offset and sensitivity within ``rel`` of model.md."""
+    the drive and every stage's pp, offset and sensitivity within ``rel`` of docs/model.md."""
     assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=rel)
     assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=rel)
     for stage, expected in TABLE3_ROW1.items():

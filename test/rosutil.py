@@ -90,7 +90,8 @@ def wait_for(
     spin: Callable[[], None] | None = None,
     what: str = "condition",
 ) -> object:
-    """Poll ``condition`` (spinning ``spin`` between polls) until it is truthy; fail on time-out."""
+    """Poll ``condition`` (spinning ``spin`` between polls) until it is truthy; fail on
+    time-out."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         result = condition()

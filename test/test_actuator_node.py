@@ -16,34 +16,33 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 import rosutil
 import yaml
-from conftest import installed_env
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+from support import installed_env
 
-rosutil.isolate_ros_domain()
+from pfh_ros.device import Sample
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.params import load_params
+from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes
 
-import rclpy  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
-from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rclpy.time import Time  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64  # noqa: E402
-from std_srvs.srv import SetBool, Trigger  # noqa: E402
-
-from pfh_ros.device import Sample  # noqa: E402
-from pfh_ros.model.linear import ActuatorModel  # noqa: E402
-from pfh_ros.model.params import load_params  # noqa: E402
-from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes  # noqa: E402
+pytestmark = pytest.mark.ros
 
 PARAMS = load_params()
 T_EM = PARAMS.transformer_ratio  # N/V: the PSA effort per applied volt
 DT = 1e-3  # the default rate_hz is 1000
-#: The stack loaded by a 500 kg reflected mass (model.md section 6), zeta ~ 0.47: a step
+#: The stack loaded by a 500 kg reflected mass (docs/nonideal.md), zeta ~ 0.47: a step
 #: response that 1 kHz samples resolve.
 SLOW_MODEL = {"psa_mass": 500.0, "psa_damping": 1.5e5}
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -292,7 +291,7 @@ def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, p
 
 
 def test_with_a_non_ideal_effect_the_step_response_is_the_non_ideal_core(actuator, probe):
-    loaded = {"output_piston_mass": 2e-3}  # reflected to ~50 Hz at the stack (model.md section 6)
+    loaded = {"output_piston_mass": 2e-3}  # reflected to ~50 Hz at the stack (docs/nonideal.md)
     actuator(model=loaded)
     probe.connect()
     start = len(probe.samples)

@@ -1,19 +1,18 @@
-"""pfh-analyze on recordings: Table 3 of the paper (the numbers recomputed in
-shared/reference/model.md) within 1 %, Fig. 3 from an amplitude sweep, and clear errors."""
+"""pfh-analyze on recordings: Table 3 of the paper (the numbers recomputed from its Tables 1 and
+2, docs/model.md) within 1 %, Fig. 3 from an amplitude sweep, and clear errors."""
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
-from conftest import VENV_BIN
 from paper import TABLE3_ROW1, assert_table3_row1
+from support import run_tool
 
-from pfh_ros.bag import BagWriter, WriterOptions
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
 
 RATE = 1000.0
+JOINT_STATE = "sensor_msgs/msg/JointState"
 T0 = 1_700_000_000_000_000_000
 
 
@@ -23,29 +22,30 @@ def simulate(voltage):
     return trajectory.stages.position
 
 
-def write_recording(
-    path,
-    typestore,
-    voltage,
-    positions,
-    voltage_topic="/applied_voltage",
-    joint_names=("psa", "apa", "pha"),
-):
-    """A bag as recorder_node writes one: JointState and Float64 per step, the sender's time as
+@pytest.fixture
+def write_recording(write_bag, typestore):
+    """``write_recording(path, voltage, positions, voltage_topic, joint_names)``: a bag as
+    recorder_node writes one: JointState and Float64 per step, the sender's time as
     publish_time and a little later as log_time."""
     JointState = typestore.types["sensor_msgs/msg/JointState"]
     Header = typestore.types["std_msgs/msg/Header"]
     Time = typestore.types["builtin_interfaces/msg/Time"]
     Float64 = typestore.types["std_msgs/msg/Float64"]
-    with BagWriter(
-        path, WriterOptions(compression="zstd", chunk_size=65536, flush_period=1.0, fsync=False)
-    ) as writer:
-        writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
-        writer.add_topic(voltage_topic, "std_msgs/msg/Float64")
+
+    def write(
+        path,
+        voltage,
+        positions,
+        voltage_topic="/applied_voltage",
+        joint_names=("psa", "apa", "pha"),
+    ):
+        messages = []
         for i, (v, x) in enumerate(zip(voltage, positions)):
             stamp = T0 + int(i * 1e9 / RATE)
             volts = typestore.serialize_cdr(Float64(data=float(v)), "std_msgs/msg/Float64")
-            writer.write(voltage_topic, bytes(volts), stamp + 40_000, stamp)
+            messages.append(
+                (voltage_topic, "std_msgs/msg/Float64", bytes(volts), stamp + 40_000, stamp)
+            )
             joints = JointState(
                 header=Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=""),
                 name=list(joint_names),
@@ -53,12 +53,13 @@ def write_recording(
                 velocity=np.zeros(0),
                 effort=np.zeros(0),
             )
-            writer.write(
-                "/stage_displacements",
-                bytes(typestore.serialize_cdr(joints, "sensor_msgs/msg/JointState")),
-                stamp + 60_000,
-                stamp + 10_000,
+            cdr = bytes(typestore.serialize_cdr(joints, "sensor_msgs/msg/JointState"))
+            messages.append(
+                ("/stage_displacements", JOINT_STATE, cdr, stamp + 60_000, stamp + 10_000)
             )
+        write_bag(path, messages, chunk_size=65536)
+
+    return write
 
 
 def fig2_voltage(duration=2.0):
@@ -67,17 +68,12 @@ def fig2_voltage(duration=2.0):
 
 
 def pfh_analyze(*args):
-    return subprocess.run(
-        [str(VENV_BIN / "pfh-analyze"), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_tool("pfh-analyze", *args)
 
 
-def test_table3_of_a_fig2_recording_within_one_percent(tmp_path, typestore):
+def test_table3_of_a_fig2_recording_within_one_percent(tmp_path, write_recording):
     voltage = fig2_voltage()
-    write_recording(tmp_path / "fig2", typestore, voltage, simulate(voltage))
+    write_recording(tmp_path / "fig2", voltage, simulate(voltage))
     plot = tmp_path / "fig2.png"
     out = pfh_analyze(tmp_path / "fig2", "--json", "--plot", plot)
     assert out.returncode == 0, out.stderr
@@ -92,13 +88,11 @@ def test_table3_of_a_fig2_recording_within_one_percent(tmp_path, typestore):
     assert text.returncode == 0 and "PHA" in text.stdout
 
 
-def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, typestore):
+def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, write_recording):
     t = np.arange(int(10.0 * RATE)) / RATE
     amplitude = 30.0 * (1 + np.floor(t / 2.0))  # 30, 60, 90, 120, 150 Vpp, two periods each
     voltage = 0.5 * amplitude * (1.0 + np.sin(2 * np.pi * t))
-    write_recording(
-        tmp_path / "sweep", typestore, voltage, simulate(voltage), voltage_topic="/voltage_cmd"
-    )
+    write_recording(tmp_path / "sweep", voltage, simulate(voltage), voltage_topic="/voltage_cmd")
     plot = tmp_path / "sweep.png"
     out = pfh_analyze(tmp_path / "sweep", "--json", "--plot", plot)
     assert out.returncode == 0, out.stderr
@@ -114,9 +108,9 @@ def test_amplitude_sweep_gives_fig3_with_the_sensitivities(tmp_path, typestore):
     assert (tmp_path / "sweep_fig3.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_unreadable_bags_are_clear_errors(tmp_path, typestore):
+def test_unreadable_bags_are_clear_errors(tmp_path, write_recording):
     voltage = fig2_voltage(0.2)
-    write_recording(tmp_path / "ok", typestore, voltage, simulate(voltage))
+    write_recording(tmp_path / "ok", voltage, simulate(voltage))
     cases = {}
     cases["missing topic"] = (["--displacements-topic", "/nothing"], "no topic '/nothing'")
     cases["wrong type"] = (
@@ -129,9 +123,7 @@ def test_unreadable_bags_are_clear_errors(tmp_path, typestore):
         assert out.returncode == 2, name
         assert message in out.stderr, (name, out.stderr)
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
-    write_recording(
-        tmp_path / "joints", typestore, voltage, simulate(voltage), joint_names=("a", "b", "c")
-    )
+    write_recording(tmp_path / "joints", voltage, simulate(voltage), joint_names=("a", "b", "c"))
     out = pfh_analyze(tmp_path / "joints")
     assert out.returncode == 2 and "not psa, apa, pha" in out.stderr
     data = (tmp_path / "ok" / "ok_0.mcap").read_bytes()

@@ -1,7 +1,7 @@
 """Schema text and type hashes against references independent of pfh_ros.bag.msgdef."""
 
 import pytest
-from conftest import rosbag2_reference
+from support import rosbag2_reference
 
 from pfh_ros.bag import BagError, message_definition, msgdef, type_hash
 

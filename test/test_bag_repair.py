@@ -9,10 +9,10 @@ import time
 
 import pytest
 import yaml
-from conftest import VENV_BIN
 from rosbags.highlevel import AnyReader
+from support import run_tool
 
-from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions, repair
+from pfh_ros.bag import BagError, BagReader, repair
 
 FLUSH_PERIOD = 0.4
 
@@ -38,9 +38,7 @@ WRITER = textwrap.dedent("""
 
 
 def pfh_bag(*args):
-    return subprocess.run(
-        [str(VENV_BIN / "pfh-bag"), *map(str, args)], capture_output=True, text=True, timeout=60
-    )
+    return run_tool("pfh-bag", *args, timeout=60)
 
 
 def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(tmp_path):
@@ -77,14 +75,13 @@ def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(t
     assert pfh_bag("repair", bag).stdout.startswith(f"{bag}: complete, nothing to repair")
 
 
-def test_repair_of_a_bare_truncated_mcap(tmp_path, make_cdr):
+def test_repair_of_a_bare_truncated_mcap(tmp_path, make_cdr, write_bag):
     bag = tmp_path / "bare"
-    with BagWriter(
-        bag, WriterOptions(compression="lz4", chunk_size=512, flush_period=1.0, fsync=False)
-    ) as writer:
-        writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
-        for i in range(200):
-            writer.write("/stage_displacements", make_cdr("joint", i)[0], i, i)
+    joints = [
+        ("/stage_displacements", "sensor_msgs/msg/JointState", make_cdr("joint", i)[0], i, i)
+        for i in range(200)
+    ]
+    write_bag(bag, joints, compression="lz4", chunk_size=512)
     file = bag / "bare_0.mcap"
     whole = file.read_bytes()
     file.write_bytes(whole[: len(whole) // 2])
@@ -114,14 +111,13 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
     assert usage.returncode == 2
 
 
-def test_cli_info_lists_topics_and_counts(tmp_path, make_cdr):
+def test_cli_info_lists_topics_and_counts(tmp_path, make_cdr, write_bag):
     bag = tmp_path / "shown"
-    with BagWriter(
-        bag, WriterOptions(compression="zstd", chunk_size=4096, flush_period=1.0, fsync=False)
-    ) as writer:
-        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
-        for i in range(7):
-            writer.write("/voltage_cmd", make_cdr("float", i)[0], 10**9 + i, 10**9 + i)
+    floats = [
+        ("/voltage_cmd", "std_msgs/msg/Float64", make_cdr("float", i)[0], 10**9 + i, 10**9 + i)
+        for i in range(7)
+    ]
+    write_bag(bag, floats, chunk_size=4096)
     out = pfh_bag("info", bag)
     assert out.returncode == 0, out.stderr
     assert "Messages:          7" in out.stdout

@@ -8,36 +8,38 @@ import textwrap
 
 import pytest
 import yaml
-from conftest import rosbag2_reference
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
+from support import rosbag2_reference, writer_options
 
-from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions
+from pfh_ros.bag import BagError, BagReader, BagWriter
 
 TOPICS = {"/stage_displacements": "joint", "/voltage_cmd": "float", "/diagnostics": "diag"}
 T0 = 1_700_000_000_000_000_000
 
 
-def options(**changes):
-    values = dict(compression="zstd", chunk_size=16 * 1024, flush_period=1.0, fsync=False)
-    values.update(changes)
-    return WriterOptions(**values)
+@pytest.fixture
+def write_test_bag(write_bag, make_cdr, qos_yaml):
+    """``write_test_bag(path, count=300, **options)``: ``count`` messages per topic 1 ms apart,
+    publish_time 7 ns before log_time, and a parameters record; returns {topic: [cdr bytes]}."""
 
+    def write(path, count=300, **options):
+        messages = [
+            (
+                topic,
+                make_cdr(kind, 0)[1],
+                make_cdr(kind, i)[0],
+                T0 + i * 1_000_000 + k,
+                T0 + i * 1_000_000 - 7,
+            )
+            for i in range(count)
+            for k, (topic, kind) in enumerate(TOPICS.items())
+        ]
+        metadata = {"pfh_ros.parameters": {"/actuator_node": "model:\n  d33: 1.334e-07\n"}}
+        return write_bag(path, messages, qos_yaml, metadata, **options)
 
-def write_bag(path, make_cdr, qos_yaml, count=300, **changes):
-    """Write ``count`` messages per topic 1 ms apart; return {topic: [cdr bytes]}."""
-    sent = {topic: [] for topic in TOPICS}
-    with BagWriter(path, options(**changes)) as writer:
-        for topic, kind in TOPICS.items():
-            writer.add_topic(topic, make_cdr(kind, 0)[1], qos_yaml)
-        writer.add_metadata("pfh_ros.parameters", {"/actuator_node": "model:\n  d33: 1.334e-07\n"})
-        for i in range(count):
-            for k, (topic, kind) in enumerate(TOPICS.items()):
-                data, _ = make_cdr(kind, i)
-                writer.write(topic, data, T0 + i * 1_000_000 + k, T0 + i * 1_000_000 - 7)
-                sent[topic].append(data)
-    return sent
+    return write
 
 
 def metadata_yaml(path):
@@ -47,10 +49,10 @@ def metadata_yaml(path):
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_rosbags_reads_every_message_and_counts_match_metadata(
-    tmp_path, make_cdr, qos_yaml, compression
+    tmp_path, write_test_bag, compression
 ):
     bag = tmp_path / "run1"
-    sent = write_bag(bag, make_cdr, qos_yaml, compression=compression)
+    sent = write_test_bag(bag, compression=compression)
     meta = metadata_yaml(bag)
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["relative_file_paths"] == ["run1_0.mcap"]
@@ -72,9 +74,9 @@ def test_rosbags_reads_every_message_and_counts_match_metadata(
     assert last.status[0].message == "ok 299"
 
 
-def test_mcap_decoder_reads_every_message_with_ros2_profile(tmp_path, make_cdr, qos_yaml):
+def test_mcap_decoder_reads_every_message_with_ros2_profile(tmp_path, write_test_bag, qos_yaml):
     bag = tmp_path / "run2"
-    write_bag(bag, make_cdr, qos_yaml, count=50)
+    write_test_bag(bag, count=50)
     with open(bag / "run2_0.mcap", "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == "ros2"
@@ -94,9 +96,9 @@ def test_mcap_decoder_reads_every_message_with_ros2_profile(tmp_path, make_cdr, 
     assert publish == {-7, -8, -9}
 
 
-def test_rosbag2_metadata_record_and_custom_data(tmp_path, make_cdr, qos_yaml):
+def test_rosbag2_metadata_record_and_custom_data(tmp_path, write_test_bag):
     bag = tmp_path / "run3"
-    write_bag(bag, make_cdr, qos_yaml, count=5)
+    write_test_bag(bag, count=5)
     meta = metadata_yaml(bag)
     assert meta["custom_data"] == {
         "pfh_ros.parameters./actuator_node": "model:\n  d33: 1.334e-07\n"
@@ -110,9 +112,9 @@ def test_rosbag2_metadata_record_and_custom_data(tmp_path, make_cdr, qos_yaml):
 
 
 @pytest.mark.parametrize("split", [{"max_file_size": 4096}, {"max_file_duration": 0.05}])
-def test_split_files_are_numbered_and_read_as_one_bag(tmp_path, make_cdr, qos_yaml, split):
+def test_split_files_are_numbered_and_read_as_one_bag(tmp_path, write_test_bag, split):
     bag = tmp_path / "long"
-    sent = write_bag(bag, make_cdr, qos_yaml, count=300, chunk_size=1024, **split)
+    sent = write_test_bag(bag, count=300, chunk_size=1024, **split)
     meta = metadata_yaml(bag)
     names = meta["relative_file_paths"]
     assert len(names) > 2
@@ -126,12 +128,12 @@ def test_split_files_are_numbered_and_read_as_one_bag(tmp_path, make_cdr, qos_ya
         assert sum(1 for _ in reader.messages(["/diagnostics"])) == 300
 
 
-def test_existing_bag_is_never_overwritten(tmp_path, make_cdr, qos_yaml):
+def test_existing_bag_is_never_overwritten(tmp_path, write_test_bag):
     bag = tmp_path / "kept"
-    write_bag(bag, make_cdr, qos_yaml, count=3)
+    write_test_bag(bag, count=3)
     before = (bag / "kept_0.mcap").read_bytes()
     with pytest.raises(BagError, match="already exists"):
-        BagWriter(bag, options())
+        BagWriter(bag, writer_options())
     assert (bag / "kept_0.mcap").read_bytes() == before
 
 
@@ -139,7 +141,7 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     with pytest.raises(BagError, match="cannot create the bag folder .*a_file/bag"):
-        BagWriter(blocker / "bag", options())
+        BagWriter(blocker / "bag", writer_options())
 
 
 @pytest.mark.parametrize(
@@ -154,11 +156,11 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
 )
 def test_bad_options_name_the_field_and_range(field, value, allowed):
     with pytest.raises(BagError, match=f"{field} .*{allowed}"):
-        options(**{field: value})
+        writer_options(**{field: value})
 
 
-def test_unknown_topic_and_type_change_are_refused(tmp_path, make_cdr, qos_yaml):
-    with BagWriter(tmp_path / "b", options()) as writer:
+def test_unknown_topic_and_type_change_are_refused(tmp_path, qos_yaml):
+    with BagWriter(tmp_path / "b", writer_options()) as writer:
         writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64", qos_yaml)
         with pytest.raises(BagError, match="already in the bag with type std_msgs/msg/Float64"):
             writer.add_topic("/voltage_cmd", "sensor_msgs/msg/JointState", qos_yaml)
@@ -170,8 +172,6 @@ def test_full_disk_stops_with_a_clear_error_and_keeps_what_reached_the_disk(tmp_
     # A file size limit makes the kernel refuse writes (EFBIG) as a full disk does (ENOSPC).
     script = textwrap.dedent(f"""
         import resource, signal, sys
-        sys.path.insert(0, {os.path.dirname(__file__)!r})
-        from conftest import *
         from rosbags.typesys import Stores, get_typestore
         from pfh_ros.bag import BagError, BagWriter, WriterOptions
         store = get_typestore(Stores.ROS2_JAZZY)

@@ -35,7 +35,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def slow_params(params):
-    """A stack loaded by a 500 kg reflected mass (model.md section 6: ~50 Hz) with zeta ~ 0.47,
+    """A stack loaded by a 500 kg reflected mass (docs/nonideal.md: ~50 Hz) with zeta ~ 0.47,
     so that a 1 kHz sampling resolves the step response."""
     return params.replace(psa_mass=500.0, psa_damping=1.5e5)
 
@@ -107,7 +107,7 @@ def test_an_unknown_setting_is_refused(defaults):
         DeviceSettings.from_mapping({**dataclasses.asdict(defaults), "rate": 1.0})
 
 
-# -- outputs against the model core ----------------------------------------------------------------
+# -- outputs against the model core ---------------------------------------------------------------
 
 
 @pytest.mark.parametrize("loading", [False, True])
@@ -123,7 +123,8 @@ def test_steady_state_of_every_stage_is_the_static_gain(params, defaults, loadin
     np.testing.assert_allclose(
         last.effort, [p.psa_stiffness * p.d33 * 100.0 / g for g in p.stage_gains], rtol=1e-12
     )
-    # Table 3 of the paper (row 1 of model.md section 4): 0.1334 / 0.8524 / 67.36 um per volt.
+    # Table 3 of the paper (the first of docs/model.md's two readings): 0.1334 / 0.8524 / 67.36
+    # um per volt.
     if not loading:
         np.testing.assert_allclose(
             np.array(last.position) / 100.0, [0.1334e-6, 0.8524e-6, 67.36e-6], rtol=1e-3
@@ -416,12 +417,15 @@ def test_foh_ramps_the_input_over_one_step(slow_params, defaults):
     device.command(100.0, T0)
     s = at(device, T0 + MS)
     p = slow_params
-    ramp = lambda t, x: [
-        -p.psa_damping / p.psa_mass * x[0]
-        - p.psa_stiffness * x[1]  # noqa: E731
-        + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3,
-        x[0] / p.psa_mass,
-    ]
+
+    def ramp(t, x):
+        return [
+            -p.psa_damping / p.psa_mass * x[0]
+            - p.psa_stiffness * x[1]
+            + p.psa_stiffness * p.d33 * 100.0 * t / 1e-3,
+            x[0] / p.psa_mass,
+        ]
+
     exact = solve_ivp(ramp, (0, 1e-3), [0.0, 0.0], method="Radau", rtol=1e-12, atol=1e-18)
     assert s.position[0] == pytest.approx(exact.y[1, -1], rel=1e-7)
 
@@ -522,7 +526,8 @@ def test_the_drive_current_carries_the_charge_of_a_step(slow_params, defaults):
 
 @pytest.fixture(scope="module")
 def loaded_params(params):
-    """One non-ideal effect: a 2 g output piston, reflected to ~50 Hz at the stack (model.md §6)."""
+    """One non-ideal effect: a 2 g output piston, reflected to ~50 Hz at the stack
+    (docs/nonideal.md)."""
     return params.replace(output_piston_mass=2e-3)
 
 

@@ -9,13 +9,15 @@ import time
 import pytest
 import rclpy
 import yaml
-from conftest import VENV_BIN
 from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
-from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+from rosutil import executable, start, stop, wait_for
 from std_srvs.srv import Trigger
+from support import VENV_BIN
 
 from pfh_ros.bag import BagReader
+
+pytestmark = pytest.mark.ros
 
 
 def _installed(name):
@@ -29,7 +31,6 @@ def record(folder, nodes, topics, seconds):
     """Start recorder_node and the nodes (waveform_node waiting for ~/start); once the recorder
     subscribes to every topic, start the waveform, record ``seconds``, stop the nodes, then the
     recorder (SIGINT each); return the bag folder."""
-    isolate_ros_domain()
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("experiment_probe", context=context)

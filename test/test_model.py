@@ -1,4 +1,4 @@
-"""The model and its discretisation against independent references: model.md's figures, the
+"""The model and its discretisation against independent references: docs/model.md's figures, the
 analytic second-order system, scipy's cont2discrete, and solve_ivp at tight tolerance."""
 
 import numpy as np
@@ -96,7 +96,8 @@ def test_discretisation_equals_scipy_cont2discrete(model, hold):
         (model.A, model.B, np.eye(2), np.zeros((2, 1))), dt, method=hold
     )
     np.testing.assert_allclose(d.Phi, ad, rtol=1e-12, atol=1e-300)
-    # cont2discrete's foh state is x - Gamma2 u: its D is Gamma2 and its B is Gamma1 + (Phi - I) Gamma2.
+    # cont2discrete's foh state is x - Gamma2 u: its D is Gamma2 and its B is
+    # Gamma1 + (Phi - I) Gamma2.
     np.testing.assert_allclose(d.Gamma2, dd, rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(d.Gamma1 + (d.Phi - np.eye(2)) @ d.Gamma2, bd, rtol=1e-10)
 
@@ -197,7 +198,8 @@ def test_foh_removes_the_zoh_half_sample_lag(model):
     zoh = model.discretise(1 / rate, "zoh").simulate(voltage, x0).states[:, 1]
     foh = model.discretise(1 / rate, "foh").simulate(voltage, x0).states[:, 1]
     stroke = np.ptp(quasi_static)
-    # model.md section 5: the ZOH lags by half a sample, about 0.3 % of the stroke at 1 kHz.
+    # docs/model.md (discretisation): the ZOH lags by half a sample, about 0.3 % of the stroke
+    # at 1 kHz.
     assert np.max(np.abs(zoh - quasi_static)) / stroke == pytest.approx(np.pi * f / rate, rel=0.05)
     assert np.max(np.abs(foh - quasi_static)) / stroke < 1e-5
 

@@ -1,5 +1,5 @@
 """The non-ideal actuator, each effect against its analytic figure or published range
-(../shared/reference/model.md §6), the linear part against solve_ivp on equations written here
+(docs/nonideal.md), the linear part against solve_ivp on equations written here
 in physical coordinates, and the numerics: stability from 1 us to 10 ms, 1 kHz against 1 MHz."""
 
 import math
@@ -54,7 +54,8 @@ def test_every_effect_off_gives_table3(params, psa, apa, pha):
 
 
 def bouc_wen_reference(t, v, alpha, beta, gamma, scale):
-    """x/d33 from solve_ivp of the Bouc-Wen ODE in time, dh/dt = alpha*V' - beta*|V'|*h - gamma*V'*|h|."""
+    """x/d33 from solve_ivp of the Bouc-Wen ODE in time,
+    dh/dt = alpha*V' - beta*|V'|*h - gamma*V'*|h|."""
     omega = 2 * np.pi
     amp, mid = (v.max() - v.min()) / 2, (v.max() + v.min()) / 2
 
@@ -151,7 +152,7 @@ def test_reflected_mass_mode_against_the_analytic_frequency(loading, fluid):
     )
     k = PAPER.psa_stiffness + (PAPER.flexure_stiffness if loading else 0.0)
     analytic = math.sqrt(k / (2e-3 * G**2)) / (2 * math.pi)
-    assert analytic == pytest.approx(63.0 if loading else 50.0, rel=0.02)  # model.md §6
+    assert analytic == pytest.approx(63.0 if loading else 50.0, rel=0.02)  # docs/nonideal.md
     # Ring-down of the output after a voltage step, sampled at 20 kHz: period from zero crossings.
     rate = 2e4
     v = np.full(int(0.5 * rate), 10.0)
@@ -179,7 +180,7 @@ def test_coulomb_friction_costs_two_fc_over_the_output_stiffness(loading):
     assert free - stuck == pytest.approx(2 * 0.2 / k_out, rel=0.02)
     assert free - stuck == pytest.approx(
         1.29e-3 if loading else 2.04e-3, rel=0.02
-    )  # model.md §6: ~1.3 mm
+    )  # docs/nonideal.md: ~1.3 mm
 
 
 def energy(model, x, u):
@@ -260,7 +261,7 @@ def test_leakage_drift_time_constant():
     k_out = PAPER.psa_stiffness / G**2
     k_eff = 1.0 / (1.0 / k_load + 1.0 / k_out)
     tau = (area**2 / k_eff + volume / 1.5e9) / conductance
-    assert tau / 60 == pytest.approx(26.2, rel=0.01)  # minutes, as model.md §6 says
+    assert tau / 60 == pytest.approx(26.2, rel=0.01)  # minutes, as docs/nonideal.md says
     final = force / k_load  # the load spring ends up carrying the load
     t = np.arange(v.size) / rate
     a, b = int(500 * rate), int(3000 * rate)
@@ -281,7 +282,7 @@ def test_current_limited_slew_is_i_over_c_and_current_is_reported():
     vs = traj.stack_voltage
     slope = (vs[1500] - vs[500]) / (1000 / rate)
     assert slope == pytest.approx(0.1 / PAPER.psa_capacitance, rel=1e-6)
-    assert slope / 1e3 == pytest.approx(64.5, rel=1e-3)  # V/ms, model.md §6
+    assert slope / 1e3 == pytest.approx(64.5, rel=1e-3)  # V/ms, docs/nonideal.md
     # i = C dV/dt + T_em dx_p/dt against the recorded voltage and velocity (below the limit).
     t, v = sine(1e5, 150.0, 100.0, 2, offset=75.0)
     traj = run(params, v, 1e5, start=v[0])

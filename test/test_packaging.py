@@ -1,4 +1,6 @@
-"""The package installs both ways users install it, and runs from each install."""
+"""The package installs both ways users install it, and runs from each install: colcon, pip
+into a prefix without dependencies (as scripts/setup does), and pip into a fresh venv, which must
+bring the runtime dependencies itself."""
 
 import json
 import os
@@ -8,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import REPO, installed_env
+from support import REPO, installed_env
 
 
 def console_scripts():
@@ -34,6 +36,8 @@ def test_package_xml_declares_an_ament_python_package():
         assert f"<exec_depend>{dep}</exec_depend>" in text
 
 
+@pytest.mark.packaging
+@pytest.mark.slow
 def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
     lib = colcon_install / "pfh_ros" / "lib" / "pfh_ros"
     scripts = console_scripts()
@@ -73,6 +77,8 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
     assert json.loads(result.stdout)["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
 
 
+@pytest.mark.packaging
+@pytest.mark.slow
 def test_pip_install_runs_with_its_installed_config(tmp_path):
     prefix = tmp_path / "prefix"
     subprocess.run(
@@ -97,7 +103,10 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
     site = next(prefix.glob("lib/python3*/site-packages"))
     assert (prefix / "share" / "pfh_ros" / "config" / "actuator.yaml").is_file()
     env = dict(os.environ, PYTHONPATH=str(site))
-    code = "import json, pfh_ros, pfh_ros.config as c; print(json.dumps([pfh_ros.__file__, str(c.config_path('actuator.yaml'))]))"
+    code = (
+        "import json, pfh_ros, pfh_ros.config as c; "
+        "print(json.dumps([pfh_ros.__file__, str(c.config_path('actuator.yaml'))]))"
+    )
     module, config = json.loads(
         subprocess.run(
             [sys.executable, "-c", code],
@@ -110,6 +119,30 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
     )
     assert Path(module).is_relative_to(prefix)
     assert Path(config).is_relative_to(prefix)
+
+
+@pytest.mark.packaging
+@pytest.mark.slow
+def test_pip_install_into_a_fresh_venv_brings_the_runtime_dependencies(tmp_path):
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    install = subprocess.run(
+        [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(REPO)],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert install.returncode == 0, install.stdout + install.stderr
+    result = subprocess.run(
+        [str(venv / "bin" / "pfh-sim"), "--json", "--duration", "1"],
+        cwd=tmp_path,
+        env={k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
 
 
 def test_the_core_imports_no_rclpy():

@@ -30,7 +30,7 @@ def test_default_file_holds_the_papers_tables():
     assert (p.input_piston_diameter, p.output_piston_diameter) == pytest.approx((40e-3, 4.5e-3))
     assert (p.chamber_diameter, p.chamber_depth) == pytest.approx((41e-3, 4e-3))
     assert p.flexure_loading is False
-    # Derived figures of model.md section 2.
+    # Derived figures of docs/model.md.
     assert p.transformer_ratio == pytest.approx(6.67)
     assert p.transformer_ratio * 150.0 == pytest.approx(1000.5)
 

@@ -8,7 +8,6 @@ import time
 
 import pytest
 import yaml
-from conftest import rosbag2_reference
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -18,8 +17,11 @@ from rosutil import executable, spinning_node, start, stop, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
+from support import rosbag2_reference
 
 from pfh_ros.bag import BagReader, repair
+
+pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope="module")

@@ -6,15 +6,16 @@ import time
 
 import numpy as np
 import pytest
-from conftest import VENV_BIN
 from rosgraph_msgs.msg import Clock
 from rosutil import spinning_node, start, stop, wait_for
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
+from support import VENV_BIN
 
-from pfh_ros.bag import BagWriter, WriterOptions
+pytestmark = pytest.mark.ros
 
 T0 = 1_700_000_000_000_000_000
+FLOAT64 = "std_msgs/msg/Float64"
 GAPS_MS = [20, 35, 10, 50, 25, 15, 40, 30, 20, 60, 10, 25] * 2  # irregular spacing
 
 
@@ -25,40 +26,52 @@ def ros():
 
 
 @pytest.fixture
-def bag(tmp_path, make_cdr):
+def bag(tmp_path, make_cdr, write_bag):
     """/voltage_cmd at irregular log_times, and /generator_output beside it."""
     path = tmp_path / "played"
-    log_times = T0 + 1_000_000 * np.cumsum([0] + GAPS_MS)
-    sent = []
-    with BagWriter(
-        path, WriterOptions(compression="zstd", chunk_size=1024, flush_period=1.0, fsync=False)
-    ) as writer:
-        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
-        writer.add_topic("/generator_output", "std_msgs/msg/Float64")
-        for i, log_time in enumerate(log_times):
-            data = make_cdr("float", i)[0]
-            writer.write("/voltage_cmd", data, int(log_time), int(log_time) - 1000)
-            writer.write(
-                "/generator_output",
-                make_cdr("float", 1000 + i)[0],
-                int(log_time) + 1,
-                int(log_time),
-            )
-            sent.append(data)
-    return path, sent, (log_times - log_times[0]) * 1e-9
+    log_times = [int(t) for t in T0 + 1_000_000 * np.cumsum([0] + GAPS_MS)]
+    messages = []
+    for i, log_time in enumerate(log_times):
+        data = make_cdr("float", i)[0]
+        messages.append(("/voltage_cmd", FLOAT64, data, log_time, log_time - 1000))
+        other = make_cdr("float", 1000 + i)[0]
+        messages.append(("/generator_output", FLOAT64, other, log_time + 1, log_time))
+    sent = write_bag(path, messages, chunk_size=1024)["/voltage_cmd"]
+    return path, sent, (np.array(log_times) - log_times[0]) * 1e-9
 
 
-def listen(node, topic, received):
-    def on_message(data, info):
-        received.append((bytes(data), info["received_timestamp"]))
+@pytest.fixture
+def listen(ros):
+    """``listen(topic, received)``: a raw Float64 subscription of the test's node appending
+    (bytes, receive time) to ``received``; destroyed after the test."""
+    subscriptions = []
 
-    return node.create_subscription(Float64, topic, on_message, 100, raw=True)
+    def subscribe(topic, received):
+        def on_message(data, info):
+            received.append((bytes(data), info["received_timestamp"]))
+
+        subscriptions.append(ros.create_subscription(Float64, topic, on_message, 100, raw=True))
+        return subscriptions[-1]
+
+    yield subscribe
+    for subscription in subscriptions:
+        ros.destroy_subscription(subscription)
 
 
-def play(path, *options):
-    return start(
-        [str(VENV_BIN / "pfh-bag"), "play", str(path), "--wait-for-subscribers", "1", *options]
-    )
+@pytest.fixture
+def play():
+    """``play(path, *options)``: ``pfh-bag play`` waiting for one subscriber; the process is
+    stopped after the test if it still runs."""
+    processes = []
+
+    def start_player(path, *options):
+        command = [str(VENV_BIN / "pfh-bag"), "play", str(path), "--wait-for-subscribers", "1"]
+        processes.append(start([*command, *options]))
+        return processes[-1]
+
+    yield start_player
+    for process in processes:
+        stop(process)
 
 
 def check_spacing(received, recorded_s, rate):
@@ -73,29 +86,24 @@ def check_spacing(received, recorded_s, rate):
     assert np.max(error) < 0.05
 
 
-def test_play_republishes_the_same_bytes_in_order_with_the_recorded_spacing(ros, bag):
+def test_play_republishes_the_same_bytes_in_order_with_the_recorded_spacing(bag, listen, play):
     path, sent, recorded_s = bag
     received, other = [], []
-    subscription = listen(ros, "/voltage_cmd", received)
-    filtered = listen(ros, "/generator_output", other)
+    listen("/voltage_cmd", received)
+    listen("/generator_output", other)
     process = play(path, "--topics", "/voltage_cmd")
-    try:
-        wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
-        status = process.wait(timeout=15)
-    finally:
-        stop(process)
-        ros.destroy_subscription(subscription)
-        ros.destroy_subscription(filtered)
+    wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
+    status = process.wait(timeout=15)
     assert status == 0
     assert [data for data, _ in received] == sent
     assert other == []
     check_spacing(received, recorded_s, rate=1.0)
 
 
-def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
+def test_play_at_twice_the_rate_remapped_with_clock(ros, bag, listen, play):
     path, sent, recorded_s = bag
     received, clocks = [], []
-    subscription = listen(ros, "/replayed", received)
+    listen("/replayed", received)
     clock_subscription = ros.create_subscription(Clock, "/clock", clocks.append, 100)
     process = play(
         path,
@@ -112,8 +120,6 @@ def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
         wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
         status = process.wait(timeout=15)
     finally:
-        stop(process)
-        ros.destroy_subscription(subscription)
         ros.destroy_subscription(clock_subscription)
     assert status == 0
     assert [data for data, _ in received] == sent
@@ -125,10 +131,10 @@ def test_play_at_twice_the_rate_remapped_with_clock(ros, bag):
     assert np.median(np.diff(stamps)) == pytest.approx(2.0 * 1e9 / 100, rel=0.2)
 
 
-def test_start_paused_waits_for_resume(ros, bag):
+def test_start_paused_waits_for_resume(ros, bag, listen, play):
     path, sent, _ = bag
     received = []
-    subscription = listen(ros, "/voltage_cmd", received)
+    listen("/voltage_cmd", received)
     process = play(path, "--topics", "/voltage_cmd", "--start-paused")
     client = ros.create_client(Trigger, "/replay_node/resume")
     try:
@@ -141,8 +147,6 @@ def test_start_paused_waits_for_resume(ros, bag):
         wait_for(lambda: len(received) >= len(sent), 30, what="all replayed messages")
         assert process.wait(timeout=15) == 0
     finally:
-        stop(process)
-        ros.destroy_subscription(subscription)
         ros.destroy_client(client)
     assert [data for data, _ in received] == sent
 

@@ -27,7 +27,7 @@ def test_defaults_reproduce_table3_row1_as_json():
     assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=1e-6)
     assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=1e-6)
     stages = summary["stages"]
-    # model.md section 4, row 1, to 0.5 %.
+    # docs/model.md's two readings, first row, to 0.5 %.
     assert stages["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
     assert stages["apa"]["pp_m"] == pytest.approx(127.86e-6, rel=5e-3)
     assert stages["pha"]["pp_m"] == pytest.approx(10.10e-3, rel=5e-3)

@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
-from rosutil import executable, isolate_ros_domain, start, stop, wait_for
+from rosutil import executable, start, stop, wait_for
 from scipy import signal as scipy_signal
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -29,13 +29,14 @@ from pfh_ros.config import ConfigError
 from pfh_ros.model.linear import STAGES
 from pfh_ros.nodes.waveform_node import WaveformNode
 
+pytestmark = pytest.mark.ros
+
 T0 = 1000.0  # s, the simulated clock when a test's node first reads it (ns: values to ~1e-6 V)
 TWO_PI = 2.0 * math.pi
 
 
 @pytest.fixture(scope="module")
 def context():
-    isolate_ros_domain()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     yield ctx
@@ -358,7 +359,8 @@ def test_bad_input_at_start_exits_2_with_one_line(context, arguments, words):
 
 
 class Drain:
-    """Takes every queued message from subscriptions, without an executor (see platform.md)."""
+    """Takes every queued message from subscriptions, without an executor (as actuator_node's
+    loop does)."""
 
     def __init__(self, node, topics: dict[str, type]):
         self.subscriptions = {
