@@ -4,6 +4,9 @@ rosbag2 writes for our types, assembled by hand from the installed ``.msg`` file
 
 from __future__ import annotations
 
+import contextlib
+import importlib.metadata
+import io
 import os
 import subprocess
 import sys
@@ -29,11 +32,27 @@ def installed_env(install_base: Path) -> dict[str, str]:
     return env
 
 
-def run_tool(name: str, *args: Any, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    """Run the console script ``name`` of the venv running the tests, capturing its output."""
-    return subprocess.run(
-        [str(VENV_BIN / name), *map(str, args)], capture_output=True, text=True, timeout=timeout
-    )
+def run_tool(name: str, *args: Any) -> subprocess.CompletedProcess[str]:
+    """Run the console script ``name`` in this process, as its process would run: the entry
+    point's ``main(argv)`` with stdout and stderr captured, its return value or SystemExit
+    code the exit status. In-process, a run costs no interpreter start and no imports; the
+    installed scripts themselves are run by test_packaging.py. An exception that escapes
+    ``main`` (a traceback the user would see) fails the test."""
+    (entry,) = [
+        e
+        for e in importlib.metadata.entry_points(group="console_scripts", name=name)
+        if e.dist is not None and e.dist.name == "pfh_ros"
+    ]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = entry.load()([str(a) for a in args])
+        except SystemExit as exit:
+            status = exit.code
+    if isinstance(status, str):
+        err.write(status + "\n")
+        status = 1
+    return subprocess.CompletedProcess([name, *args], status or 0, out.getvalue(), err.getvalue())
 
 
 def writer_options(**changes: Any) -> WriterOptions:

@@ -38,7 +38,7 @@ WRITER = textwrap.dedent("""
 
 
 def pfh_bag(*args):
-    return run_tool("pfh-bag", *args, timeout=60)
+    return run_tool("pfh-bag", *args)
 
 
 def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(tmp_path):

@@ -1,21 +1,15 @@
 """pfh-sim with the non-ideal model: the loop width it reports, the loop and Bode figures."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+from support import run_tool
 
 from pfh_ros.config import config_path
 
 
 def pfh_sim(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "pfh_ros.cli.sim", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_tool("pfh-sim", *args)
 
 
 def test_hysteresis_loop_width_reported_and_plotted(tmp_path):

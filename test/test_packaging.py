@@ -36,6 +36,7 @@ def test_package_xml_declares_an_ament_python_package():
         assert f"<exec_depend>{dep}</exec_depend>" in text
 
 
+@pytest.mark.ros
 @pytest.mark.packaging
 @pytest.mark.slow
 def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
@@ -77,6 +78,7 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
     assert json.loads(result.stdout)["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
 
 
+@pytest.mark.ros
 @pytest.mark.packaging
 @pytest.mark.slow
 def test_pip_install_runs_with_its_installed_config(tmp_path):
@@ -121,6 +123,7 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
     assert Path(config).is_relative_to(prefix)
 
 
+@pytest.mark.ros
 @pytest.mark.packaging
 @pytest.mark.slow
 def test_pip_install_into_a_fresh_venv_brings_the_runtime_dependencies(tmp_path):

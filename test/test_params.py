@@ -120,3 +120,17 @@ def test_bare_mapping_file_and_error_location(tmp_path, table_values):
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert str(info.value).startswith(f"{path}: model.chamber_depth: -0.004 is out of range")
+
+
+def test_files_are_laid_over_the_defaults_in_order(tmp_path):
+    first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
+    first.write_text("model:\n  psa_damping: 100.0\n  psa_mass: 4.0e-3\n")
+    second.write_text("/**:\n  ros__parameters:\n    model:\n      psa_damping: 200.0\n")
+    p = load_params(first, second)
+    assert (p.psa_damping, p.psa_mass) == (200.0, 4.0e-3)
+    assert p.psa_stiffness == 50.0e6  # Table 2, from config/actuator.yaml
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model:\n  chamber_depth: -4.0e-3\n")
+    with pytest.raises(ConfigError) as info:
+        load_params(first, bad, second)
+    assert str(info.value).startswith(f"{bad}: model.chamber_depth: -0.004 is out of range")

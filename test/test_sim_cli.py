@@ -2,22 +2,16 @@
 
 import csv
 import json
-import subprocess
-import sys
 
 import pytest
 import yaml
+from support import run_tool
 
 from pfh_ros.config import config_path
 
 
 def pfh_sim(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "pfh_ros.cli.sim", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_tool("pfh-sim", *args)
 
 
 def test_defaults_reproduce_table3_row1_as_json():

@@ -1,0 +1,58 @@
+"""The docs cannot drift from the schema: every parameter table in docs/*.md is the one that
+the ParamSpecs and config/ give, every key of every config file has a ParamSpec, and every
+schema has its table somewhere in the docs."""
+
+import re
+
+from support import REPO
+
+from pfh_ros.config import flatten, read_yaml, ros_parameters
+from pfh_ros.docs import SECTION, stale, tables
+
+#: The file whose schema an overlay's keys belong to.
+OVERLAYS = {"actuator_realistic.yaml": "actuator.yaml"}
+#: List parameters that their module declares by hand, beside its ParamSpecs (issue 10 gives
+#: ParamSpec lists; then they join the schema and leave this set).
+LISTS_WITHOUT_SPEC = {
+    ("recorder.yaml", "topics"),
+    ("recorder.yaml", "parameters_from"),
+    ("analyze.yaml", "voltage_topics"),
+}
+
+
+def test_every_generated_table_is_up_to_date():
+    assert stale(REPO / "docs") == [], "run: .venv/bin/python -m pfh_ros.docs"
+
+
+def test_every_config_key_has_a_spec():
+    known = {}
+    for table in tables():
+        known.setdefault(table.file, set()).update(table.prefix + name for name in table.specs)
+    unspecified = set()
+    for path in sorted((REPO / "config").glob("*.yaml")):
+        keys = flatten(ros_parameters(read_yaml(path) or {}, str(path)))
+        schema = OVERLAYS.get(path.name, path.name)
+        assert schema in known, f"{path.name}: no table covers this file"
+        unspecified |= {(schema, key) for key in keys if key not in known[schema]}
+    assert unspecified == LISTS_WITHOUT_SPEC
+
+
+def test_every_table_is_in_the_docs():
+    shown = set()
+    for path in (REPO / "docs").glob("*.md"):
+        shown |= {(m["file"], m["name"]) for m in SECTION.finditer(path.read_text())}
+    assert {(t.file, t.name) for t in tables()} <= shown
+
+
+def test_no_file_points_outside_the_repository():
+    outside = "shared"  # spelt apart, so that this file does not name it
+    pattern = re.compile(rf"\.\./{outside}|/work/{outside}")
+    tracked = [
+        p
+        for p in REPO.rglob("*")
+        if p.is_file()
+        and p.suffix in {".md", ".py", ".yaml", ".txt", ".xml", ".cfg", ".ini", ".toml"}
+        and not {".venv", ".git", "out", "build", "install", "log"}
+        & set(p.relative_to(REPO).parts)
+    ]
+    assert [str(p) for p in tracked if pattern.search(p.read_text(errors="replace"))] == []
