@@ -5,7 +5,7 @@ keys and the node's settings, one schema each, defaults from ``config/actuator.y
 ``voltage_cmd`` subscription, the ``stage_displacements`` / ``applied_voltage`` /
 ``drive_current`` / ``/diagnostics`` publishers and the ``~/reset`` / ``~/enable`` services.
 
-Loop design (measured, see docs/benchmarks.md and bench/bench_actuator.py): a dedicated thread, under
+Loop design (measured: docs/benchmarks.md, bench/bench_actuator.py): a dedicated thread, under
 SCHED_FIFO where the system grants ``realtime_priority``, sleeps to the absolute deadline of
 each sample on the node's clock, takes every queued command from the subscription, steps the
 device to the clock and publishes pre-serialized messages (a late wake-up publishes the samples
