@@ -122,3 +122,13 @@ def test_a_constant_drive_gives_the_static_stroke_and_no_ratios():
     assert stages["psa"]["sensitivity_m_per_v"] is None
     assert stages["apa"]["amplification"] is None
     assert "n/a" in pfh_sim("--waveform", "dc", "--duration", "0.1").stdout
+
+
+def test_params_files_are_laid_over_each_other_in_order(tmp_path):
+    loading, paper = tmp_path / "loading.yaml", tmp_path / "paper.yaml"
+    loading.write_text("/**:\n  ros__parameters:\n    model:\n      flexure_loading: true\n")
+    paper.write_text("/**:\n  ros__parameters:\n    model:\n      flexure_loading: false\n")
+    one = json.loads(pfh_sim("--json", "--params", loading).stdout)
+    assert one["stages"]["psa"]["pp_m"] == pytest.approx(12.68e-6, rel=5e-3)  # second reading
+    both = json.loads(pfh_sim("--json", "--params", loading, "--params", paper).stdout)
+    assert both["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)  # first reading
