@@ -4,6 +4,7 @@ schema has its table somewhere in the docs."""
 
 import re
 
+import pytest
 from support import REPO
 
 from pfh_ros.config import flatten, read_yaml, ros_parameters
@@ -56,3 +57,15 @@ def test_no_file_points_outside_the_repository():
         & set(p.relative_to(REPO).parts)
     ]
     assert [str(p) for p in tracked if pattern.search(p.read_text(errors="replace"))] == []
+
+
+def test_the_docs_python_examples_run(capsys):
+    """Each ```python block of docs/*.md that needs no ROS graph runs as written; the model's
+    prints the paper's PHA stroke (10.104 mm, docs/model.md)."""
+    printed = {}
+    for path in sorted((REPO / "docs").glob("*.md")):
+        for code in re.findall(r"```python\n(.*?)```", path.read_text(), re.S):
+            if "rclpy" not in code:
+                exec(compile(code, f"{path.name} example", "exec"), {})
+                printed.setdefault(path.name, []).append(capsys.readouterr().out)
+    assert float(printed["model.md"][0]) == pytest.approx(10.104e-3, rel=1e-4)
