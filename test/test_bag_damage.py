@@ -9,8 +9,8 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import VENV_BIN
 from rosbags.highlevel import AnyReader
+from support import VENV_BIN
 
 from pfh_ros.bag import BagError, BagReader, BagWriter, WriterOptions, repair
 from pfh_ros.model.linear import ActuatorModel
@@ -116,6 +116,7 @@ def damaged_copies(file, folder):
         yield what, path
 
 
+@pytest.mark.slow
 def test_damaged_bags_are_refused_or_read_as_the_original_never_as_other_numbers(
     experiment, tmp_path
 ):

@@ -12,7 +12,7 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-from conftest import VENV_BIN
+from support import VENV_BIN
 
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, repair
 from pfh_ros.cli import bag as bag_cli
@@ -160,6 +160,7 @@ def config_with(change):
     ],
     ids=["unknown-top-level-key", "rate-zero", "empty", "unknown-parameter", "one-override"],
 )
+@pytest.mark.ros
 def test_pfh_sim_and_actuator_node_agree_on_parameter_files(tmp_path, document):
     path = tmp_path / "params.yaml"
     path.write_text(document)
@@ -269,16 +270,15 @@ def test_a_state_that_is_not_finite_is_withheld_as_an_error_until_reset():
     assert samples and all(math.isfinite(x) for s in samples for x in s.position)
 
 
+@pytest.mark.ros
 def test_set_parameters_refuses_absurd_values_and_the_node_keeps_publishing():
     import time
 
     import rclpy
-    import rosutil
     from rclpy.parameter import Parameter
 
     from pfh_ros.nodes.actuator_node import ActuatorNode, JointStateBytes
 
-    rosutil.isolate_ros_domain()
     context = rclpy.Context()
     rclpy.init(context=context)
     published = []
