@@ -30,7 +30,7 @@ def test_default_file_holds_the_papers_tables():
     assert (p.input_piston_diameter, p.output_piston_diameter) == pytest.approx((40e-3, 4.5e-3))
     assert (p.chamber_diameter, p.chamber_depth) == pytest.approx((41e-3, 4e-3))
     assert p.flexure_loading is False
-    # Derived figures of model.md section 2.
+    # Derived figures of docs/model.md.
     assert p.transformer_ratio == pytest.approx(6.67)
     assert p.transformer_ratio * 150.0 == pytest.approx(1000.5)
 
@@ -120,3 +120,17 @@ def test_bare_mapping_file_and_error_location(tmp_path, table_values):
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert str(info.value).startswith(f"{path}: model.chamber_depth: -0.004 is out of range")
+
+
+def test_files_are_laid_over_the_defaults_in_order(tmp_path):
+    first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
+    first.write_text("model:\n  psa_damping: 100.0\n  psa_mass: 4.0e-3\n")
+    second.write_text("/**:\n  ros__parameters:\n    model:\n      psa_damping: 200.0\n")
+    p = load_params(first, second)
+    assert (p.psa_damping, p.psa_mass) == (200.0, 4.0e-3)
+    assert p.psa_stiffness == 50.0e6  # Table 2, from config/actuator.yaml
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model:\n  chamber_depth: -4.0e-3\n")
+    with pytest.raises(ConfigError) as info:
+        load_params(first, bad, second)
+    assert str(info.value).startswith(f"{bad}: model.chamber_depth: -0.004 is out of range")

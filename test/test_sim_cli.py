@@ -2,22 +2,16 @@
 
 import csv
 import json
-import subprocess
-import sys
 
 import pytest
 import yaml
+from support import run_tool
 
 from pfh_ros.config import config_path
 
 
 def pfh_sim(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "pfh_ros.cli.sim", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_tool("pfh-sim", *args)
 
 
 def test_defaults_reproduce_table3_row1_as_json():
@@ -27,7 +21,7 @@ def test_defaults_reproduce_table3_row1_as_json():
     assert summary["voltage"]["pp_v"] == pytest.approx(150.0, rel=1e-6)
     assert summary["voltage"]["offset_v"] == pytest.approx(75.0, rel=1e-6)
     stages = summary["stages"]
-    # model.md section 4, row 1, to 0.5 %.
+    # docs/model.md's two readings, first row, to 0.5 %.
     assert stages["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)
     assert stages["apa"]["pp_m"] == pytest.approx(127.86e-6, rel=5e-3)
     assert stages["pha"]["pp_m"] == pytest.approx(10.10e-3, rel=5e-3)
@@ -128,3 +122,13 @@ def test_a_constant_drive_gives_the_static_stroke_and_no_ratios():
     assert stages["psa"]["sensitivity_m_per_v"] is None
     assert stages["apa"]["amplification"] is None
     assert "n/a" in pfh_sim("--waveform", "dc", "--duration", "0.1").stdout
+
+
+def test_params_files_are_laid_over_each_other_in_order(tmp_path):
+    loading, paper = tmp_path / "loading.yaml", tmp_path / "paper.yaml"
+    loading.write_text("/**:\n  ros__parameters:\n    model:\n      flexure_loading: true\n")
+    paper.write_text("/**:\n  ros__parameters:\n    model:\n      flexure_loading: false\n")
+    one = json.loads(pfh_sim("--json", "--params", loading).stdout)
+    assert one["stages"]["psa"]["pp_m"] == pytest.approx(12.68e-6, rel=5e-3)  # second reading
+    both = json.loads(pfh_sim("--json", "--params", loading, "--params", paper).stdout)
+    assert both["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)  # first reading
