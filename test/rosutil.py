@@ -126,3 +126,33 @@ def spinning_node(name: str):
         thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+#: One signal of a supervisor's burst: (delay in s after the previous one, signal, True to send
+#: it to the whole process group as a terminal does, False to the process alone as launch does).
+Burst = list[tuple[float, int, bool]]
+
+
+def deliver(process: subprocess.Popen, burst: Burst) -> None:
+    """Send a burst of signals to ``process`` (started with ``start_new_session=True``, so that
+    its process group is its own). A process that has exited but is not yet waited for still
+    takes them, harmlessly."""
+    for delay, sig, group in burst:
+        if delay:
+            time.sleep(delay)
+        if group:
+            os.killpg(process.pid, sig)
+        else:
+            os.kill(process.pid, sig)
+
+
+def wait_exit(process: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
+    """Wait up to ``timeout`` s for the exit and return (status, stdout, stderr); past it the
+    process group is SIGKILLed, as a supervisor ends it, and the status is -9."""
+    try:
+        out, err = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        out, err = process.communicate()
+    return process.returncode, out, err

@@ -8,6 +8,7 @@ core also validates against; their default values come from the node's installed
 
 from __future__ import annotations
 
+import gc
 import sys
 from typing import Any, Callable, Mapping, Sequence
 
@@ -17,8 +18,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from pfh_ros.config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
+from pfh_ros.nodes import stopping
 
 _TYPES = {
     float: ParameterType.PARAMETER_DOUBLE,
@@ -74,38 +77,52 @@ def declare_from_specs(
 
 
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Start a node the way ROS users expect and exit cleanly.
+    """Start a node the way ROS users expect and stop it the way supervisors ask.
 
-    SIGINT (KeyboardInterrupt) and SIGTERM (ExternalShutdownException) end with status 0, at
-    any point after ``rclpy.init``: rclpy's signal handler shuts the context down, and an rcl
-    call that then finds it invalid is that shutdown, not an error. A bad parameter while the
-    node is built (our validation, or rclpy's type and range checks) or a parameter file that
-    rcl cannot parse ends with status 2 and one line on stderr naming it, without a traceback.
+    SIGINT, SIGTERM and SIGHUP are taken over from rclpy (:mod:`pfh_ros.nodes.stopping`): from
+    here on the first one asks for a shutdown and the others are ignored. The executor is spun
+    in slices of ``POLL_PERIOD`` until a shutdown is asked for (or the context is shut down);
+    then the node's ``destroy_node()`` stops its threads and finishes its work, once, while the
+    context is still valid, and the status is 0. A signal before the node is built (during
+    ``rclpy.init``) ends the process without building it. The objects of the imports
+    and of the node are frozen out of the garbage collector (they live until the exit): its
+    passes skip them, and so does the interpreter's exit, which otherwise takes seconds for
+    scipy's and numba's modules on a busy machine (1.1 s against 0.15 s measured here), time a
+    supervisor counts towards its escalation.
+
+    A bad parameter while the node is built (our validation, or rclpy's type and range checks)
+    or a parameter file that rcl cannot parse ends with status 2 and one line on stderr naming
+    it, without a traceback.
     """
+    stopping.catch(deferred=True)
+    gc.freeze()
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     node = None
     try:
-        # The executor exists before the node, whose threads may start publishing at once,
-        # so that a signal arriving now finds nothing left to create.
         executor = SingleThreadedExecutor()
-        try:
-            node = node_factory()
-        except (ConfigError, ValueError, ParameterException) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        if stopping.reason() is None:
+            try:
+                node = node_factory()
+            except (ConfigError, ValueError, ParameterException) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            executor.add_node(node)
+            gc.freeze()
+        while stopping.reason() is None and executor.context.ok():
+            executor.spin_once(timeout_sec=stopping.POLL_PERIOD)
+    except ExternalShutdownException:
         pass
     except _rclpy.RCLError:
         if rclpy.ok():
             raise
     finally:
         if node is not None:
+            if stopping.reason() is not None and node.context.ok():
+                node.get_logger().info(f"{stopping.reason()}: shutting down")
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -381,7 +381,8 @@ class RecorderNode(Node):
             return True, f"recording to {self._bag.writer.path}"
 
     def destroy_node(self):
-        """Finish the bag, then destroy the node (SIGINT, SIGTERM and normal ends alike)."""
+        """Stop the receive thread after a last take, finish the bag, then destroy the node
+        (signals and normal ends alike; a second call has nothing left to do)."""
         self._stop_event.set()
         self._receiver.join()
         ok, message = self.stop()
@@ -550,6 +551,9 @@ class RecorderNode(Node):
             else:
                 time.sleep(sleep)
                 sleep = min(2.0 * sleep, max(fast, slow))
+        with self._lock:  # what arrived while it slept: every message received is kept
+            for entry in self._recorded:
+                self._drain_locked(entry)
 
     def _drain_locked(self, entry: _Recorded) -> int:
         handle = entry.subscription.handle

@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagReader
 from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.nodes import stopping
 from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
 from pfh_ros.nodes.recorder_node import message_class
 
@@ -176,7 +177,7 @@ class ReplayNode(Node):
             for publisher in self._outputs.values():
                 publisher.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT))
             self.get_logger().info("playback finished")
-            self.context.try_shutdown()
+            stopping.request("playback finished")
 
     def _wait_for_subscribers(self):
         wanted = self.settings["wait_for_subscribers"]
