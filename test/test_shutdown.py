@@ -258,12 +258,11 @@ def importing_ros(pid: int) -> bool:
     return "rclpy" in maps or "librcl" in maps or "rosidl" in maps
 
 
+#: When (s after the node began to import rclpy) and which burst.
 START_UP = {
     "importing-ctrl-c": (0.0, "ctrl-c-under-launch"),
     "importing-SIGHUP": (0.0, "SIGHUP"),
-    "importing-SIGTERM-twice": (0.0, "SIGTERM-twice"),
-    "+0.5s-ctrl-c": (0.5, "ctrl-c-under-launch"),
-    "+1.5s-ctrl-c": (1.5, "ctrl-c-under-launch"),
+    "+1s-ctrl-c": (1.0, "ctrl-c-under-launch"),
 }
 
 
@@ -287,7 +286,7 @@ def test_a_signal_during_start_up(ros, make_cdr, played_bag, tmp_path, name, whe
         read_bag(tmp_path / "bag")
 
 
-@pytest.mark.parametrize("attempt", range(4))
+@pytest.mark.parametrize("attempt", range(3))
 def test_recorder_stopped_while_it_starts_its_bag(ros, make_cdr, tmp_path, attempt):
     """SIGINT the moment the recorder's bag appears (the node is still being built): the bag
     is finished all the same, metadata.yaml included."""

@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from pfh_ros.config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
 from pfh_ros.nodes import stopping
@@ -80,10 +81,10 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     """Start a node the way ROS users expect and stop it the way supervisors ask.
 
     SIGINT, SIGTERM and SIGHUP are taken over from rclpy (:mod:`pfh_ros.nodes.stopping`): from
-    here on the first one asks for a shutdown and the others are ignored. The executor is spun
-    in slices of ``POLL_PERIOD`` until a shutdown is asked for (or the context is shut down);
-    then the node's ``destroy_node()`` stops its threads and finishes its work, once, while the
-    context is still valid, and the status is 0. A signal before the node is built (during
+    here on the first one asks for a shutdown and the others are ignored. The executor spins
+    until a shutdown is asked for (or the context is shut down); then the node's
+    ``destroy_node()`` stops its threads and finishes its work, once, while the context is
+    still valid, and the status is 0. A signal before the node is built (during
     ``rclpy.init``) ends the process without building it. The objects of the imports
     and of the node are frozen out of the garbage collector (they live until the exit): its
     passes skip them, and so does the interpreter's exit, which otherwise takes seconds for
@@ -112,8 +113,9 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
                 return 2
             executor.add_node(node)
             gc.freeze()
-        while stopping.reason() is None and executor.context.ok():
-            executor.spin_once(timeout_sec=stopping.POLL_PERIOD)
+        requested = Future()
+        stopping.when_requested(lambda: requested.set_result(True))
+        executor.spin_until_future_complete(requested)
     except ExternalShutdownException:
         pass
     except _rclpy.RCLError:

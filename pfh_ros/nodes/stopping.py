@@ -13,9 +13,9 @@ every thread started later (rclpy's, Fast DDS's, numpy's, the nodes' own) has th
 too, and one thread takes them with ``sigwait``: no Python signal handler interrupts the main
 thread, ever. Before :func:`pfh_ros.nodes.common.run` is reached, while the node's module
 imports rclpy, numpy and scipy (one to several seconds on a busy machine), nothing has started
-and the first signal ends the process at once with status 0. From then on it is recorded:
-``run`` sees it within :data:`POLL_PERIOD`, the node's ``destroy_node()`` stops its threads and
-finishes its work while the context is still valid, and the status is 0.
+and the first signal ends the process at once with status 0. From then on it is recorded and
+wakes ``run``'s executor (which otherwise sleeps: no polling), the node's ``destroy_node()``
+stops its threads and finishes its work while the context is still valid, and the status is 0.
 
 A program that calls ``run`` itself (``pfh-bag play``) may have threads from before that do
 not block the signals; a Python handler records what reaches them in the same way. Child
@@ -33,15 +33,14 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
+from typing import Callable
 
 #: The signals that ask for a shutdown.
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: Longest time (s) between a request and :func:`pfh_ros.nodes.common.run` acting on it.
-POLL_PERIOD = 0.1
-
 _reason: str | None = None
 _deferred = False
 _taker: threading.Thread | None = None
+_wake: Callable[[], None] | None = None
 
 
 def catch(deferred: bool) -> None:
@@ -71,20 +70,30 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
 
 
 def _take(signum: int) -> None:
-    global _reason
-    if _reason is not None:
-        return
-    if not _deferred:
+    if _reason is None and not _deferred:
         os._exit(0)
-    _reason = signal.Signals(signum).name
+    request(signal.Signals(signum).name)
 
 
 def request(reason: str) -> None:
     """Ask for a shutdown from any thread (a node that has finished its work), as a signal
     does; the first reason is kept."""
     global _reason
-    if _reason is None:
-        _reason = reason
+    if _reason is not None:
+        return
+    _reason = reason
+    wake = _wake
+    if wake is not None:
+        wake()
+
+
+def when_requested(wake: Callable[[], None]) -> None:
+    """Have ``wake`` called (in the thread that asks) when a shutdown is asked for, or now if
+    one was already; it may be called twice."""
+    global _wake
+    _wake = wake
+    if _reason is not None:
+        wake()
 
 
 def reason() -> str | None:
