@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from pfh_ros.bag import BagWriter, WriterOptions
+from pfh_ros.nodes import stopping
 
 pytestmark = pytest.mark.ros
 
@@ -300,3 +301,23 @@ def test_recorder_stopped_while_it_starts_its_bag(ros, make_cdr, tmp_path, attem
     check_exit(status, err, once=False)
     assert read_bag(tmp_path / "bag") == []
     assert err.count("finished ") == 1, err
+
+
+@pytest.mark.parametrize(
+    "argv, orig_argv, expected",
+    [
+        (["/venv/bin/recorder_node"], ["/venv/bin/python", "/venv/bin/recorder_node"], True),
+        (["/install/pfh_ros/lib/pfh_ros/actuator_node"], ["python3", "x"], True),
+        (["-m"], ["python", "-m", "pfh_ros.nodes.waveform_node", "--ros-args"], True),
+        (["-m"], ["python", "-X", "dev", "-mpfh_ros.nodes.replay_node"], True),
+        (["/venv/bin/pytest"], ["python", "/venv/bin/pytest", "-m", "ros"], False),
+        (["-m"], ["python", "-m", "pytest", "-m", "pfh_ros.nodes.replay_node"], False),
+        (["-m"], ["python", "-m", "pfh_ros.nodes.common"], False),
+        (["-c"], ["python", "-c", "import pfh_ros.nodes.recorder_node"], False),
+        (["/venv/bin/pfh-bag"], ["python", "/venv/bin/pfh-bag", "play"], False),
+        (["/usr/bin/foo_node"], ["python", "/usr/bin/foo_node"], False),
+    ],
+)
+def test_only_a_process_started_as_a_node_takes_the_signals_at_import(argv, orig_argv, expected):
+    """A test or a tool that imports the nodes keeps its own Ctrl-C."""
+    assert stopping.started_as_node(argv, orig_argv) is expected
