@@ -43,7 +43,8 @@ BURSTS: dict[str, Burst] = {
     "SIGTERM-twice": [(0.0, TERM, False), (0.03, TERM, False)],
     "SIGHUP": [(0.0, HUP, True)],
 }
-#: Ctrl-C pressed again and again, then a supervisor's SIGTERM, over the whole shutdown.
+#: Ctrl-C, then 30 more signals of all three kinds 40 ms apart (to the group and to the
+#: process in turn), over the whole shutdown.
 HAMMERED: Burst = [(0.0, INT, True)] + [
     (0.04, (INT, TERM, HUP)[i % 3], i % 2 == 0) for i in range(30)
 ]
