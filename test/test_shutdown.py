@@ -25,7 +25,6 @@ from rosutil import Burst, deliver, executable, spinning_node, start, wait_exit,
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from pfh_ros.bag import BagWriter, WriterOptions
 from pfh_ros.nodes import stopping
 
 pytestmark = pytest.mark.ros
@@ -59,16 +58,18 @@ def ros():
         yield node
 
 
-@pytest.fixture(scope="module")
-def played_bag(tmp_path_factory, make_cdr) -> Path:
+@pytest.fixture
+def played_bag(tmp_path, make_cdr, write_bag) -> Path:
     """A bag of 1 s of Float64 at 1 kHz, for replay_node to play in a loop."""
-    path = tmp_path_factory.mktemp("played") / "bag"
+    path = tmp_path / "played"
     t0 = 1_700_000_000_000_000_000
-    options = WriterOptions(compression="none", chunk_size=65536, flush_period=1.0, fsync=False)
-    with BagWriter(path, options) as writer:
-        writer.add_topic(REPLAYED, "std_msgs/msg/Float64")
-        for i in range(1000):
-            writer.write(REPLAYED, make_cdr("float", i)[0], t0 + i * 1_000_000, t0 + i * 1_000_000)
+    write_bag(
+        path,
+        (
+            (REPLAYED, "std_msgs/msg/Float64", make_cdr("float", i)[0], t0 + i * 10**6, t0)
+            for i in range(1000)
+        ),
+    )
     return path
 
 
