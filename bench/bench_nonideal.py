@@ -50,8 +50,8 @@ def main() -> None:
                 substeps = d.n_sub
             else:
                 d = model.discretise(1.0 / rate, "foh")
-                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.equilibrium(v[0])))
-                stepper = d.stepper(model.equilibrium(v[0]), v[0])
+                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
+                stepper = d.stepper(model.rest_state(v[0]), v[0])
                 substeps = 1
 
             def drive_stepper():

@@ -35,7 +35,7 @@ def main() -> None:
     t = np.arange(samples) / args.rate
     drive = lambda time_s: 75.0 + 75.0 * np.sin(2 * np.pi * time_s)  # noqa: E731
     voltage = drive(t)
-    x0 = model.equilibrium(voltage[0])
+    x0 = model.rest_state(voltage[0])
     discrete = model.discretise(1.0 / args.rate, "foh")
 
     batch_s, trajectory = best_of(args.repeat, lambda: discrete.simulate(voltage, x0))
@@ -61,7 +61,7 @@ def main() -> None:
     reference = solution.y[1] * scale[1]
 
     stroke = np.ptp(reference)
-    difference = np.max(np.abs(trajectory.states[:, 1] - reference)) / stroke
+    difference = np.max(np.abs(trajectory.record[:, 1] - reference)) / stroke
     batch_rate, ivp_rate = samples / batch_s, samples / ivp_s
     print(f"drive: 150 Vpp 1 Hz sine, {args.duration:g} s at {args.rate:g} Hz = {samples} steps")
     print(

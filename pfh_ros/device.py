@@ -1,13 +1,12 @@
 """The actuator as a device: what actuator_node does, without ROS (no rclpy import here).
 
-:class:`Device` wraps the model's stepper (:class:`~pfh_ros.model.linear.Stepper`, or
-:class:`~pfh_ros.model.nonideal.NonidealStepper` when a non-ideal effect is on, as
-:func:`~pfh_ros.model.nonideal.make_model` chooses) with what a real drive adds around its
+:class:`Device` wraps the stepper (a :class:`~pfh_ros.model.protocol.Stepper`) of the model
+that :func:`~pfh_ros.model.protocol.make_model` chooses with what a real drive adds around its
 physics: command validation (NaN and inf refused, the last valid command kept), clamping to
-``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and
-reset. It locks simulated time to a clock: every call to :meth:`Device.tick` with the clock's
-time steps the model to exactly that instant (to one step), so a late wake-up steps through the
-samples it missed instead of stretching time. Counters and :func:`diagnose` give the
+``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and reset. It locks
+simulated time to a clock: every call to :meth:`Device.tick` with the clock's time steps the
+model to exactly that instant (to one step), so a late wake-up steps through the samples it
+missed instead of stretching time. Counters and :func:`diagnose` give the
 diagnostics and their OK/WARN/ERROR rules.
 
 Times are integer nanoseconds on the caller's clock; everything else is SI.
@@ -35,8 +34,8 @@ from pfh_ros.config import (
     ros_parameters,
 )
 from pfh_ros.model.linear import HOLDS, STAGES
-from pfh_ros.model.nonideal import make_model
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
+from pfh_ros.model.protocol import Discrete, make_model
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
@@ -218,19 +217,16 @@ class DeviceSettings:
 STABILITY_TOLERANCE = 1e-9
 
 
-def check_discretisation(discrete: Any) -> None:
+def check_discretisation(discrete: Discrete) -> None:
     """Refuse a discretised model (of either kind) that cannot be stepped: matrices that are
     not finite, or a transition matrix with an eigenvalue outside the unit circle (the state
     would grow without bound). ConfigError naming the model, so a caller keeps the old one.
 
-    The paper's model steps with ``Phi``; the non-ideal one with ``phi[0, 0]`` (a whole
-    substep, the friction body free: clamping it only removes modes).
+    Both come from the model's :class:`~pfh_ros.model.protocol.Discrete`: ``matrices`` and
+    ``transition``.
     """
-    if hasattr(discrete, "Phi"):
-        matrices, transition = (discrete.Phi, discrete.Gamma1, discrete.Gamma2), discrete.Phi
-    else:
-        matrices, transition = (discrete.phi, discrete.gam, discrete.ramp), discrete.phi[0, 0]
-    if not all(np.all(np.isfinite(m)) for m in matrices):
+    transition = discrete.transition
+    if not all(np.all(np.isfinite(m)) for m in discrete.matrices):
         raise ConfigError(
             SECTION,
             "these values make the discretised model overflow (not finite): the model is not "
@@ -380,8 +376,7 @@ class Device:
         discrete = self._model.discretise(settings.period, settings.hold)
         check_discretisation(discrete)
         self._stepper = discrete.stepper()
-        self._bind_outputs()
-        self._before = (0.0, 0.0)
+        self._noisy = any(settings.noise)
         self._rng = random.Random(settings.noise_seed)
         #: The model's state stopped being finite: no sample is published until a reset.
         self.model_fault = False
@@ -417,7 +412,6 @@ class Device:
         clears a model fault)."""
         self._stepper.reset()
         self._command = 0.0
-        self._before = (0.0, 0.0)
         self.model_fault = False
 
     def reconfigure(
@@ -432,13 +426,14 @@ class Device:
         Raises ConfigError, changing nothing, if the new model cannot be stepped (see
         :func:`check_discretisation`)."""
         old = self.settings
-        restructured = params is not None and bool(params.effects) != bool(self.params.effects)
         new = settings if settings is not None else old
         discrete = None
+        restructured = False
         if params is not None or any(getattr(old, k) != getattr(new, k) for k in _DISCRETISATION):
             model = make_model(params) if params is not None else self._model
             discrete = model.discretise(new.period, new.hold)
             check_discretisation(discrete)
+            restructured = type(model) is not type(self._model)
             self._model = model
         if params is not None:
             self.params = params
@@ -448,7 +443,7 @@ class Device:
             self.model_fault = False
         elif discrete is not None:
             self._stepper.rebind(discrete)
-        self._bind_outputs()
+        self._noisy = any(self.settings.noise)
         if old.rate_hz != self.settings.rate_hz:
             if self._anchor_ns is not None:
                 self._anchor_ns, self._anchor_step = self._stamp(self._step), self._step
@@ -458,13 +453,8 @@ class Device:
 
     def _restart_at_rest(self) -> None:
         """A stepper of the current model at rest under the applied voltage."""
-        voltage = self._stepper.voltage
         discrete = self._model.discretise(self.settings.period, self.settings.hold)
-        if self.params.effects:
-            self._stepper = discrete.stepper(voltage=voltage)
-        else:
-            self._stepper = discrete.stepper(self._model.equilibrium(voltage), voltage)
-            self._before = (self._stepper.q3, voltage)
+        self._stepper = discrete.stepper(voltage=self._stepper.voltage)
 
     # -- the time lock --------------------------------------------------------------------------
 
@@ -505,8 +495,6 @@ class Device:
             self._anchor_ns, self._anchor_step = now_ns, self._step
             if self._command_ns is None:
                 self._command_ns = now_ns
-            if self._linear:
-                self._before = (self._stepper.q3, self._stepper.voltage)
             self.counters.samples_due += 1
             return self._finite([self._sample()])
         due = self._due(now_ns)
@@ -535,8 +523,6 @@ class Device:
         for _ in range(publish):
             self._step += 1
             self._watchdog(self._stamp(self._step))
-            if self._linear:
-                self._before = (self._stepper.q3, self._stepper.voltage)
             self._advance(1)
             samples.append(self._sample())
         return self._finite(samples)
@@ -587,46 +573,18 @@ class Device:
 
     # -- outputs --------------------------------------------------------------------------------
 
-    def _bind_outputs(self) -> None:
-        """Cache what the hot path needs of the current parameters and settings."""
-        p = self.params
-        self._linear = not p.effects
-        self._gains = p.stage_gains
-        self._inverse_mass = 1.0 / p.psa_mass
-        self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
-        self._charge = (
-            p.psa_capacitance * self.settings.rate_hz,
-            p.transformer_ratio * self.settings.rate_hz,
-        )
-        self._noisy = any(self.settings.noise)
-
     def _sample(self) -> Sample:
         self.counters.published += 1
         stepper = self._stepper
-        u = stepper.voltage
-        if self._linear:
-            q3, v = stepper.q3, stepper.p2 * self._inverse_mass
-            g0, g1, g2 = self._gains
-            f0, f1, f2 = self._force_per_volt
-            position, velocity, effort = (
-                (q3 * g0, q3 * g1, q3 * g2),
-                (v * g0, v * g1, v * g2),
-                (u * f0, u * f1, u * f2),
-            )
-            # the mean over the step: the charge C*dV + T_em*dx_p it took, per step
-            x_before, u_before = self._before
-            current = self._charge[0] * (u - u_before) + self._charge[1] * (q3 - x_before)
-        else:
-            signals = stepper.signals()
-            position = tuple(signals.position.tolist())
-            velocity, effort = tuple(signals.velocity.tolist()), tuple(signals.force.tolist())
-            current = stepper.current
+        position, velocity, effort = stepper.stage_values()
         if self._noisy:
             position = tuple(
                 x + self._rng.gauss(0.0, s) if s > 0 else x
                 for x, s in zip(position, self.settings.noise)
             )
-        return Sample(self._stamp(self._step), position, velocity, effort, u, current)
+        return Sample(
+            self._stamp(self._step), position, velocity, effort, stepper.voltage, stepper.current
+        )
 
     def status(self, now_ns: int) -> Status:
         """A snapshot for the diagnostics at ``now_ns``."""

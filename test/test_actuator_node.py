@@ -277,7 +277,7 @@ def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, p
         ActuatorModel(PARAMS.replace(**SLOW_MODEL))
         .discretise(DT)
         .simulate(np.full(301, 150.0))
-        .states[1:, 1]
+        .record[1:, 1]
     )
     got = [
         (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position[0])

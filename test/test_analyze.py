@@ -18,7 +18,7 @@ T0 = 1_700_000_000_000_000_000
 
 def simulate(voltage):
     model = ActuatorModel(load_params())
-    trajectory = model.discretise(1.0 / RATE).simulate(voltage, x0=model.equilibrium(voltage[0]))
+    trajectory = model.discretise(1.0 / RATE).simulate(voltage, x0=model.rest_state(voltage[0]))
     return trajectory.stages.position
 
 

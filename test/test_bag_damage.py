@@ -31,7 +31,7 @@ def experiment(tmp_path_factory, typestore):
     voltage = 75.0 + 75.0 * np.sin(2 * np.pi * 3 * t)
     model = ActuatorModel(load_params())
     positions = (
-        model.discretise(1.0 / RATE).simulate(voltage, model.equilibrium(voltage[0])).stages
+        model.discretise(1.0 / RATE).simulate(voltage, model.rest_state(voltage[0])).stages
     ).position
     types = typestore.types
     bag = tmp_path_factory.mktemp("damage") / "experiment"

@@ -72,6 +72,28 @@ def test_static_gain_is_d33_exactly_or_loaded_by_the_flexure(model):
     assert h0.real == pytest.approx(PAPER.d33 * np.array(PAPER.stage_gains), rel=1e-9)
 
 
+def test_dc_gain_of_each_stage_is_d33_times_the_stage_gain(model):
+    np.testing.assert_allclose(
+        model.dc_gain(), PAPER.d33 * np.array(PAPER.stage_gains), rtol=1e-15
+    )
+
+
+@pytest.mark.parametrize("hold", ["zoh", "foh"])
+def test_current_of_a_slow_ramp_is_the_charge_rate_of_the_stack(model, hold):
+    # Quasi-static: x_p = d33*V, so i = (C + T_em*d33)*dV/dt once the mode has settled.
+    rate, slope = 10_000.0, 1000.0
+    voltage = slope * np.arange(2001) / rate
+    discrete = model.discretise(1.0 / rate, hold)
+    trajectory = discrete.simulate(voltage)
+    expected = (PAPER.psa_capacitance + PAPER.transformer_ratio * PAPER.d33) * slope
+    assert trajectory.current[-1] == pytest.approx(expected, rel=1e-6)
+    assert trajectory.current[0] == 0.0
+    stepper = discrete.stepper()
+    for v in voltage[1:] if hold == "foh" else voltage[:-1]:
+        stepper.step(v)
+    assert stepper.current == pytest.approx(trajectory.current[-1], rel=1e-9)
+
+
 def test_5khz_amplitude_ratio_against_the_analytic_transfer_function(model):
     f = 5000.0
     r = f / model.natural_frequency
@@ -113,7 +135,7 @@ def test_step_response_against_the_analytic_second_order_system(model):
         1
         - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t))
     )
-    x = traj.states[:, 1]
+    x = traj.record[:, 1]
     assert np.max(np.abs(x - analytic)) < 1e-9 * x_static
     overshoot = x.max() / x_static - 1
     assert overshoot == pytest.approx(np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), abs=2e-3)
@@ -141,7 +163,7 @@ def test_batch_simulation_against_solve_ivp(model, name, frequency, rate, sample
     traj = model.discretise(1.0 / rate, hold).simulate(voltage, x0)
     ref = reference(model, voltage, 1.0 / rate, hold, x0)
     stroke = np.ptp(ref[:, 1])
-    assert np.max(np.abs(traj.states[:, 1] - ref[:, 1])) < 1e-6 * stroke, name
+    assert np.max(np.abs(traj.record[:, 1] - ref[:, 1])) < 1e-6 * stroke, name
 
 
 def test_stepper_against_solve_ivp_including_catch_up_steps(model):
@@ -169,7 +191,7 @@ def test_stepper_refuses_non_finite_voltage_and_keeps_its_state(model):
 
 
 def test_rebind_keeps_the_state_and_settles_to_the_new_equilibrium(model):
-    stepper = model.discretise(1e-3).stepper(x0=model.equilibrium(100.0), voltage=100.0)
+    stepper = model.discretise(1e-3).stepper(x0=model.rest_state(100.0), voltage=100.0)
     before = stepper.signals().position.copy()
     loaded = ActuatorModel(LOADED)
     stepper.rebind(loaded.discretise(1e-4))
@@ -182,8 +204,8 @@ def test_rebind_keeps_the_state_and_settles_to_the_new_equilibrium(model):
 def test_zoh_stays_bounded_and_settles_at_the_static_value(model, rate):
     samples = int(0.01 * rate)
     traj = model.discretise(1.0 / rate).simulate(np.full(samples, 150.0))
-    x = traj.states[:, 1]
-    assert np.all(np.isfinite(traj.states))
+    x = traj.record[:, 1]
+    assert np.all(np.isfinite(traj.record))
     static = PAPER.d33 * 150.0
     assert np.max(np.abs(x)) < 2.0 * static
     assert x[-1] == pytest.approx(static, rel=1e-9)
@@ -194,9 +216,9 @@ def test_foh_removes_the_zoh_half_sample_lag(model):
     t = np.arange(int(rate)) / rate
     voltage = 75.0 + 75.0 * np.sin(2 * np.pi * f * t)
     quasi_static = PAPER.d33 * voltage
-    x0 = model.equilibrium(voltage[0])
-    zoh = model.discretise(1 / rate, "zoh").simulate(voltage, x0).states[:, 1]
-    foh = model.discretise(1 / rate, "foh").simulate(voltage, x0).states[:, 1]
+    x0 = model.rest_state(voltage[0])
+    zoh = model.discretise(1 / rate, "zoh").simulate(voltage, x0).record[:, 1]
+    foh = model.discretise(1 / rate, "foh").simulate(voltage, x0).record[:, 1]
     stroke = np.ptp(quasi_static)
     # docs/model.md (discretisation): the ZOH lags by half a sample, about 0.3 % of the stroke
     # at 1 kHz.
@@ -216,7 +238,7 @@ def test_table3_in_both_readings(params, psa_pp, apa_pp, pha_pp, sens):
     rate = 1e4
     t = np.arange(int(2 * rate)) / rate
     voltage = 75.0 + 75.0 * np.sin(2 * np.pi * t)
-    traj = m.discretise(1 / rate).simulate(voltage, m.equilibrium(voltage[0]))
+    traj = m.discretise(1 / rate).simulate(voltage, m.rest_state(voltage[0]))
     summary = table3(voltage, traj.stages.position)
     stages = summary["stages"]
     assert stages["psa"]["pp_m"] == pytest.approx(psa_pp, rel=5e-4)

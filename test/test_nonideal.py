@@ -167,6 +167,22 @@ def test_reflected_mass_mode_against_the_analytic_frequency(loading, fluid):
     assert peak == pytest.approx(analytic, rel=0.01)
 
 
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"creep_per_decade": 0.01, "load_stiffness": 1e4},
+        {"hysteresis_model": "bouc_wen", "load_stiffness": 1e4, "load_force": 5.0},
+    ],
+)
+def test_dc_gain_agrees_with_the_frequency_response_near_dc(changes):
+    model = NonidealModel(PAPER.replace(**changes))
+    near_dc = model.frequency_response([1e-9])[0]
+    np.testing.assert_allclose(model.dc_gain(), near_dc.real, rtol=1e-6)
+    np.testing.assert_allclose(
+        NonidealModel(PAPER).dc_gain(), PAPER.d33 * np.array(PAPER.stage_gains), rtol=1e-12
+    )
+
+
 @pytest.mark.parametrize("loading", [False, True])
 def test_coulomb_friction_costs_two_fc_over_the_output_stiffness(loading):
     base = PAPER.replace(flexure_loading=loading, output_piston_mass=2e-3)

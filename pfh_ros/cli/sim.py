@@ -20,8 +20,8 @@ from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
 from pfh_ros.device import check_discretisation, load_actuator_file
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
-from pfh_ros.model.nonideal import make_model
 from pfh_ros.model.params import HYSTERESIS_MODELS
+from pfh_ros.model.protocol import make_model
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
 
 SIM_SPECS: dict[str, ParamSpec] = {
@@ -159,18 +159,10 @@ def run(args: argparse.Namespace) -> dict:
     t = np.arange(samples) / settings["rate"]
     voltage = drive(t)
     # Start at rest under the first sample's voltage, as after a long hold: no switch-on ringing.
-    if params.effects:
-        from pfh_ros.model.nonideal import NonidealModel
-
-        model = NonidealModel(params)
-        discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
-        trajectory = discrete.simulate(voltage, model.rest_state(voltage[0]))
-        stack_voltage = trajectory.stack_voltage
-    else:
-        model = ActuatorModel(params)
-        discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
-        trajectory = discrete.simulate(voltage, x0=model.equilibrium(voltage[0]))
-        stack_voltage = voltage
+    model = make_model(params)
+    discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
+    trajectory = discrete.simulate(voltage, model.rest_state(voltage[0]))
+    stack_voltage = trajectory.stack_voltage
     stages = trajectory.stages
     summary = table3(voltage, stages.position)
     summary["effects"] = list(params.effects)

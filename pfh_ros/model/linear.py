@@ -14,31 +14,22 @@ through the ideal gains: APA = AF_f*x_p, PHA = AF_h*APA, forces divided by the s
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from scipy import linalg, signal
 
 from pfh_ros.model.params import ActuatorParams
+from pfh_ros.model.protocol import StageSignals, Trajectory, Triple
 
 STAGES = ("psa", "apa", "pha")
 Hold = Literal["zoh", "foh"]
 HOLDS: tuple[str, ...] = ("zoh", "foh")
 
 
-@dataclass(frozen=True)
-class StageSignals:
-    """Per-stage signals, each of shape ``(..., 3)`` in the order of :data:`STAGES`:
-    position (m), velocity (m/s) and force (N) through the ideal gains."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-    force: np.ndarray
-
-
 class ActuatorModel:
-    """The continuous model for one parameter set (see the module docstring)."""
+    """The continuous model for one parameter set (see the module docstring); a
+    :class:`~pfh_ros.model.protocol.Model`."""
 
     def __init__(self, params: ActuatorParams):
         self.params = params
@@ -71,9 +62,13 @@ class ActuatorModel:
         """Stack displacement per volt at DC (m/V): d33, or less where the flexure loads it."""
         return self.params.transformer_ratio / self._stiffness
 
-    def equilibrium(self, voltage: float) -> np.ndarray:
-        """The state at rest under a constant ``voltage``."""
+    def rest_state(self, voltage: float = 0.0) -> np.ndarray:
+        """The state ``[p2, q3]`` at rest under a constant ``voltage`` (V)."""
         return np.array([0.0, self.static_gain * voltage])
+
+    def dc_gain(self) -> np.ndarray:
+        """Displacement of each stage per volt at DC, shape ``(3,)`` (m/V)."""
+        return self.static_gain * self.gains
 
     def stage_signals(self, state: np.ndarray, voltage: np.ndarray | float) -> StageSignals:
         """Stage position, velocity and force from states of shape ``(..., 2)``."""
@@ -98,7 +93,8 @@ class ActuatorModel:
 
 
 class DiscreteModel:
-    """The model sampled every ``dt`` seconds, exact for the chosen input hold.
+    """The model sampled every ``dt`` seconds, exact for the chosen input hold; a
+    :class:`~pfh_ros.model.protocol.Discrete`.
 
     ``zoh``: each input sample is held until the next (exact for piecewise-constant input).
     ``foh``: the input is linear between samples (exact for piecewise-linear input; removes
@@ -150,8 +146,9 @@ class DiscreteModel:
         observe = np.vstack([row @ np.linalg.matrix_power(self.Phi, k) for k in range(n)])
         return num, den, np.linalg.solve(basis, observe)
 
-    def simulate(self, voltage: np.ndarray, x0: np.ndarray | None = None) -> "Trajectory":
-        """Run the whole input ``voltage[k]`` (V at t = k*dt) from state ``x0`` (default: rest).
+    def simulate(self, voltage: np.ndarray, x0: np.ndarray | None = None) -> Trajectory:
+        """Run the whole input ``voltage[k]`` (V at t = k*dt) from state ``x0`` (default: rest
+        at 0 V); the trajectory's record holds the states ``[p2, q3]``.
 
         Runs at compiled speed (:func:`scipy.signal.lfilter`); sample k of the result is the
         state at t = k*dt, before input k acts.
@@ -164,41 +161,55 @@ class DiscreteModel:
         x0 = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
         gamma2 = self.Gamma2[:, 0]
         xi0 = x0 - gamma2 * u[0]
-        rows = np.empty(
-            (2, u.size)
-        )  # one contiguous row per state; .T gives (N, 2) without a copy
+        # One contiguous row per state; .T gives (N, 2) without a copy.
+        rows = np.empty((2, u.size))
         for j, (num, den, zi_map) in enumerate(self._filters):
             rows[j], _ = signal.lfilter(num, den, u, zi=zi_map @ xi0)
             if gamma2[j] != 0.0:
                 rows[j] += gamma2[j] * u
         return Trajectory(self, u, rows.T)
 
-    def stepper(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> "Stepper":
-        """A real-time stepper starting from ``x0`` (default: rest) with input ``voltage``."""
+    def stepper(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> Stepper:
+        """A real-time stepper from ``x0`` (default: rest under ``voltage``) with input
+        ``voltage`` (V)."""
         return Stepper(self, x0, voltage)
 
-
-@dataclass(frozen=True)
-class Trajectory:
-    """The result of :meth:`DiscreteModel.simulate`: input, states and per-stage signals."""
-
-    discrete: DiscreteModel
-    voltage: np.ndarray
-    states: np.ndarray
+    @property
+    def transition(self) -> np.ndarray:
+        """Phi, the state transition over one step."""
+        return self.Phi
 
     @property
-    def time(self) -> np.ndarray:
-        """Sample instants (s) from 0."""
-        return np.arange(self.voltage.size) * self.discrete.dt
+    def matrices(self) -> tuple[np.ndarray, ...]:
+        """Phi, Gamma1 and Gamma2."""
+        return self.Phi, self.Gamma1, self.Gamma2
 
-    @property
-    def stages(self) -> StageSignals:
-        """Per-stage position, velocity and force at every sample, shape ``(N, 3)``."""
-        return self.discrete.model.stage_signals(self.states, self.voltage)
+    def record_signals(self, record: np.ndarray, voltage: np.ndarray) -> StageSignals:
+        """Per-stage signals from recorded states ``[p2, q3]`` and the voltage (V)."""
+        return self.model.stage_signals(record, voltage)
+
+    def record_stack_voltage(self, record: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+        """The voltage at the stack (V): the command itself (the paper's ideal drive)."""
+        return voltage
+
+    def record_current(self, record: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+        """The mean drive current over the step that ends at each sample (A), as
+        :attr:`Stepper.current` gives it: the charge C*dV + T_em*dx_p of the step over dt, 0
+        at the first sample. Under zoh the step to sample k holds the voltage k-1, to which
+        it jumps at its start from the voltage k-2; under foh it ramps from k-1 to k."""
+        p = self.model.params
+        u = np.asarray(voltage, dtype=float)
+        held = u if self.hold == "foh" else np.concatenate([u[:1], u[:-1]])
+        charge = np.zeros(u.size)
+        charge[1:] = p.psa_capacitance * np.diff(held) + p.transformer_ratio * np.diff(
+            np.asarray(record, dtype=float)[:, 1]
+        )
+        return charge / self.dt
 
 
 class Stepper:
-    """Advances the model step by step in real time; the hot path of actuator_node.
+    """Advances the model step by step in real time; the hot path of actuator_node; a
+    :class:`~pfh_ros.model.protocol.Stepper`.
 
     The state is physical (``[p2, q3]``), so :meth:`rebind` can swap in a model with new
     parameters or step without a jump. Plain floats: a step costs about 1 µs.
@@ -207,11 +218,9 @@ class Stepper:
     def __init__(
         self, discrete: DiscreteModel, x0: np.ndarray | None = None, voltage: float = 0.0
     ):
-        x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
-        self.p2, self.q3 = float(x[0]), float(x[1])
-        self.voltage = float(voltage)
         self.steps = 0
         self.rebind(discrete)
+        self.reset(x0, voltage)
 
     def rebind(self, discrete: DiscreteModel) -> None:
         """Continue from the current state with another discretisation (new parameters or dt)."""
@@ -219,17 +228,31 @@ class Stepper:
         (self._a11, self._a12), (self._a21, self._a22) = discrete.Phi.tolist()
         self._g1 = discrete.Gamma1[:, 0].tolist()
         self._g2 = discrete.Gamma2[:, 0].tolist()
+        p = discrete.model.params
+        self._gains = p.stage_gains
+        self._inverse_mass = 1.0 / p.psa_mass
+        self._force_per_volt = tuple(p.transformer_ratio / g for g in self._gains)
+        rate = 1.0 / discrete.dt
+        self._charge = (p.psa_capacitance * rate, p.transformer_ratio * rate)
 
     @property
     def state(self) -> np.ndarray:
         """The state ``[p2, q3]`` now."""
         return np.array([self.p2, self.q3])
 
+    @property
+    def current(self) -> float:
+        """The mean drive current over the last step, the charge C*dV + T_em*dx_p it took
+        over dt (A); 0 before the first step."""
+        x_before, u_before = self._before
+        return self._charge[0] * (self.voltage - u_before) + self._charge[1] * (self.q3 - x_before)
+
     def reset(self, x0: np.ndarray | None = None, voltage: float = 0.0) -> None:
-        """Back to ``x0`` (default: rest) with input ``voltage``."""
-        x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
+        """Back to ``x0`` (default: rest under ``voltage``) with input ``voltage`` (V)."""
+        x = self.discrete.model.rest_state(voltage) if x0 is None else np.asarray(x0, float)
         self.p2, self.q3 = float(x[0]), float(x[1])
         self.voltage = float(voltage)
+        self._before = (self.q3, self.voltage)
 
     def step(self, voltage: float, count: int = 1) -> None:
         """Advance ``count`` steps with input ``voltage``.
@@ -250,15 +273,26 @@ class Stepper:
         held = self.voltage if self.discrete.hold == "foh" else u
         ramp = u - held
         p2, q3 = self.p2, self.q3
+        before = (q3, self.voltage)
         p2, q3 = (
             a11 * p2 + a12 * q3 + g1a * held + g2a * ramp,
             a21 * p2 + a22 * q3 + g1b * held + g2b * ramp,
         )
-        for _ in range(count - 1):
+        if count > 1:
+            for _ in range(count - 2):
+                p2, q3 = a11 * p2 + a12 * q3 + g1a * u, a21 * p2 + a22 * q3 + g1b * u
+            before = (q3, u)
             p2, q3 = a11 * p2 + a12 * q3 + g1a * u, a21 * p2 + a22 * q3 + g1b * u
-        self.p2, self.q3, self.voltage = p2, q3, u
+        self.p2, self.q3, self.voltage, self._before = p2, q3, u, before
         self.steps += count
 
     def signals(self) -> StageSignals:
         """Per-stage position, velocity and force now, shape ``(3,)`` each."""
         return self.discrete.model.stage_signals(self.state, self.voltage)
+
+    def stage_values(self) -> tuple[Triple, Triple, Triple]:
+        """:meth:`signals` as plain floats ``(position, velocity, force)``: no array made."""
+        q3, v, u = self.q3, self.p2 * self._inverse_mass, self.voltage
+        g0, g1, g2 = self._gains
+        f0, f1, f2 = self._force_per_volt
+        return (q3 * g0, q3 * g1, q3 * g2), (v * g0, v * g1, v * g2), (u * f0, u * f1, u * f2)

@@ -8,8 +8,6 @@ from pfh_ros.model.nonideal.model import (
     NonidealModel,
     NonidealState,
     NonidealStepper,
-    NonidealTrajectory,
-    make_model,
 )
 
 __all__ = [
@@ -18,7 +16,5 @@ __all__ = [
     "NonidealModel",
     "NonidealState",
     "NonidealStepper",
-    "NonidealTrajectory",
     "PrandtlIshlinskii",
-    "make_model",
 ]

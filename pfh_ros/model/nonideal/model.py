@@ -31,10 +31,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from pfh_ros.model.linear import HOLDS, StageSignals
+from pfh_ros.model.linear import HOLDS
 from pfh_ros.model.nonideal import kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_scale
 from pfh_ros.model.params import ActuatorParams
+from pfh_ros.model.protocol import StageSignals, Trajectory, Triple
 
 #: Binary fractions of a substep at which a stopping slide is cut: 2**-(LEVELS-1).
 LEVELS = 7
@@ -46,7 +47,8 @@ OUTPUTS = ("x_p", "v_p", "z_out", "v_out", "effort", "motion_current", "stack_vo
 
 
 class NonidealModel:
-    """The continuous non-ideal model for one parameter set (see the module docstring)."""
+    """The continuous non-ideal model for one parameter set (see the module docstring); a
+    :class:`~pfh_ros.model.protocol.Model`."""
 
     def __init__(self, params: ActuatorParams):
         self.params = p = params
@@ -202,29 +204,43 @@ class NonidealModel:
                 self.hysteresis_kind, hyst, float(voltage), self.hysteresis_params
             )
         )
-        effort = (
-            p.transformer_ratio
-            * self.creep_norm
-            * u
-            * (1.0 + p.creep_per_decade * self.creep_times.size)
-        )
         x = np.zeros(self.A.shape[0])
         x[self.mechanical_states :] = u
-        load = g * p.load_force
-        spring = p.load_stiffness * g**2
+        x_p, y, delta = self._statics(self._settled_effort(u), g * p.load_force)
         if self.two_body:
-            k, kf = self.stiffness, self.fluid_stiffness
-            # k x_p + kf d = E;  kf d - spring y + load = 0;  d = x_p - y
-            m = np.array([[k, 0.0, kf], [0.0, -spring, kf], [1.0, -1.0, -1.0]])
-            x[0], x[2], x[4] = np.linalg.solve(m, [effort, -load, 0.0])
+            x[0], x[2], x[4] = x_p, y, delta
         else:
-            x[0] = (effort + load) / (self.stiffness + spring)
+            x[0] = x_p
         return NonidealState(
             x=x,
             electrical=np.array([float(voltage), 0.0, u]),
             hysteresis=hyst,
             friction=np.zeros(1, dtype=np.int64),
         )
+
+    def _settled_effort(self, u: float) -> float:
+        """The effort (N) once the creep has settled under the effective voltage ``u`` (V)."""
+        p = self.params
+        return (
+            p.transformer_ratio
+            * self.creep_norm
+            * u
+            * (1.0 + p.creep_per_decade * self.creep_times.size)
+        )
+
+    def _statics(self, effort: float, load: float) -> tuple[float, float, float]:
+        """The mechanics at rest with the chamber sealed under ``effort`` and the output
+        ``load`` (N, at the stack), without friction: ``(x_p, y, delta)`` (m; y = x_p and
+        delta = 0 for a rigid fluid)."""
+        spring = self.params.load_stiffness * self.gain**2
+        if self.two_body:
+            k, kf = self.stiffness, self.fluid_stiffness
+            # k x_p + kf d = E;  kf d - spring y + load = 0;  d = x_p - y
+            m = np.array([[k, 0.0, kf], [0.0, -spring, kf], [1.0, -1.0, -1.0]])
+            x_p, y, delta = np.linalg.solve(m, [effort, -load, 0.0])
+            return float(x_p), float(y), float(delta)
+        x_p = (effort + load) / (self.stiffness + spring)
+        return x_p, x_p, 0.0
 
     def stage_signals(self, record: np.ndarray) -> StageSignals:
         """Per-stage position, velocity and force from recorded rows (columns of :data:`OUTPUTS`)."""
@@ -241,6 +257,14 @@ class NonidealModel:
         if self.hysteresis_kind == kernel.PRANDTL_ISHLINSKII:
             return float(self.hysteresis_params[0])
         return 1.0
+
+    def dc_gain(self) -> np.ndarray:
+        """Small-signal displacement of each stage per command volt at rest, shape ``(3,)``
+        (m/V): as :meth:`rest_state`, creep settled and the chamber sealed (so that a free
+        output behind a leaking seal still has one), the hysteresis at its initial slope."""
+        x_p, y, _ = self._statics(self._settled_effort(self.small_signal_gain()), 0.0)
+        gains = self.params.stage_gains
+        return np.array([x_p, gains[1] * x_p, gains[2] * y])
 
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """Small-signal displacement of each stage per command volt, complex, ``(len(f), 3)``:
@@ -307,8 +331,9 @@ def _expm_blocks(
 
 class NonidealDiscrete:
     """The non-ideal model stepped every ``dt`` seconds; the command held (``zoh``) or linear
-    between samples (``foh``). The linear part is exact for an input linear over each substep;
-    ``n_sub`` substeps per step keep the seal friction resolved (one without it)."""
+    between samples (``foh``); a :class:`~pfh_ros.model.protocol.Discrete`. The linear part is
+    exact for an input linear over each substep; ``n_sub`` substeps per step keep the seal
+    friction resolved (one without it)."""
 
     def __init__(self, model: NonidealModel, dt: float, hold: str = "zoh"):
         if not (np.isfinite(dt) and dt > 0):
@@ -372,72 +397,62 @@ class NonidealDiscrete:
         linear = m.C @ state.x + m.D * state.electrical[2]
         return np.concatenate([linear, [state.electrical[0], state.electrical[1] + linear[5]]])
 
-    def simulate(
-        self, voltage: np.ndarray, state: NonidealState | None = None
-    ) -> "NonidealTrajectory":
-        """Run the command record ``voltage[k]`` (V at t = k*dt) from ``state`` (default: rest
-        at 0 V). Sample k is the state at t = k*dt, as :meth:`pfh_ros.model.linear.DiscreteModel.simulate`."""
+    def simulate(self, voltage: np.ndarray, x0: NonidealState | None = None) -> Trajectory:
+        """Run the command record ``voltage[k]`` (V at t = k*dt) from the state ``x0``
+        (default: rest at 0 V); the trajectory's record holds the columns of
+        :data:`OUTPUTS`. Sample k is the state at t = k*dt, as
+        :meth:`pfh_ros.model.linear.DiscreteModel.simulate`."""
         u = np.ascontiguousarray(voltage, dtype=float)
         if u.ndim != 1 or u.size == 0:
             raise ValueError("voltage: expected a non-empty 1-D array")
         if not np.all(np.isfinite(u)):
             raise ValueError("voltage: every sample must be finite")
-        state = self.model.rest_state(0.0) if state is None else state.copy()
+        state = self.model.rest_state(0.0) if x0 is None else x0.copy()
         record = np.empty((u.size, len(OUTPUTS)))
         record[0] = self.record_now(state)
         if u.size > 1:
             self.run(u, state, record[1:])
-        return NonidealTrajectory(self, u, record, state)
+        return Trajectory(self, u, record)
 
-    def stepper(
-        self, state: NonidealState | None = None, voltage: float = 0.0
-    ) -> "NonidealStepper":
-        """A real-time stepper from ``state`` (default: rest at ``voltage``)."""
-        return NonidealStepper(self, state, voltage)
-
-
-@dataclass(frozen=True)
-class NonidealTrajectory:
-    """The result of :meth:`NonidealDiscrete.simulate`: the command, the recorded outputs
-    (columns of :data:`OUTPUTS`) at every sample, and the state after the last sample."""
-
-    discrete: NonidealDiscrete
-    voltage: np.ndarray
-    record: np.ndarray
-    final: NonidealState
+    def stepper(self, x0: NonidealState | None = None, voltage: float = 0.0) -> NonidealStepper:
+        """A real-time stepper from ``x0`` (default: rest under ``voltage``) with the command
+        ``voltage`` (V)."""
+        return NonidealStepper(self, x0, voltage)
 
     @property
-    def time(self) -> np.ndarray:
-        """Sample instants (s) from 0."""
-        return np.arange(self.voltage.size) * self.discrete.dt
+    def transition(self) -> np.ndarray:
+        """The transition over a whole substep with the friction body free (clamping it only
+        removes modes)."""
+        return self.phi[0, 0]
 
     @property
-    def stages(self) -> StageSignals:
-        """Per-stage position, velocity and force at every sample, shape ``(N, 3)``."""
-        return self.discrete.model.stage_signals(self.record)
+    def matrices(self) -> tuple[np.ndarray, ...]:
+        """The transitions, held-input and ramp matrices of every level and mode."""
+        return self.phi, self.gam, self.ramp
 
-    @property
-    def stack_voltage(self) -> np.ndarray:
-        """The voltage at the stack (V), after the drive electronics."""
-        return self.record[:, OUTPUTS.index("stack_voltage")]
+    def record_signals(self, record: np.ndarray, voltage: np.ndarray) -> StageSignals:
+        """Per-stage signals from recorded rows (columns of :data:`OUTPUTS`)."""
+        return self.model.stage_signals(record)
 
-    @property
-    def current(self) -> np.ndarray:
-        """The drive current i = C*dV_s/dt + T_em*dx_p/dt (A)."""
-        return self.record[:, OUTPUTS.index("current")]
+    def record_stack_voltage(self, record: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+        """The voltage at the stack (V), after the drive electronics, from recorded rows."""
+        return record[:, OUTPUTS.index("stack_voltage")]
+
+    def record_current(self, record: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+        """The drive current i = C*dV_s/dt + T_em*dx_p/dt at each sample (A)."""
+        return record[:, OUTPUTS.index("current")]
 
 
 class NonidealStepper:
-    """The real-time stepper of the non-ideal model, with the interface of
-    :class:`pfh_ros.model.linear.Stepper`: :meth:`step`, :meth:`signals`, :meth:`rebind`, :meth:`reset`,
-    plus :attr:`current` (the drive current, A)."""
+    """The real-time stepper of the non-ideal model; a
+    :class:`~pfh_ros.model.protocol.Stepper`."""
 
     def __init__(
-        self, discrete: NonidealDiscrete, state: NonidealState | None = None, voltage: float = 0.0
+        self, discrete: NonidealDiscrete, x0: NonidealState | None = None, voltage: float = 0.0
     ):
         self.steps = 0
         self.rebind(discrete)
-        self.reset(state, voltage)
+        self.reset(x0, voltage)
 
     def rebind(self, discrete: NonidealDiscrete) -> None:
         """Continue with another discretisation of a model of the same structure (new dt,
@@ -452,14 +467,9 @@ class NonidealStepper:
         if old is not None and not same:
             self.reset(None, self.voltage)
 
-    @property
-    def time(self) -> float:
-        """Simulated time since the stepper started (s), if dt never changed."""
-        return self.steps * self.discrete.dt
-
-    def reset(self, state: NonidealState | None = None, voltage: float = 0.0) -> None:
-        """Back to ``state`` (default: rest under ``voltage``) with command ``voltage``."""
-        self.state = self.discrete.model.rest_state(voltage) if state is None else state.copy()
+    def reset(self, x0: NonidealState | None = None, voltage: float = 0.0) -> None:
+        """Back to ``x0`` (default: rest under ``voltage``) with the command ``voltage`` (V)."""
+        self.state = self.discrete.model.rest_state(voltage) if x0 is None else x0.copy()
         self.voltage = float(voltage)
         self._last = self.discrete.record_now(self.state)
 
@@ -483,23 +493,19 @@ class NonidealStepper:
         """Per-stage position, velocity and force now, shape ``(3,)`` each."""
         return self.discrete.model.stage_signals(self._last)
 
+    def stage_values(self) -> tuple[Triple, Triple, Triple]:
+        """:meth:`signals` as plain floats ``(position, velocity, force)``."""
+        signals = self.signals()
+        return (
+            tuple(signals.position.tolist()),
+            tuple(signals.velocity.tolist()),
+            tuple(signals.force.tolist()),
+        )
+
     @property
     def current(self) -> float:
         """The drive current now (A)."""
         return float(self._last[OUTPUTS.index("current")])
-
-    @property
-    def stack_voltage(self) -> float:
-        """The voltage at the stack now (V)."""
-        return float(self._last[OUTPUTS.index("stack_voltage")])
-
-
-def make_model(params: ActuatorParams):
-    """The model the parameters call for: :class:`pfh_ros.model.linear.ActuatorModel` when no
-    non-ideal effect is on (the paper's, exact and fastest), else :class:`NonidealModel`."""
-    from pfh_ros.model.linear import ActuatorModel
-
-    return NonidealModel(params) if params.effects else ActuatorModel(params)
 
 
 __all__ = [
@@ -507,7 +513,5 @@ __all__ = [
     "NonidealDiscrete",
     "NonidealStepper",
     "NonidealState",
-    "NonidealTrajectory",
     "OUTPUTS",
-    "make_model",
 ]
