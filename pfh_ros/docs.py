@@ -47,8 +47,8 @@ def tables() -> list[Table]:
     """Every generated table. The node modules are imported here, not at module load: they
     import rclpy, which the core does without."""
     from pfh_ros.analysis.recording import ANALYZE_SPECS
+    from pfh_ros.analysis.simulation import SIM_SPECS
     from pfh_ros.cli.experiment import EXPERIMENT_SPECS
-    from pfh_ros.cli.sim import SIM_SPECS
     from pfh_ros.device import DEVICE_SPECS
     from pfh_ros.model.params import MODEL_SPECS, NONIDEAL_SPECS, SECTION
     from pfh_ros.nodes.recorder_node import RECORDER_SPECS, STORAGE_SPECS

@@ -14,6 +14,7 @@ import pytest
 import yaml
 from support import VENV_BIN
 
+from pfh_ros.analysis import simulation
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, repair
 from pfh_ros.cli import bag as bag_cli
 from pfh_ros.cli import sim as sim_cli
@@ -107,7 +108,7 @@ def test_a_closed_pipe_ends_the_tools_quietly(small_bag):
 @pytest.mark.parametrize("args", [["--rate", "1e8"], ["--duration", "1e5"]])
 def test_a_run_too_long_for_memory_is_refused_before_allocating(capsys, args):
     status, err = one_line_error(capsys, lambda: sim_cli.main(args))
-    assert status == 2 and "MAX_SAMPLES" in err and str(sim_cli.MAX_SAMPLES) in err
+    assert status == 2 and "MAX_SAMPLES" in err and str(simulation.MAX_SAMPLES) in err
 
 
 # -- finding 6: outputs, parameter files, repair on a full disk ---------------------------------

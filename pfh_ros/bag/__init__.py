@@ -4,6 +4,7 @@
 - :mod:`~pfh_ros.bag.writer`: :class:`BagWriter`, raw CDR bytes in, a rosbag2 bag folder out.
 - :mod:`~pfh_ros.bag.reader`: :class:`BagReader` for a bag folder or a bare ``.mcap`` file.
 - :mod:`~pfh_ros.bag.repair`: :func:`repair`, completing a bag left by a killed writer.
+- :mod:`~pfh_ros.bag.info`: :func:`format_bag_info`, the summary ``pfh-bag info`` prints.
 - :mod:`~pfh_ros.cli.bag`: the ``pfh-bag`` command.
 
 Nothing here imports rclpy.

@@ -6,13 +6,16 @@ subcommand that needs ROS: rclpy is imported for it alone). A bag that cannot be
 status 2 and a one-line message.
 """
 
+from __future__ import annotations
+
 import argparse
-import datetime
 import json
 import re
 import sys
+from typing import Sequence
 
 from pfh_ros.bag.errors import BagError
+from pfh_ros.bag.info import format_bag_info
 from pfh_ros.bag.reader import BagReader
 from pfh_ros.bag.repair import repair
 from pfh_ros.cli.output import closed_stdout_ok
@@ -20,49 +23,8 @@ from pfh_ros.cli.output import closed_stdout_ok
 CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
 
-def _stamp(ns):
-    when = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
-    return (
-        f"{when:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns // 1_000_000_000}."
-        f"{ns % 1_000_000_000:09d})"
-    )
-
-
-def _size(n):
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if n < 1024 or unit == "GiB":
-            return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"
-        n /= 1024
-
-
-def info_text(path):
-    """The ``pfh-bag info`` report of the bag at ``path``."""
-    with BagReader(path) as reader:
-        info = reader.info
-        lines = [
-            f"Files:             {', '.join(f.name for f in reader.files)}",
-            f"Bag size:          {_size(sum(f.stat().st_size for f in reader.files))}",
-            "Storage id:        mcap",
-            f"ROS Distro:        {info.ros_distro or 'unknown'}",
-            f"Duration:          {(info.end_time - info.start_time) / 1e9:.9f}s",
-            f"Start:             {_stamp(info.start_time)}",
-            f"End:               {_stamp(info.end_time)}",
-            f"Messages:          {info.message_count}",
-        ]
-        topics = [
-            f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
-            f"Serialization Format: {t.serialization_format}"
-            for t in info.topics.values()
-        ]
-        lines.append("Topic information: " + ("\n                   ".join(topics) or "none"))
-        if info.custom_data:
-            lines.append("Custom data:")
-            lines.extend(f"  {key}: {value}" for key, value in sorted(info.custom_data.items()))
-    return "\n".join(lines)
-
-
 def _info(args):
-    print(info_text(args.bag))
+    print(format_bag_info(args.bag))
 
 
 def _repair(args):
@@ -168,8 +130,9 @@ def parser():
 
 
 @closed_stdout_ok
-def main(argv=None):
-    """Entry point of ``pfh-bag``; returns the exit status."""
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pfh-bag``: ``argv`` the arguments after the program's name (default:
+    :data:`sys.argv`'s); returns the exit status."""
     args = parser().parse_args(argv)
     try:
         args.run(args)

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Sequence
 
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
+from pfh_ros.config import ConfigError, ParamSpec, load_settings
 
 EXPERIMENT_SPECS: dict[str, ParamSpec] = {
     s.name: s
@@ -239,6 +239,9 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
 
 @closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pfh-experiment``: ``argv`` the arguments after the program's name
+    (default: :data:`sys.argv`'s); returns the exit status (2 for bad options, 1 when the
+    experiment fails)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     overrides = {
@@ -246,10 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "output_folder": None if args.output is None else str(args.output),
     }
     try:
-        settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml")
-        settings = check_mapping(
-            EXPERIMENT_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
-        )
+        settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml", overrides=overrides)
         for path in (*args.actuator_params, *args.waveform_params, *args.recorder_params):
             if not path.is_file():
                 raise ConfigError(str(path), "no such file")

@@ -11,41 +11,24 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from pfh_ros.analysis.summary import format_table3, hysteresis_width, table3
+from pfh_ros.analysis.simulation import (
+    SIM_SPECS,
+    Simulation,
+    model_label,
+    simulate,
+    small_signal_responses,
+)
+from pfh_ros.analysis.summary import format_table3
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, load_settings
-from pfh_ros.device import check_discretisation, load_actuator_file
-from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
+from pfh_ros.config import ConfigError, load_settings
+from pfh_ros.device import load_actuator_file
+from pfh_ros.model.linear import HOLDS, STAGES
 from pfh_ros.model.params import HYSTERESIS_MODELS
-from pfh_ros.model.protocol import make_model
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
-
-SIM_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("duration", float, "simulated time", "s", minimum=0.0, exclusive_minimum=True),
-        ParamSpec(
-            "rate",
-            float,
-            "simulation rate, the step being 1/rate",
-            "Hz",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1e8,
-        ),
-        ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
-    )
-}
-
-
-#: The most samples one run may have (duration * rate): a run holds about 120 bytes a sample
-#: (measured: 1e6 samples peak at 220 MB), so this bounds it near 600 MB; longer runs are
-#: refused before anything is allocated.
-MAX_SAMPLES = 5_000_000
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -128,71 +111,34 @@ def _drive(args: argparse.Namespace) -> Waveform:
     return dataclasses.replace(drive, **{k: v for k, v in changes.items() if v is not None})
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Simulate as ``args`` say; returns the Table 3 summary and writes the CSV and plot."""
-    settings = load_settings(SIM_SPECS, "sim.yaml")
-    overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
-    settings = check_mapping(
-        SIM_SPECS, {**settings, **{k: v for k, v in overrides.items() if v is not None}}
+def _write_csv(path: Path, run: Simulation) -> None:
+    """Every sample of ``run``: time, drive voltage and each stage's position, velocity and
+    force."""
+    stages = run.stages
+    header = ",".join(
+        ["t_s", "voltage_v"]
+        + [f"{s}_position_m" for s in STAGES]
+        + [f"{s}_velocity_m_per_s" for s in STAGES]
+        + [f"{s}_force_n" for s in STAGES]
     )
-    params, _ = load_actuator_file(*args.params)
-    if args.flexure_loading:
-        params = params.replace(flexure_loading=True)
-    if args.hysteresis:
-        params = params.replace(hysteresis_model=args.hysteresis)
-    drive = _drive(args)
-    check_discretisation(
-        make_model(params).discretise(1.0 / settings["rate"], settings["discretisation"])
-    )
-    samples = round(settings["duration"] * settings["rate"])
-    if samples > MAX_SAMPLES:
-        raise ConfigError(
-            "duration",
-            f"{settings['duration']!r} s at {settings['rate']!r} Hz is {samples} samples, more "
-            f"than the {MAX_SAMPLES} one run may hold (MAX_SAMPLES): shorten it or lower the rate",
+    try:
+        np.savetxt(
+            path,
+            np.column_stack(
+                [run.time, run.voltage, stages.position, stages.velocity, stages.force]
+            ),
+            delimiter=",",
+            header=header,
+            comments="",
+            fmt="%.10g",
         )
-    if samples < 2:
-        raise ConfigError(
-            "duration",
-            f"{settings['duration']!r} s at {settings['rate']!r} Hz gives fewer than 2 samples",
-        )
-    t = np.arange(samples) / settings["rate"]
-    voltage = drive(t)
-    # Start at rest under the first sample's voltage, as after a long hold: no switch-on ringing.
-    model = make_model(params)
-    discrete = model.discretise(1.0 / settings["rate"], settings["discretisation"])
-    trajectory = discrete.simulate(voltage, model.rest_state(voltage[0]))
-    stack_voltage = trajectory.stack_voltage
-    stages = trajectory.stages
-    summary = table3(voltage, stages.position)
-    summary["effects"] = list(params.effects)
-    cycle = t >= t[-1] - 1.0 / drive.frequency - 0.5 / settings["rate"]
-    rises = np.diff(stack_voltage[cycle])
-    if (
-        t[-1] >= 1.0 / drive.frequency
-        and np.count_nonzero(rises > 0) > 1
-        and np.count_nonzero(rises < 0) > 1
-    ):
-        widths = hysteresis_width(stack_voltage[cycle], stages.position[cycle])
-        summary["loop_width"] = dict(zip(STAGES, widths.tolist()))
-    if args.csv:
-        header = ",".join(
-            ["t_s", "voltage_v"]
-            + [f"{s}_position_m" for s in STAGES]
-            + [f"{s}_velocity_m_per_s" for s in STAGES]
-            + [f"{s}_force_n" for s in STAGES]
-        )
-        try:
-            np.savetxt(
-                args.csv,
-                np.column_stack([t, voltage, stages.position, stages.velocity, stages.force]),
-                delimiter=",",
-                header=header,
-                comments="",
-                fmt="%.10g",
-            )
-        except OSError as exc:
-            raise OSError(exc.errno, exc.strerror, str(args.csv)) from None
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
+def _write_figures(args: argparse.Namespace, run: Simulation) -> None:
+    """The Fig. 2, loop and Bode figures that ``args`` ask for."""
+    drive, params = run.drive, run.params
     if args.plot:
         from pfh_ros.analysis.plots import plot_fig2
 
@@ -200,39 +146,61 @@ def run(args: argparse.Namespace) -> dict:
             "flexure loading (Sec. 2.2.2)" if params.flexure_loading else "bond graph (Fig. 1a)"
         )
         plot_fig2(
-            t,
-            voltage,
-            stages.position,
+            run.time,
+            run.voltage,
+            run.stages.position,
             args.plot,
             f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.offset:g} V offset, "
             f"{drive.frequency:g} Hz; {reading}",
         )
-    label = ", ".join(params.effects) if params.effects else "paper's model"
     if args.loop:
-        if "loop_width" not in summary:
+        if run.last_cycle is None:
             raise ConfigError("--loop", "needs a periodic drive of at least one full cycle")
         from pfh_ros.analysis.plots import plot_loop
 
+        cycle = run.last_cycle
         plot_loop(
-            stack_voltage[cycle],
-            stages.position[cycle],
-            np.array(list(summary["loop_width"].values())),
+            run.stack_voltage[cycle],
+            run.stages.position[cycle],
+            np.array(list(run.summary["loop_width"].values())),
             args.loop,
-            f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.frequency:g} Hz; {label}",
+            f"{drive.waveform} {drive.amplitude_pp:g} Vpp, {drive.frequency:g} Hz; "
+            f"{model_label(params)}",
         )
     if args.bode:
         from pfh_ros.analysis.plots import plot_bode
 
         frequency = np.geomspace(1.0, 1e5, 2000)
-        responses = {"paper's model": ActuatorModel(params).frequency_response(frequency)}
-        if params.effects:
-            responses[f"configured ({label})"] = model.frequency_response(frequency)
-        plot_bode(frequency, responses, args.bode, "small-signal response per stage")
-    return summary
+        plot_bode(
+            frequency,
+            small_signal_responses(params, frequency),
+            args.bode,
+            "small-signal response per stage",
+        )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Simulate as ``args`` say; returns the Table 3 summary and writes the CSV and figures."""
+    overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
+    settings = load_settings(SIM_SPECS, "sim.yaml", overrides=overrides)
+    params, _ = load_actuator_file(*args.params)
+    if args.flexure_loading:
+        params = params.replace(flexure_loading=True)
+    if args.hysteresis:
+        params = params.replace(hysteresis_model=args.hysteresis)
+    result = simulate(
+        params, _drive(args), settings["duration"], settings["rate"], settings["discretisation"]
+    )
+    if args.csv:
+        _write_csv(args.csv, result)
+    _write_figures(args, result)
+    return result.summary
 
 
 @closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pfh-sim``: ``argv`` the arguments after the program's name (default:
+    :data:`sys.argv`'s); returns the exit status (2 for bad options, parameters or outputs)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any
+from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -361,10 +361,12 @@ class ActuatorNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Console script ``actuator_node`` (``ros2 run pfh_ros actuator_node``)."""
-    raise SystemExit(run(ActuatorNode, args))
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``actuator_node`` (``ros2 run pfh_ros actuator_node``): ``argv`` is the
+    command line as in :data:`sys.argv` (default: it), whose ``--ros-args`` rclpy reads;
+    returns the exit status."""
+    return run(ActuatorNode, argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -27,7 +27,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -686,9 +686,10 @@ class RecorderNode(Node):
         self._diagnostics.publish(array)
 
 
-def main(args=None) -> int:
-    """``recorder_node`` entry point."""
-    return run(RecorderNode, args)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``recorder_node``: ``argv`` is the command line as in :data:`sys.argv`
+    (default: it), whose ``--ros-args`` rclpy reads; returns the exit status."""
+    return run(RecorderNode, argv)
 
 
 if __name__ == "__main__":

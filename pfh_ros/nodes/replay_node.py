@@ -13,6 +13,7 @@ from __future__ import annotations
 import re
 import threading
 import time
+from typing import Sequence
 
 import yaml
 from builtin_interfaces.msg import Time
@@ -249,9 +250,10 @@ def _stamp(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def main(args=None) -> int:
-    """``replay_node`` entry point."""
-    return run(ReplayNode, args)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``replay_node``: ``argv`` is the command line as in :data:`sys.argv`
+    (default: it), whose ``--ros-args`` rclpy reads; returns the exit status."""
+    return run(ReplayNode, argv)
 
 
 if __name__ == "__main__":

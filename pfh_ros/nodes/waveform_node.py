@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import Any, Sequence
 
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
@@ -229,9 +229,11 @@ def _period_ns(rate_hz: float) -> int:
     return max(1, round(1e9 / rate_hz))
 
 
-def main() -> int:
-    """Console entry point: ``waveform_node [--ros-args ...]``."""
-    return run(WaveformNode)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``waveform_node [--ros-args ...]``: ``argv`` is the command line as in
+    :data:`sys.argv` (default: it), whose ``--ros-args`` rclpy reads; returns the exit
+    status."""
+    return run(WaveformNode, argv)
 
 
 if __name__ == "__main__":
