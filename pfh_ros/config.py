@@ -130,6 +130,8 @@ class ParamSpec:
 
     ``kind`` is ``float``, ``int``, ``bool`` or ``str``. Numbers may carry a range
     (each bound exclusive when its ``exclusive_*`` flag is set); strings may carry ``choices``.
+    A list parameter has ``kind=list`` and the type of its elements in ``item``; the range or
+    the choices then hold for each element, and ``min_length`` is the fewest elements allowed.
     """
 
     name: str
@@ -141,9 +143,26 @@ class ParamSpec:
     exclusive_minimum: bool = False
     exclusive_maximum: bool = False
     choices: tuple[str, ...] = ()
+    item: type | None = None
+    min_length: int = 0
+
+    def __post_init__(self) -> None:
+        if (self.kind is list) != (self.item is not None):
+            raise TypeError(f"{self.name}: item is given with kind=list, and only then")
 
     def range_text(self) -> str:
-        """The allowed values in words, e.g. ``> 0.0 kg`` or ``one of zoh, foh``."""
+        """The allowed values in words, e.g. ``> 0.0 kg``, ``one of zoh, foh`` or
+        ``a non-empty list of floats, each >= 0.0 V``."""
+        if self.kind is list:
+            each = self._element_range_text()
+            size = "a non-empty list" if self.min_length == 1 else "a list"
+            if self.min_length > 1:
+                size += f" of at least {self.min_length}"
+            return f"{size} of {_PLURALS[self.item]}" + ("" if each is None else f", each {each}")
+        return self._element_range_text() or f"any finite {self.kind.__name__}"
+
+    def _element_range_text(self) -> str | None:
+        """The choices or the range of one value (an element for a list), None for any."""
         unit = f" {self.unit}" if self.unit else ""
         if self.choices:
             return "one of " + ", ".join(self.choices)
@@ -152,7 +171,7 @@ class ParamSpec:
             parts.append(f"{'>' if self.exclusive_minimum else '>='} {self.minimum!r}{unit}")
         if self.maximum is not None:
             parts.append(f"{'<' if self.exclusive_maximum else '<='} {self.maximum!r}{unit}")
-        return " and ".join(parts) if parts else f"any finite {self.kind.__name__}"
+        return " and ".join(parts) if parts else None
 
     def check(self, value: Any, key: str | None = None) -> Any:
         """``value`` if it is of this kind and in range, else a ConfigError naming the key.
@@ -161,17 +180,38 @@ class ParamSpec:
         a file that the offline tools accept must also start the nodes.
         """
         key = key or self.name
-        kind = self.kind.__name__
-        if type(value) is not self.kind:
+        if self.kind is list:
+            return self._check_list(value, key)
+        return self._check_one(value, self.kind, key)
+
+    def _check_list(self, value: Any, key: str) -> tuple[Any, ...]:
+        """A list parameter (any sequence but a string, as ROS and YAML give it) as a tuple,
+        each element checked; an element's error names it as ``key[i]``."""
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+            raise ConfigError(key, f"{value!r} is not a list of {_PLURALS[self.item]}")
+        values = tuple(value)
+        if len(values) < self.min_length:
+            count = "one" if self.min_length == 1 else str(self.min_length)
+            raise ConfigError(
+                key, f"{list(values)!r} is too short: give at least {count} ({self.range_text()})"
+            )
+        return tuple(self._check_one(v, self.item, f"{key}[{i}]") for i, v in enumerate(values))
+
+    def _check_one(self, value: Any, kind_type: type, key: str) -> Any:
+        """One value of type ``kind_type`` against the choices or the range."""
+        kind = kind_type.__name__
+        if type(value) is not kind_type:
             hint = (
-                f" (write {float(value)!r})" if self.kind is float and type(value) is int else ""
+                f" (write {float(value)!r})" if kind_type is float and type(value) is int else ""
             )
             raise ConfigError(
                 key, f"{value!r} is a {type(value).__name__}, expected a {kind}{hint}"
             )
         if self.choices and value not in self.choices:
-            raise ConfigError(key, f"{value!r} is not allowed: must be {self.range_text()}")
-        if self.kind in (float, int):
+            raise ConfigError(
+                key, f"{value!r} is not allowed: must be {self._element_range_text()}"
+            )
+        if kind_type in (float, int):
             if not math.isfinite(value):
                 raise ConfigError(key, f"{value!r} is not a finite number")
             low_bad = self.minimum is not None and (
@@ -181,8 +221,14 @@ class ParamSpec:
                 value >= self.maximum if self.exclusive_maximum else value > self.maximum
             )
             if low_bad or high_bad:
-                raise ConfigError(key, f"{value!r} is out of range: must be {self.range_text()}")
+                raise ConfigError(
+                    key, f"{value!r} is out of range: must be {self._element_range_text()}"
+                )
         return value
+
+
+#: How :meth:`ParamSpec.range_text` names the elements of a list parameter.
+_PLURALS = {float: "floats", int: "integers", bool: "booleans", str: "strings"}
 
 
 def check_mapping(

@@ -27,7 +27,6 @@ from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -51,7 +50,7 @@ from pfh_ros.device import (
     diagnose,
 )
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.nodes.common import NotSpun, config_defaults, declare_from_specs, run
 
 NODE_NAME = "actuator_node"
 MODEL_PREFIX = f"{SECTION}."
@@ -69,20 +68,6 @@ GIL_SWITCH_INTERVAL = 0.0002
 #: At most one warning about refused or clamped commands per this many seconds.
 WARNING_THROTTLE = 1.0
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
-
-
-class _TakenByLoop(CallbackGroup):
-    """A callback group that the executor never runs, so it leaves the command subscription
-    out of its wait set: the loop thread takes the messages itself, all queued per wake-up."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
 
 
 class JointStateBytes:
@@ -165,13 +150,13 @@ class ActuatorNode(Node):
         self._diagnostics = self.create_publisher(
             DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH
         )
-        # The executor never calls this subscription's callback (see _TakenByLoop).
+        # The executor never calls this subscription's callback (see common.NotSpun).
         self._commands = self.create_subscription(
             Float64,
             "voltage_cmd",
             lambda msg: None,
             QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE),
-            callback_group=_TakenByLoop(),
+            callback_group=NotSpun(),
         )
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/enable", self._on_enable)

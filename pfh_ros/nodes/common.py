@@ -1,23 +1,29 @@
 """What every pfh_ros node shares: the main() idiom, parameters declared from the core's
-schemas with their defaults from ``config/``, and validation of run-time changes.
+schemas with their defaults from ``config/``, and the pieces of rclpy more than one node uses.
 
 A node's parameters are declared once, from :class:`~pfh_ros.config.ParamSpec` tables that the
-core also validates against; their default values come from the node's installed YAML in
-``config/``, and ``--ros-args --params-file`` overrides them as usual.
+core also validates against (list parameters included); their default values come from the
+node's installed YAML in ``config/``, and ``--ros-args --params-file`` overrides them as usual.
+Beside them: :class:`NotSpun`, the callback group of subscriptions a node's own thread takes
+from; :func:`message_class`, a message type's Python class from its name; and
+:func:`adapted_qos`, rosbag2's rule for a QoS that matches every publisher of a topic.
 """
 
 from __future__ import annotations
 
 import gc
+import importlib
 import sys
 from typing import Any, Callable, Mapping, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
@@ -30,6 +36,12 @@ _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
     str: ParameterType.PARAMETER_STRING,
 }
+_ARRAY_TYPES = {
+    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    int: ParameterType.PARAMETER_INTEGER_ARRAY,
+    bool: ParameterType.PARAMETER_BOOL_ARRAY,
+    str: ParameterType.PARAMETER_STRING_ARRAY,
+}
 
 
 def config_defaults(file_name: str) -> dict[str, Any]:
@@ -40,13 +52,15 @@ def config_defaults(file_name: str) -> dict[str, Any]:
 
 def descriptor(spec: ParamSpec, name: str | None = None) -> ParameterDescriptor:
     """A ROS parameter descriptor for a spec: type, description with unit and range, and
-    the range itself where ROS can express it (rclpy then enforces it)."""
+    the range itself where ROS can express it (rclpy then enforces it; for a list parameter
+    the spec checks each element instead)."""
     text = (
         spec.description
         + (f" [{spec.unit}]" if spec.unit else "")
         + f"; allowed: {spec.range_text()}"
     )
-    d = ParameterDescriptor(name=name or spec.name, type=_TYPES[spec.kind], description=text)
+    kind = _ARRAY_TYPES[spec.item] if spec.kind is list else _TYPES[spec.kind]
+    d = ParameterDescriptor(name=name or spec.name, type=kind, description=text)
     if spec.kind in (float, int) and spec.minimum is not None and spec.maximum is not None:
         if spec.kind is float:
             d.floating_point_range = [
@@ -75,6 +89,50 @@ def declare_from_specs(
         value = node.declare_parameter(full, defaults[full], descriptor(spec, full)).value
         values[name] = spec.check(value, full)
     return values
+
+
+class NotSpun(CallbackGroup):
+    """A callback group that the executor never runs, so it leaves its subscriptions out of
+    its wait set: the node's own thread takes their messages, all that are queued at once,
+    where an executor hands over one per wake-up."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of a ROS message type ``pkg/msg/Name`` (what rosidl_runtime_py's
+    ``get_message`` does; that package is not among the pinned wheels). Raises ImportError,
+    AttributeError or ValueError for a type that is not installed or not of that form."""
+    package, namespace, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{namespace}"), name)
+
+
+def adapted_qos(
+    offers: Sequence[QoSProfile], depth: int, reliable_without_offers: bool = False
+) -> QoSProfile:
+    """rosbag2's ``adapt_request_to_offers``: reliable only if every offered profile is,
+    transient local only if every one is, so that one endpoint matches all of them; keep last
+    ``depth``. Without offers: volatile, and reliable as ``reliable_without_offers`` says (a
+    subscription best effort, to match any publisher that comes; a player's publisher
+    reliable, the ROS default)."""
+    if offers:
+        reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offers)
+        latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers)
+    else:
+        reliable, latched = reliable_without_offers, False
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:

@@ -30,25 +30,42 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
 from pfh_ros.config import ConfigError, ParamSpec
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.nodes.common import (
+    NotSpun,
+    adapted_qos,
+    config_defaults,
+    declare_from_specs,
+    message_class,
+    run,
+)
 
 CONFIG = "recorder.yaml"
 
 RECORDER_SPECS: dict[str, ParamSpec] = {
     s.name: s
     for s in (
+        ParamSpec(
+            "topics",
+            list,
+            "topics to record; relative names resolve in the node's namespace",
+            item=str,
+        ),
+        ParamSpec(
+            "parameters_from",
+            list,
+            "nodes whose parameters are stored in the bag at its start ([''] for none)",
+            item=str,
+        ),
         ParamSpec(
             "topics_regex",
             str,
@@ -131,10 +148,6 @@ STORAGE_SPECS: dict[str, ParamSpec] = {
     )
 }
 
-LIST_PARAMETERS = {
-    "topics": "topics to record; relative names resolve in the node's namespace",
-    "parameters_from": "nodes whose parameters are stored in the bag at its start ([''] for none)",
-}
 
 #: The ``pfh_ros`` metadata record: package version, start time, recorder.
 RECORD = "pfh_ros"
@@ -143,19 +156,6 @@ PARAMETERS_RECORD = "pfh_ros.parameters:"
 #: The drop counts, written when a bag is finished.
 DROPS_RECORD = "pfh_ros.drops"
 _PARAMETER_POLL = 0.1  # s, how often the parameter services of 'parameters_from' are looked at
-
-
-class _NotSpun(CallbackGroup):
-    """A callback group the executor never waits on: the receive thread takes its messages."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 @dataclass
@@ -187,12 +187,6 @@ class _Bag:
     deadline: float = 0.0
 
 
-def message_class(type_name: str):
-    """The Python class of a ROS message type ``pkg/msg/Name``."""
-    package, namespace, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.{namespace}"), name)
-
-
 def _duration(value) -> dict[str, int]:
     ns = value.nanoseconds
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
@@ -213,21 +207,6 @@ def qos_dict(profile: QoSProfile) -> dict[str, Any]:
     }
 
 
-def adapted_qos(offers: list[QoSProfile], depth: int) -> QoSProfile:
-    """rosbag2's ``adapt_request_to_offers``: reliable only if every publisher is, transient
-    local only if every publisher is, so that the subscription matches all of them."""
-    reliable = bool(offers) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offers)
-    latched = bool(offers) and all(
-        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers
-    )
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
-
-
 def package_version() -> str:
     """The installed pfh_ros version."""
     try:
@@ -244,19 +223,9 @@ class RecorderNode(Node):
         defaults = config_defaults(CONFIG)
         self.settings = declare_from_specs(self, RECORDER_SPECS, defaults)
         self.storage = declare_from_specs(self, STORAGE_SPECS, defaults, prefix="storage.")
-        for name, text in LIST_PARAMETERS.items():
-            if name not in defaults:
-                raise ConfigError(name, "no default in the node's config file")
-            value = self.declare_parameter(
-                name,
-                defaults[name],
-                ParameterDescriptor(
-                    name=name, type=ParameterType.PARAMETER_STRING_ARRAY, description=text
-                ),
-            ).value
-            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                raise ConfigError(name, f"{value!r} is not a list of strings")
-            self.settings[name] = [v for v in value if v]  # [''] is how ROS says "none"
+        for name in ("topics", "parameters_from"):
+            # [''] is how ROS says "none": an empty list has no type in a parameter file.
+            self.settings[name] = [v for v in self.settings[name] if v]
         try:
             self._regex = (
                 re.compile(self.settings["topics_regex"])
@@ -281,7 +250,7 @@ class RecorderNode(Node):
         self._paused = False
         self._error = ""
         self._last_bag = ""
-        self._not_spun = _NotSpun()
+        self._not_spun = NotSpun()
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for name, handler in (

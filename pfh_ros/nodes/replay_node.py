@@ -19,15 +19,20 @@ import yaml
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagReader
 from pfh_ros.config import ConfigError, ParamSpec
 from pfh_ros.nodes import stopping
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
-from pfh_ros.nodes.recorder_node import message_class
+from pfh_ros.nodes.common import (
+    adapted_qos,
+    config_defaults,
+    declare_from_specs,
+    message_class,
+    run,
+)
 
 CONFIG = "replay.yaml"
 
@@ -82,16 +87,19 @@ def recorded_qos(offered_qos_profiles: str, depth: int) -> QoSProfile:
         profiles = yaml.safe_load(offered_qos_profiles) or []
     except yaml.YAMLError:
         profiles = []
-    reliable = all(str(p.get("reliability")).lower() in ("reliable", "1") for p in profiles)
-    latched = bool(profiles) and all(
-        str(p.get("durability")).lower() in ("transient_local", "1") for p in profiles
-    )
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    offers = [
+        QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE
+            if str(p.get("reliability")).lower() in ("reliable", "1")
+            else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL
+            if str(p.get("durability")).lower() in ("transient_local", "1")
+            else DurabilityPolicy.VOLATILE,
+        )
+        for p in profiles
+    ]
+    return adapted_qos(offers, depth, reliable_without_offers=True)
 
 
 class ReplayNode(Node):

@@ -22,7 +22,7 @@ import threading
 import time
 from typing import Any, Sequence
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -30,11 +30,10 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from pfh_ros.config import ConfigError, ParamSpec
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, descriptor, run
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
 from pfh_ros.waveform.generator import (
     GENERATOR_SPECS,
     SETTING_NAMES,
-    SWEEP_AMPLITUDE,
     Generator,
     GeneratorSettings,
 )
@@ -62,8 +61,8 @@ NODE_SPECS: dict[str, ParamSpec] = {
         ),
     )
 }
-#: The scalar parameters; ``sweep_amplitudes_pp`` (a list of doubles) is declared beside them.
-SCALAR_SPECS: dict[str, ParamSpec] = {**WAVEFORM_SPECS, **GENERATOR_SPECS, **NODE_SPECS}
+#: Every parameter of the node.
+PARAMETER_SPECS: dict[str, ParamSpec] = {**WAVEFORM_SPECS, **GENERATOR_SPECS, **NODE_SPECS}
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: How far behind its deadlines the publishing thread may fall and still catch up (publishing
 #: the missed ticks at once, each with the value at its clock time); beyond it, it skips them.
@@ -76,8 +75,7 @@ class WaveformNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__(NODE_NAME, **kwargs)
         defaults = config_defaults(CONFIG_FILE)
-        values = declare_from_specs(self, SCALAR_SPECS, defaults)
-        values[SWEEP_AMPLITUDE.name] = self._declare_sweep(defaults)
+        values = declare_from_specs(self, PARAMETER_SPECS, defaults)
         settings = GeneratorSettings.from_mapping({k: values[k] for k in SETTING_NAMES})
         self._values = values
         self._pending: tuple[dict[str, Any], GeneratorSettings] | None = None
@@ -101,15 +99,6 @@ class WaveformNode(Node):
             target=self._loop, name="waveform_node publisher", daemon=True
         )
         self._thread.start()
-
-    def _declare_sweep(self, defaults: dict[str, Any]) -> tuple[float, ...]:
-        name = SWEEP_AMPLITUDE.name
-        if name not in defaults:
-            raise ConfigError(name, "no default in the node's config file")
-        d = descriptor(SWEEP_AMPLITUDE)
-        d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-        d.description = "list: " + d.description + " each"
-        return tuple(self.declare_parameter(name, defaults[name], d).value)
 
     def destroy_node(self) -> None:
         """Stop the publishing thread, then destroy the node."""
@@ -206,7 +195,6 @@ class WaveformNode(Node):
         try:
             for name in changes.keys() & NODE_SPECS.keys():
                 NODE_SPECS[name].check(candidate[name], name)
-            candidate[SWEEP_AMPLITUDE.name] = tuple(candidate[SWEEP_AMPLITUDE.name])
             settings = GeneratorSettings.from_mapping({k: candidate[k] for k in SETTING_NAMES})
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))

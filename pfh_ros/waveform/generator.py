@@ -26,6 +26,16 @@ AFTER_CHOICES: tuple[str, ...] = ("hold", "offset", "zero")
 #: The kinds whose amplitude an amplitude sweep can step.
 SWEEP_KINDS: tuple[str, ...] = (*(k for k in SHAPES if k != "dc"), "chirp")
 
+#: The amplitude sweep's levels, a list parameter.
+SWEEP_AMPLITUDE = ParamSpec(
+    "sweep_amplitudes_pp",
+    list,
+    "amplitude sweep: the amplitude_pp of each level in turn, at the generator",
+    "V",
+    minimum=0.0,
+    item=float,
+    min_length=1,
+)
 GENERATOR_SPECS: dict[str, ParamSpec] = {
     s.name: s
     for s in (
@@ -60,30 +70,12 @@ GENERATOR_SPECS: dict[str, ParamSpec] = {
             "",
             minimum=0,
         ),
+        SWEEP_AMPLITUDE,
     )
 }
-#: The spec of each element of the list parameter ``sweep_amplitudes_pp``.
-SWEEP_AMPLITUDE = ParamSpec(
-    "sweep_amplitudes_pp",
-    float,
-    "amplitude sweep: the amplitude_pp of each level in turn, at the generator",
-    "V",
-    minimum=0.0,
-)
 #: Every setting of the generator: the waveform's, the amplifier's and the run's.
-SETTING_NAMES: tuple[str, ...] = (*WAVEFORM_SPECS, *GENERATOR_SPECS, SWEEP_AMPLITUDE.name)
+SETTING_NAMES: tuple[str, ...] = (*WAVEFORM_SPECS, *GENERATOR_SPECS)
 _RUN_LIMITS = ("cycles", "duration", "sweep_cycles")
-
-
-def check_sweep_amplitudes(value: Any) -> tuple[float, ...]:
-    """The sweep's amplitudes as a tuple: a non-empty sequence of finite floats >= 0."""
-    name = SWEEP_AMPLITUDE.name
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise ConfigError(name, f"{value!r} is not a list of floats")
-    amplitudes = tuple(value)
-    if not amplitudes:
-        raise ConfigError(name, "empty: give at least one amplitude (V)")
-    return tuple(SWEEP_AMPLITUDE.check(a, f"{name}[{i}]") for i, a in enumerate(amplitudes))
 
 
 @dataclass(frozen=True)
@@ -103,7 +95,6 @@ class GeneratorSettings:
 
     def __post_init__(self) -> None:
         check_mapping(GENERATOR_SPECS, {k: getattr(self, k) for k in GENERATOR_SPECS})
-        check_sweep_amplitudes(self.sweep_amplitudes_pp)
         if not self.out_min < self.out_max:
             raise ConfigError(
                 "out_max",
@@ -142,13 +133,7 @@ class GeneratorSettings:
         run = check_mapping(
             GENERATOR_SPECS, {k: v for k, v in values.items() if k in GENERATOR_SPECS}
         )
-        if SWEEP_AMPLITUDE.name not in values:
-            raise ConfigError(SWEEP_AMPLITUDE.name, "missing")
-        return cls(
-            waveform=waveform,
-            sweep_amplitudes_pp=check_sweep_amplitudes(values[SWEEP_AMPLITUDE.name]),
-            **run,
-        )
+        return cls(waveform=waveform, **run)
 
     def command(self, generator_value: float) -> float:
         """The amplifier's output for a generator value: gain times it, clamped to the range."""
