@@ -11,6 +11,7 @@ second (the share of one core the node's model would take at that rate).
 from __future__ import annotations
 
 import argparse
+import functools
 
 import numpy as np
 from timing import best_of
@@ -19,6 +20,14 @@ from pfh_ros.config import config_path
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
+from pfh_ros.model.protocol import Stepper
+
+
+def drive_stepper(stepper: Stepper, voltages: np.ndarray) -> None:
+    """One step per command, the signals read after each, as actuator_node does."""
+    for u in voltages:
+        stepper.step(u)
+        stepper.signals()
 
 
 def main() -> None:
@@ -33,8 +42,7 @@ def main() -> None:
     paper = ActuatorModel(load_params())
     print(
         f"{'rate (Hz)':>10} {'model':>10} {'substeps':>9} {'batch steps/s':>14} "
-        f"{'stepper steps/s':>16}"
-        f" {'stepper CPU %':>14}"
+        f"{'stepper steps/s':>16} {'stepper CPU %':>14}"
     )
     for rate in args.rates:
         n = int(args.duration * rate)
@@ -42,24 +50,14 @@ def main() -> None:
         v = 75.0 + 75.0 * np.sin(2 * np.pi * t)
         stepped = min(n, 20_000)
         for name, model in (("realistic", realistic), ("paper", paper)):
-            if name == "realistic":
-                d = model.discretise(1.0 / rate, "foh")
-                d.simulate(v[:10], model.rest_state(v[0]))  # compiled before timing
-                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
-                stepper = d.stepper(voltage=v[0])
-                substeps = d.n_sub
-            else:
-                d = model.discretise(1.0 / rate, "foh")
-                batch, _ = best_of(args.repeat, lambda: d.simulate(v, model.rest_state(v[0])))
-                stepper = d.stepper(model.rest_state(v[0]), v[0])
-                substeps = 1
-
-            def drive_stepper():
-                for k in range(stepped):
-                    stepper.step(v[k])
-                    stepper.signals()
-
-            per_step = best_of(1, drive_stepper)[0] / stepped
+            d = model.discretise(1.0 / rate, "foh")
+            rest = model.rest_state(v[0])
+            d.simulate(v[:10], rest)  # compiled (the non-ideal kernel) before timing
+            batch, _ = best_of(args.repeat, functools.partial(d.simulate, v, rest))
+            substeps = d.n_sub if name == "realistic" else 1
+            stepper = d.stepper(voltage=v[0])
+            per_step = best_of(1, functools.partial(drive_stepper, stepper, v[:stepped]))[0]
+            per_step /= stepped
             print(
                 f"{rate:>10.0f} {name:>10} {substeps:>9} {n / batch:>14.3g} {1 / per_step:>16.3g}"
                 f" {100 * per_step * rate:>13.2f}%"

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -26,7 +27,7 @@ class ConfigError(ValueError):
         self.key = key
         self.reason = reason
 
-    def in_file(self, path: str | Path) -> "ConfigError":
+    def in_file(self, path: str | Path) -> ConfigError:
         """The same error, its key prefixed with the file it came from."""
         return ConfigError(f"{path}: {self.key}" if self.key else str(path), self.reason)
 

@@ -18,9 +18,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -180,7 +181,7 @@ class DeviceSettings:
     noise_seed: int
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> "DeviceSettings":
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> DeviceSettings:
         """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad
         one."""
         checked = check_mapping(DEVICE_SPECS, values, prefix)
@@ -192,7 +193,7 @@ class DeviceSettings:
             )
         return cls(**checked)
 
-    def replace(self, **changes: Any) -> "DeviceSettings":
+    def replace(self, **changes: Any) -> DeviceSettings:
         """A copy with ``changes`` applied, validated as a whole."""
         return DeviceSettings.from_mapping({**dataclasses.asdict(self), **changes})
 
@@ -580,7 +581,7 @@ class Device:
         if self._noisy:
             position = tuple(
                 x + self._rng.gauss(0.0, s) if s > 0 else x
-                for x, s in zip(position, self.settings.noise)
+                for x, s in zip(position, self.settings.noise, strict=True)
             )
         return Sample(
             self._stamp(self._step), position, velocity, effort, stepper.voltage, stepper.current

@@ -20,9 +20,10 @@ import argparse
 import dataclasses
 import re
 import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from pfh_ros.config import ParamSpec, config_path, flatten, read_yaml, ros_parameters
 
@@ -54,11 +55,11 @@ def tables() -> list[Table]:
     from pfh_ros.nodes.recorder_node import RECORDER_SPECS, STORAGE_SPECS
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
-    from pfh_ros.waveform.generator import GENERATOR_SPECS, SWEEP_AMPLITUDE
+    from pfh_ros.waveform.generator import GENERATOR_SPECS
     from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 
     model = {k: v for k, v in MODEL_SPECS.items() if k not in NONIDEAL_SPECS}
-    waveform = {**WAVEFORM_SPECS, **GENERATOR_SPECS, SWEEP_AMPLITUDE.name: SWEEP_AMPLITUDE}
+    waveform = {**WAVEFORM_SPECS, **GENERATOR_SPECS}
     return [
         Table("actuator.yaml", "device", "", DEVICE_SPECS),
         Table("actuator.yaml", "model", f"{SECTION}.", model),
@@ -115,7 +116,7 @@ def render(table: Table) -> str:
     for name, spec in table.specs.items():
         key = table.prefix + name
         default = _value_text(defaults[key]) if key in defaults else "–"
-        kind = _KIND.get(spec.kind, getattr(spec.kind, "__name__", str(spec.kind)))
+        kind = f"{_KIND[spec.item]}[]" if spec.kind is list else _KIND[spec.kind]
         cells = (f"`{key}`", kind, spec.unit or "–", _allowed_text(spec), default)
         rows.append("| " + " | ".join(map(_cell, (*cells, spec.description))) + " |")
     return "\n".join(rows) + "\n"

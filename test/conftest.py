@@ -65,7 +65,7 @@ def colcon_install(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def typestore():
-    """rosbags' Jazzy typestore: an independent CDR serializer and deserializer."""
+    """The Jazzy typestore of rosbags: an independent CDR serializer and deserializer."""
     return get_typestore(Stores.ROS2_JAZZY)
 
 

@@ -16,8 +16,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 _LOCK_DIR = Path("/tmp/pfh_ros_test_domains")
 _held_lock = None

@@ -626,7 +626,9 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     for k in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
         tick = Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg())
         probe.wait(
-            lambda: probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick),
+            lambda k=k, tick=tick: (
+                probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick)
+            ),
             what=f"the samples up to /clock {k * 10} ms",
         )
     stamps = [s.stamp_ns for s in probe.samples]

@@ -40,7 +40,7 @@ def write_recording(write_bag, typestore):
         joint_names=("psa", "apa", "pha"),
     ):
         messages = []
-        for i, (v, x) in enumerate(zip(voltage, positions)):
+        for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
             stamp = T0 + int(i * 1e9 / RATE)
             volts = typestore.serialize_cdr(Float64(data=float(v)), "std_msgs/msg/Float64")
             messages.append(

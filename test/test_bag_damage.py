@@ -41,7 +41,7 @@ def experiment(tmp_path_factory, typestore):
         writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
         writer.add_topic("/applied_voltage", "std_msgs/msg/Float64")
         writer.add_metadata("pfh_ros", {"version": "test"})
-        for i, (v, x) in enumerate(zip(voltage, positions)):
+        for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
             stamp = T0 + int(i * 1e9 / RATE)
             volts = types["std_msgs/msg/Float64"](data=float(v))
             writer.write(

@@ -66,7 +66,7 @@ def test_rosbags_reads_every_message_and_counts_match_metadata(
     with AnyReader([bag]) as reader:
         assert reader.message_count == 900
         received = {topic: [] for topic in TOPICS}
-        for connection, timestamp, raw in reader.messages():
+        for connection, _timestamp, raw in reader.messages():
             reader.deserialize(raw, connection.msgtype)
             received[connection.topic].append(bytes(raw))
         assert received == sent

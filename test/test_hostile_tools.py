@@ -66,7 +66,7 @@ def test_repair_of_a_file_shorter_than_a_footer_is_one_line(tmp_path, capsys):
     short = tmp_path / "short.mcap"
     short.write_bytes(b"\x89MCAP0\r\n\x01\x00\x00")
     for command in ("repair", "info"):
-        status, err = one_line_error(capsys, lambda: bag_cli.main([command, str(short)]))
+        status, err = one_line_error(capsys, lambda c=command: bag_cli.main([c, str(short)]))
         assert status == 2 and str(short) in err
 
 

@@ -35,7 +35,7 @@ def reference(model, voltage, dt, hold, x0):
         u0 = voltage[k]
         slope = (voltage[k + 1] - u0) / (dt * w) if hold == "foh" else 0.0
         sol = integrate.solve_ivp(
-            lambda t, x: a @ x + b * (u0 + slope * t),
+            lambda t, x, u0=u0, slope=slope: a @ x + b * (u0 + slope * t),
             (0.0, dt * w),
             states[-1],
             method="LSODA",
@@ -174,7 +174,7 @@ def test_stepper_against_solve_ivp_including_catch_up_steps(model):
     held = np.repeat(commands, counts)
     expected = reference(model, np.append(held, held[-1]), dt, "zoh", np.zeros(2))
     k = 0
-    for command, count in zip(commands, counts):
+    for command, count in zip(commands, counts, strict=True):
         stepper.step(command, count)
         k += count
         assert stepper.q3 == pytest.approx(expected[k, 1], abs=1e-6 * 20e-6)
@@ -244,7 +244,7 @@ def test_table3_in_both_readings(params, psa_pp, apa_pp, pha_pp, sens):
     assert stages["psa"]["pp_m"] == pytest.approx(psa_pp, rel=5e-4)
     assert stages["apa"]["pp_m"] == pytest.approx(apa_pp, rel=5e-4)
     assert stages["pha"]["pp_m"] == pytest.approx(pha_pp, rel=5e-4)
-    for name, s in zip(("psa", "apa", "pha"), sens):
+    for name, s in zip(("psa", "apa", "pha"), sens, strict=True):
         assert stages[name]["sensitivity_m_per_v"] == pytest.approx(s, rel=1e-3)
     assert stages["psa"]["offset_m"] == pytest.approx(psa_pp / 2, rel=5e-4)
     assert stages["apa"]["amplification"] == pytest.approx(6.39)

@@ -98,7 +98,7 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
 
     with AnyReader([bag]) as reader:
         received = {topic: [] for topic in sent}
-        for connection, timestamp, raw in reader.messages():
+        for connection, _timestamp, raw in reader.messages():
             message = reader.deserialize(raw, connection.msgtype)
             if connection.topic in received:
                 received[connection.topic].append(bytes(raw))
@@ -119,7 +119,7 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
             assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
         decoded = list(mcap.iter_decoded_messages())
     assert len(decoded) == meta["message_count"]
-    for _, channel, message, value in decoded:
+    for _, _channel, message, _value in decoded:
         assert 0 <= message.log_time - message.publish_time < 1e9
     positions = [v.position for _, c, _, v in decoded if c.topic == "/stage_displacements"]
     assert list(positions[100]) == pytest.approx([1e-4, 6.39e-4, 5e-2])

@@ -442,7 +442,7 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
         if name == "voltage_cmd":
             latest = message.data
         elif latest is not None:
-            by_name = dict(zip(message.name, message.position))
+            by_name = dict(zip(message.name, message.position, strict=False))
             voltage.append(latest)
             positions.append([by_name[s] for s in STAGES])
     summary = table3(np.array(voltage), np.array(positions))

@@ -5,16 +5,20 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pfh_ros.analysis.summary import DISPLAY_UNITS
 from pfh_ros.model.linear import STAGES
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def _pyplot():
-    """matplotlib's pyplot on the headless Agg backend, imported only when a figure is asked
-    for."""
+
+def _pyplot() -> Any:
+    """The pyplot of matplotlib on the headless Agg backend, imported only when a figure is
+    asked for."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -23,7 +27,7 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | Path) -> Path:
+def _save(fig: Figure, path: str | Path) -> Path:
     """Write ``fig`` as a PNG at ``path``, release it, and return the path.
 
     The PNG is rendered in memory and written here, so that a write that fails (a full disk,
@@ -52,7 +56,7 @@ def plot_fig2(
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5), constrained_layout=True)
     axes[0].plot(time, voltage, color="black", lw=1.2)
     axes[0].set_ylabel("voltage (V)")
-    for ax, name, column in zip(axes[1:], STAGES, np.asarray(positions).T):
+    for ax, name, column in zip(axes[1:], STAGES, np.asarray(positions).T, strict=True):
         label, unit, scale = DISPLAY_UNITS[name]
         ax.plot(time, column / scale, lw=1.2)
         ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')})")
@@ -75,7 +79,7 @@ def plot_loop(
     each titled with its loop width (fraction of the peak-to-peak stroke)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12.0, 4.2), constrained_layout=True)
-    for ax, name, column, width in zip(axes, STAGES, np.asarray(positions).T, widths):
+    for ax, name, column, width in zip(axes, STAGES, np.asarray(positions).T, widths, strict=True):
         label, unit, scale = DISPLAY_UNITS[name]
         ax.plot(voltage, column / scale, lw=1.2)
         ax.set_xlabel("stack voltage (V)")
@@ -122,7 +126,7 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     pp_v = np.array([p["pp_v"] for p in sweep["points"]])
     line = np.linspace(0.0, pp_v.max() * 1.05, 50)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(6.5, 8.5), constrained_layout=True)
-    for ax, name in zip(axes, STAGES):
+    for ax, name in zip(axes, STAGES, strict=True):
         label, unit, scale = DISPLAY_UNITS[name]
         fit = sweep["fit"][name]
         ax.plot(pp_v, [p[f"{name}_pp_m"] / scale for p in sweep["points"]], "o", ms=4)

@@ -13,8 +13,9 @@ Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -168,7 +169,7 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
         return None
     edges = np.arange(0.0, recording.time[-1] + 1e-12, period)
     points = []
-    for start, end in zip(edges[:-1], edges[1:]):
+    for start, end in zip(edges[:-1], edges[1:], strict=True):
         inside = (recording.time >= start) & (recording.time < end)
         if inside.sum() < 4:
             continue
@@ -201,7 +202,7 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
     return {
         "period_s": float(period),
         "points": [
-            {"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs)}}
+            {"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs, strict=True)}}
             for v, xs in points
         ],
         "fit": fits,

@@ -128,7 +128,7 @@ def simulate(
     )
     if periodic:
         widths = hysteresis_width(trajectory.stack_voltage[cycle], stages.position[cycle])
-        summary["loop_width"] = dict(zip(STAGES, widths.tolist()))
+        summary["loop_width"] = dict(zip(STAGES, widths.tolist(), strict=True))
     return Simulation(params, drive, model, t, trajectory, summary, cycle if periodic else None)
 
 

@@ -6,7 +6,8 @@ recording alike) and returns the JSON-ready summary that ``pfh-sim --json`` prin
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from pfh_ros.model.linear import STAGES
 
 
 def peak_to_peak(x: np.ndarray) -> float:
-    """max - min."""
+    """The range of ``x``: max - min."""
     x = np.asarray(x, dtype=float)
     return float(np.max(x) - np.min(x))
 
@@ -46,7 +47,7 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
     pp_v = _swing(voltage)
     stages: dict[str, dict[str, float | None]] = {}
     previous = None
-    for name, column in zip(STAGES, positions.T):
+    for name, column in zip(STAGES, positions.T, strict=True):
         pp = peak_to_peak(column)
         stages[name] = {
             "pp_m": pp,
@@ -116,7 +117,8 @@ def format_table3(summary: Mapping[str, Any]) -> str:
         label, unit, scale = DISPLAY_UNITS[name]
         sensitivity, amplification = row["sensitivity_m_per_v"], row["amplification"]
         lines.append(
-            f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp{row['offset_m'] / scale:>11.4f} {unit}"
+            f"{label:<6}{row['pp_m'] / scale:>11.4f} {unit} pp"
+            f"{row['offset_m'] / scale:>11.4f} {unit}"
             + (f"{sensitivity * 1e6:>11.4f} um/V" if sensitivity is not None else f"{'n/a':>16}")
             + (f"{amplification:>15.3f}" if amplification is not None else f"{'n/a':>15}")
         )

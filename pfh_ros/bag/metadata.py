@@ -6,8 +6,13 @@ The field names and order follow rosbag2_storage's ``yaml.hpp`` (``convert<BagMe
 ``metadata.yaml``, :func:`serialized_metadata` the text of the MCAP ``rosbag2`` record.
 """
 
+from __future__ import annotations
+
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -34,12 +39,12 @@ QOS_KEYS = (
 )
 
 
-def qos_profiles_yaml(profiles):
+def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
     """The ``offered_qos_profiles`` text of a topic: a YAML sequence of rosbag2 v9 profiles.
 
-    :param profiles: mappings with the keys of :data:`QOS_KEYS`; policies as rmw strings
-        (``keep_last``, ``reliable``, ...), durations as ``{"sec": int, "nsec": int}``.
-    :raises BagError: naming the first missing or unknown key.
+    Each profile is a mapping with the keys of :data:`QOS_KEYS`, policies as rmw strings
+    (``keep_last``, ``reliable``, ...) and durations as ``{"sec": int, "nsec": int}``; a
+    missing or unknown key is a :class:`~pfh_ros.bag.errors.BagError` naming it.
     """
     ordered = []
     for profile in profiles:
@@ -75,7 +80,7 @@ class FileInfo:
     start_time: int = 0
     end_time: int = 0
 
-    def add(self, log_time):
+    def add(self, log_time: int) -> None:
         """Count one message received at ``log_time`` (ns)."""
         if self.message_count == 0 or log_time < self.start_time:
             self.start_time = log_time
@@ -88,29 +93,29 @@ class FileInfo:
 class BagInfo:
     """What ``metadata.yaml`` says about a bag."""
 
-    topics: dict = field(default_factory=dict)
-    files: list = field(default_factory=list)
-    custom_data: dict = field(default_factory=dict)
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    files: list[FileInfo] = field(default_factory=list)
+    custom_data: dict[str, str] = field(default_factory=dict)
     ros_distro: str = ROS_DISTRO
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Messages in all files."""
         return sum(f.message_count for f in self.files)
 
     @property
-    def start_time(self):
+    def start_time(self) -> int:
         """The earliest log_time in the bag (ns), 0 for an empty bag."""
         times = [f.start_time for f in self.files if f.message_count]
         return min(times) if times else 0
 
     @property
-    def end_time(self):
+    def end_time(self) -> int:
         """The latest log_time in the bag (ns), 0 for an empty bag."""
         times = [f.end_time for f in self.files if f.message_count]
         return max(times) if times else 0
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         """The mapping rosbag2 serialises, in ``convert<BagMetadata>::encode`` order."""
         return {
             "version": VERSION,
@@ -148,16 +153,16 @@ class BagInfo:
         }
 
 
-def record_custom_data(name, data):
+def record_custom_data(name: str, data: Mapping[str, Any]) -> dict[str, str]:
     """The ``custom_data`` entries that mirror the MCAP metadata record ``name``: one
     ``"<name>.<key>"`` per key, so that ``metadata.yaml`` holds what the records hold."""
     return {f"{name}.{key}": str(value) for key, value in data.items()}
 
 
-def custom_data_from_records(records):
+def custom_data_from_records(records: Mapping[str, Mapping[str, str]]) -> dict[str, str]:
     """``custom_data`` rebuilt from a file's metadata records (``{name: {key: value}}``): the
     mirrored entries of every record, and the ``custom_data`` of its ``rosbag2`` record."""
-    custom = {}
+    custom: dict[Any, Any] = {}
     rosbag2 = records.get("rosbag2", {}).get("serialized_metadata")
     if rosbag2:
         try:
@@ -170,13 +175,14 @@ def custom_data_from_records(records):
     return {str(k): str(v) for k, v in custom.items()}
 
 
-def serialized_metadata(info):
+def serialized_metadata(info: BagInfo) -> str:
     """The text rosbag2 stores under ``serialized_metadata`` in the MCAP ``rosbag2`` record."""
     return yaml.safe_dump(info.as_dict(), sort_keys=False, default_flow_style=False)
 
 
-def dump_metadata_yaml(info, folder):
-    """Write ``<folder>/metadata.yaml`` atomically (a temporary file renamed into place)."""
+def dump_metadata_yaml(info: BagInfo, folder: str | Path) -> str:
+    """Write ``<folder>/metadata.yaml`` atomically (a temporary file renamed into place);
+    returns its path."""
     path = os.path.join(folder, METADATA_FILE)
     tmp = path + ".tmp"
     text = yaml.safe_dump({TOP_KEY: info.as_dict()}, sort_keys=False, default_flow_style=False)
@@ -191,11 +197,10 @@ def dump_metadata_yaml(info, folder):
     return path
 
 
-def load_metadata_yaml(folder):
-    """Read ``<folder>/metadata.yaml`` into a :class:`BagInfo`.
-
-    :raises BagError: if it is missing, not YAML, or lacks a field rosbag2 requires.
-    """
+def load_metadata_yaml(folder: str | Path) -> BagInfo:
+    """Read ``<folder>/metadata.yaml`` into a :class:`BagInfo`; a
+    :class:`~pfh_ros.bag.errors.BagError` if it is missing, not YAML, or lacks a field
+    rosbag2 requires."""
     path = os.path.join(folder, METADATA_FILE)
     try:
         with open(path, "rb") as stream:

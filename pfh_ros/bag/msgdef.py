@@ -3,7 +3,7 @@
 :func:`message_definition` builds the schema of a type exactly as rosbag2's
 ``LocalMessageDefinitionSource::get_full_text`` does (rosbag2_cpp, Jazzy). Encoding ``ros2msg``:
 the top-level ``.msg`` file verbatim, then, depth first, each dependency not seen before,
-preceded by ``"\\n"``, a line of 80 ``=`` and a line ``MSG: pkg/Name``. The dependencies of one
+preceded by a newline, a line of 80 ``=`` and a line ``MSG: pkg/Name``. The dependencies of one
 file are found with rosbag2's regular expression and visited in sorted (``std::set``) order; a
 type written without a package gets the package of the file it appears in. When some type of the
 tree has no ``.msg`` file (service events, for example), rosbag2 starts again with the ``.idl``
@@ -18,6 +18,8 @@ Packages are found like ``ament_index``: the first prefix in ``AMENT_PREFIX_PATH
 venv of the PyPI wheels is an ament prefix) after those.
 """
 
+from __future__ import annotations
+
 import functools
 import json
 import os
@@ -30,7 +32,8 @@ from pfh_ros.bag.errors import BagError
 DELIMITER = "=" * 80 + "\n"
 MAX_DEPTH = 50
 
-# rosbag2_cpp's MSG_FIELD_TYPE_REGEX: the type of each field ("foo_msgs/Bar" in "foo_msgs/Bar[] bar").
+# rosbag2_cpp's MSG_FIELD_TYPE_REGEX: the type of each field ("foo_msgs/Bar" in
+# "foo_msgs/Bar[] bar").
 _MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 # rosbag2_cpp's IDL_FIELD_TYPE_REGEX: "foo_msgs/msg/Bar" in '#include "foo_msgs/msg/Bar.idl"'.
 _IDL_INCLUDE = re.compile(r"""(?:^|\n)#include\s+(?:"|<)([a-zA-Z0-9_/]+)\.idl(?:"|>)""")
@@ -60,17 +63,16 @@ class _NoDefinition(BagError):
     """One interface file of a type tree is not installed."""
 
 
-def _prefixes():
+def _prefixes() -> list[str]:
+    """The install prefixes searched for ROS packages: AMENT_PREFIX_PATH, then the venv."""
     entries = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     entries.append(sys.prefix)
     return entries
 
 
-def share_directory(package):
-    """The ``share/<package>`` directory of an installed ROS package.
-
-    :raises BagError: if no ament prefix holds the package.
-    """
+def share_directory(package: str) -> Path:
+    """The ``share/<package>`` directory of an installed ROS package; a
+    :class:`~pfh_ros.bag.errors.BagError` if no ament prefix holds the package."""
     for prefix in _prefixes():
         marker = Path(prefix, "share", "ament_index", "resource_index", "packages", package)
         if marker.is_file():
@@ -80,11 +82,9 @@ def share_directory(package):
     )
 
 
-def split_type(type_name):
-    """``(package, namespace, name)`` of ``pkg/msg/Name`` or ``pkg/Name`` (namespace ``msg``).
-
-    :raises BagError: for anything else.
-    """
+def split_type(type_name: str) -> tuple[str, str, str]:
+    """``(package, namespace, name)`` of ``pkg/msg/Name`` or ``pkg/Name`` (namespace ``msg``);
+    a :class:`~pfh_ros.bag.errors.BagError` for anything else."""
     match = _TYPE_NAME.match(type_name)
     if not match:
         raise BagError(
@@ -94,7 +94,8 @@ def split_type(type_name):
     return package, namespace or "msg", name
 
 
-def _interface_file(type_name, suffix):
+def _interface_file(type_name: str, suffix: str) -> Path:
+    """The installed interface file (``.msg``, ``.idl``, ``.json``) of a type."""
     package, namespace, name = split_type(type_name)
     path = share_directory(package) / namespace / f"{name}{suffix}"
     if not path.is_file():
@@ -102,13 +103,15 @@ def _interface_file(type_name, suffix):
     return path
 
 
-@functools.lru_cache(maxsize=None)
-def _definition_file(type_name, suffix):
+@functools.cache
+def _definition_file(type_name: str, suffix: str) -> str:
+    """The text of a type's ``.msg`` or ``.idl`` file, every byte kept."""
     # rosbag2 reads the whole file into a std::string: every byte is kept, newlines included.
     return _interface_file(type_name, suffix).read_bytes().decode("utf-8")
 
 
-def _msg_dependencies(text, package):
+def _msg_dependencies(text: str, package: str) -> set[str]:
+    """The types of a ``.msg`` file's fields, a bare name taken in ``package``."""
     found = set()
     for match in _MSG_FIELD_TYPE.finditer(text):
         field_type = match.group(1)
@@ -117,18 +120,20 @@ def _msg_dependencies(text, package):
     return found
 
 
-def _idl_dependencies(text, package):
+def _idl_dependencies(text: str, package: str) -> set[str]:
+    """The types an ``.idl`` file includes."""
     return {match.group(1) for match in _IDL_INCLUDE.finditer(text)}
 
 
 _FORMATS = {"msg": (".msg", "MSG", _msg_dependencies), "idl": (".idl", "IDL", _idl_dependencies)}
 
 
-def _full_text(root, fmt):
+def _full_text(root: str, fmt: str) -> str:
+    """The definition of ``root`` with its dependencies, depth first, in ``fmt`` (msg, idl)."""
     suffix, tag, dependencies_of = _FORMATS[fmt]
-    seen = set()
+    seen: set[str] = set()
 
-    def append(name, depth):
+    def append(name: str, depth: int) -> str:
         if depth <= 0:
             raise BagError(f"reached the maximum recursion depth resolving {root!r}")
         text = _definition_file(name, suffix)
@@ -142,14 +147,14 @@ def _full_text(root, fmt):
     return append(root, MAX_DEPTH)
 
 
-@functools.lru_cache(maxsize=None)
-def message_definition(type_name):
-    """``(encoding, text)``: the schema of a message type as rosbag2 writes it into an MCAP bag.
+@functools.cache
+def message_definition(type_name: str) -> tuple[str, str]:
+    """``(encoding, text)``: the schema of a message type (``pkg/msg/Name`` as in the bag, or
+    ``pkg/Name``) as rosbag2 writes it into an MCAP bag.
 
-    :param type_name: ``pkg/msg/Name`` (as in the bag) or ``pkg/Name``.
-    :returns: ``("ros2msg", text)``, or ``("ros2idl", text)`` when a ``.msg`` file of the tree
-        is missing but the ``.idl`` files are there.
-    :raises BagError: if the name is invalid or neither form of the definition is installed.
+    ``("ros2msg", text)``, or ``("ros2idl", text)`` when a ``.msg`` file of the tree is missing
+    but the ``.idl`` files are there; a :class:`~pfh_ros.bag.errors.BagError` if the name is
+    invalid or neither form of the definition is installed.
     """
     split_type(type_name)
     try:
@@ -161,12 +166,11 @@ def message_definition(type_name):
             raise BagError(f"no message definition for {type_name!r}: {msg_error}") from None
 
 
-@functools.lru_cache(maxsize=None)
-def type_hash(type_name):
-    """The ``RIHS01_...`` type description hash of a message type, from its installed ``.json``.
-
-    :raises BagError: if the description is missing or does not hold the type's hash.
-    """
+@functools.cache
+def type_hash(type_name: str) -> str:
+    """The ``RIHS01_...`` type description hash of a message type, from its installed
+    ``.json``; a :class:`~pfh_ros.bag.errors.BagError` if the description is missing or does
+    not hold the type's hash."""
     package, namespace, name = split_type(type_name)
     full_name = f"{package}/{namespace}/{name}"
     path = _interface_file(type_name, ".json")

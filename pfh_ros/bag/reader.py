@@ -12,10 +12,14 @@ either way, or does not decompress, ends the read with a BagError naming the chu
 repair`` then keeps the intact chunks (see :mod:`pfh_ros.bag.repair`).
 """
 
+from __future__ import annotations
+
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -59,7 +63,7 @@ def chunk_label(number: int, count: int, offset: int, start: int, end: int) -> s
     return f"chunk {number} of {count} (byte {offset}, log time {start} to {end} ns)"
 
 
-def summary_crc_error(stream, size: int) -> str | None:
+def summary_crc_error(stream: IO[bytes], size: int) -> str | None:
     """Why the summary section of an MCAP file of ``size`` bytes does not match the CRC in its
     footer, or None when it matches (or the writer stored no CRC)."""
     if size < _FOOTER.size + _MAGIC_SIZE:
@@ -91,7 +95,8 @@ class BagMessage:
     sequence: int
 
 
-def _truncated(path, error):
+def _truncated(path: str | Path, error: Exception) -> BagError:
+    """The error for a file that ends or breaks where it should not."""
     return BagError(
         f"{path} is truncated or damaged ({one_line(error)}); if a "
         "recorder was killed, run 'pfh-bag repair' on the bag"
@@ -101,7 +106,7 @@ def _truncated(path, error):
 class _McapFile:
     """One complete MCAP file: its summary, schemas, channels and metadata records."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path):
         self.path = Path(path)
         self.decoders = DecoderFactory()
         try:
@@ -132,16 +137,18 @@ class _McapFile:
             self.close()
             raise BagError(f"{self.path}: MCAP profile {header.profile!r}, not 'ros2'")
 
-    def close(self):
+    def close(self) -> None:
+        """Close the file."""
         self._stream.close()
 
-    def metadata_records(self):
+    def metadata_records(self) -> dict[str, dict[str, str]]:
+        """The MCAP metadata records by name."""
         try:
             return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
         except READ_ERRORS as error:
             raise _truncated(self.path, error) from None
 
-    def topics(self):
+    def topics(self) -> dict[str, md.TopicInfo]:
         """``{topic: TopicInfo}`` from the channels, schemas and statistics of the summary."""
         counts = self.summary.statistics.channel_message_counts if self.summary.statistics else {}
         topics = {}
@@ -157,14 +164,14 @@ class _McapFile:
             )
         return topics
 
-    def messages(self, topics):
+    def messages(self, topics: list[str] | None) -> Iterator[tuple[Any, Any, Any]]:
+        """``(schema, channel, message)`` of the MCAP records on ``topics`` (all for None)."""
         try:
-            for schema, channel, message in self._reader.iter_messages(topics=topics):
-                yield schema, channel, message
+            yield from self._reader.iter_messages(topics=topics)
         except READ_ERRORS as error:
             raise self._damage(error) from None
 
-    def _damage(self, error):
+    def _damage(self, error: Exception) -> BagError:
         """The BagError for a read that failed with ``error``: naming the first chunk that
         does not decompress or fails its CRC, found by checking each in turn."""
         indexes = sorted(self.summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
@@ -188,24 +195,23 @@ class _McapFile:
 
 
 class BagReader:
-    """A bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file, opened for reading.
-
-    :param path: the folder or the file.
-    :raises BagError: if it does not exist, is not a rosbag2 MCAP bag, or is truncated.
+    """A bag folder (with ``metadata.yaml``) or a bare ``.mcap`` file at ``path``, opened for
+    reading; a :class:`~pfh_ros.bag.errors.BagError` if it does not exist, is not a rosbag2
+    MCAP bag, or is truncated.
 
     Attributes: :attr:`files` (paths), :attr:`info` (a
     :class:`~pfh_ros.bag.metadata.BagInfo`: metadata.yaml for a folder, the summaries for a file),
     :attr:`metadata_records` (MCAP metadata records by name, from the first file).
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path):
         self.path = Path(path)
         if self.path.is_dir():
             self.info = md.load_metadata_yaml(self.path)
             self.files = [self.path / f.path for f in self.info.files]
         elif self.path.is_file():
             self.files = [self.path]
-            self.info = None
+            self.info: md.BagInfo | None = None
         else:
             raise BagError(f"{self.path}: no such bag folder or .mcap file")
         self._mcaps = [_McapFile(f) for f in self.files] if self.files else []
@@ -225,27 +231,26 @@ class BagReader:
             self.info = md.BagInfo(topics=self._mcaps[0].topics(), files=[info_file])
         self.metadata_records = self._mcaps[0].metadata_records()
 
-    def __enter__(self):
+    def __enter__(self) -> BagReader:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def close(self):
+    def close(self) -> None:
         """Close the files."""
         for mcap in self._mcaps:
             mcap.close()
 
     @property
-    def topics(self):
+    def topics(self) -> dict[str, md.TopicInfo]:
         """``{topic: TopicInfo}`` of the bag."""
         return self.info.topics
 
-    def require(self, topic, type_name):
-        """Check that the bag has ``topic`` with messages of ``type_name``.
-
-        :raises BagError: naming the topic, the type found and the topics present.
-        """
+    def require(self, topic: str, type_name: str) -> md.TopicInfo:
+        """The bag's ``topic``, checked to hold messages of ``type_name``; a
+        :class:`~pfh_ros.bag.errors.BagError` naming the topic, the type found and the topics
+        present if not."""
         info = self.topics.get(topic)
         if info is None:
             raise BagError(
@@ -256,7 +261,11 @@ class BagReader:
             raise BagError(f"{self.path}: topic {topic!r} holds {info.type}, not {type_name}")
         return info
 
-    def _records(self, topics):
+    def _records(
+        self, topics: Iterable[str] | None
+    ) -> Iterator[tuple[_McapFile, Any, Any, Any, BagMessage]]:
+        """Each MCAP record on ``topics`` (all for None) with its file, as a
+        :class:`BagMessage` too; a topic not in the bag is an error."""
         if topics is not None:
             topics = list(topics)
             for topic in topics:
@@ -282,19 +291,16 @@ class BagReader:
                     ),
                 )
 
-    def messages(self, topics=None):
-        """Yield :class:`BagMessage` in log_time order within each file, file after file.
-
-        :param topics: topic names to keep (all by default); each must be in the bag.
-        """
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """The :class:`BagMessage` on ``topics`` (topic names, each in the bag; all by
+        default) in log_time order within each file, file after file."""
         for *_, bag_message in self._records(topics):
             yield bag_message
 
-    def decoded(self, topics=None):
-        """Yield ``(BagMessage, decoded)``; ``decoded`` has the message's fields as attributes.
-
-        :raises BagError: if a message does not decode with its schema.
-        """
+    def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[BagMessage, Any]]:
+        """``(BagMessage, decoded)`` as :meth:`messages` orders them; ``decoded`` has the
+        message's fields as attributes. A message that does not decode with its schema is a
+        :class:`~pfh_ros.bag.errors.BagError`."""
         for mcap, schema, channel, message, bag_message in self._records(topics):
             if schema is None or channel.message_encoding != "cdr":
                 raise BagError(

@@ -25,6 +25,7 @@ import struct
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
+from typing import Any
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
@@ -41,6 +42,7 @@ from mcap.records import (
     Schema,
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
 from pfh_ros.bag import metadata as md
@@ -57,6 +59,8 @@ _RECORD_HEAD = struct.Struct("<BQ")
 #: A chunk's fixed fields after its record head: start and end time, uncompressed size and
 #: CRC, then the length of the compression name.
 _CHUNK_FIXED = struct.Struct("<QQQII")
+#: The bytes of a file as the walk reads them: in memory or mapped.
+_Bytes = bytes | mmap.mmap
 
 
 @dataclass
@@ -108,7 +112,7 @@ class FileRepair:
     kept_chunks: int = 0
     chunks: int = 0
     expected_messages: int | None = None
-    dropped: list = field(default_factory=list)
+    dropped: list[Dropped] = field(default_factory=list)
 
 
 @dataclass
@@ -116,21 +120,23 @@ class RepairReport:
     """What :func:`repair` did: the files rewritten (with what each kept and dropped), the
     bag's message count after it, and whether ``metadata.yaml`` was written."""
 
-    repaired: list = field(default_factory=list)
-    kept_messages: dict = field(default_factory=dict)
-    files: dict = field(default_factory=dict)
+    repaired: list[Path] = field(default_factory=list)
+    kept_messages: dict[str, int] = field(default_factory=dict)
+    files: dict[str, FileRepair] = field(default_factory=dict)
     message_count: int = 0
     metadata_written: bool = False
 
 
 @dataclass
 class _Salvage:
-    header: Header = None
-    schemas: dict = field(default_factory=dict)
-    channels: dict = field(default_factory=dict)
-    messages: list = field(default_factory=list)
-    metadata: list = field(default_factory=list)
-    attachments: list = field(default_factory=list)
+    """The records of a damaged file that a repair keeps."""
+
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    metadata: list[Metadata] = field(default_factory=list)
+    attachments: list[Attachment] = field(default_factory=list)
     compression: str = "zstd"
     chunk_size: int = 0
     footer: bool = False
@@ -140,7 +146,7 @@ class _Damage(Exception):
     """A record that cannot be read where the walk stands."""
 
 
-def _record_at(data, pos: int):
+def _record_at(data: _Bytes, pos: int) -> tuple[Any, int]:
     """The record starting at ``pos`` and the offset after it; _Damage if it does not parse
     or its length field disagrees with what it holds."""
     if pos + _RECORD_HEAD.size > len(data):
@@ -165,7 +171,7 @@ def _record_at(data, pos: int):
     return record, end
 
 
-def _chunk_at(data, pos: int):
+def _chunk_at(data: _Bytes, pos: int) -> tuple[Chunk, list[Any], int] | None:
     """The chunk whose record starts at ``pos`` (its type byte not trusted), decompressed and
     checked against its CRC: ``(chunk, records, end)``, or None."""
     head = pos + _RECORD_HEAD.size
@@ -185,7 +191,7 @@ def _chunk_at(data, pos: int):
         return None
 
 
-def _next_chunk(data, start: int, known: set) -> int | None:
+def _next_chunk(data: _Bytes, start: int, known: set[int]) -> int | None:
     """The first offset from ``start`` where an intact chunk starts (a chunk offset of an
     intact summary, or a chunk record found by its type byte that passes its CRC)."""
     ahead = sorted(o for o in known if o >= start)
@@ -202,7 +208,7 @@ def _next_chunk(data, start: int, known: set) -> int | None:
     return ahead[0] if ahead else None
 
 
-def _intact_summary(path: Path):
+def _intact_summary(path: Path) -> Summary | None:
     """The summary of ``path`` if it is there and matches its CRC, else None."""
     try:
         with open(path, "rb") as stream:
@@ -214,7 +220,7 @@ def _intact_summary(path: Path):
         return None
 
 
-def _scan(path: Path, data) -> tuple[_Salvage, FileRepair]:
+def _scan(path: Path, data: _Bytes) -> tuple[_Salvage, FileRepair]:
     """Walk ``data`` (the bytes of ``path``) and keep everything intact; see the module
     docstring."""
     found, result = _Salvage(), FileRepair(path)
@@ -227,7 +233,8 @@ def _scan(path: Path, data) -> tuple[_Salvage, FileRepair]:
     numbers = {offset: n for n, offset in enumerate(sorted(indexes), 1)}
     seen, pending, dropped = set(), None, []
 
-    def keep(records, chunk=True):
+    def keep(records: list[Any], chunk: bool = True) -> None:
+        """Keep the schemas, channels and messages of ``records`` (a chunk's unless not)."""
         result.kept_chunks += chunk
         for item in records:
             if isinstance(item, Schema):
@@ -237,7 +244,10 @@ def _scan(path: Path, data) -> tuple[_Salvage, FileRepair]:
             elif isinstance(item, Message) and item.channel_id in found.channels:
                 found.messages.append(item)
 
-    def drop(offset, reason, chunk=None, end=None):
+    def drop(
+        offset: int, reason: str, chunk: Chunk | None = None, end: int | None = None
+    ) -> Dropped:
+        """Note what is dropped at ``offset`` and why, with what the file still tells."""
         entry = Dropped(offset=offset, reason=reason, end=end)
         if chunk is not None:
             entry.chunk = numbers.get(offset, len(seen))
@@ -324,7 +334,7 @@ def _check_footer(found: _Salvage, result: FileRepair, size: int) -> None:
     )
 
 
-def _rewrite(path, salvage, info_for_record):
+def _rewrite(path: Path, salvage: _Salvage, info_for_record: md.BagInfo | None) -> None:
     """Write ``salvage`` as a complete MCAP file at ``path`` (a stale one is replaced)."""
     with open(path, "wb") as stream:
         writer = Writer(
@@ -371,7 +381,8 @@ def _rewrite(path, salvage, info_for_record):
         os.fsync(stream.fileno())
 
 
-def _salvage_info(salvage, relative):
+def _salvage_info(salvage: _Salvage, relative: str) -> md.BagInfo:
+    """The metadata of a salvaged file, named ``relative`` in its bag."""
     info = md.BagInfo()
     file_info = md.FileInfo(path=relative)
     for channel in salvage.channels.values():
@@ -433,7 +444,8 @@ def _repair_file(path: Path, relative: str) -> FileRepair | None:
     return result
 
 
-def _bag_files(folder):
+def _bag_files(folder: Path) -> list[Path]:
+    """The ``<bag>_<N>.mcap`` files of a bag folder in the order of N."""
     pattern = re.compile(rf"^{re.escape(folder.name)}_(\d+)\.mcap$")
     numbered = []
     for entry in folder.iterdir():
@@ -463,13 +475,10 @@ def _metadata_readable(folder: Path) -> bool:
     return True
 
 
-def repair(path):
-    """Complete or salvage the bag folder or bare ``.mcap`` file at ``path``; see the module
-    docstring.
-
-    :returns: a :class:`RepairReport`.
-    :raises BagError: if ``path`` is not a bag, or a file cannot be read or written.
-    """
+def repair(path: str | Path) -> RepairReport:
+    """Complete or salvage the bag folder or bare ``.mcap`` file at ``path`` (see the module
+    docstring) and report what was done; a :class:`~pfh_ros.bag.errors.BagError` if ``path``
+    is not a bag, or a file cannot be read or written."""
     path = Path(path)
     report = RepairReport()
     if path.is_file():

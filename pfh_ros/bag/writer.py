@@ -15,10 +15,14 @@ the file every half ``flush_period``, so that a SIGKILL or power cut loses at mo
 ``flush_period`` of messages; ``pfh-bag repair`` then completes the bag.
 """
 
+from __future__ import annotations
+
 import os
 import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
@@ -40,13 +44,12 @@ COMPRESSIONS = {
 class WriterOptions:
     """How a bag is written. The defaults live in ``config/recorder.yaml``.
 
-    :param compression: chunk compression, one of ``zstd``, ``lz4``, ``none``.
-    :param chunk_size: bytes of messages after which a chunk is closed, > 0.
-    :param flush_period: s, at most this much is lost when the writer is killed, > 0.
-    :param max_file_size: bytes after which a new file is started; 0 for no split, else at
-        least 1024.
-    :param max_file_duration: s of log_time after which a new file is started; 0 for no split.
-    :param fsync: also sync the file to the disk at each flush (survives a power cut).
+    ``compression`` is the chunk compression, one of ``zstd``, ``lz4``, ``none``;
+    ``chunk_size`` the bytes of messages after which a chunk is closed (> 0); ``flush_period``
+    the seconds of messages at most lost when the writer is killed (> 0); ``max_file_size`` the
+    bytes after which a new file is started (0 for no split, else at least 1024);
+    ``max_file_duration`` the seconds of log_time after which a new file is started (0 for no
+    split); ``fsync`` also syncs the file to the disk at each flush (survives a power cut).
     """
 
     compression: str
@@ -56,7 +59,7 @@ class WriterOptions:
     max_file_duration: float = 0.0
     fsync: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.compression not in COMPRESSIONS:
             raise BagError(f"compression {self.compression!r}: allowed {sorted(COMPRESSIONS)}")
         if not isinstance(self.chunk_size, int) or self.chunk_size <= 0:
@@ -78,43 +81,51 @@ class WriterOptions:
 
 @dataclass
 class _Topic:
+    """A topic of the bag: its metadata, schema and channel in the open file."""
+
     info: md.TopicInfo
     encoding: str
     definition: str
     channel_id: int = 0
 
 
-def _os_error(action, path, error):
+def _os_error(action: str, path: str | Path, error: OSError) -> BagError:
+    """The error for an ``action`` on ``path`` that the operating system refused."""
     return BagError(f"cannot {action} {path}: {error.strerror or error}")
 
 
 class BagWriter:
     """Writes one rosbag2 MCAP bag; use as a context manager or call :meth:`close`.
 
-    :param path: the bag folder to create; its name is the bag's name. It must not exist.
-    :param options: a :class:`WriterOptions`.
-    :param custom_data: ``str -> str`` pairs for ``metadata.yaml``'s ``custom_data``; the
-        :attr:`custom_data` dict may be changed until :meth:`close`.
-    :param library: the MCAP header's library string.
-    :raises BagError: if the folder exists or cannot be created.
+    ``path`` is the bag folder to create (its name is the bag's name; it must not exist: a
+    :class:`~pfh_ros.bag.errors.BagError` if it does or cannot be created), ``options`` a
+    :class:`WriterOptions`, ``custom_data`` ``str -> str`` pairs for ``metadata.yaml``'s
+    ``custom_data`` (the :attr:`custom_data` dict may be changed until :meth:`close`) and
+    ``library`` the MCAP header's library string.
 
     All methods are thread safe.
     """
 
-    def __init__(self, path, options, custom_data=None, library="pfh_ros"):
+    def __init__(
+        self,
+        path: str | Path,
+        options: WriterOptions,
+        custom_data: Mapping[str, str] | None = None,
+        library: str = "pfh_ros",
+    ):
         self.path = Path(path)
         self.options = options
         self.custom_data = dict(custom_data or {})
         self._library = library
-        self._topics = {}
-        self._metadata_records = []
-        self._files = []
+        self._topics: dict[str, _Topic] = {}
+        self._metadata_records: list[tuple[str, dict[str, str]]] = []
+        self._files: list[md.FileInfo] = []
         self._lock = threading.Lock()
-        self._stream = None
-        self._mcap = None
-        self._schema_ids = {}
+        self._stream: IO[bytes] | None = None
+        self._mcap: Writer | None = None
+        self._schema_ids: dict[str, int] = {}
         self._unflushed = False
-        self._error = None
+        self._error: BagError | None = None
         self._closed = False
         if os.path.lexists(self.path):
             raise BagError(
@@ -131,29 +142,29 @@ class BagWriter:
         self._flusher = threading.Thread(target=self._flush_loop, name="bag-flush", daemon=True)
         self._flusher.start()
 
-    def __enter__(self):
+    def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
-    def name(self):
+    def name(self) -> str:
         """The bag's name (its folder's name)."""
         return self.path.name
 
     @property
-    def files(self):
+    def files(self) -> list[Path]:
         """Paths of the ``.mcap`` files written so far."""
         return [self.path / f.path for f in self._files]
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Messages written so far."""
         return sum(f.message_count for f in self._files)
 
     @property
-    def info(self):
+    def info(self) -> md.BagInfo:
         """A :class:`~pfh_ros.bag.metadata.BagInfo` of what has been written so far."""
         return md.BagInfo(
             topics={n: t.info for n, t in self._topics.items()},
@@ -161,13 +172,19 @@ class BagWriter:
             custom_data=dict(self.custom_data),
         )
 
-    def add_topic(self, name, type_name, offered_qos_profiles="", type_description_hash=None):
+    def add_topic(
+        self,
+        name: str,
+        type_name: str,
+        offered_qos_profiles: str = "",
+        type_description_hash: str | None = None,
+    ) -> None:
         """Declare a topic before its first message.
 
-        :param offered_qos_profiles: the publishers' QoS, as
-            :func:`~pfh_ros.bag.metadata.qos_profiles_yaml` text.
-        :param type_description_hash: ``RIHS01_...``; by default the installed type's hash.
-        :raises BagError: if the topic exists with another type or the type is not installed.
+        ``offered_qos_profiles`` is the publishers' QoS as
+        :func:`~pfh_ros.bag.metadata.qos_profiles_yaml` text, ``type_description_hash`` the
+        ``RIHS01_...`` hash (by default the installed type's). A topic that exists with
+        another type, or a type not installed, is a :class:`~pfh_ros.bag.errors.BagError`.
         """
         with self._lock:
             if name in self._topics:
@@ -196,7 +213,7 @@ class BagWriter:
             self._topics[name] = topic
             self._guard(self._register, topic)
 
-    def add_metadata(self, name, data):
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """Add an MCAP metadata record (``str -> str``) to this file and every later one, and
         its entries to :attr:`custom_data` as ``"<name>.<key>"``."""
         if name == "rosbag2":
@@ -209,11 +226,14 @@ class BagWriter:
             self._guard(self._mcap.add_metadata, *record)
             self._unflushed = True
 
-    def write(self, topic, data, log_time, publish_time, sequence=0):
+    def write(
+        self, topic: str, data: bytes, log_time: int, publish_time: int, sequence: int = 0
+    ) -> None:
         """Write one message: its serialized CDR bytes, log_time and publish_time in ns.
 
-        :raises BagError: for an unknown topic, or when the disk refuses the write (the
-            writer then refuses everything; :meth:`close` keeps what reached the disk).
+        A :class:`~pfh_ros.bag.errors.BagError` for an unknown topic, or when the disk refuses
+        the write (the writer then refuses everything; :meth:`close` keeps what reached the
+        disk).
         """
         with self._lock:
             entry = self._topics.get(topic)
@@ -238,18 +258,18 @@ class BagWriter:
             entry.info.message_count += 1
             self._unflushed = True
 
-    def flush(self):
+    def flush(self) -> None:
         """Close the open chunk and push the file to the OS (and the disk, with ``fsync``)."""
         with self._lock:
             if self._unflushed and self._error is None and not self._closed:
                 self._guard(self._flush_file)
 
-    def close(self):
+    def close(self) -> None:
         """Finish the last file (summary, indexes, ``rosbag2`` record) and write
         ``metadata.yaml``. Idempotent.
 
-        :raises BagError: if the disk refused a write; what reached the disk stays in the
-            folder for ``pfh-bag repair``.
+        A :class:`~pfh_ros.bag.errors.BagError` if the disk refused a write; what reached the
+        disk stays in the folder for ``pfh-bag repair``.
         """
         self._stop.set()
         self._flusher.join()
@@ -276,20 +296,23 @@ class BagWriter:
 
     # Everything below runs with the lock held.
 
-    def _check_open(self):
+    def _check_open(self) -> None:
+        """Refuse to go on once closed or after a write error."""
         if self._closed:
             raise BagError(f"bag {self.path} is closed")
         if self._error is not None:
             raise self._error
 
-    def _guard(self, function, *args):
+    def _guard(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)``, an OSError kept as the writer's error and raised as one."""
         try:
             return function(*args)
         except OSError as error:
             self._error = _os_error("write", self.files[-1] if self._files else self.path, error)
             raise self._error from None
 
-    def _open_file(self):
+    def _open_file(self) -> None:
+        """Start the next ``.mcap`` file with every topic and metadata record."""
         relative = f"{self.name}_{len(self._files)}.mcap"
         try:
             self._stream = open(self.path / relative, "xb")
@@ -309,7 +332,8 @@ class BagWriter:
             self._guard(self._mcap.add_metadata, *record)
         self._guard(self._flush_file)
 
-    def _register(self, topic):
+    def _register(self, topic: _Topic) -> None:
+        """The schema (once per type) and channel of ``topic`` in the open file."""
         schema_id = self._schema_ids.get(topic.info.type)
         if schema_id is None:
             schema_id = self._mcap.register_schema(
@@ -326,13 +350,15 @@ class BagWriter:
             },
         )
 
-    def _flush_file(self):
+    def _flush_file(self) -> None:
+        """Close the open chunk and push it to the OS (and the disk, with ``fsync``)."""
         self._mcap.flush()
         if self.options.fsync:
             os.fsync(self._stream.fileno())
         self._unflushed = False
 
-    def _finish_file(self):
+    def _finish_file(self) -> None:
+        """Complete the open file: the ``rosbag2`` record, summary and indexes."""
         self._mcap.add_metadata(
             "rosbag2", {"serialized_metadata": md.serialized_metadata(self.info)}
         )
@@ -343,11 +369,13 @@ class BagWriter:
         self._stream.close()
         self._stream = None
 
-    def _split(self):
+    def _split(self) -> None:
+        """Finish the open file and start the next."""
         self._finish_file()
         self._open_file()
 
-    def _flush_loop(self):
+    def _flush_loop(self) -> None:
+        """The background flush every half ``flush_period`` until :meth:`close`."""
         while not self._stop.wait(self.options.flush_period / 2):
             try:
                 self.flush()

@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from pfh_ros.analysis.recording import analyze, format_sweep, load_settings
 from pfh_ros.analysis.summary import format_table3

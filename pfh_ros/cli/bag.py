@@ -12,7 +12,7 @@ import argparse
 import json
 import re
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.info import format_bag_info
@@ -23,18 +23,21 @@ from pfh_ros.cli.output import closed_stdout_ok
 CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `ros2 bag play`)
 
 
-def _info(args):
+def _info(args: argparse.Namespace) -> int:
+    """``pfh-bag info``: print what the bag holds."""
     print(format_bag_info(args.bag))
+    return 0
 
 
-def _repair(args):
+def _repair(args: argparse.Namespace) -> int:
+    """``pfh-bag repair``: complete the bag and print what was done."""
     report = repair(args.bag)
     if not report.repaired and not report.metadata_written:
         print(
             f"{args.bag}: complete, nothing to repair ({report.message_count} messages; "
             "every chunk and the summary pass their CRC)"
         )
-        return
+        return 0
     for path in report.repaired:
         result = report.files[path.name]
         of = "" if result.expected_messages is None else f" of {result.expected_messages}"
@@ -47,9 +50,10 @@ def _repair(args):
     if report.metadata_written:
         print(f"wrote {args.bag}/metadata.yaml")
     print(f"{args.bag}: {report.message_count} messages")
+    return 0
 
 
-def play_arguments(args):
+def play_arguments(args: argparse.Namespace) -> list[str]:
     """The ``--ros-args`` of replay_node for the options of ``pfh-bag play``; options left out
     keep replay_node's defaults (``config/replay.yaml``)."""
     values = {
@@ -71,16 +75,15 @@ def play_arguments(args):
     return ros_args
 
 
-def _play(args):
+def _play(args: argparse.Namespace) -> int:
+    """``pfh-bag play``: replay_node on the bag (checked readable first); its exit status."""
     from pfh_ros.nodes.replay_node import main as replay_main
 
     BagReader(args.bag).close()
-    status = replay_main(["pfh-bag"] + play_arguments(args))
-    if status:
-        raise SystemExit(status)
+    return replay_main(["pfh-bag", *play_arguments(args)])
 
 
-def parser():
+def parser() -> argparse.ArgumentParser:
     """The ``pfh-bag`` argument parser."""
     top = argparse.ArgumentParser(prog="pfh-bag", description=__doc__.split("\n\n")[0])
     commands = top.add_subparsers(dest="command", required=True)
@@ -135,11 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     :data:`sys.argv`'s); returns the exit status."""
     args = parser().parse_args(argv)
     try:
-        args.run(args)
+        return args.run(args)
     except BagError as error:
         print(f"pfh-bag: error: {error}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

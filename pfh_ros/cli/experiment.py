@@ -18,11 +18,16 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING
 
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, ParamSpec, load_settings
+
+if TYPE_CHECKING:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
 
 EXPERIMENT_SPECS: dict[str, ParamSpec] = {
     s.name: s
@@ -151,7 +156,9 @@ class _Nodes:
         return status
 
 
-def _wait_until_ready(node, executor, deadline: float, nodes: _Nodes) -> None:
+def _wait_until_ready(
+    node: Node, executor: SingleThreadedExecutor, deadline: float, nodes: _Nodes
+) -> None:
     """Until the recorder subscribes to every experiment topic, the actuator publishes and the
     generator's ~/start is served; raises RuntimeError naming what is missing at the deadline."""
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import os
 import sys
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 Main = Callable[[Sequence[str] | None], int]
 

@@ -87,7 +87,7 @@ class ActuatorModel:
         h = (self.C[0] @ np.linalg.solve(resolvent, np.broadcast_to(self.B, (s.size, 2, 1))))[:, 0]
         return h[:, None] * self.gains
 
-    def discretise(self, dt: float, hold: Hold = "zoh") -> "DiscreteModel":
+    def discretise(self, dt: float, hold: Hold = "zoh") -> DiscreteModel:
         """The exact discretisation for a step of ``dt`` seconds (see :class:`DiscreteModel`)."""
         return DiscreteModel(self, dt, hold)
 

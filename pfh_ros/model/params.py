@@ -14,9 +14,10 @@ an overlay on it, turns them on. A file may leave them out: the values of
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from pfh_ros.config import (
     ConfigError,
@@ -385,7 +386,7 @@ class ActuatorParams:
     @classmethod
     def from_mapping(
         cls, values: Mapping[str, Any], prefix: str = f"{SECTION}."
-    ) -> "ActuatorParams":
+    ) -> ActuatorParams:
         """Validate a mapping of the ``model`` keys; ``hydraulic_gain`` may be left out, and
         so may the non-ideal keys (they then take the values of ``config/actuator.yaml``).
 
@@ -414,7 +415,7 @@ class ActuatorParams:
             )
         return cls(**checked)
 
-    def replace(self, **changes: Any) -> "ActuatorParams":
+    def replace(self, **changes: Any) -> ActuatorParams:
         """A copy with ``changes`` applied and validated as a whole.
 
         Changing a piston diameter without the gain re-derives the gain from the diameters.

@@ -23,7 +23,8 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -105,7 +106,9 @@ class JointStateBytes:
         """The serialized message of one sample."""
         buffer = self._buffer
         struct.pack_into("<iI", buffer, 4, *divmod(sample.stamp_ns, 1_000_000_000))
-        for offset, values in zip(self._arrays, (sample.position, sample.velocity, sample.effort)):
+        for offset, values in zip(
+            self._arrays, (sample.position, sample.velocity, sample.effort), strict=True
+        ):
             _THREE_DOUBLES.pack_into(buffer, offset, *values)
         return bytes(buffer)
 

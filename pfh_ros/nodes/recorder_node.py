@@ -17,7 +17,6 @@ ERROR in ``/diagnostics``; what reached the disk can be completed with ``pfh-bag
 from __future__ import annotations
 
 import datetime
-import importlib
 import importlib.metadata
 import json
 import os
@@ -25,17 +24,20 @@ import re
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
@@ -173,6 +175,8 @@ class _Recorded:
 
 @dataclass
 class _ParameterRequest:
+    """The request for another node's parameters, stored in the bag at its start."""
+
     node: str
     client: AsyncParameterClient
     requested: bool = False
@@ -181,13 +185,16 @@ class _ParameterRequest:
 
 @dataclass
 class _Bag:
+    """The bag being written: its writer, its start (monotonic s) and parameter requests."""
+
     writer: BagWriter
     started: float
-    parameter_requests: list = field(default_factory=list)
+    parameter_requests: list[_ParameterRequest] = field(default_factory=list)
     deadline: float = 0.0
 
 
-def _duration(value) -> dict[str, int]:
+def _duration(value: Duration) -> dict[str, int]:
+    """A QoS duration as rosbag2 stores it, ``{sec, nsec}``."""
     ns = value.nanoseconds
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
@@ -218,7 +225,7 @@ def package_version() -> str:
 class RecorderNode(Node):
     """The recorder; see the module docstring. Parameters: ``config/recorder.yaml``."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any):
         super().__init__("recorder_node", **kwargs)
         defaults = config_defaults(CONFIG)
         self.settings = declare_from_specs(self, RECORDER_SPECS, defaults)
@@ -363,20 +370,22 @@ class RecorderNode(Node):
 
     # Service handlers
 
-    def _trigger(self, action, response):
+    def _trigger(
+        self, action: Callable[[], tuple[bool, str]], response: Trigger.Response
+    ) -> Trigger.Response:
         response.success, response.message = action()
         return response
 
-    def _on_start(self, request, response):
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         return self._trigger(self.start, response)
 
-    def _on_stop(self, request, response):
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         return self._trigger(self.stop, response)
 
-    def _on_pause(self, request, response):
+    def _on_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         return self._trigger(self.pause, response)
 
-    def _on_resume(self, request, response):
+    def _on_resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         return self._trigger(self.resume, response)
 
     # Internals (the lock is held where a name ends in _locked or says so)
@@ -427,7 +436,7 @@ class RecorderNode(Node):
             self._regex is not None and self._regex.fullmatch(topic) is not None
         )
 
-    def _discover(self):
+    def _discover(self) -> None:
         known = {e.topic: e for e in self._recorded}
         added = []
         for topic, types in self.get_topic_names_and_types():
@@ -469,7 +478,7 @@ class RecorderNode(Node):
         for entry in added:
             self.get_logger().info(f"recording {entry.topic} ({entry.type_name})")
 
-    def _subscribe(self, python_class, topic: str, offers: list[QoSProfile]):
+    def _subscribe(self, python_class: type, topic: str, offers: list[QoSProfile]) -> Any:
         return self.create_subscription(
             python_class,
             topic,
@@ -479,7 +488,7 @@ class RecorderNode(Node):
             raw=True,
         )
 
-    def _follow_publishers(self, entry: _Recorded):
+    def _follow_publishers(self, entry: _Recorded) -> None:
         """Count the publishers (drops are only attributed with one), and subscribe again if
         a new publisher offers less than the subscription requests (a best-effort publisher
         does not talk to a reliable subscription)."""
@@ -503,11 +512,11 @@ class RecorderNode(Node):
             f"{wanted.durability.name.lower()} durability for new publishers"
         )
 
-    def _refuse(self, topic: str, why: str):
+    def _refuse(self, topic: str, why: str) -> None:
         self._refused.add(topic)
         self.get_logger().warning(f"{topic} {why}")
 
-    def _receive_loop(self):
+    def _receive_loop(self) -> None:
         fast, slow = self.settings["poll_period"], self.settings["idle_poll_period"]
         sleep = fast
         while not self._stop_event.is_set():
@@ -541,7 +550,7 @@ class RecorderNode(Node):
             self._stop_event.set()
         return taken
 
-    def _store_locked(self, entry: _Recorded, data: bytes, info: dict):
+    def _store_locked(self, entry: _Recorded, data: bytes, info: dict[str, Any]) -> None:
         sequence = info.get("publication_sequence_number")
         if sequence is not None:
             if (
@@ -557,7 +566,7 @@ class RecorderNode(Node):
             entry.topic, data, info["received_timestamp"], info["source_timestamp"], sequence or 0
         )
 
-    def _fail_locked(self, exc: BagError):
+    def _fail_locked(self, exc: BagError) -> None:
         bag, self._bag = self._bag, None
         self._error = str(exc)
         self.get_logger().error(f"recording stopped: {exc}")
@@ -567,7 +576,7 @@ class RecorderNode(Node):
             except BagError:
                 pass
 
-    def _collect_parameters(self):
+    def _collect_parameters(self) -> None:
         with self._lock:
             bag = self._bag
         if bag is None:
@@ -586,13 +595,15 @@ class RecorderNode(Node):
             elif late:
                 self._store_parameters(bag, request, None)
 
-    def _on_list(self, future, request, bag):
+    def _on_list(self, future: Future, request: _ParameterRequest, bag: _Bag) -> None:
         names = list(future.result().result.names) if future.result() else []
         request.client.get_parameters(
             names, callback=lambda f, r=request, b=bag, n=names: self._on_get(f, r, b, n)
         )
 
-    def _on_get(self, future, request, bag, names):
+    def _on_get(
+        self, future: Future, request: _ParameterRequest, bag: _Bag, names: list[str]
+    ) -> None:
         values = future.result().values if future.result() else None
         self._store_parameters(
             bag,
@@ -601,11 +612,13 @@ class RecorderNode(Node):
             if values is None
             else {
                 name: json.dumps(parameter_value_to_python(value), default=list)
-                for name, value in zip(names, values)
+                for name, value in zip(names, values, strict=False)
             },
         )
 
-    def _store_parameters(self, bag, request, values):
+    def _store_parameters(
+        self, bag: _Bag, request: _ParameterRequest, values: dict[str, str] | None
+    ) -> None:
         if request.done:
             return
         request.done = True
@@ -617,7 +630,7 @@ class RecorderNode(Node):
         except BagError as exc:
             self.get_logger().warning(f"parameters of {request.node} not recorded: {exc}")
 
-    def _report(self):
+    def _report(self) -> None:
         with self._lock:
             bag, paused, error = self._bag, self._paused, self._error
             recorded = list(self._recorded)

@@ -13,12 +13,14 @@ from __future__ import annotations
 import re
 import threading
 import time
-from typing import Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import yaml
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -105,7 +107,7 @@ def recorded_qos(offered_qos_profiles: str, depth: int) -> QoSProfile:
 class ReplayNode(Node):
     """The player; see the module docstring. Parameters: ``config/replay.yaml``."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any):
         super().__init__("replay_node", **kwargs)
         self.settings = declare_from_specs(self, REPLAY_SPECS, config_defaults(CONFIG))
         if not self.settings["bag"]:
@@ -126,7 +128,7 @@ class ReplayNode(Node):
                 f"{self.settings['topics_regex']!r} matches none of "
                 f"the bag's topics {sorted(self._reader.topics)}",
             )
-        self._outputs = {}
+        self._outputs: dict[str, Publisher] = {}
         for topic in self._played:
             try:
                 python_class = message_class(topic.type)
@@ -161,19 +163,21 @@ class ReplayNode(Node):
         self._reader.close()
         super().destroy_node()
 
-    def _on_pause(self, request, response):
+    def _on_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success = not self._paused.is_set()
         response.message = "paused" if response.success else "already paused"
         self._paused.set()
         return response
 
-    def _on_resume(self, request, response):
+    def _on_resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success = self._paused.is_set()
         response.message = "playing" if response.success else "not paused"
         self._paused.clear()
         return response
 
-    def _play(self):
+    def _play(self) -> None:
+        """The player thread: wait for subscribers, play (again with ``loop``), then end the
+        node's context, the replies of reliable subscribers waited for."""
         try:
             self._wait_for_subscribers()
             while not self._stopping.is_set():
@@ -188,7 +192,8 @@ class ReplayNode(Node):
             self.get_logger().info("playback finished")
             stopping.request("playback finished")
 
-    def _wait_for_subscribers(self):
+    def _wait_for_subscribers(self) -> None:
+        """Until every topic has ``wait_for_subscribers`` subscribers, or the node stops."""
         wanted = self.settings["wait_for_subscribers"]
         while (
             wanted
@@ -197,7 +202,8 @@ class ReplayNode(Node):
         ):
             time.sleep(0.01)
 
-    def _play_once(self):
+    def _play_once(self) -> None:
+        """Publish the bag once at its recorded timing, with /clock and pauses."""
         rate = self.settings["rate"]
         period = 1.0 / self.settings["clock_frequency"] if self._clock_out else None
         bag_start = self._reader.info.start_time + int(self.settings["start_offset"] * 1e9)
@@ -233,28 +239,33 @@ class _BagClock:
     def __init__(self, bag_start: int, rate: float):
         self.bag_start = bag_start
         self.rate = rate
-        self.wall_start = None
-        self.held_at = None
+        self.wall_start: float | None = None
+        self.held_at: float | None = None
 
-    def run(self, now: float):
+    def run(self, now: float) -> None:
+        """Bag time runs from the monotonic instant ``now`` (s) on, a pause ended."""
         if self.wall_start is None:
             self.wall_start = now
         if self.held_at is not None:
             self.wall_start += now - self.held_at
             self.held_at = None
 
-    def hold(self, now: float):
+    def hold(self, now: float) -> None:
+        """Bag time stops at the monotonic instant ``now`` (s) until :meth:`run`."""
         if self.held_at is None and self.wall_start is not None:
             self.held_at = now
 
     def wall_time(self, log_time: int) -> float:
+        """The monotonic instant (s) at which ``log_time`` (ns) is due."""
         return self.wall_start + (log_time - self.bag_start) * 1e-9 / self.rate
 
     def bag_time(self, now: float) -> int:
+        """The bag time (ns) at the monotonic instant ``now`` (s)."""
         return self.bag_start + int((now - self.wall_start) * self.rate * 1e9)
 
 
 def _stamp(ns: int) -> Time:
+    """A builtin_interfaces Time of ``ns`` nanoseconds."""
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 

@@ -11,16 +11,18 @@ with the rest of the settings and refused, with the reason, if the result is not
 
 Timing: a dedicated thread sleeps to absolute deadlines of the steady clock (rclpy's Timer
 loses ticks at 1 kHz on a 2-core machine; ``Clock.sleep_until`` keeps the rate but, measured,
-costs twice the CPU of this plain wait, a jump callback and an event per call). After a stall it catches up on the missed
-deadlines at once, up to :data:`MAX_LAG_NS`, so the count of messages holds. Under ``use_sim_time`` the thread still wakes at
-``rate_hz`` of wall time but publishes only when the ROS clock has advanced by a period.
+costs twice the CPU of this plain wait, a jump callback and an event per call). After a stall
+it catches up on the missed deadlines at once, up to :data:`MAX_LAG_NS`, so the count of
+messages holds. Under ``use_sim_time`` the thread still wakes at ``rate_hz`` of wall time but
+publishes only when the ROS clock has advanced by a period.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -91,7 +93,8 @@ class WaveformNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
-            f"{settings.waveform.describe()}, gain {settings.amplifier_gain:g}, at {values['rate_hz']:g} Hz"
+            f"{settings.waveform.describe()}, gain {settings.amplifier_gain:g}, "
+            f"at {values['rate_hz']:g} Hz"
             + ("" if values["autostart"] else "; waiting for ~/start")
         )
         self._halt = threading.Event()

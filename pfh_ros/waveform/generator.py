@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping
 from pfh_ros.waveform.shapes import AMPLIFIER_GAIN, CYCLIC_KINDS, SHAPES, WAVEFORM_SPECS, Waveform
@@ -122,7 +123,7 @@ class GeneratorSettings:
             )
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "GeneratorSettings":
+    def from_mapping(cls, values: Mapping[str, Any]) -> GeneratorSettings:
         """Build from a mapping holding exactly the keys of :data:`SETTING_NAMES`."""
         unknown = sorted(set(values) - set(SETTING_NAMES))
         if unknown:

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -236,7 +237,7 @@ class Waveform:
             object.__setattr__(self, "samples", read_waveform_csv(self.file_path))
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "Waveform":
+    def from_mapping(cls, values: Mapping[str, Any]) -> Waveform:
         """Build from a mapping holding exactly the keys of :data:`WAVEFORM_SPECS`."""
         return cls(**check_mapping(WAVEFORM_SPECS, values))
 
@@ -251,7 +252,8 @@ class Waveform:
         level = f"{self.amplitude_pp:g} Vpp, {self.offset:g} V offset"
         if self.waveform == "chirp":
             return (
-                f"chirp, {level}, {self.chirp_start_frequency:g} to {self.chirp_end_frequency:g} Hz "
+                f"chirp, {level}, "
+                f"{self.chirp_start_frequency:g} to {self.chirp_end_frequency:g} Hz "
                 f"in {self.chirp_time:g} s ({self.chirp_sweep})"
             )
         if self.waveform in ("step", "ramp"):
@@ -259,7 +261,7 @@ class Waveform:
             return f"{self.waveform}, {level}, rising at {self.step_time:g} s{rise}"
         return f"{self.waveform}, {level}, {self.frequency:g} Hz"
 
-    def scaled(self, gain: float) -> "Waveform":
+    def scaled(self, gain: float) -> Waveform:
         """The waveform after an amplifier of voltage gain ``gain`` (amplitude and offset scaled).
 
         ``file`` is refused: its voltages come from the CSV, not from amplitude and offset."""

@@ -64,7 +64,8 @@ def bouc_wen_loop_amplitude(pp: float, alpha: float, beta: float, gamma: float) 
 
 
 def bouc_wen_scale(pp: float, alpha: float, beta: float, gamma: float) -> float:
-    """s such that the steady loop of ``pp`` volts has the stroke of ``pp`` volts: s = pp/(pp - 2H)."""
+    """The scale s such that the steady loop of ``pp`` volts has the stroke of ``pp`` volts:
+    s = pp/(pp - 2H)."""
     return pp / (pp - 2.0 * bouc_wen_loop_amplitude(pp, alpha, beta, gamma))
 
 
@@ -90,7 +91,7 @@ class PrandtlIshlinskii:
     @classmethod
     def from_params(
         cls, count: int, threshold_max: float, fraction: float, scale: float = 1.0
-    ) -> "PrandtlIshlinskii":
+    ) -> PrandtlIshlinskii:
         """The operator of the parameter file: ``count`` plays evenly up to ``threshold_max``,
         weight ``fraction`` shared among them, the rest linear, all times ``scale``."""
         thresholds = threshold_max * np.arange(1, count + 1) / count
@@ -111,7 +112,7 @@ class PrandtlIshlinskii:
             out[k] = self.w0 * x + self.weights @ z
         return out
 
-    def inverse(self) -> "PrandtlIshlinskii":
+    def inverse(self) -> PrandtlIshlinskii:
         """The PI operator P^-1 with P^-1[P[V]] = V for histories starting without memory:
         r'_j = w0*r_j + sum_{i<j} w_i*(r_j - r_i), w'_0 = 1/w0,
         w'_j = -w_j / ((w0 + sum_{i<=j} w_i) * (w0 + sum_{i<j} w_i))."""

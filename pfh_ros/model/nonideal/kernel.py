@@ -34,7 +34,9 @@ NO_HYSTERESIS, BOUC_WEN, PRANDTL_ISHLINSKII = 0, 1, 2
 
 
 @njit(cache=True)
-def drive_stage(v0: float, c0: float, c1: float, dt: float, cap: float, res: float, limit: float):
+def drive_stage(
+    v0: float, c0: float, c1: float, dt: float, cap: float, res: float, limit: float
+) -> tuple[float, float]:
     """Stack voltage and amplifier current after ``dt`` for a command linear from c0 to c1.
 
     The amplifier is a voltage source behind ``res`` (0: none) with current limit ``limit``
@@ -127,7 +129,17 @@ def hysteresis_update(kind: int, hyst: np.ndarray, v0: float, v1: float, hp: np.
 
 
 @njit(cache=True)
-def _propagate(x, out, phi, gam, ramp, u0, u1, force, friction):
+def _propagate(
+    x: np.ndarray,
+    out: np.ndarray,
+    phi: np.ndarray,
+    gam: np.ndarray,
+    ramp: np.ndarray,
+    u0: float,
+    u1: float,
+    force: float,
+    friction: float,
+) -> None:
     n = x.size
     du = u1 - u0
     for i in range(n):
@@ -140,7 +152,7 @@ def _propagate(x, out, phi, gam, ramp, u0, u1, force, friction):
 
 
 @njit(cache=True)
-def _hold_force(x, holdrow, u, force):
+def _hold_force(x: np.ndarray, holdrow: np.ndarray, u: float, force: float) -> float:
     """The friction force that keeps the sliding body's acceleration at zero."""
     n = x.size
     accel = holdrow[n] * u + holdrow[n + 1] * force
@@ -150,7 +162,21 @@ def _hold_force(x, holdrow, u, force):
 
 
 @njit(cache=True)
-def _span(x, work, phi, gam, ramp, level, mode, done, top, u0, u1, force, friction):
+def _span(
+    x: np.ndarray,
+    work: np.ndarray,
+    phi: np.ndarray,
+    gam: np.ndarray,
+    ramp: np.ndarray,
+    level: int,
+    mode: int,
+    done: int,
+    top: int,
+    u0: float,
+    u1: float,
+    force: float,
+    friction: float,
+) -> None:
     """Propagate over the piece [done, done + 2**(top-level)] (units 2**-top of the substep)."""
     total = float(1 << top)
     span = 1 << (top - level)
@@ -162,7 +188,16 @@ def _span(x, work, phi, gam, ramp, level, mode, done, top, u0, u1, force, fricti
 
 
 @njit(cache=True)
-def _holds(x, mode, vel, holdrow, u, force, fc, sign):
+def _holds(
+    x: np.ndarray,
+    mode: int,
+    vel: int,
+    holdrow: np.ndarray,
+    u: float,
+    force: float,
+    fc: float,
+    sign: float,
+) -> bool:
     """Whether the phase goes on: sliding while the velocity keeps its sign, stuck while the
     force needed to hold the body stays within the Coulomb force."""
     if mode == 0:
@@ -171,7 +206,24 @@ def _holds(x, mode, vel, holdrow, u, force, fc, sign):
 
 
 @njit(cache=True)
-def _phase(x, work, trial, mode, vel, phi, gam, ramp, holdrow, done, top, u0, u1, force, fc, sign):
+def _phase(
+    x: np.ndarray,
+    work: np.ndarray,
+    trial: np.ndarray,
+    mode: int,
+    vel: int,
+    phi: np.ndarray,
+    gam: np.ndarray,
+    ramp: np.ndarray,
+    holdrow: np.ndarray,
+    done: int,
+    top: int,
+    u0: float,
+    u1: float,
+    force: float,
+    fc: float,
+    sign: float,
+) -> int:
     """Advance in ``mode`` (0 sliding, 1 stuck) from ``done`` (units 2**-top of the substep)
     for as long as the phase goes on, by binary pieces; returns where it ended."""
     n = x.size
@@ -212,7 +264,22 @@ TRANSITIONS = 6
 
 
 @njit(cache=True)
-def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel, holdrow, levels):
+def mechanics_substep(
+    x: np.ndarray,
+    work: np.ndarray,
+    trial: np.ndarray,
+    fr: np.ndarray,
+    phi: np.ndarray,
+    gam: np.ndarray,
+    ramp: np.ndarray,
+    u0: float,
+    u1: float,
+    force: float,
+    fc: float,
+    vel: int,
+    holdrow: np.ndarray,
+    levels: int,
+) -> None:
     """Advance the linear part over one substep with the seal friction (see the module docstring).
 
     ``holdrow = [a_v (n values), b_u, b_F, mass]``: the sliding body's acceleration is
@@ -278,31 +345,31 @@ def mechanics_substep(x, work, trial, fr, phi, gam, ramp, u0, u1, force, fc, vel
 
 @njit(cache=True)
 def advance(
-    commands,
-    foh,
-    n_sub,
-    dt,
-    x,
-    el,
-    hyst,
-    fr,
-    phi,
-    gam,
-    ramp,
-    holdrow,
-    fc,
-    force,
-    vel,
-    kind,
-    hp,
-    cap,
-    res,
-    limit,
-    ideal_zoh,
-    cout,
-    dout,
-    record,
-):
+    commands: np.ndarray,
+    foh: bool,
+    n_sub: int,
+    dt: float,
+    x: np.ndarray,
+    el: np.ndarray,
+    hyst: np.ndarray,
+    fr: np.ndarray,
+    phi: np.ndarray,
+    gam: np.ndarray,
+    ramp: np.ndarray,
+    holdrow: np.ndarray,
+    fc: float,
+    force: float,
+    vel: int,
+    kind: int,
+    hp: np.ndarray,
+    cap: float,
+    res: float,
+    limit: float,
+    ideal_zoh: bool,
+    cout: np.ndarray,
+    dout: np.ndarray,
+    record: np.ndarray,
+) -> None:
     """Advance ``commands.size - 1`` steps; step k takes the command from commands[k] to
     commands[k+1] (foh) or holds commands[k+1] (zoh). Writes the outputs after each step to
     ``record[k]``: ``cout @ x + dout * u_eff`` then the stack voltage and the drive current."""

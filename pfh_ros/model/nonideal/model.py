@@ -116,7 +116,8 @@ class NonidealModel:
 
     @property
     def hysteresis_scale(self) -> float:
-        """s: the factor that keeps the free stroke at the reference drive (1 without hysteresis)."""
+        """s: the factor that keeps the free stroke at the reference drive (1 without
+        hysteresis)."""
         if self.hysteresis_kind == kernel.BOUC_WEN:
             return float(self.hysteresis_params[0])
         if self.hysteresis_kind == kernel.PRANDTL_ISHLINSKII:
@@ -192,7 +193,7 @@ class NonidealModel:
             b[i] = 0.0
         return a, b
 
-    def rest_state(self, voltage: float = 0.0) -> "NonidealState":
+    def rest_state(self, voltage: float = 0.0) -> NonidealState:
         """At rest after a long hold of ``voltage`` with the chamber sealed: hysteresis without
         memory, creep settled, the mechanics in equilibrium without friction."""
         p, g = self.params, self.gain
@@ -243,7 +244,8 @@ class NonidealModel:
         return x_p, x_p, 0.0
 
     def stage_signals(self, record: np.ndarray) -> StageSignals:
-        """Per-stage position, velocity and force from recorded rows (columns of :data:`OUTPUTS`)."""
+        """Per-stage position, velocity and force from recorded rows (columns of
+        :data:`OUTPUTS`)."""
         gains = np.array(self.params.stage_gains)
         x_p, v_p, z, v_z, effort = (record[..., i] for i in range(5))
         position = np.stack([x_p, self.params.flexure_gain * x_p, gains[2] * z], axis=-1)
@@ -293,7 +295,7 @@ class NonidealModel:
         below = np.nonzero(response < 0.5 * self.B[self.velocity_index, 2])[0]
         return SUBSTEP_FRACTION * (times[below[0]] if below.size else times[-1])
 
-    def discretise(self, dt: float, hold: str = "zoh") -> "NonidealDiscrete":
+    def discretise(self, dt: float, hold: str = "zoh") -> NonidealDiscrete:
         """The model stepped every ``dt`` seconds (see :class:`NonidealDiscrete`)."""
         return NonidealDiscrete(self, dt, hold)
 
@@ -308,7 +310,7 @@ class NonidealState:
     hysteresis: np.ndarray
     friction: np.ndarray
 
-    def copy(self) -> "NonidealState":
+    def copy(self) -> NonidealState:
         return NonidealState(
             self.x.copy(), self.electrical.copy(), self.hysteresis.copy(), self.friction.copy()
         )
@@ -362,7 +364,8 @@ class NonidealDiscrete:
         )
 
     def run(self, commands: np.ndarray, state: NonidealState, record: np.ndarray) -> None:
-        """Advance ``state`` in place over ``commands.size - 1`` steps, rows written to ``record``."""
+        """Advance ``state`` in place over ``commands.size - 1`` steps, rows written to
+        ``record``."""
         m, p = self.model, self.model.params
         kernel.advance(
             commands,
