@@ -94,8 +94,9 @@ def read_recording(
 ) -> Recording:
     """Read the experiment's signals from the bag at ``path``.
 
-    :raises BagError: for an unreadable bag, a missing topic, another type on a topic, JointState
-        messages without the psa/apa/pha joints, or fewer than two samples.
+    A :class:`~pfh_ros.bag.errors.BagError` for an unreadable bag, a missing topic, another
+    type on a topic, JointState messages without the psa/apa/pha joints, or fewer than two
+    samples.
     """
     with BagReader(path) as reader:
         reader.require(displacements_topic, JOINT_STATE)
