@@ -12,13 +12,6 @@ from pfh_ros.docs import SECTION, stale, tables
 
 #: The file whose schema an overlay's keys belong to.
 OVERLAYS = {"actuator_realistic.yaml": "actuator.yaml"}
-#: List parameters that their module declares by hand, beside its ParamSpecs (issue 10 gives
-#: ParamSpec lists; then they join the schema and leave this set).
-LISTS_WITHOUT_SPEC = {
-    ("recorder.yaml", "topics"),
-    ("recorder.yaml", "parameters_from"),
-    ("analyze.yaml", "voltage_topics"),
-}
 
 
 def test_every_generated_table_is_up_to_date():
@@ -35,7 +28,7 @@ def test_every_config_key_has_a_spec():
         schema = OVERLAYS.get(path.name, path.name)
         assert schema in known, f"{path.name}: no table covers this file"
         unspecified |= {(schema, key) for key in keys if key not in known[schema]}
-    assert unspecified == LISTS_WITHOUT_SPEC
+    assert unspecified == set()
 
 
 def test_every_table_is_in_the_docs():

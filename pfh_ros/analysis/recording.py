@@ -33,6 +33,13 @@ ANALYZE_SPECS: dict[str, ParamSpec] = {
     for s in (
         ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
         ParamSpec(
+            "voltage_topics",
+            list,
+            "the drive voltage at the stack (Float64), the first present in the bag used",
+            item=str,
+            min_length=1,
+        ),
+        ParamSpec(
             "sweep_min_span",
             float,
             "smallest span of the drive's pp voltage, as a fraction of "
@@ -56,30 +63,19 @@ ANALYZE_SPECS: dict[str, ParamSpec] = {
 def load_settings(path: str | Path | None = None) -> dict[str, Any]:
     """``config/analyze.yaml``, validated."""
     path = Path(path) if path is not None else config_path("analyze.yaml")
-    document = dict(read_yaml(path) or {})
     try:
-        topics = document.pop("voltage_topics", None)
-        if (
-            not isinstance(topics, list)
-            or not topics
-            or not all(isinstance(t, str) for t in topics)
-        ):
-            raise ConfigError(
-                "voltage_topics", f"{topics!r}: expected a non-empty list of topic names"
-            )
-        settings = check_mapping(ANALYZE_SPECS, document)
+        return check_mapping(ANALYZE_SPECS, read_yaml(path) or {})
     except ConfigError as exc:
         raise exc.in_file(path) from None
-    settings["voltage_topics"] = topics
-    return settings
 
 
 class Recording:
     """The voltage and the three stages' displacements of a bag, on the displacement samples.
 
-    :ivar time: s since the first displacement sample, shape ``(N,)``.
-    :ivar voltage: V at the stack, interpolated at those times, shape ``(N,)``.
-    :ivar positions: m, shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order.
+    ``time`` is in seconds since the first displacement sample, shape ``(N,)``; ``voltage`` the
+    voltage at the stack (V) interpolated at those times, shape ``(N,)``; ``positions`` the
+    displacements (m), shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order;
+    ``source`` the topic the voltage came from.
     """
 
     def __init__(self, time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, source: str):
