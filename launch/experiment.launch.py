@@ -18,7 +18,7 @@ from launch_ros.actions import Node
 from launch import LaunchDescription
 
 
-def generate_launch_description():
+def generate_launch_description() -> LaunchDescription:
     config = os.path.join(get_package_share_directory("pfh_ros"), "config")
     output_folder = LaunchConfiguration("output_folder")
     autostart = LaunchConfiguration("autostart")

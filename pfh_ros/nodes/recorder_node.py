@@ -356,7 +356,7 @@ class RecorderNode(Node):
             self._paused = False
             return True, f"recording to {self._bag.writer.path}"
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Stop the receive thread after a last take, finish the bag, then destroy the node
         (signals and normal ends alike; a second call has nothing left to do)."""
         self._stop_event.set()

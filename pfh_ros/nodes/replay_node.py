@@ -156,7 +156,7 @@ class ReplayNode(Node):
         self._player = threading.Thread(target=self._play, name="replay", daemon=True)
         self._player.start()
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Stop playing, close the bag, destroy the node."""
         self._stopping.set()
         self._player.join()

@@ -31,9 +31,9 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
-from typing import Callable
 
 #: The signals that ask for a shutdown.
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
