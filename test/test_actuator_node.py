@@ -277,7 +277,7 @@ def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, p
         ActuatorModel(PARAMS.replace(**SLOW_MODEL))
         .discretise(DT)
         .simulate(np.full(301, 150.0))
-        .states[1:, 1]
+        .record[1:, 1]
     )
     got = [
         (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position[0])
@@ -626,7 +626,9 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     for k in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
         tick = Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg())
         probe.wait(
-            lambda: probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick),
+            lambda k=k, tick=tick: (
+                probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick)
+            ),
             what=f"the samples up to /clock {k * 10} ms",
         )
     stamps = [s.stamp_ns for s in probe.samples]

@@ -31,7 +31,7 @@ def experiment(tmp_path_factory, typestore):
     voltage = 75.0 + 75.0 * np.sin(2 * np.pi * 3 * t)
     model = ActuatorModel(load_params())
     positions = (
-        model.discretise(1.0 / RATE).simulate(voltage, model.equilibrium(voltage[0])).stages
+        model.discretise(1.0 / RATE).simulate(voltage, model.rest_state(voltage[0])).stages
     ).position
     types = typestore.types
     bag = tmp_path_factory.mktemp("damage") / "experiment"
@@ -41,7 +41,7 @@ def experiment(tmp_path_factory, typestore):
         writer.add_topic("/stage_displacements", "sensor_msgs/msg/JointState")
         writer.add_topic("/applied_voltage", "std_msgs/msg/Float64")
         writer.add_metadata("pfh_ros", {"version": "test"})
-        for i, (v, x) in enumerate(zip(voltage, positions)):
+        for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
             stamp = T0 + int(i * 1e9 / RATE)
             volts = types["std_msgs/msg/Float64"](data=float(v))
             writer.write(

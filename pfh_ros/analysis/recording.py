@@ -13,8 +13,9 @@ Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -31,6 +32,13 @@ ANALYZE_SPECS: dict[str, ParamSpec] = {
     s.name: s
     for s in (
         ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
+        ParamSpec(
+            "voltage_topics",
+            list,
+            "the drive voltage at the stack (Float64), the first present in the bag used",
+            item=str,
+            min_length=1,
+        ),
         ParamSpec(
             "sweep_min_span",
             float,
@@ -55,30 +63,19 @@ ANALYZE_SPECS: dict[str, ParamSpec] = {
 def load_settings(path: str | Path | None = None) -> dict[str, Any]:
     """``config/analyze.yaml``, validated."""
     path = Path(path) if path is not None else config_path("analyze.yaml")
-    document = dict(read_yaml(path) or {})
     try:
-        topics = document.pop("voltage_topics", None)
-        if (
-            not isinstance(topics, list)
-            or not topics
-            or not all(isinstance(t, str) for t in topics)
-        ):
-            raise ConfigError(
-                "voltage_topics", f"{topics!r}: expected a non-empty list of topic names"
-            )
-        settings = check_mapping(ANALYZE_SPECS, document)
+        return check_mapping(ANALYZE_SPECS, read_yaml(path) or {})
     except ConfigError as exc:
         raise exc.in_file(path) from None
-    settings["voltage_topics"] = topics
-    return settings
 
 
 class Recording:
     """The voltage and the three stages' displacements of a bag, on the displacement samples.
 
-    :ivar time: s since the first displacement sample, shape ``(N,)``.
-    :ivar voltage: V at the stack, interpolated at those times, shape ``(N,)``.
-    :ivar positions: m, shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order.
+    ``time`` is in seconds since the first displacement sample, shape ``(N,)``; ``voltage`` the
+    voltage at the stack (V) interpolated at those times, shape ``(N,)``; ``positions`` the
+    displacements (m), shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order;
+    ``source`` the topic the voltage came from.
     """
 
     def __init__(self, time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, source: str):
@@ -93,8 +90,9 @@ def read_recording(
 ) -> Recording:
     """Read the experiment's signals from the bag at ``path``.
 
-    :raises BagError: for an unreadable bag, a missing topic, another type on a topic, JointState
-        messages without the psa/apa/pha joints, or fewer than two samples.
+    A :class:`~pfh_ros.bag.errors.BagError` for an unreadable bag, a missing topic, another
+    type on a topic, JointState messages without the psa/apa/pha joints, or fewer than two
+    samples.
     """
     with BagReader(path) as reader:
         reader.require(displacements_topic, JOINT_STATE)
@@ -168,7 +166,7 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
         return None
     edges = np.arange(0.0, recording.time[-1] + 1e-12, period)
     points = []
-    for start, end in zip(edges[:-1], edges[1:]):
+    for start, end in zip(edges[:-1], edges[1:], strict=True):
         inside = (recording.time >= start) & (recording.time < end)
         if inside.sum() < 4:
             continue
@@ -201,7 +199,7 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
     return {
         "period_s": float(period),
         "points": [
-            {"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs)}}
+            {"pp_v": float(v), **{f"{s}_pp_m": float(x) for s, x in zip(STAGES, xs, strict=True)}}
             for v, xs in points
         ],
         "fit": fits,

@@ -23,11 +23,11 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -51,7 +51,7 @@ from pfh_ros.device import (
     diagnose,
 )
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.nodes.common import NotSpun, config_defaults, declare_from_specs, run
 
 NODE_NAME = "actuator_node"
 MODEL_PREFIX = f"{SECTION}."
@@ -69,20 +69,6 @@ GIL_SWITCH_INTERVAL = 0.0002
 #: At most one warning about refused or clamped commands per this many seconds.
 WARNING_THROTTLE = 1.0
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
-
-
-class _TakenByLoop(CallbackGroup):
-    """A callback group that the executor never runs, so it leaves the command subscription
-    out of its wait set: the loop thread takes the messages itself, all queued per wake-up."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
 
 
 class JointStateBytes:
@@ -120,7 +106,9 @@ class JointStateBytes:
         """The serialized message of one sample."""
         buffer = self._buffer
         struct.pack_into("<iI", buffer, 4, *divmod(sample.stamp_ns, 1_000_000_000))
-        for offset, values in zip(self._arrays, (sample.position, sample.velocity, sample.effort)):
+        for offset, values in zip(
+            self._arrays, (sample.position, sample.velocity, sample.effort), strict=True
+        ):
             _THREE_DOUBLES.pack_into(buffer, offset, *values)
         return bytes(buffer)
 
@@ -165,13 +153,13 @@ class ActuatorNode(Node):
         self._diagnostics = self.create_publisher(
             DiagnosticArray, "/diagnostics", DIAGNOSTICS_DEPTH
         )
-        # The executor never calls this subscription's callback (see _TakenByLoop).
+        # The executor never calls this subscription's callback (see common.NotSpun).
         self._commands = self.create_subscription(
             Float64,
             "voltage_cmd",
             lambda msg: None,
             QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE),
-            callback_group=_TakenByLoop(),
+            callback_group=NotSpun(),
         )
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/enable", self._on_enable)
@@ -361,10 +349,12 @@ class ActuatorNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Console script ``actuator_node`` (``ros2 run pfh_ros actuator_node``)."""
-    raise SystemExit(run(ActuatorNode, args))
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``actuator_node`` (``ros2 run pfh_ros actuator_node``): ``argv`` is the
+    command line as in :data:`sys.argv` (default: it), whose ``--ros-args`` rclpy reads;
+    returns the exit status."""
+    return run(ActuatorNode, argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
