@@ -447,9 +447,13 @@ def test_a_refused_parameter_change_gives_the_reason_and_keeps_the_old_value(act
         and result.reason.startswith("v_max:")
         and "above v_min" in result.reason
     )
+    # The schema's range is a FloatingPointRange too, so rclpy refuses it first, in its words.
     (result,) = probe.set_parameters(**{"model.psa_mass": -1.0})
     assert (
-        not result.successful and "model.psa_mass" in result.reason and "> 0.0 kg" in result.reason
+        not result.successful
+        and "model.psa_mass" in result.reason
+        and "out of range" in result.reason
+        and "1e-06" in result.reason
     )
     (result,) = probe.set_parameters(timeout_action="brake")
     assert not result.successful and "one of hold, zero" in result.reason
