@@ -1,0 +1,578 @@
+"""Servo mode: the actuator as a closed-loop positioner (pure, no rclpy).
+
+:class:`Servo` closes a loop on one stage's position (``servo.stage``): a PID with the
+derivative on the measurement through a first-order filter and anti-windup, plus a
+feed-forward of the reference through the inverse of the configured model, its static gain
+and, where a hysteresis model is on, the hysteresis (:class:`BoucWenInverse`,
+:class:`PrandtlIshlinskiiInverse`). Everything is computed in metres of the servoed stage: the
+controller's output ``w`` is the position it asks the plant for, turned into the drive voltage
+by the inverse model, so the gains are the same for every stage. Per sample ``k`` (step
+``dt``), with the measurement ``y``, the reference ``r`` and the reference of the next sample
+``r+``::
+
+    e = r - y
+    D = (T_f*D - k_d*(y - y_prev)) / (T_f + dt)              derivative on the measurement
+    I = I + k_i*dt*e                                         (not while saturated deeper)
+    w = F + k_p*e + I + D,   F = r+ + (k_d + 2*zeta/w_n)*v+ + a+/w_n^2     (the feed-forward)
+    V = slew(clamp(H^-1(w / K), v_min, v_max))               K: static gain (m/V)
+
+The voltage applied over the step comes from the sample's measurement and shows at the next
+sample, so the feed-forward takes the reference one sample ahead; the derivative acts on the
+measurement (no kick when the target steps), and its share of the reference, ``k_d`` times the
+reference's velocity ``v+``, is fed forward. With ``inverse_dynamics`` the feed-forward also
+inverts the model's lowest mode (natural frequency ``w_n``, damping ratio ``zeta``): without
+it, a drive of the realistic preset rings at its 50 Hz output mode. Anti-windup ``conditional``
+stops the integrator while the output is limited and the error drives it further into the
+limit. Switching on is bumpless: :meth:`Servo.start` sets the integrator so that the first
+output is the voltage applied then.
+
+:class:`ServoController` adds what the device needs around it: the reference (a
+:class:`~pfh_ros.trajectory.MotionProfile` toward a position target or a
+:class:`~pfh_ros.trajectory.Trajectory`), targets clamped to the reachable stroke, and counters.
+The settings are :data:`SERVO_SPECS` (ROS parameters ``servo.*``), their defaults in
+``config/actuator.yaml``, tuned at 1 kHz to be stable on the paper's model and on the
+realistic preset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Protocol, Sequence
+
+import numpy as np
+
+from pfh_ros.config import ParamSpec, check_mapping
+from pfh_ros.model.linear import STAGES
+from pfh_ros.model.nonideal import NonidealModel, kernel
+from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update
+from pfh_ros.model.params import ActuatorParams
+from pfh_ros.model.protocol import make_model
+from pfh_ros.trajectory import MotionProfile, Reference, Trajectory, TrajectoryPoint
+
+SECTION = "servo"
+FEEDFORWARDS: tuple[str, ...] = ("none", "static", "hysteresis")
+ANTI_WINDUPS: tuple[str, ...] = ("conditional", "none")
+
+SERVO_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("enabled", bool, "servo mode at start: the target is a position, not a voltage"),
+        ParamSpec("stage", str, "the stage whose position is servoed", choices=STAGES),
+        ParamSpec(
+            "kp",
+            float,
+            "proportional gain: metres asked of the plant per metre of error",
+            minimum=0.0,
+            maximum=100.0,
+        ),
+        ParamSpec(
+            "ki",
+            float,
+            "integral gain: metres per second asked per metre of error",
+            "1/s",
+            minimum=0.0,
+            maximum=100000.0,
+        ),
+        ParamSpec(
+            "kd",
+            float,
+            "derivative gain on the measurement: metres asked per metre/second",
+            "s",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "derivative_filter",
+            float,
+            "time constant of the derivative's first-order filter",
+            "s",
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "anti_windup",
+            str,
+            "conditional: the integrator stops while the output is limited and the error "
+            "drives it further; none: a plain integrator",
+            choices=ANTI_WINDUPS,
+        ),
+        ParamSpec(
+            "feedforward",
+            str,
+            "none: feedback only; static: the reference through the inverse static gain; "
+            "hysteresis: and through the inverse hysteresis where a hysteresis model is on",
+            choices=FEEDFORWARDS,
+        ),
+        ParamSpec(
+            "inverse_dynamics",
+            bool,
+            "the feed-forward also inverts the model's lowest mode (velocity and acceleration "
+            "of the reference)",
+        ),
+        ParamSpec(
+            "max_velocity",
+            float,
+            "velocity limit of the motion profile toward a position target; 0 = none",
+            "m/s",
+            minimum=0.0,
+            maximum=1000.0,
+        ),
+        ParamSpec(
+            "max_acceleration",
+            float,
+            "acceleration limit of the motion profile; 0 = none (both 0: a step)",
+            "m/s^2",
+            minimum=0.0,
+            maximum=1.0e6,
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """The servo's settings (:data:`SERVO_SPECS`), validated."""
+
+    enabled: bool
+    stage: str
+    kp: float
+    ki: float
+    kd: float
+    derivative_filter: float
+    anti_windup: str
+    feedforward: str
+    inverse_dynamics: bool
+    max_velocity: float
+    max_acceleration: float
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> "ServoSettings":
+        """Validate every key of :data:`SERVO_SPECS`; a ConfigError names the first bad one."""
+        return cls(**check_mapping(SERVO_SPECS, values, prefix))
+
+    def replace(self, **changes: Any) -> "ServoSettings":
+        """A copy with ``changes`` applied, validated as a whole."""
+        return ServoSettings.from_mapping({**dataclasses.asdict(self), **changes})
+
+    @property
+    def stage_index(self) -> int:
+        """Index of the servoed stage in :data:`~pfh_ros.model.linear.STAGES`."""
+        return STAGES.index(self.stage)
+
+
+def static_gain(params: ActuatorParams, stage: str) -> float:
+    """The stage's displacement per effective stack volt at rest (m/V): the free stroke d33
+    (less where the flexure or a load spring loads the stack, through the fluid's stiffness
+    where it is compliant) times the stage's gain; creep as at its reference time (the
+    nominal displacement), the chamber sealed. The inverse of the feed-forward."""
+    p = params
+    g = p.flexure_gain * p.hydraulic_gain
+    stiffness = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
+    spring = p.load_stiffness * g**2
+    output_per_stack = 1.0
+    if spring > 0.0 and p.fluid_bulk_modulus > 0.0:
+        area_in = math.pi / 4.0 * p.input_piston_diameter**2
+        volume = math.pi / 4.0 * p.chamber_diameter**2 * p.chamber_depth
+        a = p.entrained_air_fraction
+        beta = 1.0 / ((1.0 - a) / p.fluid_bulk_modulus + a / p.air_pressure)
+        fluid = (p.flexure_gain * area_in) ** 2 * beta / volume
+        output_per_stack = fluid / (fluid + spring)
+    stack = p.transformer_ratio / (stiffness + spring * output_per_stack)
+    gains = p.stage_gains
+    index = STAGES.index(stage)
+    return stack * gains[index] * (output_per_stack if index == 2 else 1.0)
+
+
+class Compensator(Protocol):
+    """An inverse hysteresis model: the stack voltage that gives an effective voltage."""
+
+    def reset(self, voltage: float) -> float:
+        """Start without memory at ``voltage``; returns the effective voltage there."""
+
+    def voltage_for(self, effective: float) -> float:
+        """The stack voltage that would give ``effective`` from the present memory."""
+
+    def commit(self, voltage: float) -> None:
+        """The voltage applied: advance the memory to it."""
+
+
+class NoHysteresis:
+    """The identity: the stack voltage is the effective voltage."""
+
+    def reset(self, voltage: float) -> float:
+        return voltage
+
+    def voltage_for(self, effective: float) -> float:
+        return effective
+
+    def commit(self, voltage: float) -> None:
+        pass
+
+
+class BoucWenInverse:
+    """The inverse-model compensator of Bouc-Wen hysteresis, ``u = s*(V - h)``: it runs the
+    model's own hysteretic voltage ``h`` on the voltage it applies and solves
+    ``V = u/s + h(V)`` for each demand (Newton on a monotone function, as ``dh/dV < 1``), so
+    that the model driven by V gives u exactly (Rakotondrabe's inverse multiplicative
+    structure, solved at each sample instead of with a one-sample delay)."""
+
+    def __init__(self, scale: float, alpha: float, beta: float, gamma: float):
+        self.scale, self.alpha, self.beta, self.gamma = scale, alpha, beta, gamma
+        self.h = 0.0
+        self.v = 0.0
+
+    def reset(self, voltage: float) -> float:
+        self.h, self.v = 0.0, float(voltage)
+        return self.scale * self.v
+
+    def voltage_for(self, effective: float) -> float:
+        a, b, c, h0, v0 = self.alpha, self.beta, self.gamma, self.h, self.v
+        target = effective / self.scale
+        v = target + h0
+        for _ in range(30):
+            h = bouc_wen_update(h0, v - v0, a, b, c)
+            residual = v - h - target
+            if abs(residual) <= 1e-12 * (1.0 + abs(target)):
+                break
+            slope = a - (b if v >= v0 else -b) * h - c * abs(h)
+            v -= residual / (1.0 - slope)
+        return v
+
+    def commit(self, voltage: float) -> None:
+        self.h = bouc_wen_update(self.h, voltage - self.v, self.alpha, self.beta, self.gamma)
+        self.v = float(voltage)
+
+
+class PrandtlIshlinskiiInverse:
+    """The inverse of a Prandtl-Ishlinskii operator with positive weights, from the forward
+    operator's own plays: for a demand above the present output the voltage rises, and the
+    output ``w0*V + sum w_i*max(V - r_i, z_i)`` is piecewise linear and increasing in V, so
+    the voltage is read off by linear interpolation between its corners (likewise falling).
+    It equals Kuhnen's analytic inverse (:meth:`PrandtlIshlinskii.inverse`) on histories
+    starting without memory, and keeps the memory of the voltage actually applied when that
+    is limited."""
+
+    def __init__(self, operator: PrandtlIshlinskii):
+        self.w0, self.r, self.w = operator.w0, operator.thresholds, operator.weights
+        if np.any(self.w < 0.0):
+            raise ValueError("PrandtlIshlinskiiInverse: needs positive play weights")
+        self.z = np.zeros_like(self.r)
+        self.v = 0.0
+
+    def _output(self, voltage: float, z: np.ndarray) -> float:
+        return self.w0 * voltage + float(self.w @ z)
+
+    def reset(self, voltage: float) -> float:
+        self.v = float(voltage)
+        self.z = np.full_like(self.r, self.v)
+        return self._output(self.v, self.z)
+
+    def voltage_for(self, effective: float) -> float:
+        now = self._output(self.v, self.z)
+        if effective == now:
+            return self.v
+        rising = effective > now
+        # the corners of the output along the direction of travel, from the present voltage
+        ahead = np.sort(self.z + self.r) if rising else np.sort(self.z - self.r)[::-1]
+        corners = np.concatenate([[self.v], ahead])
+        if rising:
+            outputs = (
+                self.w0 * corners
+                + np.maximum(corners[:, None] - self.r[None, :], self.z[None, :]) @ self.w
+            )
+        else:
+            outputs = (
+                self.w0 * corners
+                + np.minimum(corners[:, None] + self.r[None, :], self.z[None, :]) @ self.w
+            )
+        full = self.w0 + float(np.sum(self.w))
+        if rising:
+            if effective >= outputs[-1]:
+                return float(corners[-1] + (effective - outputs[-1]) / full)
+            return float(np.interp(effective, outputs, corners))
+        if effective <= outputs[-1]:
+            return float(corners[-1] + (effective - outputs[-1]) / full)
+        return float(np.interp(effective, outputs[::-1], corners[::-1]))
+
+    def commit(self, voltage: float) -> None:
+        v = float(voltage)
+        self.z = np.maximum(v - self.r, np.minimum(v + self.r, self.z))
+        self.v = v
+
+
+def compensator(params: ActuatorParams) -> Compensator:
+    """The inverse of the hysteresis model the parameters switch on (identity for none),
+    with the model's own scale and operator."""
+    if params.hysteresis_model == "none":
+        return NoHysteresis()
+    model = NonidealModel(params)
+    if model.hysteresis_kind == kernel.BOUC_WEN:
+        return BoucWenInverse(*model.hysteresis_params.tolist())
+    return PrandtlIshlinskiiInverse(model.prandtl_ishlinskii)
+
+
+class Servo:
+    """The PID with feed-forward of the module docstring, for one stage.
+
+    ``dt`` is the sample time (s); the output is limited to ``[v_min, v_max]`` (V) and to
+    ``slew_rate_limit`` (V/s, 0 = none), as a voltage command is. Counts the samples whose
+    output was limited in :attr:`saturations`.
+    """
+
+    def __init__(
+        self,
+        settings: ServoSettings,
+        params: ActuatorParams,
+        dt: float,
+        v_min: float,
+        v_max: float,
+        slew_rate_limit: float = 0.0,
+    ):
+        self.settings = settings
+        self.dt = float(dt)
+        self.v_min, self.v_max = float(v_min), float(v_max)
+        self.slew = slew_rate_limit * self.dt if slew_rate_limit > 0.0 else math.inf
+        self.gain = static_gain(params, settings.stage)
+        self.compensator: Compensator = (
+            compensator(params) if settings.feedforward == "hysteresis" else NoHysteresis()
+        )
+        wn, zeta = dominant_mode(params) if settings.inverse_dynamics else (math.inf, 0.0)
+        self._damping, self._inertia = 2.0 * zeta / wn, 1.0 / wn**2
+        self.saturations = 0
+        self.integral = 0.0
+        self.derivative = 0.0
+        self.voltage = 0.0
+        self._previous = 0.0
+
+    def start(self, position: float, voltage: float, reference: float | None = None) -> None:
+        """Switch on bumplessly at the measured ``position`` (m) with ``voltage`` (V) applied:
+        the integrator takes the value that makes the output ``voltage`` for the reference
+        ``reference`` (default: ``position``)."""
+        reference = position if reference is None else reference
+        s = self.settings
+        self.voltage = float(voltage)
+        self._previous = float(position)
+        self.derivative = 0.0
+        asked = self.gain * self.compensator.reset(self.voltage)
+        feedforward = reference if s.feedforward != "none" else 0.0
+        self.integral = asked - feedforward - s.kp * (reference - position)
+
+    def update(self, position: float, reference: float, ahead: Reference) -> float:
+        """The voltage (V) to apply over the next step, from the measured ``position`` (m),
+        the ``reference`` position of this sample (m) and the reference of the next sample,
+        ``ahead`` (position, velocity, acceleration)."""
+        s = self.settings
+        error = reference - position
+        dt = self.dt
+        if s.kd > 0.0:
+            self.derivative = (
+                s.derivative_filter * self.derivative - s.kd * (position - self._previous)
+            ) / (s.derivative_filter + dt)
+        self._previous = position
+        integral = self.integral + s.ki * dt * error
+        feedforward = 0.0
+        if s.feedforward != "none":
+            p, v, a = ahead
+            feedforward = p + (s.kd + self._damping) * v + self._inertia * a
+        asked = feedforward + s.kp * error + integral + self.derivative
+        wanted = self.compensator.voltage_for(asked / self.gain)
+        low = max(self.v_min, self.voltage - self.slew)
+        high = min(self.v_max, self.voltage + self.slew)
+        voltage = min(max(wanted, low), high)
+        if voltage != wanted:
+            self.saturations += 1
+            deeper = (wanted > voltage) == (error > 0.0) and error != 0.0
+            if s.anti_windup == "conditional" and deeper:
+                integral = self.integral
+        self.integral = integral
+        self.compensator.commit(voltage)
+        self.voltage = voltage
+        return voltage
+
+
+class ServoController:
+    """The servo with its reference, as the device runs it: one :meth:`step` per sample.
+
+    The reference is a :class:`~pfh_ros.trajectory.MotionProfile` toward the last position
+    target (:meth:`set_target`) or the last :class:`~pfh_ros.trajectory.Trajectory`
+    (:meth:`set_trajectory`), each replacing the other from the present reference. Targets
+    outside the stroke the stage reaches between v_min and v_max (through the static gain)
+    are clamped and counted; non-finite ones refused and counted.
+    """
+
+    def __init__(
+        self,
+        settings: ServoSettings,
+        params: ActuatorParams,
+        dt: float,
+        v_min: float,
+        v_max: float,
+        slew_rate_limit: float = 0.0,
+    ):
+        self.settings = settings
+        self.servo = Servo(settings, params, dt, v_min, v_max, slew_rate_limit)
+        self.stroke = reachable_stroke(params, settings.stage, v_min, v_max)
+        self.dt = float(dt)
+        self.profile = MotionProfile(dt, settings.max_velocity, settings.max_acceleration)
+        self.trajectory: Trajectory | None = None
+        self.reference = Reference(0.0)
+        self.time = 0.0
+        self.clamped_targets = 0
+        self.refused_targets = 0
+        self.error = 0.0
+
+    def clamp(self, position: float) -> tuple[float, bool]:
+        """``position`` limited to the reachable stroke, and whether it was outside."""
+        low, high = self.stroke
+        clamped = min(max(position, low), high)
+        return clamped, clamped != position
+
+    def start(self, position: float, voltage: float, time: float) -> None:
+        """Switch on at the measured ``position`` (m) with ``voltage`` applied at ``time`` (s):
+        the reference holds the position."""
+        self.time = float(time)
+        self.reference = Reference(float(position))
+        self.profile = MotionProfile(
+            self.dt, self.settings.max_velocity, self.settings.max_acceleration, position
+        )
+        self.trajectory = None
+        self.error = 0.0
+        self.servo.start(position, voltage)
+
+    def set_target(self, position: float) -> str:
+        """A new position target (m): ``accepted``, ``clamped`` (to the stroke) or ``refused``."""
+        if not math.isfinite(position):
+            self.refused_targets += 1
+            return "refused"
+        target, clamped = self.clamp(float(position))
+        self.profile = MotionProfile(
+            self.dt,
+            self.settings.max_velocity,
+            self.settings.max_acceleration,
+            self.reference.position,
+            self.reference.velocity,
+        )
+        self.profile.set_target(target)
+        self.trajectory = None
+        if clamped:
+            self.clamped_targets += 1
+            return "clamped"
+        return "accepted"
+
+    def set_trajectory(self, start_time: float | None, points: Sequence[TrajectoryPoint]) -> str:
+        """A new trajectory from the present reference; ``start_time`` (s on the controller's
+        clock) None = now. Points beyond the stroke are clamped (``clamped``, counted once);
+        a trajectory that cannot be followed raises TrajectoryError."""
+        clamped_any = False
+        kept = []
+        for p in points:
+            position, clamped = (
+                self.clamp(p.position)
+                if math.isfinite(p.position)
+                else (
+                    p.position,
+                    False,
+                )
+            )
+            clamped_any |= clamped
+            kept.append(dataclasses.replace(p, position=position))
+        start = self.time if start_time is None else start_time
+        self.trajectory = Trajectory(self.reference, self.time, start, kept)
+        if clamped_any:
+            self.clamped_targets += 1
+            return "clamped"
+        return "accepted"
+
+    def _next_reference(self, time: float) -> Reference:
+        if self.trajectory is not None:
+            return self.trajectory.sample(time)
+        return self.profile.step()
+
+    def step(self, position: float) -> float:
+        """One sample: from the measured ``position`` (m) now, the voltage (V) for the next
+        step; the reference moves on to the next sample (:attr:`reference`)."""
+        ahead = self._next_reference(self.time + self.dt)
+        self.error = self.reference.position - position
+        voltage = self.servo.update(position, self.reference.position, ahead)
+        self.reference = ahead
+        self.time += self.dt
+        return voltage
+
+
+def dominant_mode(params: ActuatorParams) -> tuple[float, float]:
+    """The model's lowest oscillating mode: natural frequency (rad/s) and damping ratio."""
+    model = make_model(params)
+    eigenvalues = np.linalg.eigvals(model.A)
+    oscillating = eigenvalues[np.abs(eigenvalues.imag) > 0.0]
+    if oscillating.size == 0:
+        return math.inf, 0.0
+    lowest = oscillating[np.argmin(np.abs(oscillating))]
+    return float(abs(lowest)), float(-lowest.real / abs(lowest))
+
+
+def reachable_stroke(
+    params: ActuatorParams, stage: str, v_min: float, v_max: float
+) -> tuple[float, float]:
+    """The stage's positions at v_min and v_max through the static gain (m), low first."""
+    ends = sorted((static_gain(params, stage) * v_min, static_gain(params, stage) * v_max))
+    return ends[0], ends[1]
+
+
+@dataclass(frozen=True)
+class ServoRun:
+    """The result of :func:`simulate`: per sample k (t = k*dt) the reference, the servoed
+    stage's position (m) and the voltage applied from k on (V)."""
+
+    dt: float
+    reference: np.ndarray
+    position: np.ndarray
+    voltage: np.ndarray
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample instants (s) from 0."""
+        return np.arange(self.reference.size) * self.dt
+
+    @property
+    def error(self) -> np.ndarray:
+        """Reference minus position (m)."""
+        return self.reference - self.position
+
+
+def simulate(
+    params: ActuatorParams,
+    settings: ServoSettings,
+    reference: np.ndarray,
+    dt: float,
+    v_min: float,
+    v_max: float,
+    slew_rate_limit: float = 0.0,
+    hold: str = "zoh",
+) -> ServoRun:
+    """The servo on the model, offline: from rest at ``reference[0]``'s voltage through the
+    inverse static gain, following ``reference[k]`` (m at t = k*dt), one step per sample as
+    the device runs it."""
+    r = np.asarray(reference, dtype=float)
+    if r.ndim != 1 or r.size < 2 or not np.all(np.isfinite(r)):
+        raise ValueError("reference: expected a finite 1-D array of at least two samples")
+    servo = Servo(settings, params, dt, v_min, v_max, slew_rate_limit)
+    model = make_model(params)
+    v0 = min(max(r[0] / servo.gain, v_min), v_max)
+    stepper = model.discretise(dt, hold).stepper(voltage=v0)
+    index = settings.stage_index
+    position = np.empty_like(r)
+    voltage = np.empty_like(r)
+    velocity = np.gradient(r, dt)
+    acceleration = np.gradient(velocity, dt)
+    position[0] = stepper.stage_values()[0][index]
+    servo.start(position[0], v0, r[0])
+    for k in range(r.size):
+        j = min(k + 1, r.size - 1)
+        ahead = Reference(r[j], velocity[j], acceleration[j])
+        voltage[k] = servo.update(position[k], r[k], ahead)
+        if k + 1 < r.size:
+            stepper.step(voltage[k])
+            position[k + 1] = stepper.stage_values()[0][index]
+    return ServoRun(dt, r, position, voltage)
