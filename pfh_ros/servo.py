@@ -39,11 +39,20 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
-from pfh_ros.config import ParamSpec, check_mapping
+from pfh_ros.config import (
+    ConfigError,
+    ParamSpec,
+    check_mapping,
+    config_path,
+    flatten,
+    read_yaml,
+    ros_parameters,
+)
 from pfh_ros.model.linear import STAGES
 from pfh_ros.model.nonideal import NonidealModel, kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update
@@ -576,3 +585,16 @@ def simulate(
             stepper.step(voltage[k])
             position[k + 1] = stepper.stage_values()[0][index]
     return ServoRun(dt, r, position, voltage)
+
+
+def load_settings(path: str | Path | None = None) -> ServoSettings:
+    """The ``servo`` section of an actuator parameter file (default: ``config/actuator.yaml``),
+    validated; an error names the file and the key."""
+    path = Path(path) if path is not None else config_path("actuator.yaml")
+    flat = flatten(ros_parameters(read_yaml(path), str(path)))
+    prefix = SECTION + "."
+    values = {k[len(prefix) :]: v for k, v in flat.items() if k.startswith(prefix)}
+    try:
+        return ServoSettings.from_mapping(values, prefix)
+    except ConfigError as exc:
+        raise exc.in_file(path) from None

@@ -56,12 +56,6 @@ class MotionProfile:
         """Head for ``target`` (m) from the present state."""
         self.target = float(target)
 
-    def _braking_velocity(self, distance: float) -> float:
-        """The largest speed from which ``distance`` (>= 0, m) is covered braking at
-        max_acceleration: sqrt(2*a*d). Braking from n*a*dt to 0 in n samples covers
-        a*dt^2*n^2/2 under the trapezoid rule, exactly the continuous distance."""
-        return math.sqrt(2.0 * self.max_acceleration * distance)
-
     def step(self) -> Reference:
         """The reference one sample later."""
         p, v, _ = self.state
@@ -70,23 +64,29 @@ class MotionProfile:
         if vmax == 0.0 and amax == 0.0:
             self.state = Reference(self.target)
             return self.state
-        direction = 1.0 if distance > 0.0 else -1.0 if distance < 0.0 else 0.0
-        speed = math.inf if vmax == 0.0 else vmax
-        if amax > 0.0:
-            speed = min(speed, self._braking_velocity(abs(distance)))
-        wanted = direction * speed
-        if amax > 0.0:
-            change = max(-amax * dt, min(amax * dt, wanted - v))
-            new_v = v + change
+        # Work along the direction of the target (away from the motion when already on it).
+        direction = math.copysign(1.0, distance if distance != 0.0 else -v)
+        remaining, speed = abs(distance), direction * v
+        limit = math.inf if vmax == 0.0 else vmax
+        if amax == 0.0:
+            new_speed = min(limit, remaining / dt)
+            new_p = p + direction * new_speed * dt
+            reached = new_speed * dt >= remaining
         else:
-            new_v = wanted
-        step = 0.5 * (v + new_v) * dt if amax > 0.0 else new_v * dt
-        if abs(step) >= abs(distance) and (step * distance >= 0.0):
-            # The target is reached within this sample.
-            new_p, new_v, acc = self.target, 0.0, -v / dt if amax > 0.0 else 0.0
+            # The braking curve after this sample: the speed s' with
+            # s'^2 = 2*a*(remaining - (speed + s')*dt/2), so that braking at a in whole
+            # samples (trapezoid rule) ends on the target.
+            a_dt = amax * dt
+            left = max(remaining - 0.5 * speed * dt, 0.0)
+            braking = 0.5 * (-a_dt + math.sqrt(a_dt * a_dt + 8.0 * amax * left))
+            new_speed = max(speed - a_dt, min(speed + a_dt, min(limit, braking)))
+            new_p = p + direction * 0.5 * (speed + new_speed) * dt
+            reached = direction * (new_p - self.target) >= 0.0 and abs(new_speed) <= a_dt
+        if reached:
+            self.state = Reference(self.target, 0.0, -v / dt)
         else:
-            new_p, acc = p + step, (new_v - v) / dt
-        self.state = Reference(new_p, new_v, acc)
+            new_v = direction * new_speed
+            self.state = Reference(new_p, new_v, (new_v - v) / dt)
         return self.state
 
 
