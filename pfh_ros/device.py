@@ -37,6 +37,8 @@ from pfh_ros.config import (
 from pfh_ros.model.linear import HOLDS, STAGES
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.model.protocol import Discrete, make_model
+from pfh_ros.servo import ServoController, ServoSettings
+from pfh_ros.trajectory import TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
@@ -319,6 +321,7 @@ class Sample(NamedTuple):
     effort: tuple[float, float, float]
     voltage: float
     current: float
+    reference: tuple[float, float] | None = None
 
 
 @dataclass
@@ -337,6 +340,11 @@ class Counters:
     watchdog_trips: int = 0
     clock_jumps: int = 0
     withheld_samples: int = 0
+    position_commands: int = 0
+    clamped_targets: int = 0
+    refused_targets: int = 0
+    refused_in_servo: int = 0
+    servo_saturations: int = 0
 
 
 @dataclass(frozen=True)
@@ -353,6 +361,10 @@ class Status:
     target_voltage: float
     applied_voltage: float
     model_fault: bool = False
+    servo: bool = False
+    servo_stage: str = ""
+    servo_target: float = math.nan
+    servo_error: float = math.nan
 
 
 class Device:
@@ -361,9 +373,17 @@ class Device:
     Not thread-safe: a caller that uses it from several threads holds a lock around each call.
     """
 
-    def __init__(self, params: ActuatorParams, settings: DeviceSettings):
+    def __init__(
+        self,
+        params: ActuatorParams,
+        settings: DeviceSettings,
+        servo: ServoSettings | None = None,
+    ):
         self.params = params
         self.settings = settings
+        self.servo_settings = servo
+        self._servo: ServoController | None = None
+        self._servo_origin_ns = 0
         self.counters = Counters()
         self.enabled = True
         self._command: float = 0.0
@@ -387,10 +407,14 @@ class Device:
     def command(self, voltage: float, now_ns: int) -> str:
         """Take a voltage command (V) received at ``now_ns``.
 
-        Returns ``"accepted"``, ``"clamped"`` (outside [v_min, v_max]: it applies clamped) or
-        ``"refused"`` (NaN or inf: ignored, the last valid command stays); each is counted.
+        Returns ``"accepted"``, ``"clamped"`` (outside [v_min, v_max]: it applies clamped),
+        ``"refused"`` (NaN or inf: ignored, the last valid command stays) or, in servo mode,
+        ``"refused_in_servo"`` (ignored); each is counted.
         """
         voltage = float(voltage)
+        if self._servo is not None:
+            self.counters.refused_in_servo += 1
+            return "refused_in_servo"
         if not math.isfinite(voltage):
             self.counters.refused_commands += 1
             return "refused"
@@ -405,24 +429,119 @@ class Device:
 
     def set_enabled(self, enabled: bool) -> None:
         """Disable (the applied voltage drops to 0 V at once and stays there) or enable the
-        drive (it follows the last valid command again, through the slew limit)."""
+        drive (it follows the last valid command again, through the slew limit; in servo mode
+        the servo starts again, bumplessly, holding where the stage is)."""
+        if enabled and not self.enabled and self._servo is not None:
+            self.enabled = True
+            self._start_servo()
         self.enabled = bool(enabled)
+
+    # -- servo mode -----------------------------------------------------------------------------
+
+    @property
+    def servo_on(self) -> bool:
+        """Whether the servo drives the stage (else the voltage command does)."""
+        return self._servo is not None
+
+    def set_servo(self, on: bool) -> None:
+        """Servo mode on (the servo takes over bumplessly, holding the present position) or off
+        (the voltage applied now becomes the command: the stage stays where it is)."""
+        if on and self.servo_settings is None:
+            raise ValueError("servo: no servo settings given to the device")
+        if on and self._servo is None:
+            self._start_servo()
+        elif not on and self._servo is not None:
+            self.counters.servo_saturations += self._servo.servo.saturations
+            self._servo = None
+            self._command = self._stepper.voltage
+
+    def _start_servo(self) -> None:
+        s = self.settings
+        if self._servo is not None:
+            self.counters.servo_saturations += self._servo.servo.saturations
+        self._servo = ServoController(
+            self.servo_settings, self.params, s.period, s.v_min, s.v_max, s.slew_rate_limit
+        )
+        self._servo_origin_ns = 0 if self._anchor_ns is None else self._stamp(self._step)
+        self._servo.start(self._measured(), self._stepper.voltage, 0.0)
+
+    def _seconds(self, stamp_ns: int) -> float:
+        """A clock instant on the servo's time base (s since it started)."""
+        return (stamp_ns - self._servo_origin_ns) / 1e9
+
+    def _measured(self) -> float:
+        """The servoed stage's position as its sensor reads it (m, noise included)."""
+        index = self.servo_settings.stage_index
+        position = self._stepper.stage_values()[0][index]
+        sigma = self.settings.noise[index]
+        return position + self._rng.gauss(0.0, sigma) if sigma > 0 else position
+
+    def _servo_fresh(self, now_ns: int) -> None:
+        self._command_ns = now_ns
+        self._tripped = False
+
+    def position_command(self, position: float, now_ns: int) -> str:
+        """A target position (m) for the servoed stage, received at ``now_ns``: ``accepted``,
+        ``clamped`` (beyond the reachable stroke), ``refused`` (not finite) or ``not_servo``
+        (servo mode off); each is counted."""
+        if self._servo is None:
+            self.counters.refused_targets += 1
+            return "not_servo"
+        outcome = self._servo.set_target(float(position))
+        self._count(outcome)
+        if outcome != "refused":
+            self._servo_fresh(now_ns)
+        return outcome
+
+    def trajectory(self, points: list[TrajectoryPoint], start_ns: int | None, now_ns: int) -> str:
+        """A trajectory for the servoed stage (times from ``start_ns``, None = now), replacing
+        the present reference from where it is: ``accepted``, ``clamped`` (a point beyond the
+        stroke), ``refused`` (TrajectoryError: not followable) or ``not_servo``."""
+        from pfh_ros.trajectory import TrajectoryError
+
+        if self._servo is None:
+            self.counters.refused_targets += 1
+            return "not_servo"
+        start = None if start_ns is None else self._seconds(start_ns)
+        try:
+            outcome = self._servo.set_trajectory(start, points)
+        except TrajectoryError:
+            outcome = "refused"
+            self._servo.refused_targets += 1
+        self._count(outcome)
+        if outcome != "refused":
+            self._servo_fresh(now_ns)
+        return outcome
+
+    def _count(self, outcome: str) -> None:
+        c = self.counters
+        if outcome == "refused":
+            c.refused_targets += 1
+        else:
+            c.position_commands += 1
+            if outcome == "clamped":
+                c.clamped_targets += 1
 
     def reset(self) -> None:
         """The model back to rest: state zero, applied voltage and command 0 V (this also
-        clears a model fault)."""
+        clears a model fault; in servo mode the servo starts again there)."""
         self._stepper.reset()
         self._command = 0.0
         self.model_fault = False
+        if self._servo is not None:
+            self._start_servo()
 
     def reconfigure(
-        self, params: ActuatorParams | None = None, settings: DeviceSettings | None = None
+        self,
+        params: ActuatorParams | None = None,
+        settings: DeviceSettings | None = None,
+        servo: ServoSettings | None = None,
     ) -> None:
         """Swap in new (validated) model parameters and/or settings without a jump of the
         state: the model is discretised again and continues from where it is. A change of the
         model's structure (a non-ideal effect switched on or off) starts it at rest under the
         applied voltage instead. A new rate restarts the time lock from the current simulated
-        instant.
+        instant. In servo mode the servo starts again, bumplessly, with the new values.
 
         Raises ConfigError, changing nothing, if the new model cannot be stepped (see
         :func:`check_discretisation`)."""
@@ -451,6 +570,10 @@ class Device:
             self._period_ns = 1e9 / self.settings.rate_hz
         if any(getattr(old, k) != getattr(self.settings, k) for k in _NOISE):
             self._rng = random.Random(self.settings.noise_seed)
+        if servo is not None:
+            self.servo_settings = servo
+        if self._servo is not None and (params or settings or servo):
+            self._start_servo()
 
     def _restart_at_rest(self) -> None:
         """A stepper of the current model at rest under the applied voltage."""
@@ -494,6 +617,7 @@ class Device:
         """
         if self._anchor_ns is None:
             self._anchor_ns, self._anchor_step = now_ns, self._step
+            self._servo_origin_ns = now_ns
             if self._command_ns is None:
                 self._command_ns = now_ns
             self.counters.samples_due += 1
@@ -555,9 +679,24 @@ class Device:
         return min(max(self._command, self.settings.v_min), self.settings.v_max)
 
     def _advance(self, count: int) -> None:
-        """Step ``count`` samples, the applied voltage moving to the target through the limits."""
+        """Step ``count`` samples, the applied voltage moving to the target through the limits
+        (in servo mode the servo's output, one sample at a time)."""
         if not self.enabled:
             self._stepper.step(0.0, count)
+            return
+        if self._servo is not None and not (
+            self._tripped and self.settings.timeout_action == "zero"
+        ):
+            first = self._step - count + 1
+            for i in range(count):
+                ahead = self._seconds(self._stamp(first + i))
+                position = self._measured()
+                # a model whose state is no longer finite (a fault) keeps the applied voltage
+                self._stepper.step(
+                    self._servo.step(position, ahead)
+                    if math.isfinite(position)
+                    else self._stepper.voltage
+                )
             return
         target = self._target()
         limit = self.settings.slew_rate_limit
@@ -583,8 +722,16 @@ class Device:
                 x + self._rng.gauss(0.0, s) if s > 0 else x
                 for x, s in zip(position, self.settings.noise, strict=True)
             )
+        servo = self._servo
+        reference = None if servo is None else servo.reference[:2]
         return Sample(
-            self._stamp(self._step), position, velocity, effort, stepper.voltage, stepper.current
+            self._stamp(self._step),
+            position,
+            velocity,
+            effort,
+            stepper.voltage,
+            stepper.current,
+            reference,
         )
 
     def status(self, now_ns: int) -> Status:
@@ -607,6 +754,21 @@ class Device:
             target_voltage=min(max(self._command, self.settings.v_min), self.settings.v_max),
             applied_voltage=self._stepper.voltage,
             model_fault=self.model_fault,
+            **self._servo_status(),
+        )
+
+    def _servo_status(self) -> dict[str, Any]:
+        servo = self._servo
+        if servo is None:
+            return {}
+        self.counters.servo_saturations += servo.servo.saturations
+        servo.servo.saturations = 0
+        target = servo.profile.target if servo.trajectory is None else servo.reference.position
+        return dict(
+            servo=True,
+            servo_stage=servo.settings.stage,
+            servo_target=target,
+            servo_error=servo.error,
         )
 
 
@@ -652,6 +814,12 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         warnings.append(f"clock jumped {window['clock_jumps']} times")
     if not status.enabled:
         warnings.append("drive disabled")
+    if window["refused_in_servo"]:
+        warnings.append(f"{window['refused_in_servo']} voltage commands refused in servo mode")
+    if window["refused_targets"]:
+        warnings.append(f"{window['refused_targets']} position targets refused")
+    if window["clamped_targets"]:
+        warnings.append(f"{window['clamped_targets']} position targets clamped to the stroke")
     level = ERROR if errors else WARN if warnings else OK
     message = "; ".join(errors + warnings) or f"running at {achieved:.1f} Hz"
     c = now
@@ -682,5 +850,13 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         ("enabled", str(status.enabled).lower()),
         ("target_voltage_v", f"{status.target_voltage:.6g}"),
         ("applied_voltage_v", f"{status.applied_voltage:.6g}"),
+        ("mode", f"servo ({status.servo_stage})" if status.servo else "open loop"),
+        ("servo_target_m", f"{status.servo_target:.9g}" if status.servo else "none"),
+        ("servo_error_m", f"{status.servo_error:.6g}" if status.servo else "none"),
+        ("servo_saturations", str(c.servo_saturations)),
+        ("position_commands", str(c.position_commands)),
+        ("clamped_targets", str(c.clamped_targets)),
+        ("refused_targets", str(c.refused_targets)),
+        ("refused_in_servo", str(c.refused_in_servo)),
     ]
     return level, message, values

@@ -499,14 +499,16 @@ class ServoController:
             return self.trajectory.sample(time)
         return self.profile.step()
 
-    def step(self, position: float) -> float:
+    def step(self, position: float, ahead_time: float | None = None) -> float:
         """One sample: from the measured ``position`` (m) now, the voltage (V) for the next
-        step; the reference moves on to the next sample (:attr:`reference`)."""
-        ahead = self._next_reference(self.time + self.dt)
+        step; the reference moves on to the next sample (:attr:`reference`), at
+        ``ahead_time`` (s; default one step on)."""
+        ahead_time = self.time + self.dt if ahead_time is None else ahead_time
+        ahead = self._next_reference(ahead_time)
         self.error = self.reference.position - position
         voltage = self.servo.update(position, self.reference.position, ahead)
         self.reference = ahead
-        self.time += self.dt
+        self.time = ahead_time
         return voltage
 
 
