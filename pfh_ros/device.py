@@ -37,7 +37,8 @@ from pfh_ros.config import (
 from pfh_ros.model.linear import HOLDS, STAGES
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.model.protocol import Discrete, make_model
-from pfh_ros.servo import ServoController, ServoSettings
+from pfh_ros.servo import SECTION as SERVO_SECTION
+from pfh_ros.servo import SERVO_SPECS, ServoController, ServoSettings
 from pfh_ros.trajectory import TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
@@ -245,17 +246,23 @@ def check_discretisation(discrete: Discrete) -> None:
 
 
 def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, DeviceSettings]:
-    """actuator_node's parameters from flat names (``model.<key>`` and the settings of
-    :data:`DEVICE_SPECS`) over the defaults of ``config/actuator.yaml``, validated as the node
-    validates them: an unknown name, a bad value or a model that cannot be stepped is a
-    ConfigError naming it. The one check of a parameter file for the node and the tools."""
-    known = {f"{SECTION}.{k}" for k in MODEL_SPECS} | set(DEVICE_SPECS)
+    """actuator_node's parameters from flat names (``model.<key>``, ``servo.<key>`` and the
+    settings of :data:`DEVICE_SPECS`) over the defaults of ``config/actuator.yaml``, validated
+    as the node validates them: an unknown name, a bad value or a model that cannot be stepped
+    is a ConfigError naming it. The one check of a parameter file for the node and the tools
+    (the servo's settings are checked here and read by :func:`pfh_ros.servo.load_settings`)."""
+    servo = f"{SERVO_SECTION}."
+    known = (
+        {f"{SECTION}.{k}" for k in MODEL_SPECS}
+        | {servo + k for k in SERVO_SPECS}
+        | set(DEVICE_SPECS)
+    )
     unknown = sorted(set(values) - known)
     if unknown:
         raise ConfigError(
             unknown[0],
-            f"unknown parameter; known: {SECTION}.<key> for {', '.join(MODEL_SPECS)}, and "
-            f"{', '.join(DEVICE_SPECS)}",
+            f"unknown parameter; known: {SECTION}.<key> for {', '.join(MODEL_SPECS)}, "
+            f"{servo}<key> for {', '.join(SERVO_SPECS)}, and {', '.join(DEVICE_SPECS)}",
         )
     path = config_path("actuator.yaml")
     merged = {**flatten(ros_parameters(read_yaml(path), str(path))), **values}
@@ -264,6 +271,9 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
         {k[len(prefix) :]: v for k, v in merged.items() if k.startswith(prefix)}
     )
     settings = DeviceSettings.from_mapping({k: v for k, v in merged.items() if k in DEVICE_SPECS})
+    ServoSettings.from_mapping(
+        {k[len(servo) :]: v for k, v in merged.items() if k.startswith(servo)}, servo
+    )
     check_discretisation(make_model(params).discretise(settings.period, settings.hold))
     return params, settings
 
@@ -512,6 +522,11 @@ class Device:
         if outcome != "refused":
             self._servo_fresh(now_ns)
         return outcome
+
+    def refuse_target(self) -> None:
+        """Count a position command refused before it reached the servo (e.g. an unknown
+        joint name)."""
+        self.counters.refused_targets += 1
 
     def _count(self, outcome: str) -> None:
         c = self.counters

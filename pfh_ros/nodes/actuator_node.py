@@ -1,9 +1,18 @@
 """actuator_node: the simulated actuator as a real-time ROS 2 device.
 
 A thin adapter of :class:`pfh_ros.device.Device` to ROS: parameters (the model's ``model.*``
-keys and the node's settings, one schema each, defaults from ``config/actuator.yaml``), the
-``voltage_cmd`` subscription, the ``stage_displacements`` / ``applied_voltage`` /
-``drive_current`` / ``/diagnostics`` publishers and the ``~/reset`` / ``~/enable`` services.
+keys, the servo's ``servo.*`` and the node's settings, one schema each, defaults from
+``config/actuator.yaml``), the ``voltage_cmd`` subscription, the ``stage_displacements`` /
+``applied_voltage`` / ``drive_current`` / ``/diagnostics`` publishers and the ``~/reset`` /
+``~/enable`` services.
+
+Servo mode (``~/servo``, std_srvs/SetBool, or the parameter ``servo.enabled``): the servo of
+:mod:`pfh_ros.servo` drives the stage ``servo.stage`` toward targets from ``position_cmd``
+(std_msgs/Float64, m), ``joint_commands`` (sensor_msgs/JointState as topic_based_ros2_control
+sends it: the servoed joint's name with joint_prefix, position field) or ``joint_trajectory``
+(trajectory_msgs/JointTrajectory, interpolated as joint_trajectory_controller does; a zero
+stamp starts now). ``servo_reference`` (sensor_msgs/JointState) carries the reference position
+and velocity of every sample. voltage_cmd is refused (and counted) while the servo is on.
 
 Loop design (measured: docs/benchmarks.md, bench/bench_actuator.py): a dedicated thread, under
 SCHED_FIFO where the system grants ``realtime_priority``, sleeps to the absolute deadline of
@@ -17,6 +26,7 @@ command subscription.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import struct
 import sys
@@ -36,6 +46,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.config import ConfigError
 from pfh_ros.device import (
@@ -52,9 +63,13 @@ from pfh_ros.device import (
 )
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.nodes.common import NotSpun, config_defaults, declare_from_specs, run
+from pfh_ros.servo import SECTION as SERVO_SECTION
+from pfh_ros.servo import SERVO_SPECS, ServoSettings
+from pfh_ros.trajectory import TrajectoryPoint
 
 NODE_NAME = "actuator_node"
 MODEL_PREFIX = f"{SECTION}."
+SERVO_PREFIX = f"{SERVO_SECTION}."
 #: History depth of the published topics: how far a reliable subscriber may fall behind
 #: (10 ms at 10 kHz) before it loses samples.
 PUBLISH_DEPTH = 100
@@ -113,6 +128,36 @@ class JointStateBytes:
         return bytes(buffer)
 
 
+class ReferenceBytes:
+    """sensor_msgs/JointState of one joint with position and velocity (effort empty),
+    serialized as :class:`JointStateBytes` does: the servo's reference."""
+
+    def __init__(self, name: str):
+        payload = bytearray(8)
+        payload.extend(struct.pack("<I", 1) + b"\0")  # frame_id ""
+        payload.extend(bytes(-len(payload) % 4))
+        data = name.encode() + b"\0"
+        payload.extend(struct.pack("<II", 1, len(data)) + data)
+        self._offsets = []
+        for _ in range(2):
+            payload.extend(bytes(-len(payload) % 4))
+            payload.extend(struct.pack("<I", 1))
+            payload.extend(bytes(-len(payload) % 8))
+            self._offsets.append(4 + len(payload))
+            payload.extend(bytes(8))
+        payload.extend(bytes(-len(payload) % 4))
+        payload.extend(struct.pack("<I", 0))  # effort: empty
+        self._buffer = bytearray(_CDR_LE + payload)
+
+    def pack(self, stamp_ns: int, position: float, velocity: float) -> bytes:
+        """The serialized reference of one sample."""
+        buffer = self._buffer
+        struct.pack_into("<iI", buffer, 4, *divmod(stamp_ns, 1_000_000_000))
+        _DOUBLE.pack_into(buffer, self._offsets[0], position)
+        _DOUBLE.pack_into(buffer, self._offsets[1], velocity)
+        return bytes(buffer)
+
+
 def float64_bytes(value: float) -> bytes:
     """std_msgs/Float64, serialized (see :class:`JointStateBytes`)."""
     return _CDR_LE + _DOUBLE.pack(value)
@@ -132,6 +177,9 @@ class ActuatorNode(Node):
         defaults = config_defaults("actuator.yaml")
         model = declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
         device = declare_from_specs(self, DEVICE_SPECS, defaults)
+        servo = ServoSettings.from_mapping(
+            declare_from_specs(self, SERVO_SPECS, defaults, SERVO_PREFIX), SERVO_PREFIX
+        )
         # A parameter given to this node that it does not declare is a typo that rclpy would
         # silently ignore: actuator_parameters refuses it, as it refuses it in a file.
         undeclared = {
@@ -142,7 +190,9 @@ class ActuatorNode(Node):
         params, settings = actuator_parameters(
             {**{MODEL_PREFIX + k: v for k, v in model.items()}, **device, **undeclared}
         )
-        self._device = Device(params, settings)
+        self._device = Device(params, settings, servo)
+        if servo.enabled:
+            self._device.set_servo(True)
         self._lock = threading.Lock()
         self._clock = self.get_clock()
 
@@ -163,12 +213,23 @@ class ActuatorNode(Node):
         )
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/enable", self._on_enable)
+        self.create_service(SetBool, "~/servo", self._on_servo)
+        command_qos = QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(Float64, "position_cmd", self._on_position, command_qos)
+        self.create_subscription(
+            JointState, "joint_commands", self._on_joint_commands, command_qos
+        )
+        self.create_subscription(
+            JointTrajectory, "joint_trajectory", self._on_trajectory, command_qos
+        )
+        self._reference = self.create_publisher(JointState, "servo_reference", reliable)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._last_status: Status | None = None
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
         self._joint_bytes = JointStateBytes(settings.joint_names)
+        self._reference_bytes = ReferenceBytes(self._servoed_joint())
         self._running = True
         self._wake = threading.Event()
         self._jump = self._clock.create_jump_callback(
@@ -241,7 +302,7 @@ class ActuatorNode(Node):
         now = self._clock.now().nanoseconds if simulated else time.time_ns()
         if now == 0:  # use_sim_time and no /clock yet
             return
-        refused = clamped = None
+        refused = clamped = in_servo = None
         handle = self._commands.handle
         with self._lock:
             with handle:
@@ -252,11 +313,19 @@ class ActuatorNode(Node):
                         refused = value
                     elif outcome == "clamped":
                         clamped = value
+                    elif outcome == "refused_in_servo":
+                        in_servo = value
             samples = self._device.tick(now, every=simulated)
         if refused is not None:
             self.get_logger().warning(
                 f"voltage_cmd {refused!r} refused: not a finite number; "
                 "the last valid command stays",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
+        if in_servo is not None:
+            self.get_logger().warning(
+                f"voltage_cmd {in_servo!r} V refused: servo mode is on "
+                "(switch it off with ~/servo)",
                 throttle_duration_sec=WARNING_THROTTLE,
             )
         if clamped is not None:
@@ -269,6 +338,10 @@ class ActuatorNode(Node):
             self._joints.publish(self._joint_bytes.pack(sample))
             self._applied.publish(float64_bytes(sample.voltage))
             self._current.publish(float64_bytes(sample.current))
+            if sample.reference is not None:
+                self._reference.publish(
+                    self._reference_bytes.pack(sample.stamp_ns, *sample.reference)
+                )
 
     # -- services and diagnostics -------------------------------------------------------------
 
@@ -284,6 +357,91 @@ class ActuatorNode(Node):
         response.success = True
         response.message = "drive enabled" if request.data else "drive disabled: 0 V applied"
         return response
+
+    def _on_servo(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        with self._lock:
+            self._device.set_servo(request.data)
+        response.success = True
+        response.message = (
+            f"servo on: {self._servoed_joint()} holds its position; command it by position_cmd, "
+            "joint_commands or joint_trajectory"
+            if request.data
+            else "servo off: voltage_cmd drives the stage, the applied voltage held"
+        )
+        return response
+
+    def _servoed_joint(self) -> str:
+        return self._device.settings.joint_prefix + self._device.servo_settings.stage
+
+    def _target_outcome(self, outcome: str, what: str) -> None:
+        if outcome in ("refused", "not_servo", "clamped"):
+            reason = {
+                "refused": "not a finite number or not a followable trajectory",
+                "not_servo": "servo mode is off",
+                "clamped": "beyond the reachable stroke, clamped",
+            }[outcome]
+            self.get_logger().warning(f"{what}: {reason}", throttle_duration_sec=WARNING_THROTTLE)
+
+    def _on_position(self, msg: Float64) -> None:
+        now = self._clock.now().nanoseconds
+        with self._lock:
+            outcome = self._device.position_command(msg.data, now)
+        self._target_outcome(outcome, f"position_cmd {msg.data!r} m")
+
+    def _on_joint_commands(self, msg: JointState) -> None:
+        """topic_based_ros2_control's commands: the servoed joint's position; the other
+        published joints are ignored (they follow it), other names are refused."""
+        now = self._clock.now().nanoseconds
+        joint = self._servoed_joint()
+        known = set(self._device.settings.joint_names)
+        unknown = [n for n in msg.name if n not in known]
+        with self._lock:
+            if unknown or joint not in msg.name or len(msg.position) != len(msg.name):
+                self._device.refuse_target()
+                outcome = "refused"
+            else:
+                outcome = self._device.position_command(msg.position[msg.name.index(joint)], now)
+        if unknown:
+            self.get_logger().warning(
+                f"joint_commands: unknown joint {unknown[0]!r} refused; "
+                f"known: {', '.join(sorted(known))}",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
+        else:
+            self._target_outcome(outcome, f"joint_commands for {joint}")
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        now = self._clock.now().nanoseconds
+        joint = self._servoed_joint()
+        known = set(self._device.settings.joint_names)
+        unknown = [n for n in msg.joint_names if n not in known]
+        if unknown or joint not in msg.joint_names:
+            with self._lock:
+                self._device.refuse_target()
+            self.get_logger().warning(
+                f"joint_trajectory refused: it must name {joint!r} and only joints of "
+                f"{', '.join(sorted(known))}",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
+            return
+        i = list(msg.joint_names).index(joint)
+
+        def field(values):
+            return float(values[i]) if len(values) > i else None
+
+        points = [
+            TrajectoryPoint(
+                p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                float(p.positions[i]) if len(p.positions) > i else math.nan,
+                field(p.velocities),
+                field(p.accelerations),
+            )
+            for p in msg.points
+        ]
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            outcome = self._device.trajectory(points, stamp or None, now)
+        self._target_outcome(outcome, f"joint_trajectory of {len(points)} points")
 
     def _publish_diagnostics(self) -> None:
         now = self._clock.now()
@@ -308,7 +466,7 @@ class ActuatorNode(Node):
 
     def _proposed(
         self, parameters: list[Parameter]
-    ) -> tuple[ActuatorParams | None, DeviceSettings | None]:
+    ) -> tuple[ActuatorParams | None, DeviceSettings | None, ServoSettings | None]:
         """The model parameters and settings that ``parameters`` would give, validated by the
         core as a start would be (ConfigError naming the parameter if not, or saying that the
         model could not be stepped); None for a part they leave alone."""
@@ -316,13 +474,19 @@ class ActuatorNode(Node):
             **{MODEL_PREFIX + k: v for k, v in self._device.params.as_dict().items()},
             **dataclasses.asdict(self._device.settings),
         }
+        servo_changes = {
+            p.name[len(SERVO_PREFIX) :]: p.value
+            for p in parameters
+            if p.name.startswith(SERVO_PREFIX) and p.name[len(SERVO_PREFIX) :] in SERVO_SPECS
+        }
+        servo = self._device.servo_settings.replace(**servo_changes) if servo_changes else None
         changes = {p.name: p.value for p in parameters if p.name in current}
         if not changes:
-            return None, None
+            return None, None, servo
         params, settings = actuator_parameters({**current, **changes})
         model_changed = any(name.startswith(MODEL_PREFIX) for name in changes)
         device_changed = any(not name.startswith(MODEL_PREFIX) for name in changes)
-        return params if model_changed else None, settings if device_changed else None
+        return params if model_changed else None, settings if device_changed else None, servo
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
@@ -332,12 +496,15 @@ class ActuatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
-        params, settings = self._proposed(parameters)
-        if params is None and settings is None:
+        params, settings, servo = self._proposed(parameters)
+        if params is None and settings is None and servo is None:
             return
         with self._lock:
-            self._device.reconfigure(params, settings)
+            self._device.reconfigure(params, settings, servo)
+            if servo is not None and servo.enabled != self._device.servo_on:
+                self._device.set_servo(servo.enabled)
             self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
+            self._reference_bytes = ReferenceBytes(self._servoed_joint())
 
     def destroy_node(self) -> None:
         """Stop the loop thread, then the node."""
