@@ -31,6 +31,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml"))),
         (f"share/{PACKAGE}/launch", sorted(glob.glob("launch/*.launch.py"))),
+        (f"share/{PACKAGE}/urdf", sorted(glob.glob("urdf/*.urdf"))),
     ],
     install_requires=requirements("requirements.txt"),
     zip_safe=True,
