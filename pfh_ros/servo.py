@@ -589,14 +589,21 @@ def simulate(
     return ServoRun(dt, r, position, voltage)
 
 
-def load_settings(path: str | Path | None = None) -> ServoSettings:
-    """The ``servo`` section of an actuator parameter file (default: ``config/actuator.yaml``),
-    validated; an error names the file and the key."""
-    path = Path(path) if path is not None else config_path("actuator.yaml")
-    flat = flatten(ros_parameters(read_yaml(path), str(path)))
+def load_settings(*paths: str | Path) -> ServoSettings:
+    """The ``servo`` sections of actuator parameter files laid in turn over that of
+    ``config/actuator.yaml`` (a file without one, as ``actuator_realistic.yaml``, leaves the
+    defaults), validated; an error names the last file and the key."""
     prefix = SECTION + "."
-    values = {k[len(prefix) :]: v for k, v in flat.items() if k.startswith(prefix)}
+
+    def section(file: Path) -> dict[str, Any]:
+        flat = flatten(ros_parameters(read_yaml(file), str(file)))
+        return {k[len(prefix) :]: v for k, v in flat.items() if k.startswith(prefix)}
+
+    files = [config_path("actuator.yaml"), *map(Path, paths)]
+    values: dict[str, Any] = {}
+    for file in files:
+        values.update(section(file))
     try:
         return ServoSettings.from_mapping(values, prefix)
     except ConfigError as exc:
-        raise exc.in_file(path) from None
+        raise exc.in_file(files[-1]) from None

@@ -132,3 +132,30 @@ def test_params_files_are_laid_over_each_other_in_order(tmp_path):
     assert one["stages"]["psa"]["pp_m"] == pytest.approx(12.68e-6, rel=5e-3)  # second reading
     both = json.loads(pfh_sim("--json", "--params", loading, "--params", paper).stdout)
     assert both["stages"]["psa"]["pp_m"] == pytest.approx(20.01e-6, rel=5e-3)  # first reading
+
+
+def test_servo_tracks_a_position_sine_on_the_paper_model(tmp_path):
+    out = tmp_path / "servo.csv"
+    result = pfh_sim("--servo", "--json", "--duration", "2", "--csv", str(out))
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["range_m"] == pytest.approx(8e-3, rel=1e-3)
+    assert report["rms_error_percent"] < 0.1
+    with open(out) as f:
+        rows = [list(map(float, r.values())) for r in csv.DictReader(f)]
+    t, reference, position, voltage = (list(c) for c in zip(*rows))
+    # the reference is the drive's 1 Hz sine, 8 mm pp about 5.05 mm (sim.yaml); the stage is
+    # quasi-static at 1 Hz: 67.36 um/V (model.md section 4) times the voltage before it
+    mid = len(t) // 2
+    assert max(reference) == pytest.approx(5.05e-3 + 4e-3, rel=1e-4)
+    assert position[mid] == pytest.approx(67.36e-6 * voltage[mid - 1], rel=2e-3)
+
+
+def test_servo_refuses_a_bad_servo_setting(tmp_path):
+    params = tmp_path / "bad.yaml"
+    document = yaml.safe_load(config_path("actuator.yaml").read_text())
+    document["/**"]["ros__parameters"]["servo"]["kp"] = -1.0
+    params.write_text(yaml.safe_dump(document))
+    result = pfh_sim("--servo", "--params", str(params))
+    assert result.returncode == 2
+    assert "servo.kp" in result.stderr and "Traceback" not in result.stderr

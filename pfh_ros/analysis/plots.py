@@ -143,3 +143,28 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     if title:
         axes[0].set_title(title)
     return _save(fig, path)
+
+
+def plot_tracking(
+    time: np.ndarray,
+    reference: np.ndarray,
+    position: np.ndarray,
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Write a PNG of two panels against time (s): reference and actual position (mm), and the
+    error, reference minus actual (um)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6.0), constrained_layout=True)
+    axes[0].plot(time, np.asarray(reference) * 1e3, color="black", lw=1.0, label="reference")
+    axes[0].plot(time, np.asarray(position) * 1e3, lw=1.0, label="actual")
+    axes[0].set_ylabel("position (mm)")
+    axes[0].legend(loc="upper right")
+    axes[1].plot(time, (np.asarray(reference) - np.asarray(position)) * 1e6, lw=1.0)
+    axes[1].set_ylabel("error (µm)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    if title:
+        axes[0].set_title(title)
+    return _save(fig, path)

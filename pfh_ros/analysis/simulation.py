@@ -10,6 +10,10 @@ a long hold (no switch-on ringing), and summarises it: the paper's Table 3
 of at least one full cycle, the hysteresis loop width of each stage over the last cycle
 (:func:`~pfh_ros.analysis.summary.hysteresis_width`, against the voltage at the stack).
 
+:func:`simulate_servo` is ``pfh-sim --servo``: the servo of :mod:`pfh_ros.servo` on the same
+model following a position waveform (m), summarised as its tracking
+(:func:`~pfh_ros.analysis.tracking.tracking`).
+
 The run's settings are :data:`SIM_SPECS`; their defaults live in ``config/sim.yaml``.
 """
 
@@ -21,11 +25,14 @@ from typing import Any
 import numpy as np
 
 from pfh_ros.analysis.summary import hysteresis_width, table3
+from pfh_ros.analysis.tracking import tracking
 from pfh_ros.config import ConfigError, ParamSpec
-from pfh_ros.device import check_discretisation
+from pfh_ros.device import DeviceSettings, check_discretisation
 from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.model.protocol import Model, StageSignals, Trajectory, make_model
+from pfh_ros.servo import ServoRun, ServoSettings
+from pfh_ros.servo import simulate as servo_run
 from pfh_ros.waveform.shapes import Waveform
 
 SIM_SPECS: dict[str, ParamSpec] = {
@@ -42,6 +49,19 @@ SIM_SPECS: dict[str, ParamSpec] = {
             maximum=1e8,
         ),
         ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
+        ParamSpec(
+            "servo_position_pp",
+            float,
+            "--servo: peak-to-peak of the position waveform of the servoed stage",
+            "m",
+            minimum=0.0,
+        ),
+        ParamSpec(
+            "servo_position_offset",
+            float,
+            "--servo: offset (mean) of the position waveform of the servoed stage",
+            "m",
+        ),
     )
 }
 
@@ -91,6 +111,24 @@ def model_label(params: ActuatorParams) -> str:
     return ", ".join(params.effects) if params.effects else "paper's model"
 
 
+def sample_times(duration: float, rate: float) -> np.ndarray:
+    """The sample instants (s) of a run of ``duration`` seconds at ``rate`` (Hz).
+
+    Raises :class:`~pfh_ros.config.ConfigError` naming ``duration`` when the run has fewer
+    than two samples or more than :data:`MAX_SAMPLES`.
+    """
+    samples = round(duration * rate)
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            "duration",
+            f"{duration!r} s at {rate!r} Hz is {samples} samples, more than the "
+            f"{MAX_SAMPLES} one run may hold (MAX_SAMPLES): shorten it or lower the rate",
+        )
+    if samples < 2:
+        raise ConfigError("duration", f"{duration!r} s at {rate!r} Hz gives fewer than 2 samples")
+    return np.arange(samples) / rate
+
+
 def simulate(
     params: ActuatorParams, drive: Waveform, duration: float, rate: float, hold: str = "zoh"
 ) -> Simulation:
@@ -104,16 +142,7 @@ def simulate(
     model = make_model(params)
     discrete = model.discretise(1.0 / rate, hold)
     check_discretisation(discrete)
-    samples = round(duration * rate)
-    if samples > MAX_SAMPLES:
-        raise ConfigError(
-            "duration",
-            f"{duration!r} s at {rate!r} Hz is {samples} samples, more than the "
-            f"{MAX_SAMPLES} one run may hold (MAX_SAMPLES): shorten it or lower the rate",
-        )
-    if samples < 2:
-        raise ConfigError("duration", f"{duration!r} s at {rate!r} Hz gives fewer than 2 samples")
-    t = np.arange(samples) / rate
+    t = sample_times(duration, rate)
     voltage = drive(t)
     trajectory = discrete.simulate(voltage, model.rest_state(voltage[0]))
     stages = trajectory.stages
@@ -130,6 +159,61 @@ def simulate(
         widths = hysteresis_width(trajectory.stack_voltage[cycle], stages.position[cycle])
         summary["loop_width"] = dict(zip(STAGES, widths.tolist(), strict=True))
     return Simulation(params, drive, model, t, trajectory, summary, cycle if periodic else None)
+
+
+@dataclass(frozen=True)
+class ServoSimulation:
+    """The result of :func:`simulate_servo`.
+
+    ``reference`` is the position waveform the servo followed (m), ``time`` the sample
+    instants (s), ``run`` the servo's run (reference, the servoed stage's position and the
+    voltage it applied, per sample) and ``summary`` the tracking report
+    (:func:`~pfh_ros.analysis.tracking.tracking`) with the stage, the effects and the rate.
+    """
+
+    params: ActuatorParams
+    servo: ServoSettings
+    reference: Waveform
+    time: np.ndarray
+    run: ServoRun
+    summary: dict[str, Any]
+
+
+def simulate_servo(
+    params: ActuatorParams,
+    servo: ServoSettings,
+    reference: Waveform,
+    duration: float,
+    rate: float,
+    device: DeviceSettings,
+    hold: str = "zoh",
+) -> ServoSimulation:
+    """The servo (``servo``) on the model of ``params`` following the position waveform
+    ``reference`` (m) for ``duration`` seconds at ``rate`` (Hz), one servo step per model
+    step as the device runs it, within the device's ``v_min`` .. ``v_max`` and slew limit.
+
+    It fails as :func:`simulate` does: the model not steppable at that rate, or too few or
+    too many samples.
+    """
+    check_discretisation(make_model(params).discretise(1.0 / rate, hold))
+    t = sample_times(duration, rate)
+    run = servo_run(
+        params,
+        servo,
+        reference(t),
+        1.0 / rate,
+        device.v_min,
+        device.v_max,
+        device.slew_rate_limit,
+        hold,
+    )
+    summary = {
+        "stage": servo.stage,
+        "effects": list(params.effects),
+        "rate_hz": rate,
+        **tracking(run.reference, run.position),
+    }
+    return ServoSimulation(params, servo, reference, t, run, summary)
 
 
 def small_signal_responses(

@@ -18,17 +18,21 @@ import numpy as np
 
 from pfh_ros.analysis.simulation import (
     SIM_SPECS,
+    ServoSimulation,
     Simulation,
     model_label,
     simulate,
+    simulate_servo,
     small_signal_responses,
 )
 from pfh_ros.analysis.summary import format_table3
+from pfh_ros.analysis.tracking import format_tracking
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, load_settings
-from pfh_ros.device import load_actuator_file
+from pfh_ros.device import DeviceSettings, load_actuator_file
 from pfh_ros.model.linear import HOLDS, STAGES
-from pfh_ros.model.params import HYSTERESIS_MODELS
+from pfh_ros.model.params import HYSTERESIS_MODELS, ActuatorParams
+from pfh_ros.servo import load_settings as load_servo_settings
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
 
 
@@ -93,6 +97,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="OUT.png",
         help="write the Bode diagram of each stage (small signal, with the paper's model)",
+    )
+    parser.add_argument(
+        "--servo",
+        action="store_true",
+        help="run the servo (servo.* of the parameter file) on a position waveform of the drive's "
+        "shape and frequency; prints the tracking instead of the table (rate: actuator_node's)",
+    )
+    parser.add_argument(
+        "--position-pp", type=float, metavar="M", help="--servo: peak to peak (default: sim.yaml)"
+    )
+    parser.add_argument(
+        "--position-offset", type=float, metavar="M", help="--servo: offset (default: sim.yaml)"
     )
     parser.add_argument(
         "--json", action="store_true", help="print one JSON object instead of the table"
@@ -180,15 +196,77 @@ def _write_figures(args: argparse.Namespace, run: Simulation) -> None:
         )
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Simulate as ``args`` say; returns the Table 3 summary and writes the CSV and figures."""
-    overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
+def _write_servo(args: argparse.Namespace, result: ServoSimulation) -> None:
+    """``--servo``'s CSV (t, reference, position, voltage) and plot, as ``args`` ask."""
+    run, shape = result.run, result.reference
+    if args.csv:
+        try:
+            np.savetxt(
+                args.csv,
+                np.column_stack([result.time, run.reference, run.position, run.voltage]),
+                delimiter=",",
+                header="t_s,reference_m,position_m,voltage_v",
+                comments="",
+                fmt="%.10g",
+            )
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(args.csv)) from None
+    if args.plot:
+        from pfh_ros.analysis.plots import plot_tracking
+
+        plot_tracking(
+            result.time,
+            run.reference,
+            run.position,
+            args.plot,
+            f"servo on {result.servo.stage}: {shape.waveform} {shape.amplitude_pp * 1e3:g} mm "
+            f"pp, {shape.frequency:g} Hz",
+        )
+
+
+def run_servo(
+    args: argparse.Namespace, params: ActuatorParams, device: DeviceSettings
+) -> dict[str, Any]:
+    """``--servo``: the servo on the model following a position waveform of the drive's shape
+    and frequency; returns the tracking report and writes the CSV and plot."""
+    overrides = {
+        "duration": args.duration,
+        "rate": args.rate if args.rate is not None else device.rate_hz,
+        "discretisation": args.hold,
+        "servo_position_pp": args.position_pp,
+        "servo_position_offset": args.position_offset,
+    }
     settings = load_settings(SIM_SPECS, "sim.yaml", overrides=overrides)
-    params, _ = load_actuator_file(*args.params)
+    shape = dataclasses.replace(
+        _drive(args),
+        amplitude_pp=settings["servo_position_pp"],
+        offset=settings["servo_position_offset"],
+    )
+    result = simulate_servo(
+        params,
+        load_servo_settings(*args.params),
+        shape,
+        settings["duration"],
+        settings["rate"],
+        device,
+        settings["discretisation"],
+    )
+    _write_servo(args, result)
+    return result.summary
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Simulate as ``args`` say; returns the Table 3 summary (the tracking with ``--servo``)
+    and writes the CSV and figures."""
+    params, device = load_actuator_file(*args.params)
     if args.flexure_loading:
         params = params.replace(flexure_loading=True)
     if args.hysteresis:
         params = params.replace(hysteresis_model=args.hysteresis)
+    if args.servo:
+        return run_servo(args, params, device)
+    overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
+    settings = load_settings(SIM_SPECS, "sim.yaml", overrides=overrides)
     result = simulate(
         params, _drive(args), settings["duration"], settings["rate"], settings["discretisation"]
     )
@@ -214,7 +292,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.exit(2, f"pfh-sim: error: {where}cannot write: {exc.strerror or exc}\n")
     except ValueError:
         parser.exit(2, "pfh-sim: error: the simulation gave a value that is not finite\n")
-    print(text if args.json else format_table3(summary))
+    if args.json:
+        print(text)
+    elif args.servo:
+        print(format_tracking(summary, f"servo on {summary['stage']}"))
+    else:
+        print(format_table3(summary))
     return 0
 
 
