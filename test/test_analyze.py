@@ -24,9 +24,10 @@ def simulate(voltage):
 
 @pytest.fixture
 def write_recording(write_bag, typestore):
-    """``write_recording(path, voltage, positions, voltage_topic, joint_names)``: a bag as
-    recorder_node writes one: JointState and Float64 per step, the sender's time as
-    publish_time and a little later as log_time."""
+    """``write_recording(path, voltage, positions, voltage_topic, joint_names, reference)``: a
+    bag as recorder_node writes one: JointState and Float64 per step, the sender's time as
+    publish_time and a little later as log_time; with ``reference`` (m per step) also the
+    servo's reference of the output stage on /servo_reference, stamped as the positions."""
     JointState = typestore.types["sensor_msgs/msg/JointState"]
     Header = typestore.types["std_msgs/msg/Header"]
     Time = typestore.types["builtin_interfaces/msg/Time"]
@@ -38,6 +39,7 @@ def write_recording(write_bag, typestore):
         positions,
         voltage_topic="/applied_voltage",
         joint_names=("psa", "apa", "pha"),
+        reference=None,
     ):
         messages = []
         for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
@@ -57,6 +59,18 @@ def write_recording(write_bag, typestore):
             messages.append(
                 ("/stage_displacements", JOINT_STATE, cdr, stamp + 60_000, stamp + 10_000)
             )
+            if reference is not None:
+                ref = JointState(
+                    header=joints.header,
+                    name=["pha"],
+                    position=np.array([reference[i]]),
+                    velocity=np.zeros(1),
+                    effort=np.zeros(0),
+                )
+                cdr = bytes(typestore.serialize_cdr(ref, "sensor_msgs/msg/JointState"))
+                messages.append(
+                    ("/servo_reference", JOINT_STATE, cdr, stamp + 70_000, stamp + 20_000)
+                )
         write_bag(path, messages, chunk_size=65536)
 
     return write
@@ -130,3 +144,25 @@ def test_unreadable_bags_are_clear_errors(tmp_path, write_recording):
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
     out = pfh_analyze(tmp_path / "cut.mcap")
     assert out.returncode == 2 and "pfh-bag repair" in out.stderr
+
+
+def test_tracking_of_a_servo_recording(tmp_path, write_recording):
+    """A reference 10 um off the stage in a 5 Hz sine: RMS 10/sqrt(2) um, largest 10 um, as %
+    of the reference's peak to peak."""
+    voltage = fig2_voltage()
+    positions = simulate(voltage)
+    t = np.arange(voltage.size) / RATE
+    reference = positions[:, 2] + 10e-6 * np.sin(2 * np.pi * 5.0 * t)
+    write_recording(tmp_path / "servo", voltage, positions, reference=reference)
+    plot = tmp_path / "servo.png"
+    out = pfh_analyze(tmp_path / "servo", "--json", "--plot", plot)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)["tracking"]
+    assert report["joint"] == "pha" and report["samples"] == voltage.size
+    assert report["rms_error_m"] == pytest.approx(10e-6 / np.sqrt(2), rel=1e-3)
+    assert report["max_error_m"] == pytest.approx(10e-6, rel=1e-3)
+    span = np.ptp(reference)
+    assert report["rms_error_percent"] == pytest.approx(100 * 10e-6 / np.sqrt(2) / span, rel=1e-3)
+    assert (tmp_path / "servo_tracking.png").read_bytes()[:4] == b"\x89PNG"
+    text = pfh_analyze(tmp_path / "servo")
+    assert "tracking (servo on pha): RMS 7.07" in text.stdout

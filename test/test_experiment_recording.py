@@ -114,3 +114,31 @@ def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert_table3_row1(summary)
+
+
+def test_closed_loop_experiment_reports_the_tracking(tmp_path):
+    """pfh-experiment --servo: the position sine of experiment.yaml (8 mm pp at 1 Hz) through
+    the servo on the paper's model, recorded; the output stage follows it within 1 % RMS of
+    the range (the switch-on step from rest included)."""
+    isolate_ros_domain()
+    out = subprocess.run(
+        [
+            str(VENV_BIN / "pfh-experiment"),
+            "--servo",
+            "--duration",
+            "2",
+            "--output",
+            str(tmp_path),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)["tracking"]
+    assert report["joint"] == "pha" and report["samples"] > 1500
+    assert report["range_m"] == pytest.approx(8e-3, rel=0.01)
+    assert report["rms_error_percent"] < 1.0
+    bags = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert (bags[0] / "fig2_tracking.png").exists()

@@ -6,7 +6,8 @@ stage displacements (sensor_msgs/JointState, joints psa/apa/pha, position in m) 
 at the stack (std_msgs/Float64, V). The voltage is interpolated at the displacement samples'
 publish times, and :func:`pfh_ros.analysis.summary.table3` gives the same summary as
 ``pfh-sim``. An amplitude sweep adds ``sweep``: per drive period the peak-to-peak voltage and
-displacements, and per stage a linear fit (sensitivity, intercept, R²).
+displacements, and per stage a linear fit (sensitivity, intercept, R²). A bag with the servo's
+reference adds ``tracking`` (:mod:`pfh_ros.analysis.tracking`).
 
 Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
 """
@@ -21,6 +22,7 @@ import numpy as np
 from scipy import stats
 
 from pfh_ros.analysis.summary import peak_to_peak, table3
+from pfh_ros.analysis.tracking import Tracked, read_tracking, tracking
 from pfh_ros.bag import BagError, BagReader
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
 from pfh_ros.model.linear import STAGES
@@ -38,6 +40,11 @@ ANALYZE_SPECS: dict[str, ParamSpec] = {
             "the drive voltage at the stack (Float64), the first present in the bag used",
             item=str,
             min_length=1,
+        ),
+        ParamSpec(
+            "servo_reference_topic",
+            str,
+            "the servo's reference (JointState); when the bag has it, the tracking is reported",
         ),
         ParamSpec(
             "sweep_min_span",
@@ -83,6 +90,7 @@ class Recording:
         self.voltage = voltage
         self.positions = positions
         self.source = source
+        self.tracked: Tracked | None = None
 
 
 def read_recording(
@@ -216,6 +224,15 @@ def analyze(path: str | Path, settings: dict[str, Any]) -> tuple[dict[str, Any],
     sweep = amplitude_sweep(recording, settings)
     if sweep is not None:
         summary["sweep"] = sweep
+    tracked = read_tracking(
+        path, settings["servo_reference_topic"], settings["displacements_topic"]
+    )
+    if tracked is not None:
+        summary["tracking"] = {
+            "joint": tracked.joint,
+            **tracking(tracked.reference, tracked.position),
+        }
+        recording.tracked = tracked
     return summary, recording
 
 

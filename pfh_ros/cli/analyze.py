@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pfh_ros.analysis.recording import analyze, format_sweep, load_settings
 from pfh_ros.analysis.summary import format_table3
+from pfh_ros.analysis.tracking import format_tracking
 from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError
@@ -34,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot",
         type=Path,
         metavar="OUT.png",
-        help="write Fig. 2 there (and Fig. 3 beside it as OUT_fig3.png for a sweep)",
+        help="write Fig. 2 there (and Fig. 3 beside it as OUT_fig3.png for a sweep, the "
+        "reference, actual and error as OUT_tracking.png for a servo recording)",
     )
     parser.add_argument("--displacements-topic", metavar="TOPIC", help="JointState topic")
     parser.add_argument("--voltage-topic", metavar="TOPIC", help="Float64 voltage topic")
@@ -63,6 +65,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.plot,
                 f"{args.bag.name}: {recording.source}",
             )
+            if recording.tracked is not None:
+                from pfh_ros.analysis.plots import plot_tracking
+
+                t = recording.tracked
+                plot_tracking(
+                    t.time,
+                    t.reference,
+                    t.position,
+                    args.plot.with_name(f"{args.plot.stem}_tracking{args.plot.suffix}"),
+                    f"{args.bag.name}: servo on {t.joint}",
+                )
             if "sweep" in summary:
                 plot_fig3(
                     summary["sweep"],
@@ -77,6 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(format_table3(summary))
         if "sweep" in summary:
             print(format_sweep(summary["sweep"]))
+        if "tracking" in summary:
+            print(format_tracking(summary["tracking"], f"servo on {summary['tracking']['joint']}"))
     return 0
 
 

@@ -57,12 +57,41 @@ EXPERIMENT_SPECS: dict[str, ParamSpec] = {
             minimum=0.0,
             exclusive_minimum=True,
         ),
+        ParamSpec(
+            "servo_position_pp",
+            float,
+            "--servo: peak to peak of the position sine of the servoed stage",
+            "m",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
+        ParamSpec(
+            "servo_position_offset",
+            float,
+            "--servo: offset (mean) of the position sine",
+            "m",
+        ),
+        ParamSpec(
+            "servo_frequency",
+            float,
+            "--servo: frequency of the position sine",
+            "Hz",
+            minimum=0.0,
+            exclusive_minimum=True,
+        ),
     )
 }
 #: The topics the recorder must have subscribed to before the waveform starts.
 EXPERIMENT_TOPICS = (
     "/voltage_cmd",
     "/generator_output",
+    "/applied_voltage",
+    "/stage_displacements",
+)
+#: The same for the closed-loop experiment (--servo).
+SERVO_TOPICS = (
+    "/position_cmd",
+    "/servo_reference",
     "/applied_voltage",
     "/stage_displacements",
 )
@@ -109,17 +138,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="parameter file for recorder_node (again: a further --params-file over it)",
     )
     parser.add_argument(
+        "--servo",
+        action="store_true",
+        help="the closed-loop experiment: actuator_node in servo mode, waveform_node's sine "
+        "(servo_position_* of experiment.yaml, in m) on position_cmd; the tracking is reported",
+    )
+    parser.add_argument(
         "--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)"
     )
     return parser
 
 
-def _node_command(module: str, params: list[Path], *overrides: str) -> list[str]:
+def _node_command(
+    module: str, params: list[Path], *overrides: str, remaps: Sequence[str] = ()
+) -> list[str]:
     command = [sys.executable, "-m", f"pfh_ros.nodes.{module}", "--ros-args"]
     for path in params:
         command += ["--params-file", str(path)]
     for override in overrides:
         command += ["-p", override]
+    for remap in remaps:
+        command += ["-r", remap]
     return command
 
 
@@ -157,7 +196,11 @@ class _Nodes:
 
 
 def _wait_until_ready(
-    node: Node, executor: SingleThreadedExecutor, deadline: float, nodes: _Nodes
+    node: Node,
+    executor: SingleThreadedExecutor,
+    deadline: float,
+    nodes: _Nodes,
+    topics: Sequence[str] = EXPERIMENT_TOPICS,
 ) -> None:
     """Until the recorder subscribes to every experiment topic, the actuator publishes and the
     generator's ~/start is served; raises RuntimeError naming what is missing at the deadline."""
@@ -165,7 +208,7 @@ def _wait_until_ready(
     def missing() -> list[str]:
         absent = [
             t
-            for t in EXPERIMENT_TOPICS
+            for t in topics
             if not any(i.node_name == RECORDER for i in node.get_subscriptions_info_by_topic(t))
         ]
         return [f"the recorder's subscription to {t}" for t in absent] + (
@@ -199,6 +242,27 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
     recorder_overrides = [f"output_folder:={output}"] + (
         [f"bag_name:={args.name}"] if args.name else []
     )
+    actuator_overrides: list[str] = []
+    waveform_overrides = ["autostart:=false"]
+    remaps: list[str] = []
+    topics = EXPERIMENT_TOPICS
+    if args.servo:
+        topics = SERVO_TOPICS
+        recorder_overrides.append(
+            "topics:=[" + ", ".join(f'"{t}"' for t in (*SERVO_TOPICS, "/diagnostics")) + "]"
+        )
+        actuator_overrides.append("servo.enabled:=true")
+        # waveform_node's sine in metres, on position_cmd: gain 1, clamped to [0, 1] m
+        waveform_overrides += [
+            "waveform:=sine",
+            f"amplitude_pp:={settings['servo_position_pp']!r}",
+            f"offset:={settings['servo_position_offset']!r}",
+            f"frequency:={settings['servo_frequency']!r}",
+            "amplifier_gain:=1.0",
+            "out_min:=0.0",
+            "out_max:=1.0",
+        ]
+        remaps.append("voltage_cmd:=position_cmd")
     rclpy.init(args=[])
     probe = rclpy.create_node("pfh_experiment")
     executor = SingleThreadedExecutor()
@@ -207,13 +271,18 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
         nodes.start(
             RECORDER, _node_command("recorder_node", args.recorder_params, *recorder_overrides)
         )
-        nodes.start("actuator_node", _node_command("actuator_node", args.actuator_params))
+        nodes.start(
+            "actuator_node",
+            _node_command("actuator_node", args.actuator_params, *actuator_overrides),
+        )
         nodes.start(
             "waveform_node",
-            _node_command("waveform_node", args.waveform_params, "autostart:=false"),
+            _node_command(
+                "waveform_node", args.waveform_params, *waveform_overrides, remaps=remaps
+            ),
         )
         deadline = time.monotonic() + settings["startup_timeout"]
-        _wait_until_ready(probe, executor, deadline, nodes)
+        _wait_until_ready(probe, executor, deadline, nodes, topics)
         client = probe.create_client(Trigger, "/waveform_node/start")
         if not client.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
             raise RuntimeError("waveform_node's ~/start service did not appear")
