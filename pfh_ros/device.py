@@ -39,7 +39,7 @@ from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.model.protocol import Discrete, make_model
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoController, ServoSettings
-from pfh_ros.trajectory import TrajectoryPoint
+from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
@@ -507,8 +507,6 @@ class Device:
         """A trajectory for the servoed stage (times from ``start_ns``, None = now), replacing
         the present reference from where it is: ``accepted``, ``clamped`` (a point beyond the
         stroke), ``refused`` (TrajectoryError: not followable) or ``not_servo``."""
-        from pfh_ros.trajectory import TrajectoryError
-
         if self._servo is None:
             self.counters.refused_targets += 1
             return "not_servo"

@@ -477,16 +477,11 @@ class ServoController:
         clamped_any = False
         kept = []
         for p in points:
-            position, clamped = (
-                self.clamp(p.position)
-                if math.isfinite(p.position)
-                else (
-                    p.position,
-                    False,
-                )
-            )
-            clamped_any |= clamped
-            kept.append(dataclasses.replace(p, position=position))
+            position, clamped = self.clamp(p.position)
+            if clamped and math.isfinite(p.position):  # NaN goes on to be refused
+                clamped_any = True
+                p = dataclasses.replace(p, position=position)
+            kept.append(p)
         start = self.time if start_time is None else start_time
         self.trajectory = Trajectory(self.reference, self.time, start, kept)
         if clamped_any:

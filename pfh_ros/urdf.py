@@ -74,11 +74,12 @@ def generate(
 
 def default_urdf() -> str:
     """The URDF of the defaults in ``config/actuator.yaml``."""
+    from pfh_ros.config import config_path, flatten, read_yaml, ros_parameters
     from pfh_ros.model.params import load_params
-    from pfh_ros.nodes.common import config_defaults
     from pfh_ros.servo import load_settings
 
-    values = config_defaults("actuator.yaml")
+    path = config_path("actuator.yaml")
+    values = flatten(ros_parameters(read_yaml(path), str(path)))
     return generate(
         load_params(), values["v_min"], values["v_max"], values["joint_prefix"], load_settings()
     )

@@ -101,3 +101,19 @@ def test_a_trajectory_runs_at_its_times(settings):
     np.testing.assert_allclose(reference, expected, atol=1e-12)
     position = np.array([s.position[2] for s in samples])
     assert abs(position[-1] - 6e-3) < 1e-3 * 6e-3
+
+
+def test_trajectory_points_beyond_the_stroke_are_clamped_and_nan_refused(settings):
+    device = Device(PAPER, settings, load_settings())
+    ticks(device, 0, 1)
+    device.set_servo(True)
+    beyond = [TrajectoryPoint(0.1, 2 * STROKE)]
+    assert device.trajectory(beyond, None, T0) == "clamped"
+    last = ticks(device, 1, 300)[-1]
+    assert last.reference[0] == pytest.approx(STROKE)
+    assert device.trajectory([TrajectoryPoint(0.1, math.nan)], None, T0) == "refused"
+    assert device.trajectory([TrajectoryPoint(0.2, 0.0), TrajectoryPoint(0.1, 0.0)], None, T0) == (
+        "refused"
+    )
+    c = device.counters
+    assert (c.clamped_targets, c.refused_targets) == (1, 2)
