@@ -59,6 +59,9 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
         colcon_install / "pfh_ros" / "share" / "pfh_ros" / "config" / "actuator.yaml"
     ).is_file()
     assert (
+        colcon_install / "pfh_ros" / "share" / "pfh_ros" / "urdf" / "pfh_actuator.urdf"
+    ).is_file()
+    assert (
         colcon_install
         / "pfh_ros"
         / "share"
@@ -165,6 +168,10 @@ def test_the_core_imports_no_rclpy():
         "pfh_ros.bag",
         "pfh_ros.cli.bag",
         "pfh_ros.cli.experiment",
+        "pfh_ros.servo",
+        "pfh_ros.trajectory",
+        "pfh_ros.urdf",
+        "pfh_ros.analysis.tracking",
     ]
     code = (
         f"import importlib, sys; [importlib.import_module(m) for m in {core!r}]; "
