@@ -16,11 +16,13 @@ and velocity of every sample. voltage_cmd is refused (and counted) while the ser
 
 Loop design (measured: docs/benchmarks.md, bench/bench_actuator.py): a dedicated thread, under
 SCHED_FIFO where the system grants ``realtime_priority``, sleeps to the absolute deadline of
-each sample on the node's clock, takes every queued command from the subscription, steps the
-device to the clock and publishes pre-serialized messages (a late wake-up publishes the samples
-it stepped through, see :meth:`pfh_ros.device.Device.tick`). The executor in the main thread
-serves only services, parameters, the diagnostics timer and ``/clock``; it never sees the
-command subscription.
+each sample on the node's clock, takes every queued command from the subscriptions (voltage
+and the servo's targets), steps the device to the clock and publishes pre-serialized messages (a
+late wake-up publishes the samples it stepped through, see :meth:`pfh_ros.device.Device.tick`).
+The executor in the main thread serves only services, parameters, the diagnostics timer and
+``/clock``; it never sees the command subscriptions. That also keeps a SIGINT (a Python
+exception in the main thread only) out of the conversion of a 1 kHz command stream: taken by the
+executor, a position_cmd being converted when the signal came ended the node with a RuntimeError.
 """
 
 from __future__ import annotations
@@ -215,13 +217,21 @@ class ActuatorNode(Node):
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.create_service(SetBool, "~/servo", self._on_servo)
         command_qos = QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64, "position_cmd", self._on_position, command_qos)
-        self.create_subscription(
-            JointState, "joint_commands", self._on_joint_commands, command_qos
-        )
-        self.create_subscription(
-            JointTrajectory, "joint_trajectory", self._on_trajectory, command_qos
-        )
+        # The servo's inputs, taken by the loop thread as voltage_cmd is: (topic, type, taker)
+        self._targets = [
+            (
+                self.create_subscription(
+                    t, name, lambda msg: None, command_qos, callback_group=NotSpun()
+                ),
+                t,
+                take,
+            )
+            for name, t, take in (
+                ("position_cmd", Float64, self._position),
+                ("joint_commands", JointState, self._joint_commands),
+                ("joint_trajectory", JointTrajectory, self._trajectory),
+            )
+        ]
         self._reference = self.create_publisher(JointState, "servo_reference", reliable)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -315,6 +325,12 @@ class ActuatorNode(Node):
                         clamped = value
                     elif outcome == "refused_in_servo":
                         in_servo = value
+            warnings = []
+            for subscription, msg_type, take in self._targets:
+                target = subscription.handle
+                with target:
+                    while (taken := target.take_message(msg_type, False)) is not None:
+                        warnings.append(take(taken[0], now))
             samples = self._device.tick(now, every=simulated)
         if refused is not None:
             self.get_logger().warning(
@@ -322,6 +338,8 @@ class ActuatorNode(Node):
                 "the last valid command stays",
                 throttle_duration_sec=WARNING_THROTTLE,
             )
+        for text in filter(None, warnings):
+            self.get_logger().warning(text, throttle_duration_sec=WARNING_THROTTLE)
         if in_servo is not None:
             self.get_logger().warning(
                 f"voltage_cmd {in_servo!r} V refused: servo mode is on "
@@ -373,57 +391,46 @@ class ActuatorNode(Node):
     def _servoed_joint(self) -> str:
         return self._device.settings.joint_prefix + self._device.servo_settings.stage
 
-    def _target_outcome(self, outcome: str, what: str) -> None:
-        if outcome in ("refused", "not_servo", "clamped"):
-            reason = {
-                "refused": "not a finite number or not a followable trajectory",
-                "not_servo": "servo mode is off",
-                "clamped": "beyond the reachable stroke, clamped",
-            }[outcome]
-            self.get_logger().warning(f"{what}: {reason}", throttle_duration_sec=WARNING_THROTTLE)
+    @staticmethod
+    def _outcome_warning(outcome: str, what: str) -> str | None:
+        reason = {
+            "refused": "not a finite number or not a followable trajectory",
+            "not_servo": "servo mode is off",
+            "clamped": "beyond the reachable stroke, clamped",
+        }.get(outcome)
+        return None if reason is None else f"{what}: {reason}"
 
-    def _on_position(self, msg: Float64) -> None:
-        now = self._clock.now().nanoseconds
-        with self._lock:
-            outcome = self._device.position_command(msg.data, now)
-        self._target_outcome(outcome, f"position_cmd {msg.data!r} m")
+    def _position(self, msg: Float64, now: int) -> str | None:
+        """A position_cmd (under the lock): the target; a warning text if it is not taken."""
+        outcome = self._device.position_command(msg.data, now)
+        return self._outcome_warning(outcome, f"position_cmd {msg.data!r} m")
 
-    def _on_joint_commands(self, msg: JointState) -> None:
-        """topic_based_ros2_control's commands: the servoed joint's position; the other
-        published joints are ignored (they follow it), other names are refused."""
-        now = self._clock.now().nanoseconds
+    def _joint_commands(self, msg: JointState, now: int) -> str | None:
+        """topic_based_ros2_control's commands (under the lock): the servoed joint's position;
+        the other published joints are ignored (they follow it), other names are refused."""
         joint = self._servoed_joint()
         known = set(self._device.settings.joint_names)
         unknown = [n for n in msg.name if n not in known]
-        with self._lock:
-            if unknown or joint not in msg.name or len(msg.position) != len(msg.name):
-                self._device.refuse_target()
-                outcome = "refused"
-            else:
-                outcome = self._device.position_command(msg.position[msg.name.index(joint)], now)
-        if unknown:
-            self.get_logger().warning(
-                f"joint_commands: unknown joint {unknown[0]!r} refused; "
-                f"known: {', '.join(sorted(known))}",
-                throttle_duration_sec=WARNING_THROTTLE,
+        if unknown or joint not in msg.name or len(msg.position) != len(msg.name):
+            self._device.refuse_target()
+            return (
+                f"joint_commands refused: it must give the position of {joint!r} and name only "
+                f"joints of {', '.join(sorted(known))}"
             )
-        else:
-            self._target_outcome(outcome, f"joint_commands for {joint}")
+        outcome = self._device.position_command(msg.position[list(msg.name).index(joint)], now)
+        return self._outcome_warning(outcome, f"joint_commands for {joint}")
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        now = self._clock.now().nanoseconds
+    def _trajectory(self, msg: JointTrajectory, now: int) -> str | None:
+        """A joint_trajectory (under the lock): the servoed joint's points from now, or from
+        the header stamp when it is not zero."""
         joint = self._servoed_joint()
         known = set(self._device.settings.joint_names)
-        unknown = [n for n in msg.joint_names if n not in known]
-        if unknown or joint not in msg.joint_names:
-            with self._lock:
-                self._device.refuse_target()
-            self.get_logger().warning(
+        if any(n not in known for n in msg.joint_names) or joint not in msg.joint_names:
+            self._device.refuse_target()
+            return (
                 f"joint_trajectory refused: it must name {joint!r} and only joints of "
-                f"{', '.join(sorted(known))}",
-                throttle_duration_sec=WARNING_THROTTLE,
+                f"{', '.join(sorted(known))}"
             )
-            return
         i = list(msg.joint_names).index(joint)
 
         def field(values):
@@ -439,9 +446,8 @@ class ActuatorNode(Node):
             for p in msg.points
         ]
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        with self._lock:
-            outcome = self._device.trajectory(points, stamp or None, now)
-        self._target_outcome(outcome, f"joint_trajectory of {len(points)} points")
+        outcome = self._device.trajectory(points, stamp or None, now)
+        return self._outcome_warning(outcome, f"joint_trajectory of {len(points)} points")
 
     def _publish_diagnostics(self) -> None:
         now = self._clock.now()
