@@ -35,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
+from timing import cpu_seconds, ratio  # noqa: E402
 
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
@@ -78,11 +79,6 @@ def track(params, changes: dict, frequency: float, seconds: float, measure: floa
     report["rms_error_percent"] = 100 * report["rms_error_m"] / PP
     report["max_error_percent"] = 100 * report["max_error_m"] / PP
     return report
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / 100.0
 
 
 def node_cpu(servo: bool, realistic: bool, seconds: float) -> float:
@@ -132,7 +128,7 @@ def main() -> None:
             results["cpu"][model] = {"open_loop": base, "servo": servo}
             print(
                 f"{model:<18} open loop {base:6.1f}   servo {servo:6.1f}   "
-                f"servo/open loop x{servo / base:.2f}"
+                f"servo/open loop {ratio(servo, base)}"
             )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2, default=str))

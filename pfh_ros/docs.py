@@ -55,6 +55,7 @@ def tables() -> list[Table]:
     from pfh_ros.nodes.recorder_node import RECORDER_SPECS, STORAGE_SPECS
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
+    from pfh_ros.servo import SERVO_SPECS
     from pfh_ros.waveform.generator import GENERATOR_SPECS
     from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 
@@ -64,6 +65,7 @@ def tables() -> list[Table]:
         Table("actuator.yaml", "device", "", DEVICE_SPECS),
         Table("actuator.yaml", "model", f"{SECTION}.", model),
         Table("actuator.yaml", "nonideal", f"{SECTION}.", NONIDEAL_SPECS),
+        Table("actuator.yaml", "servo", "servo.", SERVO_SPECS),
         Table("waveform.yaml", "generator", "", waveform),
         Table("waveform.yaml", "node", "", NODE_SPECS),
         Table("recorder.yaml", "recorder", "", RECORDER_SPECS),
