@@ -8,21 +8,20 @@ import math
 import uuid
 
 import pytest
+import rclpy
 import rosutil
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-rosutil.isolate_ros_domain()
+from pfh_ros.model.params import load_params
 
-import rclpy  # noqa: E402
-from builtin_interfaces.msg import Duration  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64  # noqa: E402
-from std_srvs.srv import SetBool  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
-
-from pfh_ros.model.params import load_params  # noqa: E402
+pytestmark = pytest.mark.ros
 
 PARAMS = load_params()
 STROKE = PARAMS.d33 * 150.0 * PARAMS.stage_gains[2]

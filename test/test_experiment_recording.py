@@ -120,7 +120,6 @@ def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     """pfh-experiment --servo: the position sine of experiment.yaml (8 mm pp at 1 Hz) through
     the servo on the paper's model, recorded; the output stage follows it within 1 % RMS of
     the range (the switch-on step from rest included)."""
-    isolate_ros_domain()
     out = subprocess.run(
         [
             str(VENV_BIN / "pfh-experiment"),
