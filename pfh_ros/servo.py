@@ -28,7 +28,8 @@ output is the voltage applied then.
 
 :class:`ServoController` adds what the device needs around it: the reference (a
 :class:`~pfh_ros.trajectory.MotionProfile` toward a position target or a
-:class:`~pfh_ros.trajectory.Trajectory`), targets clamped to the reachable stroke, and counters.
+:class:`~pfh_ros.trajectory.InterpolatedTrajectory`), targets clamped to the reachable
+stroke, and counters.
 The settings are :data:`SERVO_SPECS` (ROS parameters ``servo.*``), their defaults in
 ``config/actuator.yaml``, tuned at 1 kHz to be stable on the paper's model and on the
 realistic preset.
@@ -38,9 +39,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -58,7 +60,7 @@ from pfh_ros.model.nonideal import NonidealModel, kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.model.protocol import make_model
-from pfh_ros.trajectory import MotionProfile, Reference, Trajectory, TrajectoryPoint
+from pfh_ros.trajectory import InterpolatedTrajectory, MotionProfile, Reference, TrajectoryPoint
 
 SECTION = "servo"
 FEEDFORWARDS: tuple[str, ...] = ("none", "static", "hysteresis")
@@ -157,11 +159,11 @@ class ServoSettings:
     max_acceleration: float
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> "ServoSettings":
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> ServoSettings:
         """Validate every key of :data:`SERVO_SPECS`; a ConfigError names the first bad one."""
         return cls(**check_mapping(SERVO_SPECS, values, prefix))
 
-    def replace(self, **changes: Any) -> "ServoSettings":
+    def replace(self, **changes: Any) -> ServoSettings:
         """A copy with ``changes`` applied, validated as a whole."""
         return ServoSettings.from_mapping({**dataclasses.asdict(self), **changes})
 
@@ -405,7 +407,7 @@ class ServoController:
     """The servo with its reference, as the device runs it: one :meth:`step` per sample.
 
     The reference is a :class:`~pfh_ros.trajectory.MotionProfile` toward the last position
-    target (:meth:`set_target`) or the last :class:`~pfh_ros.trajectory.Trajectory`
+    target (:meth:`set_target`) or the last :class:`~pfh_ros.trajectory.InterpolatedTrajectory`
     (:meth:`set_trajectory`), each replacing the other from the present reference. Targets
     outside the stroke the stage reaches between v_min and v_max (through the static gain)
     are clamped and counted; non-finite ones refused and counted.
@@ -425,7 +427,7 @@ class ServoController:
         self.stroke = reachable_stroke(params, settings.stage, v_min, v_max)
         self.dt = float(dt)
         self.profile = MotionProfile(dt, settings.max_velocity, settings.max_acceleration)
-        self.trajectory: Trajectory | None = None
+        self.trajectory: InterpolatedTrajectory | None = None
         self.reference = Reference(0.0)
         self.time = 0.0
         self.clamped_targets = 0
@@ -483,7 +485,7 @@ class ServoController:
                 p = dataclasses.replace(p, position=position)
             kept.append(p)
         start = self.time if start_time is None else start_time
-        self.trajectory = Trajectory(self.reference, self.time, start, kept)
+        self.trajectory = InterpolatedTrajectory(self.reference, self.time, start, kept)
         if clamped_any:
             self.clamped_targets += 1
             return "clamped"

@@ -4,17 +4,18 @@ joint_trajectory_controller does. Pure (no rclpy); times in seconds, positions i
 
 :class:`MotionProfile` is computed online, one sample at a time, so a new target may come at
 any instant and the profile continues from the present position and velocity.
-:class:`Trajectory` holds the points of a trajectory_msgs/JointTrajectory (one joint) and
-samples it at any time: positions only give linear segments, with velocities cubic (Hermite)
-ones, with accelerations too quintic ones; the first segment starts from the reference's
-state when the trajectory arrived, the last point is held after its time.
+:class:`InterpolatedTrajectory` holds the points of a trajectory_msgs/JointTrajectory (one
+joint) and samples it at any time: positions only give linear segments, with velocities cubic
+(Hermite) ones, with accelerations too quintic ones; the first segment starts from the
+reference's state when the trajectory arrived, the last point is held after its time.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 
 class Reference(NamedTuple):
@@ -139,7 +140,7 @@ class TrajectoryError(ValueError):
     """A trajectory that cannot be followed; the message says which point and why."""
 
 
-class Trajectory:
+class InterpolatedTrajectory:
     """A one-joint trajectory from ``start`` (the reference's state at ``received``, s) through
     ``points`` timed from ``start_time`` (s), interpolated as joint_trajectory_controller does.
 

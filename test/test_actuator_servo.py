@@ -72,7 +72,7 @@ class Probe:
 
     def connect(self) -> None:
         for pub in (self.position, self.joint_commands, self.trajectory, self.voltage):
-            self.wait(lambda: pub.get_subscription_count() > 0, 20.0, f"{pub.topic_name}")
+            self.wait(lambda pub=pub: pub.get_subscription_count() > 0, 20.0, f"{pub.topic_name}")
         self.wait(lambda: len(self.joints) > 5, what="the first samples")
 
     def switch(self, on: bool) -> None:

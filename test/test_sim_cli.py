@@ -143,7 +143,7 @@ def test_servo_tracks_a_position_sine_on_the_paper_model(tmp_path):
     assert report["rms_error_percent"] < 0.1
     with open(out) as f:
         rows = [list(map(float, r.values())) for r in csv.DictReader(f)]
-    t, reference, position, voltage = (list(c) for c in zip(*rows))
+    t, reference, position, voltage = (list(c) for c in zip(*rows, strict=True))
     # the reference is the drive's 1 Hz sine, 8 mm pp about 5.05 mm (sim.yaml); the stage is
     # quasi-static at 1 Hz: 67.36 um/V (model.md section 4) times the voltage before it
     mid = len(t) // 2

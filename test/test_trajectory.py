@@ -9,9 +9,9 @@ import pytest
 from scipy import interpolate
 
 from pfh_ros.trajectory import (
+    InterpolatedTrajectory,
     MotionProfile,
     Reference,
-    Trajectory,
     TrajectoryError,
     TrajectoryPoint,
 )
@@ -77,8 +77,8 @@ def sample(trajectory, t):
 
 
 def test_linear_with_positions_only():
-    points = [TrajectoryPoint(t, p) for t, p in zip(POINTS_T, POINTS_P)]
-    traj = Trajectory(START, 0.0, 0.0, points)
+    points = [TrajectoryPoint(t, p) for t, p in zip(POINTS_T, POINTS_P, strict=True)]
+    traj = InterpolatedTrajectory(START, 0.0, 0.0, points)
     t = times(0.8)
     got = sample(traj, t)
     knots = np.concatenate([[0.0], POINTS_T])
@@ -87,8 +87,10 @@ def test_linear_with_positions_only():
 
 
 def test_cubic_with_velocities():
-    points = [TrajectoryPoint(t, p, v) for t, p, v in zip(POINTS_T, POINTS_P, POINTS_V)]
-    traj = Trajectory(START, 0.0, 0.0, points)
+    points = [
+        TrajectoryPoint(t, p, v) for t, p, v in zip(POINTS_T, POINTS_P, POINTS_V, strict=True)
+    ]
+    traj = InterpolatedTrajectory(START, 0.0, 0.0, points)
     knots = np.concatenate([[0.0], POINTS_T])
     spline = interpolate.CubicHermiteSpline(
         knots,
@@ -106,12 +108,15 @@ def test_cubic_with_velocities():
 
 def test_quintic_with_accelerations_and_a_later_start():
     points = [
-        TrajectoryPoint(t, p, v, a) for t, p, v, a in zip(POINTS_T, POINTS_P, POINTS_V, POINTS_A)
+        TrajectoryPoint(t, p, v, a)
+        for t, p, v, a in zip(POINTS_T, POINTS_P, POINTS_V, POINTS_A, strict=True)
     ]
     received, start = 1.0, 1.2
-    traj = Trajectory(START, received, start, points)
+    traj = InterpolatedTrajectory(START, received, start, points)
     knots = np.concatenate([[received], start + POINTS_T])
-    derivatives = [list(START)] + [[p, v, a] for p, v, a in zip(POINTS_P, POINTS_V, POINTS_A)]
+    derivatives = [list(START)] + [
+        [p, v, a] for p, v, a in zip(POINTS_P, POINTS_V, POINTS_A, strict=True)
+    ]
     poly = interpolate.BPoly.from_derivatives(knots, derivatives)
     t = np.linspace(received, start + 0.8, 2001)
     got = sample(traj, t)
@@ -135,4 +140,4 @@ def test_quintic_with_accelerations_and_a_later_start():
 )
 def test_bad_trajectories_refused(points, field):
     with pytest.raises(TrajectoryError, match=field):
-        Trajectory(START, 0.0, 0.0, points)
+        InterpolatedTrajectory(START, 0.0, 0.0, points)

@@ -22,7 +22,7 @@ def test_joints_and_limits_are_the_models():
     joints = robot.robot.joints
     assert [j.name for j in joints] == ["psa", "apa", "pha"]
     free_stroke = PARAMS.d33 * 150.0  # the paper's 20.01 um at 0 ... 150 V
-    for joint, gain in zip(joints, PARAMS.stage_gains):
+    for joint, gain in zip(joints, PARAMS.stage_gains, strict=True):
         assert joint.type == "prismatic"
         assert joint.limit.lower == 0.0
         assert joint.limit.upper == pytest.approx(free_stroke * gain, rel=1e-12)

@@ -433,7 +433,7 @@ class ActuatorNode(Node):
             )
         i = list(msg.joint_names).index(joint)
 
-        def field(values):
+        def field(values: Sequence[float]) -> float | None:
             return float(values[i]) if len(values) > i else None
 
         points = [
