@@ -70,32 +70,63 @@ def load_settings(path: str | Path | None = None) -> dict[str, Any]:
 
 
 class Recording:
-    """The voltage and the three stages' displacements of a bag, on the displacement samples.
+    """The voltage and the stages' displacements of a bag, on the displacement samples.
 
     ``time`` is in seconds since the first displacement sample, shape ``(N,)``; ``voltage`` the
-    voltage at the stack (V) interpolated at those times, shape ``(N,)``; ``positions`` the
-    displacements (m), shape ``(N, 3)``, stages in :data:`~pfh_ros.model.linear.STAGES` order;
-    ``source`` the topic the voltage came from.
+    voltage at the stack (V) at those samples, shape ``(N,)``; ``positions`` the displacements
+    (m), shape ``(N, len(stages))``; ``stages`` the measured stages, in
+    :data:`~pfh_ros.model.linear.STAGES` order; ``source`` the topic the voltage came from.
     """
 
-    def __init__(self, time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, source: str):
+    def __init__(
+        self,
+        time: np.ndarray,
+        voltage: np.ndarray,
+        positions: np.ndarray,
+        source: str,
+        stages: Sequence[str] = STAGES,
+    ):
         self.time = time
         self.voltage = voltage
         self.positions = positions
         self.source = source
+        self.stages = tuple(stages)
+
+
+#: How the voltage is taken at a displacement sample: ``interpolate`` linearly in publish
+#: time; ``nearest``: the voltage message nearest in publish time, the samples' instants from
+#: the JointState header stamps where they are set (the instant the sample stands for).
+PAIRINGS = ("interpolate", "nearest")
 
 
 def read_recording(
-    path: str | Path, displacements_topic: str, voltage_topics: Sequence[str]
+    path: str | Path,
+    displacements_topic: str,
+    voltage_topics: Sequence[str],
+    stages: Sequence[str] | None = STAGES,
+    pairing: str = "interpolate",
 ) -> Recording:
     """Read the experiment's signals from the bag at ``path``.
 
-    A :class:`~pfh_ros.bag.errors.BagError` for an unreadable bag, a missing topic, another
-    type on a topic, JointState messages without the psa/apa/pha joints, or fewer than two
-    samples.
+    The displacements are a JointState (``stages``: the joints required, None: whichever of
+    psa/apa/pha it has) or a Float64 of one stage (``stages`` names it). A
+    :class:`~pfh_ros.bag.errors.BagError` for an unreadable bag, a missing topic, another type on
+    a topic, JointState messages without the joints asked for, or fewer than two samples.
     """
+    if pairing not in PAIRINGS:
+        raise ValueError(f"pairing: {pairing!r} is not one of {', '.join(PAIRINGS)}")
     with BagReader(path) as reader:
-        reader.require(displacements_topic, JOINT_STATE)
+        if displacements_topic not in reader.topics:
+            reader.require(displacements_topic, JOINT_STATE)
+        single = reader.topics[displacements_topic].type == FLOAT64
+        if single and stages is None:
+            raise BagError(
+                f"{path}: {displacements_topic} is a Float64: name the one stage it measures "
+                f"(one of {', '.join(STAGES)})"
+            )
+        single = single and len(stages) == 1
+        if not single:
+            reader.require(displacements_topic, JOINT_STATE)
         present = [t for t in voltage_topics if t in reader.topics]
         if not present:
             raise BagError(
@@ -106,39 +137,58 @@ def read_recording(
         reader.require(voltage_topic, FLOAT64)
         v_time, v_value, p_time, p_value = [], [], [], []
         names, index = None, None
+        chosen = tuple(stages) if stages is not None else None
         for message, value in reader.decoded([displacements_topic, voltage_topic]):
             if message.topic == voltage_topic:
                 v_time.append(message.publish_time)
                 v_value.append(value.data)
                 continue
+            if single:
+                p_time.append(message.publish_time)
+                p_value.append([value.data])
+                continue
             if list(value.name) != names:
                 names = list(value.name)
-                missing = [s for s in STAGES if s not in names]
-                if missing:
+                if stages is None and chosen is None:
+                    chosen = tuple(s for s in STAGES if s in names)
+                missing = [s for s in (chosen or STAGES) if s not in names]
+                if missing or not chosen:
                     raise BagError(
                         f"{path}: {displacements_topic} at log_time {message.log_time} "
-                        f"has joints {names}, not {', '.join(missing)}"
+                        f"has joints {names}, not {', '.join(missing or STAGES)}"
                     )
-                index = [names.index(s) for s in STAGES]
+                index = [names.index(s) for s in chosen]
             if len(value.position) != len(names):
                 raise BagError(
                     f"{path}: {displacements_topic} at log_time {message.log_time} has "
                     f"{len(value.position)} positions for {len(names)} joints"
                 )
-            p_time.append(message.publish_time)
+            stamp = value.header.stamp.sec * 10**9 + value.header.stamp.nanosec
+            use_stamp = pairing == "nearest" and stamp > 0
+            p_time.append((stamp if use_stamp else message.publish_time, message.publish_time))
             p_value.append([value.position[i] for i in index])
     for topic, times in ((displacements_topic, p_time), (voltage_topic, v_time)):
         if len(times) < 2:
             raise BagError(f"{path}: {topic} has {len(times)} messages; at least 2 are needed")
+    if single:
+        p_time = [(t, t) for t in p_time]
+    instants = np.asarray([t[0] for t in p_time], dtype=np.int64)
+    published = np.asarray([t[1] for t in p_time], dtype=np.int64)
     v_time = np.asarray(v_time, dtype=np.int64)
-    p_time = np.asarray(p_time, dtype=np.int64)
     order = np.argsort(v_time, kind="stable")
-    voltage = np.interp(p_time, v_time[order], np.asarray(v_value, dtype=float)[order])
+    v_time, v_value = v_time[order], np.asarray(v_value, dtype=float)[order]
+    if pairing == "interpolate":
+        voltage = np.interp(published, v_time, v_value)
+    else:
+        after = np.clip(np.searchsorted(v_time, published), 1, v_time.size - 1)
+        nearer_before = (published - v_time[after - 1]) <= (v_time[after] - published)
+        voltage = v_value[np.where(nearer_before, after - 1, after)]
     return Recording(
-        (p_time - p_time[0]) * 1e-9,
+        (instants - instants[0]) * 1e-9,
         voltage,
         np.asarray(p_value, dtype=float),
         f"{displacements_topic} and {voltage_topic}",
+        chosen if chosen is not None else STAGES,
     )
 
 

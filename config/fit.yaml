@@ -1,0 +1,24 @@
+# pfh-fit: calibrating the actuator model from a recording (pfh_ros/analysis/fit.py).
+# The recording's topics come from analyze.yaml (displacements_topic, voltage_topics), the
+# parameters not fitted from the base parameter file (actuator.yaml unless --params says).
+# Command-line options override these.
+model: bouc_wen                     # linear, bouc_wen or prandtl_ishlinskii (the hysteresis fitted)
+float64_stage: pha                  # the stage a Float64 displacement topic measures, unless --stages
+hold: zoh                           # the drive between samples: zoh (as actuator_node) or foh
+# What a recording must have to be fitted
+min_samples: 200                    # displacement samples
+min_voltage_span: 1.0               # V, peak to peak of the voltage: below it the drive is constant
+creep_min_hold: 1.0                 # s, a hold this long (a decade past 0.1 s) is needed for --creep
+hold_tolerance: 1.0e-3              # V, the voltage of a hold stays within this of its first value
+sampling_tolerance: 0.25            # fraction of the step by which a sample may miss the sample grid
+# The fit (scipy.optimize.least_squares, trust-region reflective)
+tolerance: 1.0e-10                  # its xtol, ftol and gtol
+max_evaluations: 60                 # function evaluations per pass
+diff_step: 1.0e-6                   # relative step of the finite-difference Jacobian
+confidence: 0.95                    # of the reported intervals
+determined_relative_ci: 0.1         # a parameter is determined when its interval's half-width is below this fraction of its value
+# Starting values for effects that the base file has switched off (zero)
+start_output_piston_mass: 1.0e-3    # kg
+start_seal_viscous_friction: 0.1    # N*s/m
+start_seal_coulomb_friction: 0.05   # N
+start_creep_per_decade: 0.01        #
