@@ -42,7 +42,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import optimize, stats
 
-from pfh_ros.analysis.recording import Recording
+from pfh_ros.analysis.recording import FLOAT64, Recording, read_recording
+from pfh_ros.bag import BagReader
 from pfh_ros.config import ConfigError, ParamSpec, load_settings
 from pfh_ros.model.linear import HOLDS, STAGES
 from pfh_ros.model.nonideal import NonidealModel
@@ -142,12 +143,35 @@ class Samples:
         return [STAGES.index(s) for s in self.stages]
 
 
-def samples_from(recording: Recording, settings: dict[str, Any]) -> Samples:
+def load_samples(
+    path: str | Path,
+    displacements_topic: str,
+    voltage_topics: Sequence[str],
+    stages: Sequence[str] | None,
+    settings: dict[str, Any],
+) -> Samples:
+    """The recording of the bag at ``path`` on the model's grid (see :func:`samples_from`).
+
+    ``stages`` None: every stage of the JointState, or ``float64_stage`` for a Float64 topic.
+
+    :raises BagError: what :func:`~pfh_ros.analysis.recording.read_recording` raises.
+    :raises FitError: what :func:`samples_from` raises.
+    """
+    if stages is None:
+        with BagReader(path) as reader:
+            info = reader.topics.get(displacements_topic)
+        if info is not None and info.type == FLOAT64:
+            stages = (settings["float64_stage"],)
+    recording = read_recording(path, displacements_topic, voltage_topics, stages, "nearest")
+    return samples_from(recording, settings, str(path))
+
+
+def samples_from(recording: Recording, settings: dict[str, Any], source: str = "") -> Samples:
     """Put ``recording`` on a uniform grid at its median sample interval.
 
     :raises FitError: too few samples, a constant voltage, irregular sampling.
     """
-    t, source = recording.time, recording.source
+    t, source = recording.time, source or recording.source
     n = t.size
     if n < settings["min_samples"]:
         raise FitError(
@@ -431,7 +455,7 @@ class Estimate:
             "unit": self.unit,
             "ci_low": number(self.low),
             "ci_high": number(self.high),
-            "determined": self.determined,
+            "determined": bool(self.determined),
             "note": self.note,
         }
 
@@ -578,8 +602,7 @@ def fit(
             if f.name.startswith("bouc_wen_beta_"):
                 continue
             value = f.scale * result.x[i]
-            _, _, ok = _interval(value, f.scale * sd[i], t, settings["determined_relative_ci"])
-            if not ok:
+            if not t * f.scale * sd[i] < abs(value):
                 loose.append(f.name)
         if not loose:
             break
@@ -774,7 +797,7 @@ def parameter_file(params: ActuatorParams, header: Sequence[str]) -> str:
         spec = MODEL_SPECS[name]
         text = f"      {name}: {_number(value)}"
         comment = f"{spec.unit:<8}  {spec.description}" if spec.unit else spec.description
-        lines.append(f"{text:<44}# {comment}")
+        lines.append(f"{text:<43} # {comment}")
     return "\n".join(lines) + "\n"
 
 
@@ -796,6 +819,7 @@ __all__: list[str] = [
     "fit",
     "format_report",
     "load_fit_settings",
+    "load_samples",
     "parameter_file",
     "predict",
     "samples_from",

@@ -143,3 +143,35 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
     if title:
         axes[0].set_title(title)
     return _save(fig, path)
+
+
+def plot_fit(
+    time: np.ndarray,
+    stages: tuple[str, ...],
+    measured: np.ndarray,
+    predicted: np.ndarray,
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Write a PNG of, per measured stage, the measured and the predicted displacement and
+    below it their difference (model - measured), against time (s)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        2 * len(stages), 1, sharex=True, figsize=(7.5, 3.0 * len(stages)), constrained_layout=True
+    )
+    for k, name in enumerate(stages):
+        label, unit, scale = DISPLAY_UNITS[name]
+        unit = unit.replace("um", "µm")
+        top, bottom = axes[2 * k], axes[2 * k + 1]
+        top.plot(time, measured[:, k] / scale, color="black", lw=1.0, label="measured")
+        top.plot(time, predicted[:, k] / scale, color="tab:red", lw=0.8, label="model")
+        top.set_ylabel(f"{label} ({unit})")
+        top.legend(loc="upper right", fontsize=8)
+        bottom.plot(time, (predicted[:, k] - measured[:, k]) / scale, color="tab:blue", lw=0.8)
+        bottom.set_ylabel(f"residual ({unit})")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    if title:
+        axes[0].set_title(title)
+    return _save(fig, path)

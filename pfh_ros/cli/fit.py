@@ -1,0 +1,124 @@
+"""``pfh-fit``: the actuator model calibrated from a recording (voltage and displacement).
+
+The fit is :mod:`pfh_ros.analysis.fit`; this module parses the command line, reads the bags,
+prints the report (``--json``: one object), writes the parameter file and the plot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from pfh_ros.analysis.fit import (
+    MODELS,
+    FitError,
+    check_stages,
+    fit,
+    format_report,
+    load_fit_settings,
+    load_samples,
+    parameter_file,
+)
+from pfh_ros.analysis.recording import load_settings as load_topics
+from pfh_ros.bag import BagError
+from pfh_ros.config import ConfigError
+from pfh_ros.model.params import load_params
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``pfh-fit`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="pfh-fit",
+        description="Fit the actuator model to a recorded bag (voltage and displacement) and "
+        "write a parameter file that actuator_node and pfh-sim load. Defaults: "
+        "config/fit.yaml; topics: config/analyze.yaml.",
+    )
+    parser.add_argument("bag", type=Path, help="a bag folder or a .mcap file")
+    parser.add_argument("--model", choices=tuple(MODELS), help="hysteresis model (fit.yaml)")
+    parser.add_argument("--creep", action="store_true", help="fit the creep (needs a hold)")
+    parser.add_argument(
+        "--friction", action="store_true", help="fit the output seal's Coulomb friction"
+    )
+    parser.add_argument(
+        "--stages", metavar="LIST", help="measured stages to fit, e.g. pha or psa,apa,pha"
+    )
+    parser.add_argument("--voltage-topic", metavar="TOPIC", help="Float64 voltage topic")
+    parser.add_argument(
+        "--displacements-topic", metavar="TOPIC", help="JointState (or one stage's Float64)"
+    )
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE",
+        help="base parameter file: what is not fitted (default: actuator.yaml)",
+    )
+    parser.add_argument(
+        "--holdout", type=Path, metavar="BAG2", help="a second recording to check the fit on"
+    )
+    parser.add_argument("--out", type=Path, metavar="FILE.yaml", help="write the parameters")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument(
+        "--plot", type=Path, metavar="OUT.png", help="measured and predicted, and the residual"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pfh-fit``; bad input exits 2 with one line on stderr."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = load_fit_settings()
+        topics = load_topics()
+        displacements = args.displacements_topic or topics["displacements_topic"]
+        voltages = [args.voltage_topic] if args.voltage_topic else topics["voltage_topics"]
+        stages = check_stages(args.stages.split(",")) if args.stages else None
+        base = load_params(args.params)
+        samples = load_samples(args.bag, displacements, voltages, stages, settings)
+        result = fit(
+            samples,
+            base,
+            args.model or settings["model"],
+            settings,
+            creep=args.creep,
+            friction=args.friction,
+        )
+        if args.holdout:
+            other = load_samples(args.holdout, displacements, voltages, stages, settings)
+            result.rms["holdout"] = result.holdout(other, settings["hold"])
+        report = result.report()
+        if args.out:
+            worst = max(e["percent_of_stroke"] for e in report["rms"]["fit"].values())
+            args.out.write_text(
+                parameter_file(
+                    result.params,
+                    [
+                        f"Fitted by pfh-fit to {args.bag} ({result.model}, stages "
+                        f"{', '.join(samples.stages)}): RMS error {worst:.3g} % of stroke.",
+                        "The model section of config/actuator.yaml: actuator_node "
+                        "(--params-file) and pfh-sim --params read it.",
+                    ],
+                )
+            )
+        if args.plot:
+            from pfh_ros.analysis.plots import plot_fit
+
+            plot_fit(
+                samples.index * samples.dt,
+                samples.stages,
+                samples.measured,
+                result.prediction,
+                args.plot,
+                f"{args.bag.name}: {result.model}",
+            )
+    except (FitError, BagError, ConfigError, OSError) as exc:
+        parser.exit(2, f"pfh-fit: error: {exc}\n")
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
