@@ -167,7 +167,8 @@ def load_samples(
 
 
 def samples_from(recording: Recording, settings: dict[str, Any], source: str = "") -> Samples:
-    """Put ``recording`` on a uniform grid at its median sample interval.
+    """Put ``recording`` on a uniform grid at its median sample interval; the voltage of a
+    sample acts over the step that ends at it, and over a gap of missing samples before it.
 
     :raises FitError: too few samples, a constant voltage, irregular sampling.
     """
@@ -196,12 +197,9 @@ def samples_from(recording: Recording, settings: dict[str, Any], source: str = "
             f"{source}: sample {worst} lies {off[worst]:.2f} steps off the {dt * 1e3:.4g} ms grid "
             f"(at most {settings['sampling_tolerance']:g}): the sampling is irregular"
         )
-    voltage = np.empty(index[-1] + 1)
-    voltage[index] = recording.voltage
-    held = np.zeros(voltage.size, dtype=bool)
-    held[index] = True
-    last = np.maximum.accumulate(np.where(held, np.arange(voltage.size), 0))
-    voltage = voltage[last]
+    # Sample k's voltage acts over the step before it; across missing samples, the voltage of
+    # the sample after the gap (as actuator_node steps a late wake-up: its command from the first).
+    voltage = recording.voltage[np.searchsorted(index, np.arange(index[-1] + 1))]
     return Samples(voltage, index, recording.positions.copy(), recording.stages, dt, source)
 
 

@@ -5,7 +5,8 @@ the bag: start recorder_node, actuator_node and waveform_node (the generator wai
 until the recorder subscribes to every topic of the experiment and the actuator publishes,
 start the waveform, record for ``duration``, stop the nodes with SIGINT (the recorder last, so
 that it finishes the bag with everything), then print Table 3 of the recording and write its
-Fig. 2 beside the bag.
+Fig. 2 beside the bag. With ``--identify`` the waveform is the identification drive of
+:mod:`pfh_ros.waveform.identification`, recorded for its length, and the bag is for ``pfh-fit``.
 
 The nodes run in the caller's ROS domain; set ``ROS_DOMAIN_ID`` to keep them apart from
 another experiment. Defaults: ``config/experiment.yaml``.
@@ -67,6 +68,8 @@ EXPERIMENT_TOPICS = (
     "/stage_displacements",
 )
 RECORDER = "recorder_node"
+#: Recorded time after the identification drive ends (s): the last hold's settling.
+IDENTIFY_TAIL = 0.5
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,7 +114,49 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--json", action="store_true", help="print Table 3 as JSON (as pfh-sim --json)"
     )
+    parser.add_argument(
+        "--identify",
+        action="store_true",
+        help="play the identification drive of config/identify.yaml (its CSV and waveform "
+        "parameter file are written to the output folder) and record it for pfh-fit",
+    )
     return parser
+
+
+IDENTIFY_CSV = "identify_drive.csv"
+IDENTIFY_WAVEFORM = "identify_waveform.yaml"
+
+
+def write_identify_preset(folder: Path) -> tuple[Path, float]:
+    """The identification drive as a waveform_node parameter file (a ``file`` waveform, one
+    cycle, then 0 V) and its CSV in ``folder``; returns the file and the drive's length (s)."""
+    import yaml
+
+    from pfh_ros.waveform.identification import (
+        identification_drive,
+        load_identify_settings,
+        write_drive_csv,
+    )
+    from pfh_ros.waveform.shapes import load_drive
+
+    settings = load_identify_settings()
+    _, gain = load_drive()
+    drive = identification_drive(settings)
+    folder.mkdir(parents=True, exist_ok=True)
+    csv = write_drive_csv(folder / IDENTIFY_CSV, drive, settings["rate"], gain)
+    preset = folder / IDENTIFY_WAVEFORM
+    parameters = {
+        "waveform": "file",
+        "file_path": str(csv.resolve()),
+        "cycles": 1,
+        "after": "zero",
+        "rate_hz": settings["rate"],
+    }
+    preset.write_text(
+        "# pfh-experiment --identify: the identification drive of config/identify.yaml for "
+        "waveform_node\n" + yaml.safe_dump({"/**": {"ros__parameters": parameters}})
+    )
+    return preset, (drive.size - 1) / settings["rate"]
 
 
 def _node_command(module: str, params: list[Path], *overrides: str) -> list[str]:
@@ -260,12 +305,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         for path in (*args.actuator_params, *args.waveform_params, *args.recorder_params):
             if not path.is_file():
                 raise ConfigError(str(path), "no such file")
+        if args.identify:
+            if args.waveform_params:
+                raise ConfigError("--waveform-params", "not with --identify (it plays its own)")
+            folder = Path(settings["output_folder"]).expanduser()
+            preset, length = write_identify_preset(folder)
+            args.waveform_params = [preset]
+            if args.duration is None:
+                settings["duration"] = length + IDENTIFY_TAIL
     except ConfigError as exc:
         parser.exit(2, f"pfh-experiment: error: {exc}\n")
     try:
         bag = run(args, settings)
     except (OSError, RuntimeError) as exc:
         parser.exit(1, f"pfh-experiment: failed: {exc}\n")
+    if args.identify:
+        print(f"bag: {bag}\nfit it: pfh-fit {bag}")
+        return 0
     from pfh_ros.cli.analyze import main as analyze
 
     figure = bag / "fig2.png"

@@ -1,0 +1,160 @@
+"""pfh-fit on 60 s at 1 kHz of the realistic preset with position noise: precision and speed.
+
+The recording: the identification drive of ``config/identify.yaml`` through the realistic
+preset (``config/actuator_realistic.yaml``), position noise of 2 nm, 10 nm and 1 um on the
+PSA, APA and PHA (about 0.01 % of each stroke). The fit starts from a base file whose fitted
+values are off by 5-50 % (the preset's structure otherwise) and fits Bouc-Wen, creep and the
+seal friction. Printed:
+
+- each fitted parameter beside the preset's value, and whether it is within 2 %;
+- the RMS error on a held-out drive (the paper's 1 Hz sine, then a 15 Hz one) for the
+  hysteresis model, and beside it the linear model's (the same fit without hysteresis);
+- the fit's time, wall clock and CPU, beside the baseline: a plain
+  ``scipy.optimize.least_squares`` over a pure-Python simulation of the same model (the same
+  kernel with numba's compilation disabled, in a subprocess). A pure-Python simulation of 60 s
+  takes minutes, so the baseline is timed on ``--baseline-seconds`` of the drive, scaled to
+  60 s (the simulation's cost is linear in its length), times the number of simulations the
+  compiled fit needed (a plain least_squares with its 2-point Jacobian needs no fewer). The
+  ratio is baseline / compiled.
+
+    .venv/bin/python bench/bench_fit.py [--baseline-seconds 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from pfh_ros.analysis import fit as fitting
+from pfh_ros.config import config_path
+from pfh_ros.model.nonideal import NonidealModel
+from pfh_ros.model.params import load_params
+from pfh_ros.waveform.identification import identification_drive, load_identify_settings
+
+NOISE = np.array([2e-9, 1e-8, 1e-6])
+START = {
+    "d33": 0.9,
+    "flexure_gain": 1.05,
+    "hydraulic_gain": 0.95,
+    "bouc_wen_alpha": 1.15,
+    "bouc_wen_beta": 1.2,
+    "bouc_wen_gamma": 0.8,
+    "output_piston_mass": 0.85,
+    "seal_viscous_friction": 1.2,
+    "seal_coulomb_friction": 0.75,
+    "creep_per_decade": 0.7,
+}
+RATE = 1000.0
+
+
+def record(params, voltage, seed):
+    model = NonidealModel(params)
+    trajectory = model.discretise(1.0 / RATE).simulate(voltage, model.rest_state(voltage[0]))
+    noise = np.random.default_rng(seed).normal(size=(voltage.size, 3)) * NOISE
+    return fitting.Samples(
+        voltage,
+        np.arange(voltage.size),
+        trajectory.stages.position + noise,
+        ("psa", "apa", "pha"),
+        1.0 / RATE,
+        f"preset, seed {seed}",
+    )
+
+
+def python_simulation_seconds(seconds: float) -> float:
+    """Wall time of a pure-Python simulation of the preset over ``seconds`` of the drive."""
+    code = (
+        "import time, numpy as np\n"
+        "from pfh_ros.config import config_path\n"
+        "from pfh_ros.model.params import load_params\n"
+        "from pfh_ros.analysis.fit import Samples, predict\n"
+        "from pfh_ros.waveform.identification import identification_drive, "
+        "load_identify_settings\n"
+        f"v = identification_drive(load_identify_settings())[: int({seconds} * 1000)]\n"
+        "p = load_params(config_path('actuator_realistic.yaml'))\n"
+        "s = Samples(v, np.arange(v.size), np.zeros((v.size, 3)), ('psa', 'apa', 'pha'), "
+        "1e-3, '')\n"
+        "t = time.perf_counter(); predict(p, s, 'zoh'); print(time.perf_counter() - t)\n"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--baseline-seconds", type=float, default=2.0)
+    parser.add_argument("--json", action="store_true", help="also print the figures as JSON")
+    args = parser.parse_args()
+    settings = fitting.load_fit_settings()
+    true = load_params(config_path("actuator_realistic.yaml"))
+    drive = identification_drive(load_identify_settings())[: int(60 * RATE)]
+    t = np.arange(int(15 * RATE)) / RATE
+    held_out = np.where(
+        t < 10.0, 75.0 + 75.0 * np.sin(2 * np.pi * t), 75.0 + 20.0 * np.sin(2 * np.pi * 15 * t)
+    )
+    samples, other = record(true, drive, 1), record(true, held_out, 2)
+    changes = {k: getattr(true, k) * f for k, f in START.items()}
+    changes["output_piston_diameter"] = true.input_piston_diameter / np.sqrt(
+        changes["hydraulic_gain"]
+    )
+    base = true.replace(**changes)
+    results = {}
+    for model in ("bouc_wen", "linear"):
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = fitting.fit(samples, base, model, settings, creep=True, friction=True)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        results[model] = (result, wall, cpu, result.holdout(other, settings["hold"]))
+    result, wall, cpu, holdout = results["bouc_wen"]
+    print(f"fit of {drive.size / RATE:g} s at {RATE:g} Hz, realistic preset with noise")
+    print(f"{'parameter':<24}{'fitted':>14}{'preset':>14}{'error %':>10}  within 2 %")
+    within = {}
+    for e in result.estimates:
+        if not hasattr(true, e.name) or not e.determined:
+            continue
+        expected = getattr(true, e.name)
+        error = 100.0 * (e.value / expected - 1.0)
+        within[e.name] = abs(error) <= 2.0
+        print(f"{e.name:<24}{e.value:>14.6g}{expected:>14.6g}{error:>10.3f}  {within[e.name]}")
+    print(f"{'held-out RMS':<24}{'bouc_wen':>14}{'linear':>14}  (% of stroke)")
+    for stage in samples.stages:
+        print(
+            f"{stage:<24}{holdout[stage]['percent_of_stroke']:>14.4f}"
+            f"{results['linear'][3][stage]['percent_of_stroke']:>14.4f}"
+        )
+    per_sim = python_simulation_seconds(args.baseline_seconds) * 60.0 / args.baseline_seconds
+    baseline = per_sim * result.evaluations
+    print(
+        f"fit time: {wall:.1f} s wall, {cpu:.1f} s CPU, {result.evaluations} simulations; "
+        f"baseline (pure-Python simulation, scaled from {args.baseline_seconds:g} s): "
+        f"{per_sim:.1f} s per simulation, {baseline:.0f} s; ratio {baseline / wall:.0f} (wall), "
+        f"{baseline / cpu:.0f} (CPU)"
+    )
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "within_2_percent": within,
+                    "holdout_percent_of_stroke": {
+                        m: {s: r[3][s]["percent_of_stroke"] for s in samples.stages}
+                        for m, r in results.items()
+                    },
+                    "fit_wall_s": wall,
+                    "fit_cpu_s": cpu,
+                    "simulations": result.evaluations,
+                    "baseline_s": baseline,
+                }
+            )
+        )
+
+
+if __name__ == "__main__":
+    main()

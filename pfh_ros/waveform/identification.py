@@ -1,0 +1,105 @@
+"""The identification drive of ``pfh-experiment --identify``: what :mod:`pfh_ros.analysis.fit`
+needs to see, played by waveform_node as a ``file`` waveform.
+
+Three parts at the stack, each starting where the one before ends: raised-cosine cycles
+``A/2*(1 - cos(2 pi f t))`` at several amplitudes up to the full stroke (hysteresis loops,
+friction), a logarithmic chirp through the reflected-load mode, and steps held for seconds
+(creep). Settings: ``config/identify.yaml``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+
+_POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
+_VOLTS = {"minimum": 0.0, "maximum": 150.0}
+
+IDENTIFY_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("sine_frequency", float, "frequency of the cycles", "Hz", **_POSITIVE),
+        ParamSpec("sine_cycles", int, "cycles per amplitude", minimum=1),
+        ParamSpec("chirp_offset", float, "centre of the chirp", "V", **_VOLTS),
+        ParamSpec("chirp_amplitude_pp", float, "chirp amplitude", "V", **_VOLTS),
+        ParamSpec("chirp_start_frequency", float, "chirp's first frequency", "Hz", **_POSITIVE),
+        ParamSpec("chirp_end_frequency", float, "chirp's last frequency", "Hz", **_POSITIVE),
+        ParamSpec("chirp_time", float, "duration of the chirp", "s", **_POSITIVE),
+        ParamSpec("step_hold", float, "time each step is held", "s", **_POSITIVE),
+        ParamSpec("rate", float, "sample rate of the drive", "Hz", **_POSITIVE),
+    )
+}
+#: The list-valued settings (V at the stack, each within 0 ... 150 V).
+LISTS = ("sine_amplitudes_pp", "step_levels")
+
+
+def load_identify_settings(path: str | Path | None = None) -> dict[str, Any]:
+    """``config/identify.yaml``, validated."""
+    path = Path(path) if path is not None else config_path("identify.yaml")
+    document = dict(read_yaml(path) or {})
+    try:
+        lists = {}
+        for key in LISTS:
+            values = document.pop(key, None)
+            if (
+                not isinstance(values, list)
+                or not values
+                or not all(type(v) is float and 0.0 <= v <= 150.0 for v in values)
+            ):
+                raise ConfigError(key, f"{values!r}: expected a list of floats in 0.0 ... 150.0 V")
+            lists[key] = values
+        settings = check_mapping(IDENTIFY_SPECS, document)
+        half = 0.5 * settings["chirp_amplitude_pp"]
+        if not 0.0 <= settings["chirp_offset"] - half <= settings["chirp_offset"] + half <= 150.0:
+            raise ConfigError("chirp_amplitude_pp", "the chirp must stay within 0.0 ... 150.0 V")
+    except ConfigError as exc:
+        raise exc.in_file(path) from None
+    return {**settings, **lists}
+
+
+def identification_drive(settings: dict[str, Any]) -> np.ndarray:
+    """The drive at the stack (V), sampled at ``rate``, from 0 V."""
+    rate = settings["rate"]
+    parts = []
+    cycle = np.arange(int(round(settings["sine_cycles"] / settings["sine_frequency"] * rate)))
+    for amplitude in settings["sine_amplitudes_pp"]:
+        phase = 2 * np.pi * settings["sine_frequency"] * cycle / rate
+        parts.append(0.5 * amplitude * (1.0 - np.cos(phase)))
+    t = np.arange(int(round(settings["chirp_time"] * rate))) / rate
+    f0, f1, duration = (
+        settings["chirp_start_frequency"],
+        settings["chirp_end_frequency"],
+        settings["chirp_time"],
+    )
+    k = np.log(f1 / f0) / duration
+    cycles = f0 * np.expm1(k * t) / k if f1 != f0 else f0 * t
+    offset, half = settings["chirp_offset"], 0.5 * settings["chirp_amplitude_pp"]
+    # From 0 V: a raised cosine up to the offset over the first cycle, then the chirp.
+    ramp = np.minimum(cycles, 1.0)
+    start = 0.5 * offset * (1.0 - np.cos(np.pi * ramp))
+    parts.append(np.where(cycles < 1.0, start, offset + half * np.sin(2 * np.pi * cycles)))
+    hold = int(round(settings["step_hold"] * rate))
+    for level in settings["step_levels"]:
+        parts.append(np.full(hold, level))
+    parts.append(np.zeros(1))
+    return np.concatenate(parts)
+
+
+def write_drive_csv(path: str | Path, drive: np.ndarray, rate: float, gain: float) -> Path:
+    """``drive`` (V at the stack) as the CSV of a ``file`` waveform at the generator's output
+    (divided by the amplifier ``gain``): one row per sample, the last closing the period."""
+    path = Path(path)
+    t = np.arange(drive.size) / rate
+    np.savetxt(
+        path,
+        np.column_stack([t, drive / gain]),
+        delimiter=",",
+        header="time_s,voltage_v",
+        comments="",
+        fmt="%.9g",
+    )
+    return path
