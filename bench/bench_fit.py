@@ -112,7 +112,7 @@ def main() -> None:
         wall, cpu = time.perf_counter(), time.process_time()
         result = fitting.fit(samples, base, model, settings, creep=True, friction=True)
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-        results[model] = (result, wall, cpu, result.holdout(other, settings["hold"]))
+        results[model] = (result, wall, cpu, result.holdout(other, settings))
     result, wall, cpu, holdout = results["bouc_wen"]
     print(f"fit of {drive.size / RATE:g} s at {RATE:g} Hz, realistic preset with noise")
     print(f"{'parameter':<24}{'fitted':>14}{'preset':>14}{'error %':>10}  within 2 %")

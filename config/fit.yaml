@@ -5,6 +5,11 @@
 model: bouc_wen                     # linear, bouc_wen or prandtl_ishlinskii (the hysteresis fitted)
 float64_stage: pha                  # the stage a Float64 displacement topic measures, unless --stages
 hold: zoh                           # the drive between samples: zoh (as actuator_node) or foh
+# s: a recording that starts at a voltage other than 0 V is taken to start after the drive rose
+# to it from rest at 0 V and held it this long (as actuator_node under a waveform_node that holds
+# its first value until started): the hysteresis, friction and creep carry that history.
+# 0: from rest under the first voltage, without memory.
+prehistory: 10.0
 # What a recording must have to be fitted
 min_samples: 200                    # displacement samples
 min_voltage_span: 1.0               # V, peak to peak of the voltage: below it the drive is constant

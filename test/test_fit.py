@@ -9,12 +9,13 @@ import subprocess
 import numpy as np
 import pytest
 import rosutil
-from conftest import VENV_BIN
+from conftest import REPO, VENV_BIN
 from recordings import RATE, write_recording
 
 from pfh_ros.analysis import fit as fitting
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
+from pfh_ros.waveform.identification import load_identify_settings
 
 STAGES = ("psa", "apa", "pha")
 
@@ -258,3 +259,42 @@ def test_a_recording_that_cannot_determine_the_model_is_refused(tmp_path, typest
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
     assert words in out.stderr, out.stderr
     assert not (tmp_path / "never.yaml").exists()
+
+
+def test_the_identification_preset_stays_within_the_device(tmp_path):
+    """The waveform_node preset of pfh-experiment --identify: its CSV, played at the amplifier
+    gain, spans 0 ... 150 V, rises no faster than the realistic amplifier's 100 mA can charge
+    the stack's 1.55 uF (64.5 V/ms, model.md §6) except at its steps (which the drive then
+    limits), sweeps through the load mode and holds long enough for --creep."""
+    import yaml
+
+    from pfh_ros.cli.experiment import write_identify_preset
+    from pfh_ros.waveform.shapes import load_drive, read_waveform_csv
+
+    preset, length = write_identify_preset(tmp_path)
+    parameters = yaml.safe_load(preset.read_text())["/**"]["ros__parameters"]
+    assert parameters["waveform"] == "file" and parameters["cycles"] == 1
+    assert parameters["after"] == "zero"
+    table = read_waveform_csv(parameters["file_path"])
+    _, gain = load_drive()
+    volts, dt = table.voltages * gain, np.diff(table.times)
+    assert volts.min() == pytest.approx(0.0, abs=1e-9) and volts.max() == pytest.approx(150.0)
+    assert length == pytest.approx(table.period) and 55.0 <= length <= 65.0
+    slope = np.abs(np.diff(volts)) / dt
+    steps = np.count_nonzero(slope > 64.5e3)
+    assert steps <= 4  # the chirp's end and the held steps, nothing else
+    settings = fitting.load_fit_settings()
+    samples = fitting.Samples(volts, np.arange(volts.size), np.zeros((volts.size, 1)),
+                              ("pha",), float(dt[0]), "preset")  # fmt: skip
+    assert fitting.longest_hold(samples, settings["hold_tolerance"]) >= 8.0
+    # the realistic preset's load mode, sqrt(k/M) of its reflected piston, lies in the chirp
+    identify = load_identify_settings()
+    realistic = load_params(REPO / "config" / "actuator_realistic.yaml")
+    big_g2 = (realistic.flexure_gain * realistic.hydraulic_gain) ** 2
+    mass = realistic.psa_mass + realistic.output_piston_mass * big_g2
+    load_mode_hz = np.sqrt(realistic.psa_stiffness / mass) / (2 * np.pi)
+    assert 45.0 < load_mode_hz < 55.0
+    assert identify["chirp_start_frequency"] < load_mode_hz / 10
+    assert identify["chirp_end_frequency"] > 1.5 * load_mode_hz
+    samples_per_cycle = identify["rate"] / identify["chirp_end_frequency"]
+    assert samples_per_cycle >= 10

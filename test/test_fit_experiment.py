@@ -1,15 +1,18 @@
 """End to end: pfh-experiment --identify records the realistic preset (with position noise)
 through the nodes, pfh-fit calibrates the model from that bag, and the fitted file reproduces a
-different recorded drive (the paper's Fig. 2 experiment) within 1 % of the stroke."""
+different recorded drive (the paper's Fig. 2 experiment) within 1 % of the stroke: through
+pfh-fit --holdout (the recorded voltage), and pfh-sim on the same drive (its steady stroke)."""
 
 import json
 import subprocess
 
+import numpy as np
 import pytest
 import yaml
 from conftest import REPO, VENV_BIN
 from rosutil import isolate_ros_domain
 
+from pfh_ros.analysis.recording import read_recording
 from pfh_ros.model.params import load_params
 
 REALISTIC = REPO / "config" / "actuator_realistic.yaml"
@@ -52,11 +55,14 @@ def test_identify_fit_and_reproduce_another_drive(tmp_path):
     for stage in ("psa", "apa", "pha"):
         assert report["rms"]["fit"][stage]["percent_of_stroke"] <= 1.0
         assert report["rms"]["holdout"][stage]["percent_of_stroke"] <= 1.0
-    # pfh-sim with the fitted file: the recorded Fig. 2 drive's stroke within 1 %
-    recorded = json.loads(run("pfh-analyze", fig2, "--json").stdout)
-    simulated = json.loads(
-        run("pfh-sim", "--params", fitted, "--duration", "3.0", "--json").stdout
-    )
-    for stage in ("psa", "apa", "pha"):
-        stroke = recorded["stages"][stage]["pp_m"]
-        assert simulated["stages"][stage]["pp_m"] == pytest.approx(stroke, rel=0.01), stage
+    # pfh-sim with the fitted file on the paper's drive: the stroke of the recorded Fig. 2
+    # experiment's last cycle (its steady loop) within 1 %
+    recording = read_recording(fig2, "/stage_displacements", ["/applied_voltage"])
+    last = recording.time >= recording.time[-1] - 1.0
+    recorded_pp = np.ptp(recording.positions[last], axis=0)
+    csv = tmp_path / "sim.csv"
+    run("pfh-sim", "--params", fitted, "--duration", "3.0", "--csv", csv)
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    simulated_pp = np.ptp(table[table[:, 0] >= table[-1, 0] - 1.0][:, 2:5], axis=0)
+    for k, stage in enumerate(("psa", "apa", "pha")):
+        assert simulated_pp[k] == pytest.approx(recorded_pp[k], rel=0.01), stage

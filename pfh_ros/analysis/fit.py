@@ -62,6 +62,9 @@ FIT_SPECS: dict[str, ParamSpec] = {
             "float64_stage", str, "the stage a Float64 displacement topic measures", choices=STAGES
         ),
         ParamSpec("hold", str, "the drive between samples", choices=HOLDS),
+        ParamSpec(
+            "prehistory", float, "hold of the first voltage before a recording", "s", minimum=0.0
+        ),
         ParamSpec("min_samples", int, "fewest displacement samples", minimum=10),
         ParamSpec("min_voltage_span", float, "smallest pp voltage of a drive", "V", **_POSITIVE),
         ParamSpec("creep_min_hold", float, "shortest hold for creep", "s", **_POSITIVE),
@@ -230,11 +233,26 @@ def _stack_mode_hz(params: ActuatorParams) -> float:
     return math.sqrt(stiffness / params.psa_mass) / (2.0 * math.pi)
 
 
-def predict(params: ActuatorParams, samples: Samples, hold: str) -> np.ndarray:
-    """The model's displacement of the measured stages at the samples, ``(N, S)`` (m)."""
+def predict(
+    params: ActuatorParams, samples: Samples, hold: str, prehistory: float = 0.0
+) -> np.ndarray:
+    """The model's displacement of the measured stages at the samples, ``(N, S)`` (m).
+
+    The model starts at rest at 0 V, steps to the first voltage and holds it ``prehistory``
+    seconds before the first sample, as a drive switched on at that voltage (the hysteresis on
+    its rising branch, the friction stuck where the rise left it, creep under way); at rest
+    under the first voltage if ``prehistory`` is 0 or the first voltage is 0 V.
+    """
     model = NonidealModel(params)
     discrete = model.discretise(samples.dt, hold)
-    trajectory = discrete.simulate(samples.voltage, model.rest_state(float(samples.voltage[0])))
+    first = float(samples.voltage[0])
+    state = model.rest_state(first)
+    steps = int(round(prehistory / samples.dt))
+    if steps > 0 and first != 0.0:
+        warm = np.full(steps + 1, first)
+        warm[0] = 0.0
+        state = discrete.simulate(warm, model.rest_state(0.0)).final
+    trajectory = discrete.simulate(samples.voltage, state)
     return trajectory.stages.position[samples.index][:, samples.columns]
 
 
@@ -347,10 +365,14 @@ class Problem:
 
     # -- the residual and its Jacobian ------------------------------------------------------------
 
+    def predict(self, params: ActuatorParams) -> np.ndarray:
+        """:func:`predict` with this problem's recording and settings."""
+        return predict(params, self.samples, self.hold, self.settings["prehistory"])
+
     def prediction(self, x: np.ndarray) -> np.ndarray:
         """The model with the offsets at the samples, ``(N, S)`` (m)."""
         self.evaluations += 1
-        return predict(self.params(x), self.samples, self.hold) + self.offset_values(x)
+        return self.predict(self.params(x)) + self.offset_values(x)
 
     def residual(self, x: np.ndarray) -> np.ndarray:
         """(model - measured) / stroke, stage by stage, flattened."""
@@ -406,7 +428,7 @@ class Problem:
             if total > 0 and 0.0 <= w_plays / total < 0.999:
                 k = names.index("pi_hysteretic_fraction")
                 x[k] = (w_plays / total) / self.free[k].scale
-        predicted = predict(self.params(x), s, self.hold)
+        predicted = self.predict(self.params(x))
         ratio = np.ones(len(s.stages))
         for j in range(len(s.stages)):
             p, m = (
@@ -426,7 +448,7 @@ class Problem:
             for name, factor in scaled.items():
                 if name in names:
                     x[names.index(name)] *= factor
-        predicted = predict(self.params(x), s, self.hold)
+        predicted = self.predict(self.params(x))
         x[len(self.free) :] = (s.measured - predicted).mean(axis=0) / s.stroke
         return x
 
@@ -474,8 +496,13 @@ class FitResult:
     seconds: float
     notes: list[str] = field(default_factory=list)
 
-    def holdout(self, samples: Samples, hold: str) -> dict[str, dict[str, float]]:
-        """The RMS error of the fitted model on another recording of the same stages."""
+    def holdout(self, samples: Samples, settings: dict[str, Any]) -> dict[str, dict[str, float]]:
+        """The RMS error of the fitted model on another recording of the same stages.
+
+        Its sensor offsets are estimated afresh (the mean residual per stage): a sensor zeroed
+        again, and the part of the unknown state the recording starts in (friction stuck where
+        the drive left it, creep under way) that stays constant, are not the model's error.
+        """
         missing = [s for s in self.samples.stages if s not in samples.stages]
         if missing:
             raise FitError(f"{samples.source}: the held-out recording lacks {', '.join(missing)}")
@@ -488,8 +515,9 @@ class FitResult:
             samples.dt,
             samples.source,
         )
-        offsets = np.array([self.offsets[s] for s in self.samples.stages])
-        return rms_error(predict(self.params, other, hold) + offsets, other)
+        predicted = predict(self.params, other, settings["hold"], settings["prehistory"])
+        predicted += (other.measured - predicted).mean(axis=0)
+        return rms_error(predicted, other)
 
     def report(self) -> dict[str, Any]:
         """The report as one JSON-ready object."""

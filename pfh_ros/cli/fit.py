@@ -88,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         if args.holdout:
             other = load_samples(args.holdout, displacements, voltages, stages, settings)
-            result.rms["holdout"] = result.holdout(other, settings["hold"])
+            result.rms["holdout"] = result.holdout(other, settings)
         report = result.report()
         if args.out:
             worst = max(e["percent_of_stroke"] for e in report["rms"]["fit"].values())
