@@ -7,7 +7,8 @@ values are off by 5-50 % (the preset's structure otherwise) and fits Bouc-Wen, c
 seal friction. Printed:
 
 - each fitted parameter beside the preset's value, and whether it is within 2 %;
-- the RMS error on a held-out drive (the paper's 1 Hz sine, then a 15 Hz one) for the
+- the RMS error on a held-out drive (the paper's 0-150 V at 1 Hz from 0 V, then 40 Vpp at
+  15 Hz) for the
   hysteresis model, and beside it the linear model's (the same fit without hysteresis);
 - the fit's time, wall clock and CPU, beside the baseline: a plain
   ``scipy.optimize.least_squares`` over a pure-Python simulation of the same model (the same
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -99,11 +101,11 @@ def main() -> None:
     drive = identification_drive(load_identify_settings())[: int(60 * RATE)]
     t = np.arange(int(15 * RATE)) / RATE
     held_out = np.where(
-        t < 10.0, 75.0 + 75.0 * np.sin(2 * np.pi * t), 75.0 + 20.0 * np.sin(2 * np.pi * 15 * t)
+        t < 10.0, 75.0 - 75.0 * np.cos(2 * np.pi * t), 75.0 - 20.0 * np.sin(2 * np.pi * 15 * t)
     )
     samples, other = record(true, drive, 1), record(true, held_out, 2)
     changes = {k: getattr(true, k) * f for k, f in START.items()}
-    changes["output_piston_diameter"] = true.input_piston_diameter / np.sqrt(
+    changes["output_piston_diameter"] = true.input_piston_diameter / math.sqrt(
         changes["hydraulic_gain"]
     )
     base = true.replace(**changes)
@@ -142,7 +144,7 @@ def main() -> None:
         print(
             json.dumps(
                 {
-                    "within_2_percent": within,
+                    "within_2_percent": {k: bool(v) for k, v in within.items()},
                     "holdout_percent_of_stroke": {
                         m: {s: r[3][s]["percent_of_stroke"] for s in samples.stages}
                         for m, r in results.items()

@@ -17,7 +17,7 @@ creep_min_hold: 1.0                 # s, a hold this long (a decade past 0.1 s) 
 hold_tolerance: 1.0e-3              # V, the voltage of a hold stays within this of its first value
 sampling_tolerance: 0.25            # fraction of the step by which a sample may miss the sample grid
 # The fit (scipy.optimize.least_squares, trust-region reflective)
-tolerance: 1.0e-10                  # its xtol, ftol and gtol
+tolerance: 1.0e-8                   # its xtol, ftol and gtol
 max_evaluations: 60                 # function evaluations per pass
 diff_step: 1.0e-6                   # relative step of the finite-difference Jacobian
 confidence: 0.95                    # of the reported intervals

@@ -187,7 +187,7 @@ def test_a_linear_fit_to_hysteretic_data_reports_a_larger_error(tmp_path, typest
     voltage = identification_drive()
     sigma = (20e-9, 100e-9, 10e-6)
     noisy_bag(tmp_path / "rec", typestore, true, voltage, sigma)
-    held_out = identification_drive()[::-1].copy()
+    held_out = np.concatenate([np.zeros(10), identification_drive()[::-1]])  # from rest at 0 V
     noisy_bag(tmp_path / "other", typestore, true, held_out, sigma, seed=8)
     errors = {}
     for model in ("linear", "bouc_wen"):
@@ -219,15 +219,21 @@ def test_the_written_file_starts_pfh_sim_and_actuator_node(tmp_path, typestore):
         [rosutil.executable("actuator_node"), "--ros-args", "--params-file",
          str(tmp_path / "fitted.yaml")]
     )  # fmt: skip
+    from rcl_interfaces.srv import GetParameters
+
+    fitted = load_params(tmp_path / "fitted.yaml")
     with rosutil.spinning_node("fit_probe") as probe:
-        rosutil.wait_for(
-            lambda: node.poll() is not None or probe.count_publishers("/stage_displacements"),
-            30.0,
-            what="actuator_node's stage_displacements",
+        client = probe.create_client(GetParameters, "/actuator_node/get_parameters")
+        assert client.wait_for_service(timeout_sec=60.0), "actuator_node did not start"
+        future = client.call_async(
+            GetParameters.Request(names=["model.hysteresis_model", "model.d33"])
         )
+        rosutil.wait_for(future.done, 30.0, what="actuator_node's parameters")
     status, _, err = rosutil.stop(node)
     assert status == 0 and "Traceback" not in err, err
-    assert "non-ideal: hysteresis, creep, output_mass, friction" in err
+    hysteresis, d33 = future.result().values
+    assert hysteresis.string_value == "bouc_wen"
+    assert d33.double_value == fitted.d33
 
 
 @pytest.mark.parametrize(

@@ -281,7 +281,6 @@ class Problem:
         fixed: Sequence[str] = (),
     ):
         self.samples, self.settings, self.hold = samples, settings, settings["hold"]
-        self.model = model
         self.base = base.replace(hysteresis_model=MODELS[model])
         measured = set(samples.stages)
         names = ["d33"]
@@ -494,6 +493,7 @@ class FitResult:
     prediction: np.ndarray
     evaluations: int
     seconds: float
+    confidence: float
     notes: list[str] = field(default_factory=list)
 
     def holdout(self, samples: Samples, settings: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -527,6 +527,7 @@ class FitResult:
             "stages": list(self.samples.stages),
             "samples": int(self.samples.index.size),
             "rate_hz": 1.0 / self.samples.dt,
+            "confidence": self.confidence,
             "parameters": [e.as_dict() for e in self.estimates],
             "derived": [e.as_dict() for e in self.derived],
             "sensor_offsets_m": self.offsets,
@@ -546,15 +547,9 @@ def rms_error(prediction: np.ndarray, samples: Samples) -> dict[str, dict[str, f
     }
 
 
-_UNITS = {
-    "bouc_wen_beta": "1/V",
-    "bouc_wen_gamma": "1/V",
-}
-
-
 def _unit(name: str) -> str:
     spec = MODEL_SPECS.get(name)
-    return _UNITS.get(name, spec.unit if spec else "")
+    return spec.unit if spec else ""
 
 
 def _solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
@@ -655,6 +650,7 @@ def fit(
         prediction=prediction,
         evaluations=evaluations,
         seconds=time.perf_counter() - started,
+        confidence=settings["confidence"],
         notes=notes,
     )
 
@@ -768,10 +764,11 @@ def _derived(problem: Problem, x: np.ndarray, cov: np.ndarray, t: float) -> list
 
 def format_report(report: dict[str, Any]) -> str:
     """The report as a table."""
+    interval = f"{100 * report['confidence']:g} % interval"
     lines = [
         f"pfh-fit: {report['source']}, {report['samples']} samples at {report['rate_hz']:g} Hz, "
         f"stages {', '.join(report['stages'])}, model {report['model']}",
-        f"{'parameter':<28}{'value':>14}{'interval':>30}  {'unit':<10}determined",
+        f"{'parameter':<28}{'value':>14}{interval:>30}  {'unit':<10}determined",
     ]
 
     def row(e: dict[str, Any]) -> str:
