@@ -217,6 +217,21 @@ def longest_hold(samples: Samples, tolerance: float) -> float:
     return best * samples.dt
 
 
+def _within_spec(name: str, low: float, high: float) -> tuple[float, float]:
+    """``[low, high]`` narrowed to the range of the parameter's ParamSpec (an exclusive bound
+    moved inside by a relative 1e-9)."""
+    spec = MODEL_SPECS.get(name)
+    if spec is None:
+        return low, high
+    if spec.minimum is not None:
+        edge = spec.minimum + (1e-9 * abs(spec.minimum) or 1e-300) * spec.exclusive_minimum
+        low = max(low, edge)
+    if spec.maximum is not None:
+        edge = spec.maximum - 1e-9 * abs(spec.maximum) * spec.exclusive_maximum
+        high = min(high, edge)
+    return low, high
+
+
 @dataclass
 class Free:
     """A fitted quantity: ``value = scale * x`` within ``[lower, upper]`` (in value units)."""
@@ -324,7 +339,8 @@ class Problem:
             low, high = bounds.get(name, (1e-9 * scale, math.inf))
             if name in ("output_piston_mass", "seal_viscous_friction", "seal_coulomb_friction"):
                 low = 0.0
-            self.free.append(Free(name, scale, start, low, high))
+            low, high = _within_spec(name, low, high)
+            self.free.append(Free(name, scale, min(max(start, low), high), low, high))
         self.offsets = len(samples.stages)
         self.weight = 1.0 / np.where(samples.stroke > 0, samples.stroke, 1.0)
         self._cache: tuple[bytes, np.ndarray] | None = None

@@ -313,7 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.waveform_params = [preset]
             if args.duration is None:
                 settings["duration"] = length + IDENTIFY_TAIL
-    except ConfigError as exc:
+    except (ConfigError, OSError) as exc:
         parser.exit(2, f"pfh-experiment: error: {exc}\n")
     try:
         bag = run(args, settings)

@@ -24,8 +24,9 @@ from pfh_ros.analysis.fit import (
 )
 from pfh_ros.analysis.recording import load_settings as load_topics
 from pfh_ros.bag import BagError
-from pfh_ros.config import ConfigError
-from pfh_ros.model.params import load_params
+from pfh_ros.cli.output import closed_stdout_ok
+from pfh_ros.config import ConfigError, config_path
+from pfh_ros.device import load_actuator_file
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pfh-fit``; bad input exits 2 with one line on stderr."""
     parser = build_parser()
@@ -76,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         displacements = args.displacements_topic or topics["displacements_topic"]
         voltages = [args.voltage_topic] if args.voltage_topic else topics["voltage_topics"]
         stages = check_stages(args.stages.split(",")) if args.stages else None
-        base = load_params(args.params)
+        base, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
         samples = load_samples(args.bag, displacements, voltages, stages, settings)
         result = fit(
             samples,
