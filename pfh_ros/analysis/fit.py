@@ -437,7 +437,7 @@ class Problem:
             ).thresholds
             plays = _plays(s.voltage, thresholds)[s.index].mean(axis=1)
             design = np.column_stack([v, plays, np.ones_like(v)])
-            j = s.stages.index(s.stages[-1])
+            j = len(s.stages) - 1  # the last stage of the chain measured
             (w_linear, w_plays, _), *_ = np.linalg.lstsq(design, s.measured[:, j], rcond=None)
             total = w_linear + w_plays
             if total > 0 and 0.0 <= w_plays / total < 0.999:
