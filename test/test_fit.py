@@ -4,13 +4,12 @@ larger error on hysteretic data, the written file loaded by pfh-sim and actuator
 one-line refusals."""
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
 import rosutil
-from conftest import REPO, VENV_BIN
 from recordings import RATE, write_recording
+from support import REPO, run_tool
 
 from pfh_ros.analysis import fit as fitting
 from pfh_ros.model.nonideal import NonidealModel
@@ -55,9 +54,7 @@ def truth(**changes):
 
 
 def pfh(tool, *args):
-    return subprocess.run(
-        [str(VENV_BIN / tool), *map(str, args)], capture_output=True, text=True, timeout=300
-    )
+    return run_tool(tool, *map(str, args))
 
 
 def by_name(report):
@@ -202,6 +199,7 @@ def test_a_linear_fit_to_hysteretic_data_reports_a_larger_error(tmp_path, typest
         assert linear > 5 * hysteresis, which  # the loop it cannot follow
 
 
+@pytest.mark.ros
 def test_the_written_file_starts_pfh_sim_and_actuator_node(tmp_path, typestore):
     true = truth(**CASES["bouc_wen"])
     voltage = identification_drive()

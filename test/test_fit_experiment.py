@@ -9,8 +9,8 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-from conftest import REPO, VENV_BIN
 from rosutil import isolate_ros_domain
+from support import REPO, VENV_BIN
 
 from pfh_ros.analysis.recording import read_recording
 from pfh_ros.model.params import load_params
@@ -36,6 +36,7 @@ def experiment(folder, params, *args):
 
 
 @pytest.mark.slow
+@pytest.mark.ros
 def test_identify_fit_and_reproduce_another_drive(tmp_path):
     document = yaml.safe_load(REALISTIC.read_text())
     document["/**"]["ros__parameters"].update(NOISE)
