@@ -47,6 +47,7 @@ class Table:
 def tables() -> list[Table]:
     """Every generated table. The node modules are imported here, not at module load: they
     import rclpy, which the core does without."""
+    from pfh_ros.analysis.fit import FIT_SPECS
     from pfh_ros.analysis.recording import ANALYZE_SPECS
     from pfh_ros.analysis.simulation import SIM_SPECS
     from pfh_ros.cli.experiment import EXPERIMENT_SPECS
@@ -56,6 +57,7 @@ def tables() -> list[Table]:
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
     from pfh_ros.waveform.generator import GENERATOR_SPECS
+    from pfh_ros.waveform.identification import IDENTIFY_SPECS
     from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 
     model = {k: v for k, v in MODEL_SPECS.items() if k not in NONIDEAL_SPECS}
@@ -72,6 +74,8 @@ def tables() -> list[Table]:
         Table("sim.yaml", "sim", "", SIM_SPECS),
         Table("experiment.yaml", "experiment", "", EXPERIMENT_SPECS),
         Table("analyze.yaml", "analyze", "", ANALYZE_SPECS),
+        Table("fit.yaml", "fit", "", FIT_SPECS),
+        Table("identify.yaml", "identify", "", IDENTIFY_SPECS),
     ]
 
 

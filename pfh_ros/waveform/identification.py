@@ -22,6 +22,15 @@ _VOLTS = {"minimum": 0.0, "maximum": 150.0}
 IDENTIFY_SPECS: dict[str, ParamSpec] = {
     s.name: s
     for s in (
+        ParamSpec(
+            "sine_amplitudes_pp",
+            list,
+            "the cycles' amplitudes, in the order played",
+            "V",
+            item=float,
+            min_length=1,
+            **_VOLTS,
+        ),
         ParamSpec("sine_frequency", float, "frequency of the cycles", "Hz", **_POSITIVE),
         ParamSpec("sine_cycles", int, "cycles per amplitude", minimum=1),
         ParamSpec("chirp_offset", float, "centre of the chirp", "V", **_VOLTS),
@@ -29,36 +38,32 @@ IDENTIFY_SPECS: dict[str, ParamSpec] = {
         ParamSpec("chirp_start_frequency", float, "chirp's first frequency", "Hz", **_POSITIVE),
         ParamSpec("chirp_end_frequency", float, "chirp's last frequency", "Hz", **_POSITIVE),
         ParamSpec("chirp_time", float, "duration of the chirp", "s", **_POSITIVE),
+        ParamSpec(
+            "step_levels",
+            list,
+            "the levels stepped to, in the order played",
+            "V",
+            item=float,
+            min_length=1,
+            **_VOLTS,
+        ),
         ParamSpec("step_hold", float, "time each step is held", "s", **_POSITIVE),
         ParamSpec("rate", float, "sample rate of the drive", "Hz", **_POSITIVE),
     )
 }
-#: The list-valued settings (V at the stack, each within 0 ... 150 V).
-LISTS = ("sine_amplitudes_pp", "step_levels")
 
 
 def load_identify_settings(path: str | Path | None = None) -> dict[str, Any]:
     """``config/identify.yaml``, validated."""
     path = Path(path) if path is not None else config_path("identify.yaml")
-    document = dict(read_yaml(path) or {})
     try:
-        lists = {}
-        for key in LISTS:
-            values = document.pop(key, None)
-            if (
-                not isinstance(values, list)
-                or not values
-                or not all(type(v) is float and 0.0 <= v <= 150.0 for v in values)
-            ):
-                raise ConfigError(key, f"{values!r}: expected a list of floats in 0.0 ... 150.0 V")
-            lists[key] = values
-        settings = check_mapping(IDENTIFY_SPECS, document)
+        settings = check_mapping(IDENTIFY_SPECS, read_yaml(path) or {})
         half = 0.5 * settings["chirp_amplitude_pp"]
         if not 0.0 <= settings["chirp_offset"] - half <= settings["chirp_offset"] + half <= 150.0:
             raise ConfigError("chirp_amplitude_pp", "the chirp must stay within 0.0 ... 150.0 V")
     except ConfigError as exc:
         raise exc.in_file(path) from None
-    return {**settings, **lists}
+    return settings
 
 
 def identification_drive(settings: dict[str, Any]) -> np.ndarray:
