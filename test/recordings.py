@@ -33,7 +33,7 @@ def write_recording(
     ) as writer:
         writer.add_topic(displacements_topic, joint_type)
         writer.add_topic(voltage_topic, "std_msgs/msg/Float64")
-        for i, (v, x) in enumerate(zip(voltage, positions)):
+        for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
             stamp = T0 + int(i * 1e9 / rate)
             volts = typestore.serialize_cdr(Float64(data=float(v)), "std_msgs/msg/Float64")
             writer.write(voltage_topic, bytes(volts), stamp + 40_000, stamp)

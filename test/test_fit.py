@@ -175,7 +175,7 @@ def test_with_position_noise_the_true_values_lie_within_the_intervals(tmp_path, 
             assert e.high - e.low < 0.2 * abs(e.value), e.name  # a real interval, not a wide one
             checked += 1
     assert checked >= 8
-    for stage, s in zip(STAGES, sigma):
+    for stage, s in zip(STAGES, sigma, strict=True):
         assert result.rms["fit"][stage]["m"] == pytest.approx(s, rel=0.05)
 
 

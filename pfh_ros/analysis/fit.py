@@ -33,11 +33,13 @@ Settings: ``config/fit.yaml``; refusals (:class:`FitError`) say in one line what
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -264,9 +266,9 @@ def predict(
     state = model.rest_state(first)
     steps = int(round(prehistory / samples.dt))
     if steps > 0 and first != 0.0:
-        warm = np.full(steps + 1, first)
-        warm[0] = 0.0
-        state = discrete.simulate(warm, model.rest_state(0.0)).final
+        stepper = discrete.stepper(model.rest_state(0.0), 0.0)
+        stepper.step(first, steps)
+        state = stepper.state
     trajectory = discrete.simulate(samples.voltage, state)
     return trajectory.stages.position[samples.index][:, samples.columns]
 
@@ -350,7 +352,10 @@ class Problem:
 
     def values(self, x: np.ndarray) -> dict[str, float]:
         """The fitted quantities (value units) of the scaled vector ``x``."""
-        return {f.name: float(f.scale * xi) for f, xi in zip(self.free, x)}
+        return {
+            f.name: float(f.scale * xi)
+            for f, xi in zip(self.free, x[: len(self.free)], strict=True)
+        }
 
     def params(self, x: np.ndarray) -> ActuatorParams:
         """The parameter set of ``x``: the base with the fitted values."""
@@ -559,7 +564,7 @@ def rms_error(prediction: np.ndarray, samples: Samples) -> dict[str, dict[str, f
     error = np.sqrt(np.mean((prediction - samples.measured) ** 2, axis=0))
     return {
         s: {"m": float(e), "percent_of_stroke": float(100.0 * e / stroke) if stroke > 0 else 0.0}
-        for s, e, stroke in zip(samples.stages, error, samples.stroke)
+        for s, e, stroke in zip(samples.stages, error, samples.stroke, strict=True)
     }
 
 
@@ -648,7 +653,7 @@ def fit(
     estimates = _estimates(problem, result.x, cov, t, fixed)
     derived = _derived(problem, result.x, cov, t)
     prediction = problem.prediction(result.x)
-    offsets = dict(zip(samples.stages, problem.offset_values(result.x).tolist()))
+    offsets = dict(zip(samples.stages, problem.offset_values(result.x).tolist(), strict=True))
     notes = []
     if not friction:
         notes.append(
@@ -744,9 +749,9 @@ def _derived(problem: Problem, x: np.ndarray, cov: np.ndarray, t: float) -> list
 
     def quantities(v: np.ndarray) -> dict[str, tuple[float, str]]:
         p = problem.params(v)
-        gains = dict(zip(STAGES, p.stage_gains))
+        gains = dict(zip(STAGES, p.stage_gains, strict=True))
         out = {f"sensitivity_{s}": (p.d33 * gains[s], "m/V") for s in measured}
-        for a, b in zip(measured, measured[1:]):
+        for a, b in itertools.pairwise(measured):
             out[f"gain_{b}_per_{a}"] = (gains[b] / gains[a], "")
         if len(measured) == 3:
             out["gain_pha_per_psa"] = (gains["pha"] / gains["psa"], "")
