@@ -30,6 +30,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/config/foxglove", sorted(glob.glob("config/foxglove/*.json"))),
         (f"share/{PACKAGE}/launch", sorted(glob.glob("launch/*.launch.py"))),
         (f"share/{PACKAGE}/urdf", sorted(glob.glob("urdf/*.urdf"))),
     ],
@@ -51,6 +52,7 @@ setup(
             "replay_node = pfh_ros.nodes.replay_node:main",
             "pfh-experiment = pfh_ros.cli.experiment:main",
             "actuator_node = pfh_ros.nodes.actuator_node:main",
+            "foxglove_node = pfh_ros.nodes.foxglove_node:main",
         ],
     },
 )

@@ -32,24 +32,25 @@ class ConfigError(ValueError):
         return ConfigError(f"{path}: {self.key}" if self.key else str(path), self.reason)
 
 
-def config_dirs() -> list[Path]:
-    """The folders searched for the package's YAML files, most specific first."""
+def config_dirs(kind: str = "config") -> list[Path]:
+    """The folders searched for the package's files of a kind (``config``, ``urdf``), most
+    specific first."""
     package_dir = Path(__file__).parent
-    candidates = [package_dir.resolve().parent / "config"]
+    candidates = [package_dir.resolve().parent / kind]
     if len(package_dir.parents) > 3:  # <prefix>/lib/pythonX.Y/site-packages/pfh_ros
-        candidates.append(package_dir.parents[3] / "share" / PACKAGE / "config")
-    candidates.append(Path(sys.prefix) / "share" / PACKAGE / "config")
+        candidates.append(package_dir.parents[3] / "share" / PACKAGE / kind)
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE / kind)
     return [c for c in candidates if c.is_dir()]
 
 
-def config_path(name: str) -> Path:
-    """The installed or source copy of ``config/<name>``."""
-    for folder in config_dirs():
+def config_path(name: str, kind: str = "config") -> Path:
+    """The installed or source copy of ``<kind>/<name>`` (``config/`` unless told)."""
+    for folder in config_dirs(kind):
         path = folder / name
         if path.is_file():
             return path
     raise ConfigError(
-        "", f"config file {name!r} not found in any of {[str(d) for d in config_dirs()]}"
+        "", f"{kind} file {name!r} not found in any of {[str(d) for d in config_dirs(kind)]}"
     )
 
 

@@ -1,0 +1,473 @@
+"""foxglove_node: the live view, a Foxglove WebSocket server (foxglove-sdk) beside the device.
+
+Each topic of ``topics`` that appears in the ROS graph (searched every ``discovery_period``) is
+advertised as a channel with message encoding ``cdr`` and schema encoding ``ros2msg``, its schema
+the text the recorder writes into bags (:func:`pfh_ros.bag.message_definition`), so that the
+Foxglove app decodes the live stream and a recorded bag alike. The node subscribes to a topic
+only while a client watches its channel, raw: the received CDR bytes are forwarded untouched, at
+most ``max_rate_hz`` messages per second per channel. As in recorder_node, the subscriptions are
+not handed to the executor: a receive thread takes every queued message, then sleeps.
+
+The 3D view: the URDF (``robot_description_file``, by default the package's
+``urdf/pfh_actuator.urdf``) on ``/robot_description`` (std_msgs/String, sent again to each client
+that subscribes), and the frames of its links on ``/tf`` (Foxglove FrameTransforms) at
+``frame_rate_hz``, from the latest joint positions of ``joint_states_topic`` times
+``visual_scale.<joint>``.
+
+Client publishing (``client_publish``, off by default): a client may advertise a channel on a
+topic of ``client_publish_topics``, in CDR, and its messages are published to ROS as they came.
+
+The SDK calls the listener on its own threads; the listener only queues the call and wakes the
+executor (a guard condition), so that every rclpy call is made by the executor thread.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import foxglove
+from foxglove.channels import FrameTransformsChannel
+from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+from foxglove.websocket import Capability, ChannelView, Client, ClientChannel, ServerListener
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from pfh_ros.bag import BagError, message_definition
+from pfh_ros.config import ConfigError, ParamSpec, config_path
+from pfh_ros.liveview import RateLimiter, UrdfError, frames, is_loopback, parse_joints
+from pfh_ros.model.linear import STAGES
+from pfh_ros.nodes.common import (
+    NotSpun,
+    adapted_qos,
+    config_defaults,
+    declare_from_specs,
+    message_class,
+    run,
+)
+
+CONFIG = "foxglove.yaml"
+URDF = "pfh_actuator.urdf"
+DESCRIPTION_TOPIC = "/robot_description"
+FRAMES_TOPIC = "/tf"
+#: The message encoding of the bridged channels and the one accepted from clients.
+ENCODING = "cdr"
+#: Depth of the publishers that forward the clients' messages.
+CLIENT_PUBLISH_DEPTH = 10
+
+_period = dict(unit="s", minimum=0.0, exclusive_minimum=True)
+FOXGLOVE_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("host", str, "address the WebSocket server listens on"),
+        ParamSpec("port", int, "port of the WebSocket server (0: any free one)", "", 0, 65535),
+        ParamSpec("topics", list, "topics bridged once they appear ([''] for none)", item=str),
+        ParamSpec("discovery_period", float, "period of the search for the topics", **_period),
+        ParamSpec(
+            "max_rate_hz", float, "most messages per second per channel (0: all)", "Hz", 0.0
+        ),
+        ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
+        ParamSpec(
+            "poll_period",
+            float,
+            "sleep of the receive thread when all queues are empty",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=0.1,
+        ),
+        ParamSpec(
+            "idle_poll_period",
+            float,
+            "longest sleep of the receive thread while nothing arrives",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0,
+        ),
+        ParamSpec("robot_description_file", str, "URDF file served (empty: the package's URDF)"),
+        ParamSpec("joint_states_topic", str, "sensor_msgs/JointState topic that moves the URDF"),
+        ParamSpec(
+            "frame_rate_hz",
+            float,
+            "rate of /tf while a client watches it",
+            "Hz",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1000.0,
+        ),
+        ParamSpec("client_publish", bool, "let clients publish to client_publish_topics"),
+        ParamSpec(
+            "client_publish_topics",
+            list,
+            "topics clients may publish to ([''] for none)",
+            item=str,
+        ),
+    )
+}
+SCALE_PREFIX = "visual_scale."
+SCALE_SPECS: dict[str, ParamSpec] = {
+    stage: ParamSpec(
+        stage,
+        float,
+        f"the {stage} joint's motion in the 3D view, in multiples of the real one",
+        minimum=0.0,
+        exclusive_minimum=True,
+    )
+    for stage in STAGES
+}
+
+
+@dataclass
+class _Bridged:
+    """One ROS topic offered as a channel, and its subscription while someone watches it."""
+
+    topic: str
+    type_name: str
+    channel: foxglove.Channel
+    limiter: RateLimiter
+    subscription: Subscription | None = None
+    watchers: int = 0
+
+
+class _Listener(ServerListener):
+    """The SDK's callbacks, run on its threads: each is handed to the executor thread."""
+
+    def __init__(self, post: Callable[..., None], node: "FoxgloveNode"):
+        self._post = post
+        self._node = node
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        self._post(self._node.watch, channel.id, 1)
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        self._post(self._node.watch, channel.id, -1)
+
+    def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
+        self._post(
+            self._node.client_advertise,
+            client.id,
+            channel.id,
+            channel.topic,
+            channel.encoding,
+            channel.schema_name,
+        )
+
+    def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
+        self._post(self._node.client_unadvertise, client.id, client_channel_id)
+
+    def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
+        self._post(self._node.client_message, client.id, client_channel_id, data)
+
+
+def description_path(file_name: str) -> Path:
+    """The URDF to serve: ``file_name``, or the package's when it is empty."""
+    if not file_name:
+        return config_path(URDF, kind="urdf")
+    path = Path(file_name).expanduser()
+    if not path.is_file():
+        raise ConfigError("robot_description_file", f"{file_name!r}: no such file")
+    return path
+
+
+class FoxgloveNode(Node):
+    """The live view; see the module docstring. Parameters: ``config/foxglove.yaml``."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__("foxglove_node", **kwargs)
+        defaults = config_defaults(CONFIG)
+        self.settings = declare_from_specs(self, FOXGLOVE_SPECS, defaults)
+        self._scales = declare_from_specs(self, SCALE_SPECS, defaults, prefix=SCALE_PREFIX)
+        for name in ("topics", "client_publish_topics"):
+            # [''] is how ROS says "none": an empty list has no type in a parameter file.
+            self.settings[name] = [v for v in self.settings[name] if v]
+        path = description_path(self.settings["robot_description_file"])
+        self._description = path.read_text()
+        try:
+            self._joints = parse_joints(self._description)
+        except UrdfError as exc:
+            raise ConfigError("robot_description_file", f"{path}: {exc}") from None
+        self._wanted = [self.resolve_topic_name(t) for t in self.settings["topics"]]
+        self._joint_topic = self.resolve_topic_name(self.settings["joint_states_topic"])
+        self._publishable = {
+            self.resolve_topic_name(t) for t in self.settings["client_publish_topics"]
+        }
+        self._lock = threading.Lock()
+        self._bridged: dict[str, _Bridged] = {}
+        self._by_channel: dict[int, _Bridged] = {}
+        self._refused: set[str] = set()
+        self._latest_joints: bytes | None = None
+        self._frame_watchers = 0
+        self._description_due = False
+        self._client_publishers: dict[str, Publisher] = {}
+        self._client_channels: dict[tuple[int, int], Publisher] = {}
+        self._not_spun = NotSpun()
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = self.create_guard_condition(self._run_calls)
+
+        self._fox = foxglove.Context()
+        self._description_channel = foxglove.Channel(
+            DESCRIPTION_TOPIC,
+            message_encoding=ENCODING,
+            schema=self._schema("std_msgs/msg/String"),
+            context=self._fox,
+        )
+        self._frames_channel = FrameTransformsChannel(FRAMES_TOPIC, context=self._fox)
+        host, port = self.settings["host"], self.settings["port"]
+        if not is_loopback(host):
+            self.get_logger().warning(
+                f"listening on {host}, not loopback: anyone who reaches this machine can watch"
+                + (" and drive the actuator" if self.settings["client_publish"] else "")
+            )
+        try:
+            self.server = foxglove.start_server(
+                name="pfh_ros",
+                host=host,
+                port=port,
+                capabilities=[Capability.ClientPublish] if self.settings["client_publish"] else [],
+                supported_encodings=[ENCODING],
+                server_listener=_Listener(self._post, self),
+                context=self._fox,
+            )
+        except RuntimeError as exc:
+            raise ConfigError("port", f"cannot listen on {host}:{port}: {exc}") from None
+        self.get_logger().info(
+            f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
+            f"(open {self.server.app_url()})"
+        )
+        self._stop = threading.Event()
+        self._receiver = threading.Thread(
+            target=self._receive_loop, name="foxglove-rx", daemon=True
+        )
+        self._receiver.start()
+        self._discover()
+        self.create_timer(self.settings["discovery_period"], self._discover)
+        self.create_timer(1.0 / self.settings["frame_rate_hz"], self._send_view)
+
+    def destroy_node(self) -> None:
+        """Stop the server and the receive thread, then destroy the node."""
+        self._stop.set()
+        self._receiver.join()
+        self.server.stop()
+        super().destroy_node()
+
+    # The SDK's threads hand their calls to the executor
+
+    def _post(self, function: Callable[..., None], *args: Any) -> None:
+        self._calls.put((function, args))
+        try:
+            self._wake.trigger()
+        except (InvalidHandle, _rclpy.RCLError):  # shutting down: nobody left to serve
+            pass
+
+    def _run_calls(self) -> None:
+        while True:
+            try:
+                function, args = self._calls.get_nowait()
+            except queue.Empty:
+                return
+            function(*args)
+
+    # Bridged topics
+
+    def _schema(self, type_name: str) -> foxglove.Schema:
+        encoding, text = message_definition(type_name)
+        return foxglove.Schema(name=type_name, encoding=encoding, data=text.encode())
+
+    def _discover(self) -> None:
+        types = dict(self.get_topic_names_and_types())
+        for topic in self._wanted:
+            if topic in self._bridged or topic in self._refused or topic not in types:
+                continue
+            type_name = types[topic][0]
+            if len(types[topic]) > 1:
+                self._refuse(topic, f"has several types {types[topic]}: not bridged")
+                continue
+            try:
+                schema = self._schema(type_name)
+                message_class(type_name)
+            except (BagError, ImportError, AttributeError) as exc:
+                self._refuse(topic, f"not bridged: {exc}")
+                continue
+            channel = foxglove.Channel(
+                topic, message_encoding=ENCODING, schema=schema, context=self._fox
+            )
+            bridged = _Bridged(
+                topic, type_name, channel, RateLimiter(self.settings["max_rate_hz"])
+            )
+            self._bridged[topic] = bridged
+            self._by_channel[channel.id()] = bridged
+            self.get_logger().info(f"bridging {topic} ({type_name})")
+        self._reconcile()
+
+    def _refuse(self, topic: str, why: str) -> None:
+        self._refused.add(topic)
+        self.get_logger().warning(f"{topic} {why}")
+
+    def watch(self, channel_id: int, change: int) -> None:
+        """A client subscribed to (+1) or left (-1) a channel."""
+        if channel_id == self._frames_channel.id():
+            self._frame_watchers += change
+        elif channel_id == self._description_channel.id() and change > 0:
+            self._description_due = True
+        elif channel_id in self._by_channel:
+            self._by_channel[channel_id].watchers += change
+        self._reconcile()
+
+    def _reconcile(self) -> None:
+        """Subscribe to the topics someone watches (the joint states also for /tf), and leave
+        the others."""
+        for bridged in self._bridged.values():
+            wanted = bridged.watchers > 0 or (
+                bridged.topic == self._joint_topic and self._frame_watchers > 0
+            )
+            if wanted and bridged.subscription is None:
+                offers = [i.qos_profile for i in self.get_publishers_info_by_topic(bridged.topic)]
+                subscription = self.create_subscription(
+                    message_class(bridged.type_name),
+                    bridged.topic,
+                    lambda *_: None,
+                    adapted_qos(offers, self.settings["queue_depth"]),
+                    callback_group=self._not_spun,
+                    raw=True,
+                )
+                with self._lock:
+                    bridged.subscription = subscription
+            elif not wanted and bridged.subscription is not None:
+                with self._lock:
+                    subscription, bridged.subscription = bridged.subscription, None
+                self.destroy_subscription(subscription)
+
+    def _receive_loop(self) -> None:
+        fast, slow = self.settings["poll_period"], self.settings["idle_poll_period"]
+        sleep = fast
+        while not self._stop.is_set():
+            taken = 0
+            with self._lock:
+                for bridged in self._bridged.values():
+                    if bridged.subscription is not None:
+                        taken += self._drain_locked(bridged)
+            if taken:
+                sleep = fast
+            else:
+                time.sleep(sleep)
+                sleep = min(2.0 * sleep, max(fast, slow))
+
+    def _drain_locked(self, bridged: _Bridged) -> int:
+        subscription = bridged.subscription
+        taken = 0
+        try:
+            with subscription.handle:
+                while True:
+                    got = subscription.handle.take_message(subscription.msg_type, True)
+                    if got is None:
+                        return taken
+                    taken += 1
+                    data, info = got
+                    if bridged.topic == self._joint_topic:
+                        self._latest_joints = data
+                    stamp = info["received_timestamp"]
+                    if bridged.watchers > 0 and bridged.limiter.allow(stamp):
+                        bridged.channel.log(data, log_time=stamp)
+        except (InvalidHandle, _rclpy.RCLError):  # shutting down: nothing more to take
+            self._stop.set()
+        return taken
+
+    # The 3D view
+
+    def _send_view(self) -> None:
+        if self._description_due:
+            self._description_due = False
+            self._description_channel.log(serialize_message(String(data=self._description)))
+        if self._frame_watchers <= 0:
+            return
+        data = self._latest_joints
+        if data is None:
+            positions, stamp = {}, self.get_clock().now().nanoseconds
+        else:
+            joints = deserialize_message(data, JointState)
+            positions = dict(zip(joints.name, joints.position))
+            stamp = joints.header.stamp.sec * 1_000_000_000 + joints.header.stamp.nanosec
+        sec, nsec = divmod(stamp, 1_000_000_000)
+        self._frames_channel.log(
+            FrameTransforms(
+                transforms=[
+                    FrameTransform(
+                        timestamp=Timestamp(sec, nsec),
+                        parent_frame_id=f.parent,
+                        child_frame_id=f.child,
+                        translation=Vector3(
+                            x=f.translation[0], y=f.translation[1], z=f.translation[2]
+                        ),
+                        rotation=Quaternion(
+                            x=f.rotation[0], y=f.rotation[1], z=f.rotation[2], w=f.rotation[3]
+                        ),
+                    )
+                    for f in frames(self._joints, positions, self._scales)
+                ]
+            )
+        )
+
+    # Client publishing
+
+    def client_advertise(
+        self, client_id: int, channel_id: int, topic: str, encoding: str, schema_name: str
+    ) -> None:
+        """A client offers to publish on ``topic``: accepted within the settings, else refused
+        with a status message to the clients and a warning."""
+        resolved = self.resolve_topic_name(topic)
+        types = dict(self.get_topic_names_and_types()).get(resolved, [schema_name])
+        if not self.settings["client_publish"]:
+            why = "client publishing is off (client_publish)"
+        elif resolved not in self._publishable:
+            why = f"not in client_publish_topics {sorted(self._publishable)}"
+        elif encoding != ENCODING:
+            why = f"encoding {encoding!r}: only {ENCODING!r} is accepted"
+        elif schema_name not in types:
+            why = f"schema {schema_name!r}: the topic's type is {types[0]!r}"
+        else:
+            why = ""
+            try:
+                message_type = message_class(schema_name)
+            except (ImportError, AttributeError, ValueError):
+                why = f"schema {schema_name!r} is not an installed message type"
+        if why:
+            text = f"refused to publish on {resolved}: {why}"
+            self.get_logger().warning(text)
+            self.server.publish_status(text, foxglove.StatusLevel.Warning)
+            return
+        if resolved not in self._client_publishers:
+            self._client_publishers[resolved] = self.create_publisher(
+                message_type, resolved, CLIENT_PUBLISH_DEPTH
+            )
+        self._client_channels[(client_id, channel_id)] = self._client_publishers[resolved]
+        self.get_logger().info(f"client {client_id} publishes on {resolved} ({schema_name})")
+
+    def client_unadvertise(self, client_id: int, channel_id: int) -> None:
+        """A client stopped publishing on one of its channels."""
+        self._client_channels.pop((client_id, channel_id), None)
+
+    def client_message(self, client_id: int, channel_id: int, data: bytes) -> None:
+        """One message from a client: published as it came if its channel was accepted."""
+        publisher = self._client_channels.get((client_id, channel_id))
+        if publisher is not None:
+            publisher.publish(data)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``foxglove_node`` entry point."""
+    return run(FoxgloveNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
