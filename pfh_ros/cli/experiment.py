@@ -7,6 +7,8 @@ start the waveform, record for ``duration``, stop the nodes with SIGINT (the rec
 that it finishes the bag with everything), then print Table 3 of the recording and write its
 Fig. 2 beside the bag. With ``--identify`` the waveform is the identification drive of
 :mod:`pfh_ros.waveform.identification`, recorded for its length, and the bag is for ``pfh-fit``.
+With ``--live``, foxglove_node runs beside the nodes and the address to open in the Foxglove
+app is printed (docs/foxglove.md).
 
 The nodes run in the caller's ROS domain; set ``ROS_DOMAIN_ID`` to keep them apart from
 another experiment. Defaults: ``config/experiment.yaml``.
@@ -24,7 +26,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, ParamSpec, load_settings
+from pfh_ros.config import (
+    ConfigError,
+    ParamSpec,
+    config_path,
+    flatten,
+    load_settings,
+    read_yaml,
+    ros_parameters,
+)
 
 if TYPE_CHECKING:
     from rclpy.executors import SingleThreadedExecutor
@@ -155,7 +165,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="play the identification drive of config/identify.yaml (its CSV and waveform "
         "parameter file are written to the output folder) and record it for pfh-fit",
     )
+    parser.add_argument(
+        "--live",
+        action="store_true",
+        help="run foxglove_node too and print the address to open in Foxglove",
+    )
     return parser
+
+
+def live_address() -> str:
+    """What to open in the Foxglove app to watch foxglove_node with its default settings."""
+    path = config_path("foxglove.yaml")
+    settings = flatten(ros_parameters(read_yaml(path), str(path)))
+    layout = config_path("pfh_layout.json", kind="config/foxglove")
+    return (
+        f"live view: in Foxglove, open a connection to ws://{settings['host']}:{settings['port']}"
+        f" and import the layout {layout}"
+    )
 
 
 IDENTIFY_CSV = "identify_drive.csv"
@@ -326,6 +352,9 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
                 "waveform_node", args.waveform_params, *waveform_overrides, remaps=remaps
             ),
         )
+        if args.live:
+            nodes.start("foxglove_node", _node_command("foxglove_node", []))
+            print(f"pfh-experiment: {live_address()}", file=sys.stderr)
         deadline = time.monotonic() + settings["startup_timeout"]
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         client = probe.create_client(Trigger, "/waveform_node/start")
