@@ -309,3 +309,23 @@ def test_client_publishing(ros, typestore, enabled):
     finally:
         probe.close()
         rosutil.stop(bridge)
+
+
+def test_max_rate_throttles_each_channel(ros):
+    """With max_rate_hz 50, the 1 kHz joint states reach the client at 50 per second or just
+    under (a message passes once a full period has gone by since the last one that did)."""
+    port = free_port()
+    bridge = start_bridge(port, "max_rate_hz:=50.0")
+    actuator = rosutil.start([rosutil.executable("actuator_node")])
+    try:
+        client = FoxgloveClient(port)
+        joints = client.subscribe("/stage_displacements")
+        client.wait(lambda: len(client.data.get(joints, [])) >= 150, what="150 throttled messages")
+        stamps = [stamp for stamp, _ in client.data[joints][20:]]  # after the start-up
+        rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
+        assert 40.0 < rate <= 50.5
+        assert min(b - a for a, b in zip(stamps, stamps[1:])) >= 20_000_000
+        client.close()
+    finally:
+        for process in (bridge, actuator):
+            rosutil.stop(process)
