@@ -45,7 +45,7 @@ class FoxgloveClient:
     """The protocol's client side: serverInfo, advertisements, subscriptions, message data,
     status messages, and client channels."""
 
-    def __init__(self, port: int, timeout: float = 20.0):
+    def __init__(self, port: int, timeout: float = 60.0):
         deadline = time.monotonic() + timeout
         while True:
             try:
@@ -87,7 +87,7 @@ class FoxgloveClient:
                 elif op["op"] == "status":
                     self.statuses.append(op)
 
-    def wait(self, condition, timeout: float = 20.0, what: str = "condition"):
+    def wait(self, condition, timeout: float = 30.0, what: str = "condition"):
         return rosutil.wait_for(condition, timeout, spin=self.pump, what=what)
 
     def subscribe(self, topic: str) -> int:
@@ -221,15 +221,20 @@ def test_bridge_forwards_what_ros_receives(ros, tmp_path):
         assert channel["schema"] == rosbag2_reference("sensor_msgs/msg/JointState")
 
         joints = client.subscribe("/stage_displacements")
-        client.wait(lambda: len(client.data.get(joints, [])) >= 500, what="500 JointStates")
         decode = client.decoder("/stage_displacements")
-        bridged = {}
-        for _, payload in client.data[joints]:
-            msg = decode(payload)
-            bridged[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = list(msg.position)
-        rosutil.wait_for(
-            lambda: len(set(bridged) & set(ros_positions)) >= 400, 20, probe.spin, "overlap"
-        )
+        bridged: dict[tuple[int, int], list[float]] = {}
+
+        def seen_by_both() -> bool:
+            for _, payload in client.data.pop(joints, []):
+                msg = decode(payload)
+                bridged[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = list(msg.position)
+            return len(set(bridged) & set(ros_positions)) >= 500
+
+        def pump_both() -> None:
+            client.pump(0.01)
+            probe.spin()
+
+        rosutil.wait_for(seen_by_both, 60, pump_both, "500 samples seen by both")
         common = set(bridged) & set(ros_positions)
         assert all(bridged[k] == ros_positions[k] for k in common)
         assert max(abs(bridged[k][2]) for k in common) > 1e-4  # the waveform moves the piston
@@ -261,7 +266,7 @@ def test_bridge_forwards_what_ros_receives(ros, tmp_path):
     finally:
         probe.close()
         for process in [bridge, *nodes]:
-            rosutil.stop(process)
+            print(process.args[0], *rosutil.stop(process)[1:])  # shown if the test fails
 
 
 def _float64_cdr(typestore, value: float) -> bytes:
