@@ -334,3 +334,34 @@ def test_max_rate_throttles_each_channel(ros):
     finally:
         for process in (bridge, actuator):
             rosutil.stop(process)
+
+
+def test_experiment_live_runs_the_bridge_beside_the_nodes(tmp_path):
+    """``pfh-experiment --live`` prints the address, the bridge there offers the actuator's
+    joint states while the experiment runs, and the experiment still ends well."""
+    port = free_port()
+    params = tmp_path / "foxglove.yaml"
+    params.write_text(f"/**:\n  ros__parameters:\n    port: {port}\n")
+    experiment = rosutil.start(
+        [
+            rosutil.executable("pfh-experiment"),
+            "--live",
+            "--foxglove-params",
+            str(params),
+            "--duration",
+            "4",
+            "--output",
+            str(tmp_path),
+        ]
+    )
+    try:
+        client = FoxgloveClient(port)
+        joints = client.subscribe("/stage_displacements")
+        client.wait(lambda: len(client.data.get(joints, [])) >= 100, what="joint states")
+        client.close()
+        out, err = experiment.communicate(timeout=120)
+    finally:
+        rosutil.stop(experiment)
+    assert experiment.returncode == 0, err
+    assert f"ws://127.0.0.1:{port}" in err
+    assert "PHA" in out

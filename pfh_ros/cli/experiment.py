@@ -170,13 +170,23 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run foxglove_node too and print the address to open in Foxglove",
     )
+    parser.add_argument(
+        "--foxglove-params",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="parameter file for foxglove_node (again: a further --params-file over it)",
+    )
     return parser
 
 
-def live_address() -> str:
-    """What to open in the Foxglove app to watch foxglove_node with its default settings."""
-    path = config_path("foxglove.yaml")
-    settings = flatten(ros_parameters(read_yaml(path), str(path)))
+def live_address(params: Sequence[Path] = ()) -> str:
+    """What to open in the Foxglove app to watch foxglove_node with its settings: the package's
+    config/foxglove.yaml, overridden by each file of ``params`` in turn."""
+    settings: dict = {}
+    for path in (config_path("foxglove.yaml"), *params):
+        settings.update(flatten(ros_parameters(read_yaml(path), str(path))))
     layout = config_path("pfh_layout.json", kind="config/foxglove")
     return (
         f"live view: in Foxglove, open a connection to ws://{settings['host']}:{settings['port']}"
@@ -353,8 +363,8 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
             ),
         )
         if args.live:
-            nodes.start("foxglove_node", _node_command("foxglove_node", []))
-            print(f"pfh-experiment: {live_address()}", file=sys.stderr)
+            nodes.start("foxglove_node", _node_command("foxglove_node", args.foxglove_params))
+            print(f"pfh-experiment: {live_address(args.foxglove_params)}", file=sys.stderr)
         deadline = time.monotonic() + settings["startup_timeout"]
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         client = probe.create_client(Trigger, "/waveform_node/start")
@@ -400,9 +410,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     try:
         settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml", overrides=overrides)
-        for path in (*args.actuator_params, *args.waveform_params, *args.recorder_params):
+        for path in (
+            *args.actuator_params,
+            *args.waveform_params,
+            *args.recorder_params,
+            *args.foxglove_params,
+        ):
             if not path.is_file():
                 raise ConfigError(str(path), "no such file")
+        if args.live:
+            live_address(args.foxglove_params)  # a file it cannot read fails here, not later
         if args.identify:
             if args.servo:
                 raise ConfigError("--identify", "not with --servo (it drives the voltage)")
