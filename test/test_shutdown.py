@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from mcap.reader import make_reader
+from rcl_interfaces.srv import ListParameters
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
@@ -29,7 +30,7 @@ from pfh_ros.nodes import stopping
 
 pytestmark = pytest.mark.ros
 
-NODES = ("actuator_node", "waveform_node", "recorder_node", "replay_node")
+NODES = ("actuator_node", "waveform_node", "recorder_node", "replay_node", "foxglove_node")
 #: launch's sigterm_timeout: a node still running this long after its SIGINT gets SIGTERM.
 LAUNCH_TIMEOUT = 5.0
 START_TIMEOUT = 30.0  # s for a node to start on a busy machine
@@ -83,6 +84,7 @@ def command(name: str, folder: Path, played_bag: Path) -> list[str]:
             "parameters_from:=['']",
         ],
         "replay_node": [f"bag:={played_bag}", "loop:=true"],
+        "foxglove_node": ["port:=0"],
     }[name]
     result = [executable(name), "--ros-args"]
     for arg in args:
@@ -92,7 +94,9 @@ def command(name: str, folder: Path, played_bag: Path) -> list[str]:
 
 class Probe:
     """What the test sees of a running node: the messages of the topic it publishes (or, for
-    the recorder, a publisher of a topic it records, fed from a thread on request)."""
+    the recorder, a publisher of a topic it records, fed from a thread on request; for the
+    bridge, which publishes nothing to ROS, an answer of its parameter service: its executor
+    serves it only once the node is built and its server listening)."""
 
     TOPICS = {
         "actuator_node": ("/stage_displacements", JointState),
@@ -107,9 +111,12 @@ class Probe:
         self._feeding = threading.Event()
         self._feeder: threading.Thread | None = None
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self._answer = None
         if name == "recorder_node":
             self.publisher = node.create_publisher(Float64, RECORDED, qos)
             self.entity = self.publisher
+        elif name == "foxglove_node":
+            self.entity = node.create_client(ListParameters, f"/{name}/list_parameters")
         else:
             topic, kind = self.TOPICS[name]
             self.entity = node.create_subscription(kind, topic, self._count, qos, raw=True)
@@ -120,6 +127,10 @@ class Probe:
     def ready(self) -> bool:
         if self.name == "recorder_node":
             return self.publisher.get_subscription_count() > 0
+        if self.name == "foxglove_node":
+            if self._answer is None and self.entity.service_is_ready():
+                self._answer = self.entity.call_async(ListParameters.Request())
+            return self._answer is not None and self._answer.done()
         return self.received > 0
 
     def publish(self, count: int) -> None:
@@ -150,6 +161,8 @@ class Probe:
             self._feeder.join()
         if self.name == "recorder_node":
             self.node.destroy_publisher(self.publisher)
+        elif self.name == "foxglove_node":
+            self.node.destroy_client(self.entity)
         else:
             self.node.destroy_subscription(self.entity)
 
