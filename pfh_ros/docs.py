@@ -53,6 +53,7 @@ def tables() -> list[Table]:
     from pfh_ros.cli.experiment import EXPERIMENT_SPECS
     from pfh_ros.device import DEVICE_SPECS
     from pfh_ros.model.params import MODEL_SPECS, NONIDEAL_SPECS, SECTION
+    from pfh_ros.nodes.foxglove_node import FOXGLOVE_SPECS, SCALE_PREFIX, SCALE_SPECS
     from pfh_ros.nodes.recorder_node import RECORDER_SPECS, STORAGE_SPECS
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
@@ -73,6 +74,8 @@ def tables() -> list[Table]:
         Table("recorder.yaml", "recorder", "", RECORDER_SPECS),
         Table("recorder.yaml", "storage", "storage.", STORAGE_SPECS),
         Table("replay.yaml", "replay", "", REPLAY_SPECS),
+        Table("foxglove.yaml", "foxglove", "", FOXGLOVE_SPECS),
+        Table("foxglove.yaml", "visual_scale", SCALE_PREFIX, SCALE_SPECS),
         Table("sim.yaml", "sim", "", SIM_SPECS),
         Table("experiment.yaml", "experiment", "", EXPERIMENT_SPECS),
         Table("analyze.yaml", "analyze", "", ANALYZE_SPECS),
