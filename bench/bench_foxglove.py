@@ -1,4 +1,4 @@
-"""Does the live view slow the device? actuator_node at 1 kHz, three ways in one run:
+"""Whether the live view slows the device: actuator_node at 1 kHz, three ways in one run.
 
 - ``alone``: actuator_node by itself, the baseline;
 - ``bridge``: foxglove_node beside it, no client connected (the bridge then subscribes to

@@ -11,8 +11,8 @@ from __future__ import annotations
 import ipaddress
 import math
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 Vector = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]  # x, y, z, w
@@ -147,7 +147,7 @@ def frames(
             q = positions.get(joint.name, 0.0) * scales.get(joint.name, 1.0)
             if joint.kind == "prismatic":
                 step = _rotate(rotation, tuple(a * q for a in joint.axis))  # type: ignore[arg-type]
-                translation = tuple(o + s for o, s in zip(joint.xyz, step))  # type: ignore[assignment]
+                translation = tuple(o + s for o, s in zip(joint.xyz, step, strict=True))  # type: ignore[assignment]
             else:
                 s = math.sin(q / 2)
                 turn = (joint.axis[0] * s, joint.axis[1] * s, joint.axis[2] * s, math.cos(q / 2))

@@ -13,25 +13,25 @@ import socket
 import struct
 import time
 import uuid
-from pathlib import Path
 
 import pytest
+import rclpy
 import rosutil
-from conftest import rosbag2_reference
 from mcap_ros2._dynamic import generate_dynamic
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from support import REPO, rosbag2_reference
+from urdf_parser_py.urdf import URDF
 from websockets.sync.client import connect
 
-rosutil.isolate_ros_domain()
+from pfh_ros.model.linear import STAGES
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64  # noqa: E402
-from urdf_parser_py.urdf import URDF  # noqa: E402
+pytestmark = pytest.mark.ros
 
 SUBPROTOCOL = "foxglove.sdk.v1"
-LAYOUT = Path(__file__).resolve().parents[1] / "config" / "foxglove" / "pfh_layout.json"
+LAYOUT = REPO / "config" / "foxglove" / "pfh_layout.json"
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -247,7 +247,7 @@ def test_bridge_forwards_what_ros_receives(ros, tmp_path):
         text = client.decoder("/robot_description")(client.data[description][0][1]).data
         robot = URDF.from_xml_string(text)
         kinds = {j.name: j.type for j in robot.joints}
-        assert all(kinds[stage] == "prismatic" for stage in ("psa", "apa", "pha"))
+        assert all(kinds[stage] == "prismatic" for stage in STAGES)
         frames = client.subscribe("/tf")
         client.wait(lambda: len(client.data.get(frames, [])) >= 3, what="frames on /tf")
 
@@ -329,7 +329,7 @@ def test_max_rate_throttles_each_channel(ros):
         stamps = [stamp for stamp, _ in client.data[joints][20:]]  # after the start-up
         rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
         assert 40.0 < rate <= 50.5
-        assert min(b - a for a, b in zip(stamps, stamps[1:])) >= 20_000_000
+        assert min(b - a for a, b in zip(stamps, stamps[1:], strict=False)) >= 20_000_000
         client.close()
     finally:
         for process in (bridge, actuator):

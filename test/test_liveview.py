@@ -18,6 +18,7 @@ from pfh_ros.liveview import (
     parse_joints,
     quaternion_from_rpy,
 )
+from pfh_ros.model.linear import STAGES
 
 URDF_TEMPLATE = """<robot name="r">
   <link name="a"/><link name="b"/><link name="c"/>
@@ -54,10 +55,23 @@ def test_missing_positions_stay_at_the_origin():
 
 
 def test_the_package_urdf_has_the_three_stages_on_prismatic_joints():
+    """Whichever URDF is installed: its joints carry the names actuator_node publishes."""
     joints = {
         j.name: j for j in parse_joints(config_path("pfh_actuator.urdf", kind="urdf").read_text())
     }
-    assert all(joints[s].kind == "prismatic" for s in ("psa", "apa", "pha"))
+    assert all(joints[s].kind == "prismatic" for s in STAGES)
+
+
+def test_a_ros2_control_block_adds_no_joints():
+    """ros2_control's <joint> elements name interfaces, not kinematics: only <robot>'s own
+    joints are read."""
+    text = URDF_TEMPLATE.format(rpy="0 0 0").replace(
+        "</robot>",
+        '<ros2_control name="s" type="system"><hardware><plugin>p</plugin></hardware>'
+        '<joint name="slide"><command_interface name="position"/></joint>'
+        '<joint name="ghost"><state_interface name="position"/></joint></ros2_control></robot>',
+    )
+    assert [j.name for j in parse_joints(text)] == ["slide", "turn"]
 
 
 @pytest.mark.parametrize(

@@ -26,9 +26,10 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import foxglove
 from foxglove.channels import FrameTransformsChannel
@@ -143,7 +144,7 @@ class _Bridged:
 class _Listener(ServerListener):
     """The SDK's callbacks, run on its threads: each is handed to the executor thread."""
 
-    def __init__(self, post: Callable[..., None], node: "FoxgloveNode"):
+    def __init__(self, post: Callable[..., None], node: FoxgloveNode):
         self._post = post
         self._node = node
 
@@ -396,7 +397,7 @@ class FoxgloveNode(Node):
             positions, stamp = {}, self.get_clock().now().nanoseconds
         else:
             joints = deserialize_message(data, JointState)
-            positions = dict(zip(joints.name, joints.position))
+            positions = dict(zip(joints.name, joints.position, strict=False))
             stamp = joints.header.stamp.sec * 1_000_000_000 + joints.header.stamp.nanosec
         sec, nsec = divmod(stamp, 1_000_000_000)
         self._frames_channel.log(
