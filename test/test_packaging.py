@@ -55,12 +55,11 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
         check=True,
     ).stdout
     assert str(colcon_install) in where
-    assert (
-        colcon_install / "pfh_ros" / "share" / "pfh_ros" / "config" / "actuator.yaml"
-    ).is_file()
-    assert (
-        colcon_install / "pfh_ros" / "share" / "pfh_ros" / "urdf" / "pfh_actuator.urdf"
-    ).is_file()
+    share = colcon_install / "pfh_ros" / "share" / "pfh_ros"
+    assert (share / "config" / "actuator.yaml").is_file()
+    assert (share / "urdf" / "pfh_actuator.urdf").is_file()
+    # pfh-experiment --live names the installed layout
+    assert (share / "config" / "foxglove" / "pfh_layout.json").is_file()
     assert (
         colcon_install
         / "pfh_ros"
@@ -172,6 +171,7 @@ def test_the_core_imports_no_rclpy():
         "pfh_ros.trajectory",
         "pfh_ros.urdf",
         "pfh_ros.analysis.tracking",
+        "pfh_ros.liveview",
     ]
     code = (
         f"import importlib, sys; [importlib.import_module(m) for m in {core!r}]; "
