@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import socket
 import struct
 import sys
@@ -33,16 +32,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
+from timing import cpu_seconds, percentile, ratio  # noqa: E402
 
 CASES = ("alone", "bridge", "client")
 WARM_UP = 2.0  # s between the start of the nodes (and the client) and the window
 PERIOD_NS = 1_000_000  # actuator_node's default rate_hz is 1000
-
-
-def cpu_seconds(pid: int) -> float:
-    """User plus system CPU time of a process so far (s)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def free_port() -> int:
@@ -159,8 +153,8 @@ def run_case(case: str, duration: float, executor, node) -> dict:
         "actuator_cpu_percent": cpu[actuator.pid],
         "bridge_cpu_percent": cpu[bridge.pid] if bridge else 0.0,
         "samples": int(lateness.size),
-        "lateness_p50_us": float(np.percentile(lateness, 50)),
-        "lateness_p99_us": float(np.percentile(lateness, 99)),
+        "lateness_p50_us": percentile(lateness, 50),
+        "lateness_p99_us": percentile(lateness, 99),
         "lateness_max_us": float(lateness.max()),
         "late_fraction": float(np.mean(lateness > PERIOD_NS / 1e3)),
         "actuator_late_samples": counts_after["late_samples"] - counts_before["late_samples"],
@@ -199,9 +193,9 @@ def main() -> int:
         f"{'p99 us':>9} {'max us':>9} {'late >1 period':>15} {'missed':>7} {'client msg/s':>13}"
     )
     for r in results:
-        ratio = r["actuator_cpu_percent"] / base["actuator_cpu_percent"]
+        cpu_ratio = ratio(r["actuator_cpu_percent"], base["actuator_cpu_percent"])
         print(
-            f"{r['case']:8} {r['actuator_cpu_percent']:7.1f} ({ratio:4.2f}x) "
+            f"{r['case']:8} {r['actuator_cpu_percent']:7.1f} ({cpu_ratio:>5}) "
             f"{r['bridge_cpu_percent']:13.1f} {r['lateness_p50_us']:12.0f} "
             f"{r['lateness_p99_us']:9.0f} {r['lateness_max_us']:9.0f} "
             f"{100 * r['late_fraction']:14.2f}% {r['actuator_missed_samples']:7d} "
