@@ -9,7 +9,7 @@
     # encoding cdr and schema encoding ros2msg; the servo's topics are bridged once they exist.
     topics: ["stage_displacements", "applied_voltage", "voltage_cmd", "drive_current",
              "generator_output", "/diagnostics", "servo_reference", "position_cmd",
-             "joint_trajectory"]
+             "joint_commands", "joint_trajectory"]
     discovery_period: 0.5           # s, how often the ROS graph is searched for those topics
     max_rate_hz: 0.0                # Hz, at most this many messages per second per channel; 0: all
     queue_depth: 100                # messages the middleware keeps per topic between takes
