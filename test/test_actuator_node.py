@@ -74,7 +74,9 @@ class Probe:
         self.voltages: list[float] = []
         self.currents: list[float] = []
         self.diagnostics: list[dict] = []
-        self.node.create_subscription(JointState, "stage_displacements", self._on_joints, RELIABLE)
+        self.joints = self.node.create_subscription(
+            JointState, "stage_displacements", self._on_joints, RELIABLE
+        )
         self.node.create_subscription(
             Float64, "applied_voltage", lambda m: self.voltages.append(m.data), RELIABLE
         )
@@ -620,6 +622,8 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     actuator("-p", "use_sim_time:=true")
     probe.connect(samples=False)
     probe.wait(lambda: probe.clock.get_subscription_count() > 0, what="/clock subscriber")
+    # The first sample is published once, at the first /clock: the probe must hear it.
+    probe.wait(lambda: probe.joints.get_publisher_count() > 0, what="stage_displacements")
     t0 = 100 * 10**9
     first = Clock(clock=Time(nanoseconds=t0).to_msg())
     # /clock is best effort: send the first instant until the node has started from it
