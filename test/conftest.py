@@ -29,8 +29,20 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 @pytest.fixture(scope="session")
-def colcon_install(tmp_path_factory):
-    """``colcon build`` of this checkout into a temporary folder; returns the install base.
+def source_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of this checkout without its venv, git data and build products, for the tests
+    that build or install the package: setuptools writes ``pfh_ros.egg-info`` into the tree it
+    builds, and a stale one in the checkout would hide entry points added later."""
+    copy = tmp_path_factory.mktemp("source") / "pfh_ros"
+    ignored = (".venv", ".git", "out", "build", "install", "log", "*.egg-info", "__pycache__")
+    shutil.copytree(REPO, copy, ignore=shutil.ignore_patterns(*ignored, ".pytest_cache"))
+    return copy
+
+
+@pytest.fixture(scope="session")
+def colcon_install(tmp_path_factory, source_tree):
+    """``colcon build`` of a copy of this checkout into a temporary folder; returns the
+    install base.
 
     Its ``pfh_ros/lib/pfh_ros/<executable>`` files are what ``ros2 run pfh_ros <executable>``
     starts. Skips when colcon is not installed (the test requirements install it).
@@ -48,7 +60,7 @@ def colcon_install(tmp_path_factory):
             str(base / "log"),
             "build",
             "--base-paths",
-            str(REPO),
+            str(source_tree),
             "--build-base",
             str(base / "build"),
             "--install-base",

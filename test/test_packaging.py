@@ -83,7 +83,7 @@ def test_colcon_install_has_every_executable_and_runs_them(colcon_install):
 @pytest.mark.ros
 @pytest.mark.packaging
 @pytest.mark.slow
-def test_pip_install_runs_with_its_installed_config(tmp_path):
+def test_pip_install_runs_with_its_installed_config(tmp_path, source_tree):
     prefix = tmp_path / "prefix"
     subprocess.run(
         [
@@ -98,7 +98,7 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
             "--ignore-installed",
             "--prefix",
             str(prefix),
-            str(REPO),
+            str(source_tree),
         ],
         check=True,
         capture_output=True,
@@ -128,11 +128,11 @@ def test_pip_install_runs_with_its_installed_config(tmp_path):
 @pytest.mark.ros
 @pytest.mark.packaging
 @pytest.mark.slow
-def test_pip_install_into_a_fresh_venv_brings_the_runtime_dependencies(tmp_path):
+def test_pip_install_into_a_fresh_venv_brings_the_runtime_dependencies(tmp_path, source_tree):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     install = subprocess.run(
-        [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(REPO)],
+        [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(source_tree)],
         capture_output=True,
         text=True,
         timeout=1800,
