@@ -26,7 +26,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -465,9 +465,10 @@ class FoxgloveNode(Node):
             publisher.publish(data)
 
 
-def main(args: list[str] | None = None) -> int:
-    """``foxglove_node`` entry point."""
-    return run(FoxgloveNode, args)
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``foxglove_node``: ``argv`` is the command line as in :data:`sys.argv`
+    (default: it), whose ``--ros-args`` rclpy reads; returns the exit status."""
+    return run(FoxgloveNode, argv)
 
 
 if __name__ == "__main__":
