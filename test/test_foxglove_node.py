@@ -2,10 +2,11 @@
 processes in an isolated ROS domain (test/rosutil.py), watched by a client of the Foxglove
 WebSocket protocol written here with ``websockets`` and by a plain rclpy subscriber. Messages
 are decoded with mcap_ros2 from the schema text the server advertises, the robot description
-with urdf_parser_py, and client messages are serialized by rosbags: none of it is our code."""
+with yourdfpy, and client messages are serialized by rosbags: none of it is our code."""
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import signal
@@ -17,13 +18,13 @@ import uuid
 import pytest
 import rclpy
 import rosutil
+import yourdfpy
 from mcap_ros2._dynamic import generate_dynamic
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from support import REPO, rosbag2_reference
-from urdf_parser_py.urdf import URDF
 from websockets.sync.client import connect
 
 from pfh_ros.model.linear import STAGES
@@ -245,8 +246,8 @@ def test_bridge_forwards_what_ros_receives(ros, tmp_path):
         description = client.subscribe("/robot_description")
         client.wait(lambda: client.data.get(description), what="the robot description")
         text = client.decoder("/robot_description")(client.data[description][0][1]).data
-        robot = URDF.from_xml_string(text)
-        kinds = {j.name: j.type for j in robot.joints}
+        robot = yourdfpy.URDF.load(io.StringIO(text), load_meshes=False, build_scene_graph=False)
+        kinds = {j.name: j.type for j in robot.robot.joints}
         assert all(kinds[stage] == "prismatic" for stage in STAGES)
         frames = client.subscribe("/tf")
         client.wait(lambda: len(client.data.get(frames, [])) >= 3, what="frames on /tf")
