@@ -10,7 +10,7 @@ missed instead of stretching time. Counters and :func:`diagnose` give the
 diagnostics and their OK/WARN/ERROR rules.
 
 Times are integer nanoseconds on the caller's clock; everything else is SI.
-The node's settings are :data:`DEVICE_SPECS`; their defaults live in ``config/actuator.yaml``.
+The node's settings are :class:`DeviceSettings`; their defaults live in ``config/actuator.yaml``.
 """
 
 from __future__ import annotations
@@ -27,8 +27,6 @@ import numpy as np
 
 from pfh_ros.config import (
     ConfigError,
-    ParamSpec,
-    check_mapping,
     config_path,
     flatten,
     read_yaml,
@@ -39,110 +37,10 @@ from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.model.protocol import Discrete, make_model
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoController, ServoSettings
+from pfh_ros.settings import Settings, param
 from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
-
-DEVICE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "rate_hz",
-            float,
-            "loop and publishing rate; the model steps 1/rate_hz each sample",
-            "Hz",
-            minimum=1.0,
-            maximum=100000.0,
-        ),
-        ParamSpec(
-            "realtime_priority",
-            int,
-            "SCHED_FIFO priority of the loop thread where the system "
-            "grants it; 0 = the normal scheduler",
-            minimum=0,
-            maximum=99,
-        ),
-        ParamSpec(
-            "v_min",
-            float,
-            "lowest voltage the drive applies; commands below are clamped",
-            "V",
-            minimum=-1000.0,
-            maximum=1000.0,
-        ),
-        ParamSpec(
-            "v_max",
-            float,
-            "highest voltage the drive applies; commands above are clamped (must be above v_min)",
-            "V",
-            minimum=-1000.0,
-            maximum=1000.0,
-        ),
-        ParamSpec(
-            "slew_rate_limit",
-            float,
-            "largest rate of change of the applied voltage; 0 = no limit",
-            "V/s",
-            minimum=0.0,
-            maximum=1.0e9,
-        ),
-        ParamSpec(
-            "command_timeout",
-            float,
-            "watchdog: time without a valid command after which "
-            "timeout_action applies; 0 = no watchdog",
-            "s",
-            minimum=0.0,
-            maximum=3600.0,
-        ),
-        ParamSpec(
-            "timeout_action",
-            str,
-            "what the watchdog does: hold the last command, or drive to 0 V",
-            choices=TIMEOUT_ACTIONS,
-        ),
-        ParamSpec(
-            "hold",
-            str,
-            "input hold over a step: zoh holds each sample; foh ramps from the "
-            "previous applied voltage over one step",
-            choices=HOLDS,
-        ),
-        ParamSpec("joint_prefix", str, "prepended to the joint names psa, apa, pha"),
-        ParamSpec("hardware_id", str, "hardware_id of the diagnostics status"),
-        ParamSpec(
-            "noise_psa",
-            float,
-            "standard deviation of the noise added to the published PSA position; 0 = none",
-            "m",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "noise_apa",
-            float,
-            "standard deviation of the noise added to the published APA position; 0 = none",
-            "m",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "noise_pha",
-            float,
-            "standard deviation of the noise added to the published PHA position; 0 = none",
-            "m",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "noise_seed",
-            int,
-            "seed of the noise generator (the same seed gives the same noise)",
-            minimum=0,
-            maximum=2**31 - 1,
-        ),
-    )
-}
 
 #: The settings that change the discretisation (the others act on the command path or output).
 _DISCRETISATION = ("rate_hz", "hold")
@@ -164,41 +62,90 @@ WARN_LATE_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
-class DeviceSettings:
-    """The node's settings (:data:`DEVICE_SPECS`), validated. Build with :meth:`from_mapping`;
-    change with :meth:`replace`, which validates the whole again."""
+class DeviceSettings(Settings):
+    """actuator_node's own settings (the ROS parameters beside ``model.*`` and ``servo.*``),
+    validated. Build with :meth:`from_mapping`; change with :meth:`replace`, which validates
+    the whole again."""
 
-    rate_hz: float
-    realtime_priority: int
-    v_min: float
-    v_max: float
-    slew_rate_limit: float
-    command_timeout: float
-    timeout_action: str
-    hold: str
-    joint_prefix: str
-    hardware_id: str
-    noise_psa: float
-    noise_apa: float
-    noise_pha: float
-    noise_seed: int
+    rate_hz: float = param(
+        "loop and publishing rate; the model steps 1/rate_hz each sample",
+        "Hz",
+        minimum=1.0,
+        maximum=100000.0,
+    )
+    realtime_priority: int = param(
+        "SCHED_FIFO priority of the loop thread where the system grants it; 0 = the normal "
+        "scheduler",
+        minimum=0,
+        maximum=99,
+    )
+    v_min: float = param(
+        "lowest voltage the drive applies; commands below are clamped",
+        "V",
+        minimum=-1000.0,
+        maximum=1000.0,
+    )
+    v_max: float = param(
+        "highest voltage the drive applies; commands above are clamped (must be above v_min)",
+        "V",
+        minimum=-1000.0,
+        maximum=1000.0,
+    )
+    slew_rate_limit: float = param(
+        "largest rate of change of the applied voltage; 0 = no limit",
+        "V/s",
+        minimum=0.0,
+        maximum=1.0e9,
+    )
+    command_timeout: float = param(
+        "watchdog: time without a valid command after which timeout_action applies; "
+        "0 = no watchdog",
+        "s",
+        minimum=0.0,
+        maximum=3600.0,
+    )
+    timeout_action: str = param(
+        "what the watchdog does: hold the last command, or drive to 0 V",
+        choices=TIMEOUT_ACTIONS,
+    )
+    hold: str = param(
+        "input hold over a step: zoh holds each sample; foh ramps from the previous applied "
+        "voltage over one step",
+        choices=HOLDS,
+    )
+    joint_prefix: str = param("prepended to the joint names psa, apa, pha")
+    hardware_id: str = param("hardware_id of the diagnostics status")
+    noise_psa: float = param(
+        "standard deviation of the noise added to the published PSA position; 0 = none",
+        "m",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    noise_apa: float = param(
+        "standard deviation of the noise added to the published APA position; 0 = none",
+        "m",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    noise_pha: float = param(
+        "standard deviation of the noise added to the published PHA position; 0 = none",
+        "m",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    noise_seed: int = param(
+        "seed of the noise generator (the same seed gives the same noise)",
+        minimum=0,
+        maximum=2**31 - 1,
+    )
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> DeviceSettings:
-        """Validate every key of :data:`DEVICE_SPECS`; raises ConfigError naming the first bad
-        one."""
-        checked = check_mapping(DEVICE_SPECS, values, prefix)
-        if not checked["v_min"] < checked["v_max"]:
+    def check(self, prefix: str = "") -> None:
+        """v_max above v_min."""
+        if not self.v_min < self.v_max:
             raise ConfigError(
                 prefix + "v_max",
-                f"{checked['v_max']!r} is out of range: "
-                f"must be above v_min = {checked['v_min']!r} V",
+                f"{self.v_max!r} is out of range: must be above v_min = {self.v_min!r} V",
             )
-        return cls(**checked)
-
-    def replace(self, **changes: Any) -> DeviceSettings:
-        """A copy with ``changes`` applied, validated as a whole."""
-        return DeviceSettings.from_mapping({**dataclasses.asdict(self), **changes})
 
     @property
     def period(self) -> float:
@@ -214,6 +161,10 @@ class DeviceSettings:
     def noise(self) -> tuple[float, float, float]:
         """Noise standard deviation per stage (m)."""
         return (self.noise_psa, self.noise_apa, self.noise_pha)
+
+
+#: actuator_node's own parameters, by name (derived from :class:`DeviceSettings`).
+DEVICE_SPECS = DeviceSettings.specs()
 
 
 #: How far outside the unit circle an eigenvalue of the discretised model may lie and still

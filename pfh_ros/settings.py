@@ -1,0 +1,105 @@
+"""Settings declared once: a frozen dataclass whose fields carry their :class:`ParamSpec`.
+
+A settings class is a ``@dataclass(frozen=True)`` subclass of :class:`Settings` whose fields
+are made by :func:`param`: the description, unit and range are given there, the kind comes
+from the field's annotation (``float``, ``int``, ``bool``, ``str``, or ``tuple[X, ...]`` for a
+list parameter of ``X``). Everything else is derived from the fields: :meth:`Settings.specs`
+(what the docs' tables, the nodes' ROS descriptors and the checks use),
+:meth:`Settings.from_mapping` (every key checked, errors naming the key and its range),
+:meth:`Settings.replace` and :meth:`Settings.load` (a tool's own settings file in ``config/``).
+Conditions between fields that no single range says are a class's :meth:`Settings.check`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+
+#: The key of a field's metadata that holds its spec (without name and kind).
+_SPEC = "pfh_ros.param"
+_KINDS = (float, int, bool, str)
+
+S = TypeVar("S", bound="Settings")
+
+
+def param(description: str, unit: str = "", **limits: Any) -> Any:
+    """A settings field: the spec's description, unit and limits (``minimum``, ``maximum``,
+    ``exclusive_minimum``, ``exclusive_maximum``, ``choices``, ``min_length``, as
+    :class:`ParamSpec` takes them); its name and kind are the field's."""
+    return dataclasses.field(metadata={_SPEC: (description, unit, limits)})
+
+
+@functools.cache
+def _specs(cls: type) -> dict[str, ParamSpec]:
+    hints = typing.get_type_hints(cls)
+    specs = {}
+    for f in dataclasses.fields(cls):
+        if _SPEC not in f.metadata:
+            raise TypeError(f"{cls.__name__}.{f.name}: a settings field is made by param()")
+        description, unit, limits = f.metadata[_SPEC]
+        kind, item = _kind(hints[f.name], f"{cls.__name__}.{f.name}")
+        specs[f.name] = ParamSpec(f.name, kind, description, unit, item=item, **limits)
+    return specs
+
+
+def _kind(hint: Any, where: str) -> tuple[type, type | None]:
+    """``(kind, item)`` of a ParamSpec from a field's annotation."""
+    if hint in _KINDS:
+        return hint, None
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and len(args) == 2 and args[1] is Ellipsis:
+        if args[0] in _KINDS:
+            return list, args[0]
+    raise TypeError(f"{where}: annotate a setting as float, int, bool, str or tuple[X, ...]")
+
+
+class Settings:
+    """The base of a settings dataclass (see the module's docstring)."""
+
+    @classmethod
+    def specs(cls) -> dict[str, ParamSpec]:
+        """The spec of every field, by name, in the order of the fields."""
+        return _specs(cls)
+
+    @classmethod
+    def from_mapping(cls: type[S], values: Mapping[str, Any], prefix: str = "") -> S:
+        """Every field from ``values`` (no key unknown or missing), checked against its spec
+        and then :meth:`check`; a ConfigError names the first bad key (``prefix`` + name)."""
+        settings = cls(**check_mapping(cls.specs(), values, prefix))
+        settings.check(prefix)
+        return settings
+
+    @classmethod
+    def load(
+        cls: type[S],
+        file_name: str,
+        path: str | Path | None = None,
+        overrides: Mapping[str, Any] | None = None,
+    ) -> S:
+        """A tool's own settings file (a plain mapping; default: the package's
+        ``config/<file_name>``), checked; an error names the file and the key. ``overrides``
+        (a tool's options) replace the file's values where they are not None."""
+        path = Path(path) if path is not None else config_path(file_name)
+        try:
+            settings = cls.from_mapping(read_yaml(path) or {})
+        except ConfigError as exc:
+            raise exc.in_file(path) from None
+        given = {k: v for k, v in (overrides or {}).items() if v is not None}
+        return settings.replace(**given) if given else settings
+
+    def check(self, prefix: str = "") -> None:
+        """Conditions between fields (none here); raises ConfigError naming the key."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """The values by field name."""
+        return {name: getattr(self, name) for name in self.specs()}
+
+    def replace(self: S, **changes: Any) -> S:
+        """A copy with ``changes`` applied, validated as a whole."""
+        return type(self).from_mapping({**self.as_dict(), **changes})
