@@ -12,6 +12,7 @@ from recordings import RATE, write_recording
 from support import REPO, run_tool
 
 from pfh_ros.analysis import fit as fitting
+from pfh_ros.cli.fit import parameter_file
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
 from pfh_ros.waveform.identification import load_identify_settings
@@ -130,7 +131,7 @@ def test_a_float64_output_with_friction_recovers_the_seal(tmp_path, typestore):
         d33=0.13e-6, output_piston_mass=1.3e-3, seal_viscous_friction=0.35,
         seal_coulomb_friction=0.12,
     )  # fmt: skip
-    (tmp_path / "start.yaml").write_text(fitting.parameter_file(start, ["start"]))
+    (tmp_path / "start.yaml").write_text(parameter_file(start, ["start"]))
     voltage = identification_drive(hold=False)[:4000]
     write_recording(
         tmp_path / "rec",

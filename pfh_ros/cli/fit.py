@@ -1,7 +1,7 @@
 """``pfh-fit``: the actuator model calibrated from a recording (voltage and displacement).
 
-The fit is :mod:`pfh_ros.analysis.fit`; this module parses the command line, reads the bags,
-prints the report (``--json``: one object), writes the parameter file and the plot.
+The fit is :mod:`pfh_ros.analysis.fit`; this module checks the command line, reads the bags,
+prints the report (a table, or ``--json``: one object), writes the parameter file and the plot.
 """
 
 from __future__ import annotations
@@ -11,22 +11,86 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from pfh_ros.analysis.fit import (
-    MODELS,
-    FitError,
-    check_stages,
-    fit,
-    format_report,
-    load_fit_settings,
-    load_samples,
-    parameter_file,
-)
+from pfh_ros.analysis.fit import MODELS, FitError, fit, load_fit_settings, load_samples
 from pfh_ros.analysis.recording import load_settings as load_topics
 from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, config_path
 from pfh_ros.device import load_actuator_file
+from pfh_ros.model.linear import STAGES
+from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The report as a table."""
+    interval = f"{100 * report['confidence']:g} % interval"
+    lines = [
+        f"pfh-fit: {report['source']}, {report['samples']} samples at {report['rate_hz']:g} Hz, "
+        f"stages {', '.join(report['stages'])}, model {report['model']}",
+        f"{'parameter':<28}{'value':>14}{interval:>30}  {'unit':<10}determined",
+    ]
+
+    def row(e: dict[str, Any]) -> str:
+        value = "-" if e["value"] is None else f"{e['value']:.6g}"
+        interval = (
+            f"[{e['ci_low']:.6g}, {e['ci_high']:.6g}]" if e["ci_low"] is not None else e["note"]
+        )
+        flag = "yes" if e["determined"] else "no"
+        if e["ci_low"] is None:
+            return f"{e['name']:<28}{value:>14}  {flag:<4}{interval}"
+        return f"{e['name']:<28}{value:>14}{interval:>30}  {e['unit']:<10}{flag}"
+
+    lines += [row(e) for e in report["parameters"]]
+    lines.append("derived")
+    lines += [row(e) for e in report["derived"]]
+    for name, value in report["sensor_offsets_m"].items():
+        lines.append(f"{'sensor offset ' + name:<28}{value:>14.6g}  m")
+    for which, errors in report["rms"].items():
+        for stage, e in errors.items():
+            lines.append(
+                f"RMS error ({which}) {stage}: {e['m']:.4g} m, "
+                f"{e['percent_of_stroke']:.4g} % of stroke"
+            )
+    lines += report["notes"]
+    lines.append(f"{report['evaluations']} simulations in {report['fit_time_s']:.2f} s")
+    return "\n".join(lines)
+
+
+def _number(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        text = repr(value)
+        mantissa, _, exponent = text.partition("e")
+        if "." not in mantissa:
+            mantissa += ".0"
+        return mantissa + ("e" + exponent if exponent else "")
+    if isinstance(value, str):
+        return value
+    return str(value)
+
+
+def parameter_file(params: ActuatorParams, header: Sequence[str]) -> str:
+    """The ``model`` section of ``params`` as a parameter file in the form of
+    ``config/actuator.yaml`` (``/**: ros__parameters: model:``), ``header`` as comments."""
+    lines = [f"# {h}" for h in header]
+    lines += ["/**:", "  ros__parameters:", "    model:"]
+    for name, value in params.as_dict().items():
+        spec = MODEL_SPECS[name]
+        text = f"      {name}: {_number(value)}"
+        comment = f"{spec.unit:<8}  {spec.description}" if spec.unit else spec.description
+        lines.append(f"{text:<43} # {comment}")
+    return "\n".join(lines) + "\n"
+
+
+def check_stages(requested: Sequence[str]) -> tuple[str, ...]:
+    """``requested`` as known stage names in chain order; a ConfigError for an unknown one."""
+    unknown = [s for s in requested if s not in STAGES]
+    if unknown or not requested:
+        raise ConfigError("--stages", f"{','.join(requested)!r}: expected some of psa,apa,pha")
+    return tuple(s for s in STAGES if s in requested)
 
 
 def build_parser() -> argparse.ArgumentParser:

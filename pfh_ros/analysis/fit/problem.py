@@ -1,0 +1,266 @@
+"""The least-squares problem: the quantities fitted, their mapping onto the parameters, the
+model's prediction at the samples, the weighted residual, its Jacobian and the start."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pfh_ros.analysis.fit.samples import Samples
+from pfh_ros.analysis.fit.settings import MODELS
+from pfh_ros.model.nonideal import NonidealModel
+from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii
+from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
+
+
+def _within_spec(name: str, low: float, high: float) -> tuple[float, float]:
+    """``[low, high]`` narrowed to the range of the parameter's ParamSpec (an exclusive bound
+    moved inside by a relative 1e-9)."""
+    spec = MODEL_SPECS.get(name)
+    if spec is None:
+        return low, high
+    if spec.minimum is not None:
+        edge = spec.minimum + (1e-9 * abs(spec.minimum) or 1e-300) * spec.exclusive_minimum
+        low = max(low, edge)
+    if spec.maximum is not None:
+        edge = spec.maximum - 1e-9 * abs(spec.maximum) * spec.exclusive_maximum
+        high = min(high, edge)
+    return low, high
+
+
+@dataclass
+class Free:
+    """A fitted quantity: ``value = scale * x`` within ``[lower, upper]`` (in value units)."""
+
+    name: str
+    scale: float
+    start: float
+    lower: float = -math.inf
+    upper: float = math.inf
+
+
+def predict(
+    params: ActuatorParams, samples: Samples, hold: str, prehistory: float = 0.0
+) -> np.ndarray:
+    """The model's displacement of the measured stages at the samples, ``(N, S)`` (m).
+
+    The model starts at rest at 0 V, steps to the first voltage and holds it ``prehistory``
+    seconds before the first sample, as a drive switched on at that voltage (the hysteresis on
+    its rising branch, the friction stuck where the rise left it, creep under way); at rest
+    under the first voltage if ``prehistory`` is 0 or the first voltage is 0 V.
+    """
+    model = NonidealModel(params)
+    discrete = model.discretise(samples.dt, hold)
+    first = float(samples.voltage[0])
+    state = model.rest_state(first)
+    steps = int(round(prehistory / samples.dt))
+    if steps > 0 and first != 0.0:
+        stepper = discrete.stepper(model.rest_state(0.0), 0.0)
+        stepper.step(first, steps)
+        state = stepper.state
+    trajectory = discrete.simulate(samples.voltage, state)
+    return trajectory.stages.position[samples.index][:, samples.columns]
+
+
+def _plays(voltage: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """The play operators' outputs for ``voltage`` from no memory, ``(len(voltage), n)``."""
+    z = np.full(thresholds.size, voltage[0])
+    out = np.empty((voltage.size, thresholds.size))
+    for k, v in enumerate(voltage):
+        z = np.maximum(v - thresholds, np.minimum(v + thresholds, z))
+        out[k] = z
+    return out
+
+
+class Problem:
+    """The least-squares problem of one recording: the quantities fitted, their mapping onto
+    the parameters, the weighted residual and its Jacobian."""
+
+    def __init__(
+        self,
+        samples: Samples,
+        base: ActuatorParams,
+        model: str,
+        creep: bool,
+        friction: bool,
+        settings: dict[str, Any],
+        fixed: Sequence[str] = (),
+    ):
+        self.samples, self.settings, self.hold = samples, settings, settings["hold"]
+        self.base = base.replace(hysteresis_model=MODELS[model])
+        measured = set(samples.stages)
+        names = ["d33"]
+        if {"psa", "apa"} <= measured:
+            names.append("flexure_gain")
+        if "pha" in measured and measured & {"psa", "apa"}:
+            names.append("hydraulic_gain")
+        if model == "bouc_wen":
+            names += ["bouc_wen_beta_plus_gamma", "bouc_wen_beta_minus_gamma", "bouc_wen_alpha"]
+        elif model == "prandtl_ishlinskii":
+            names.append("pi_hysteretic_fraction")
+        names += ["output_piston_mass", "seal_viscous_friction"]
+        if creep:
+            names.append("creep_per_decade")
+        if friction:
+            names.append("seal_coulomb_friction")
+        self.names = [n for n in names if n not in fixed]
+        b = self.base
+        starts = {
+            "d33": b.d33,
+            "flexure_gain": b.flexure_gain,
+            "hydraulic_gain": b.hydraulic_gain,
+            "bouc_wen_alpha": b.bouc_wen_alpha,
+            "bouc_wen_beta_plus_gamma": b.bouc_wen_beta + b.bouc_wen_gamma,
+            "bouc_wen_beta_minus_gamma": b.bouc_wen_beta - b.bouc_wen_gamma,
+            "pi_hysteretic_fraction": b.pi_hysteretic_fraction,
+        }
+        for name in ("output_piston_mass", "seal_viscous_friction", "seal_coulomb_friction"):
+            starts[name] = getattr(b, name) or settings[f"start_{name}"]
+        starts["creep_per_decade"] = b.creep_per_decade or settings["start_creep_per_decade"]
+        bounds = {
+            "bouc_wen_alpha": (0.0, 0.999),
+            "pi_hysteretic_fraction": (0.0, 0.999),
+            "creep_per_decade": (0.0, 0.2),
+            "bouc_wen_beta_minus_gamma": (0.0, math.inf),
+        }
+        self.free = []
+        for name in self.names:
+            start = starts[name]
+            scale = abs(start) or abs(starts["bouc_wen_beta_plus_gamma"]) or 1.0
+            low, high = bounds.get(name, (1e-9 * scale, math.inf))
+            if name in ("output_piston_mass", "seal_viscous_friction", "seal_coulomb_friction"):
+                low = 0.0
+            low, high = _within_spec(name, low, high)
+            self.free.append(Free(name, scale, min(max(start, low), high), low, high))
+        self.offsets = len(samples.stages)
+        self.weight = 1.0 / np.where(samples.stroke > 0, samples.stroke, 1.0)
+        self._cache: tuple[bytes, np.ndarray] | None = None
+        self.evaluations = 0
+
+    # -- the mapping ---------------------------------------------------------------------------
+
+    def values(self, x: np.ndarray) -> dict[str, float]:
+        """The fitted quantities (value units) of the scaled vector ``x``."""
+        return {
+            f.name: float(f.scale * xi)
+            for f, xi in zip(self.free, x[: len(self.free)], strict=True)
+        }
+
+    def params(self, x: np.ndarray) -> ActuatorParams:
+        """The parameter set of ``x``: the base with the fitted values."""
+        v = self.values(x)
+        changes = {k: val for k, val in v.items() if not k.startswith("bouc_wen_beta_")}
+        b = self.base
+        if "bouc_wen_beta_plus_gamma" in v or "bouc_wen_beta_minus_gamma" in v:
+            plus = v.get("bouc_wen_beta_plus_gamma", b.bouc_wen_beta + b.bouc_wen_gamma)
+            minus = v.get("bouc_wen_beta_minus_gamma", b.bouc_wen_beta - b.bouc_wen_gamma)
+            changes["bouc_wen_beta"] = 0.5 * (plus + minus)
+            changes["bouc_wen_gamma"] = 0.5 * (plus - minus)
+        if "hydraulic_gain" in changes:
+            changes["output_piston_diameter"] = b.input_piston_diameter / math.sqrt(
+                changes["hydraulic_gain"]
+            )
+        return b.replace(**changes)
+
+    def offset_values(self, x: np.ndarray) -> np.ndarray:
+        """The sensor offsets (m) in ``x``."""
+        return x[len(self.free) :] * self.samples.stroke
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        low = [f.lower / f.scale for f in self.free] + [-np.inf] * self.offsets
+        high = [f.upper / f.scale for f in self.free] + [np.inf] * self.offsets
+        return np.array(low), np.array(high)
+
+    # -- the residual and its Jacobian ------------------------------------------------------------
+
+    def predict(self, params: ActuatorParams) -> np.ndarray:
+        """:func:`predict` with this problem's recording and settings."""
+        return predict(params, self.samples, self.hold, self.settings["prehistory"])
+
+    def prediction(self, x: np.ndarray) -> np.ndarray:
+        """The model with the offsets at the samples, ``(N, S)`` (m)."""
+        self.evaluations += 1
+        return self.predict(self.params(x)) + self.offset_values(x)
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        """(model - measured) / stroke, stage by stage, flattened."""
+        key = x.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        r = ((self.prediction(x) - self.samples.measured) * self.weight).ravel()
+        self._cache = (key, r)
+        return r
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """Forward differences for the model's quantities (one simulation each, stepped away
+        from a bound), exact columns for the offsets (one per stage)."""
+        r0 = self.residual(x)
+        low, high = self.bounds
+        n, stages = len(self.free), self.offsets
+        jac = np.zeros((r0.size, n + stages))
+        for i in range(n):
+            h = self.settings["diff_step"] * max(abs(x[i]), 1.0)
+            if x[i] + h > high[i]:
+                h = -h
+            step = x.copy()
+            step[i] += h
+            r = ((self.prediction(step) - self.samples.measured) * self.weight).ravel()
+            jac[:, i] = (r - r0) / h
+        rows = self.samples.measured.shape[0]
+        for j in range(stages):
+            column = np.zeros((rows, stages))
+            column[:, j] = self.samples.stroke[j] * self.weight[j]
+            jac[:, n + j] = column.ravel()
+        return jac
+
+    # -- the start ---------------------------------------------------------------------------
+
+    def start(self) -> np.ndarray:
+        """The starting vector: the configured values, the static chain scaled onto the data
+        by linear least squares (and the Prandtl-Ishlinskii weights, its thresholds fixed),
+        the offsets from the mean residual."""
+        s = self.samples
+        v = s.voltage[s.index]
+        x = np.array([f.start / f.scale for f in self.free] + [0.0] * self.offsets)
+        names = [f.name for f in self.free]
+        if "pi_hysteretic_fraction" in names:
+            b = self.base
+            thresholds = PrandtlIshlinskii.from_params(
+                b.pi_operator_count, b.pi_threshold_max, b.pi_hysteretic_fraction
+            ).thresholds
+            plays = _plays(s.voltage, thresholds)[s.index].mean(axis=1)
+            design = np.column_stack([v, plays, np.ones_like(v)])
+            j = len(s.stages) - 1  # the last stage of the chain measured
+            (w_linear, w_plays, _), *_ = np.linalg.lstsq(design, s.measured[:, j], rcond=None)
+            total = w_linear + w_plays
+            if total > 0 and 0.0 <= w_plays / total < 0.999:
+                k = names.index("pi_hysteretic_fraction")
+                x[k] = (w_plays / total) / self.free[k].scale
+        predicted = self.predict(self.params(x))
+        ratio = np.ones(len(s.stages))
+        for j in range(len(s.stages)):
+            p, m = (
+                predicted[:, j] - predicted[:, j].mean(),
+                s.measured[:, j] - s.measured[:, j].mean(),
+            )
+            if p @ p > 0:
+                ratio[j] = (p @ m) / (p @ p)
+        if np.all(ratio > 0):
+            scaled = {"d33": ratio[0]}
+            measured = list(s.stages)
+            if "flexure_gain" in names:
+                scaled["flexure_gain"] = ratio[measured.index("apa")] / ratio[0]
+            if "hydraulic_gain" in names:
+                before = measured.index("apa") if "apa" in measured else 0
+                scaled["hydraulic_gain"] = ratio[measured.index("pha")] / ratio[before]
+            for name, factor in scaled.items():
+                if name in names:
+                    x[names.index(name)] *= factor
+        predicted = self.predict(self.params(x))
+        x[len(self.free) :] = (s.measured - predicted).mean(axis=0) / s.stroke
+        return x

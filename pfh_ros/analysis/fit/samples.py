@@ -1,0 +1,114 @@
+"""A recording on the model's time grid: what the fit compares the model with."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pfh_ros.analysis.fit.settings import FitError
+from pfh_ros.analysis.recording import FLOAT64, Recording, read_recording
+from pfh_ros.bag import BagReader
+from pfh_ros.model.linear import STAGES
+
+
+@dataclass
+class Samples:
+    """A recording on the model's time grid: the voltage at every step of ``dt`` (held between
+    samples), and where each displacement sample falls on it.
+
+    :ivar voltage: V, shape ``(M,)``, the grid from the first sample to the last.
+    :ivar index: grid step of each displacement sample, shape ``(N,)``.
+    :ivar measured: m, shape ``(N, S)``, one column per measured stage.
+    """
+
+    voltage: np.ndarray
+    index: np.ndarray
+    measured: np.ndarray
+    stages: tuple[str, ...]
+    dt: float
+    source: str
+
+    @property
+    def stroke(self) -> np.ndarray:
+        """Peak-to-peak of each measured stage (m)."""
+        return np.ptp(self.measured, axis=0)
+
+    @property
+    def columns(self) -> list[int]:
+        """The measured stages' columns in :data:`~pfh_ros.model.linear.STAGES` order."""
+        return [STAGES.index(s) for s in self.stages]
+
+
+def load_samples(
+    path: str | Path,
+    displacements_topic: str,
+    voltage_topics: Sequence[str],
+    stages: Sequence[str] | None,
+    settings: dict[str, Any],
+) -> Samples:
+    """The recording of the bag at ``path`` on the model's grid (see :func:`samples_from`).
+
+    ``stages`` None: every stage of the JointState, or ``float64_stage`` for a Float64 topic.
+
+    :raises BagError: what :func:`~pfh_ros.analysis.recording.read_recording` raises.
+    :raises FitError: what :func:`samples_from` raises.
+    """
+    if stages is None:
+        with BagReader(path) as reader:
+            info = reader.topics.get(displacements_topic)
+        if info is not None and info.type == FLOAT64:
+            stages = (settings["float64_stage"],)
+    recording = read_recording(path, displacements_topic, voltage_topics, stages, "nearest")
+    return samples_from(recording, settings, str(path))
+
+
+def samples_from(recording: Recording, settings: dict[str, Any], source: str = "") -> Samples:
+    """Put ``recording`` on a uniform grid at its median sample interval; the voltage of a
+    sample acts over the step that ends at it, and over a gap of missing samples before it.
+
+    :raises FitError: too few samples, a constant voltage, irregular sampling.
+    """
+    t, source = recording.time, source or recording.source
+    n = t.size
+    if n < settings["min_samples"]:
+        raise FitError(
+            f"{source}: {n} displacement samples; at least {settings['min_samples']} are needed"
+        )
+    span = float(np.ptp(recording.voltage))
+    if span < settings["min_voltage_span"]:
+        raise FitError(
+            f"{source}: the voltage spans {span:.3g} V; a drive of at least "
+            f"{settings['min_voltage_span']:g} V peak to peak is needed to see the model"
+        )
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    if not dt > 0.0:
+        raise FitError(f"{source}: the displacement samples have no time between them")
+    position = (t - t[0]) / dt
+    index = np.rint(position).astype(np.int64)
+    off = np.abs(position - index)
+    if off.max() > settings["sampling_tolerance"] or np.any(np.diff(index) < 1):
+        worst = int(np.argmax(off))
+        raise FitError(
+            f"{source}: sample {worst} lies {off[worst]:.2f} steps off the {dt * 1e3:.4g} ms grid "
+            f"(at most {settings['sampling_tolerance']:g}): the sampling is irregular"
+        )
+    # Sample k's voltage acts over the step before it; across missing samples, the voltage of
+    # the sample after the gap (as actuator_node steps a late wake-up: its command from the first).
+    voltage = recording.voltage[np.searchsorted(index, np.arange(index[-1] + 1))]
+    return Samples(voltage, index, recording.positions.copy(), recording.stages, dt, source)
+
+
+def longest_hold(samples: Samples, tolerance: float) -> float:
+    """The longest time (s) the voltage stays within ``tolerance`` of a value."""
+    v = samples.voltage
+    best, start = 0, 0
+    for k in range(1, v.size + 1):
+        if k == v.size or abs(v[k] - v[start]) > tolerance:
+            best = max(best, k - 1 - start)
+            start = k
+    return best * samples.dt
