@@ -317,6 +317,59 @@ def test_client_publishing(ros, typestore, enabled):
         rosutil.stop(bridge)
 
 
+def test_hostile_client_messages_are_refused_and_the_bridge_lives(ros, typestore):
+    """With client_publish on, a client's bad topic name, a schema name that names a module
+    (``this/msg/Zen``: importing it would print the Zen of Python on the node's stdout), a
+    second type on an allowed topic and payloads that are not a Float64 (empty, 1 MB) are
+    each refused with a status message naming the reason; the node keeps bridging (a
+    good message after them arrives) and SIGTERM still ends it with status 0 (issue 21)."""
+    port = free_port()
+    bridge = start_bridge(port, "client_publish:=true")
+    probe = Probe()
+    received: list[float] = []
+    probe.node.create_subscription(
+        Float64, "/voltage_cmd", lambda m: received.append(m.data), RELIABLE
+    )
+    try:
+        client = FoxgloveClient(port)
+        client.wait(lambda: client.server_info, what="serverInfo")
+
+        def refused(what: str, *words: str) -> None:
+            client.wait(
+                lambda: any(all(w in s["message"] for w in words) for s in client.statuses),
+                what=what,
+            )
+
+        client.advertise("bad name", "std_msgs/msg/Float64")
+        refused("the refusal of a bad topic name", "bad name")
+        client.advertise("/position_cmd", "this/msg/Zen")
+        refused("the refusal of a module's name as schema", "this/msg/Zen")
+        client.advertise("/position_cmd", "std_msgs/msg/String")
+        refused("the refusal of a second type", "std_msgs/msg/String", "std_msgs/msg/Float64")
+        allowed = client.advertise("/voltage_cmd", "std_msgs/msg/Float64")
+        rosutil.wait_for(
+            lambda: probe.node.count_publishers("/voltage_cmd"), 20, probe.spin, "publisher"
+        )
+        for size in (0, 1 << 20):  # nothing, and a Float64 followed by a megabyte
+            client.publish(allowed, bytes(size))
+            refused(f"the refusal of a {size} B payload", f"{size} B")
+        client.publish(allowed, bytes(13))  # 0.0 big endian and a byte of end padding
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and 42.5 not in received:
+            client.publish(allowed, _float64_cdr(typestore, 42.5))
+            client.pump(0.05)
+            probe.spin()
+        assert 42.5 in received
+        client.close()
+        status, out, err = rosutil.stop(bridge, signal.SIGTERM)
+        assert status == 0, err
+        assert "Traceback" not in err
+        assert "Beautiful is better than ugly" not in out
+    finally:
+        probe.close()
+        rosutil.stop(bridge)
+
+
 def test_max_rate_throttles_each_channel(ros):
     """With max_rate_hz 50, the 1 kHz joint states reach the client at 50 per second or just
     under (a message passes once a full period has gone by since the last one that did)."""

@@ -15,7 +15,11 @@ that subscribes), and the frames of its links on ``/tf`` (Foxglove FrameTransfor
 ``visual_scale.<joint>``.
 
 Client publishing (``client_publish``, off by default): a client may advertise a channel on a
-topic of ``client_publish_topics``, in CDR, and its messages are published to ROS as they came.
+topic of ``client_publish_topics``, in CDR, with the topic's own type (the one in the graph, or
+for actuator_node's inputs their type before the node runs), and each of its messages is
+deserialised as that type and published; anything else is refused with a status message and
+a warning, and the node goes on. The message classes are the node's own imports
+(:data:`CLIENT_TYPES`): a client's schema name is never imported.
 
 The SDK calls the listener on its own threads; the listener only queues the call and wakes the
 executor (a guard condition), so that every rclpy call is made by the executor thread.
@@ -42,7 +46,8 @@ from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
+from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.bag import BagError, message_definition
 from pfh_ros.config import ConfigError, ParamSpec, config_path
@@ -65,6 +70,25 @@ FRAMES_TOPIC = "/tf"
 ENCODING = "cdr"
 #: Depth of the publishers that forward the clients' messages.
 CLIENT_PUBLISH_DEPTH = 10
+#: The largest client message taken (bytes): a trajectory of some thousand points.
+CLIENT_MESSAGE_LIMIT = 1 << 20
+#: Bytes a client's message may carry after its last field (CDR aligns to at most 4 there).
+CDR_END_PADDING = 3
+#: The message types a client may publish, by name: the classes are the project's own imports,
+#: so a client's schema name is only ever looked up here.
+CLIENT_TYPES: dict[str, type] = {
+    "std_msgs/msg/Float64": Float64,
+    "sensor_msgs/msg/JointState": JointState,
+    "trajectory_msgs/msg/JointTrajectory": JointTrajectory,
+}
+#: The type of each of actuator_node's inputs, for a client that advertises one before the
+#: node runs (once it runs, the type in the graph decides).
+INPUT_TYPES: dict[str, str] = {
+    "voltage_cmd": "std_msgs/msg/Float64",
+    "position_cmd": "std_msgs/msg/Float64",
+    "joint_commands": "sensor_msgs/msg/JointState",
+    "joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
+}
 
 _period = dict(unit="s", minimum=0.0, exclusive_minimum=True)
 FOXGLOVE_SPECS: dict[str, ParamSpec] = {
@@ -200,8 +224,12 @@ class FoxgloveNode(Node):
             raise ConfigError("robot_description_file", f"{path}: {exc}") from None
         self._wanted = [self.resolve_topic_name(t) for t in self.settings["topics"]]
         self._joint_topic = self.resolve_topic_name(self.settings["joint_states_topic"])
+        # what a client may name (as written in the settings, or resolved) -> resolved name
         self._publishable = {
-            self.resolve_topic_name(t) for t in self.settings["client_publish_topics"]
+            name: resolved
+            for t in self.settings["client_publish_topics"]
+            for resolved in [self.resolve_topic_name(t)]
+            for name in (t, resolved)
         }
         self._lock = threading.Lock()
         self._bridged: dict[str, _Bridged] = {}
@@ -421,37 +449,60 @@ class FoxgloveNode(Node):
 
     # Client publishing
 
+    def _refuse_client(self, client_id: int, text: str) -> None:
+        """A client's advertisement or message refused: a warning, and a status message (the
+        SDK sends status to every client; the text names the one it is for)."""
+        text = f"client {client_id}: {text}"
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+        self.server.publish_status(text, foxglove.StatusLevel.Warning)
+
+    def _client_type(self, topic: str, schema_name: str) -> tuple[str, type | None]:
+        """The message class a client may publish on the allowed ``topic`` with
+        ``schema_name``, or why not. The type is the topic's own: one in the graph, or the
+        project's for its input topics; the class comes from :data:`CLIENT_TYPES`, never from
+        the client's string."""
+        resolved = self._publishable[topic]
+        graph = dict(self.get_topic_names_and_types()).get(resolved)
+        if graph:
+            if len(graph) > 1:
+                return f"{resolved} has several types {graph}", None
+            expected = graph[0]
+        else:
+            expected = INPUT_TYPES.get(resolved.rsplit("/", 1)[-1])
+            if expected is None:
+                return f"{resolved} is not in the graph yet, so its type is not known", None
+        if schema_name != expected:
+            return f"schema {schema_name!r}: the type of {resolved} is {expected!r}", None
+        if expected not in CLIENT_TYPES:
+            return f"{expected!r} is not a type clients may publish", None
+        return "", CLIENT_TYPES[expected]
+
     def client_advertise(
         self, client_id: int, channel_id: int, topic: str, encoding: str, schema_name: str
     ) -> None:
         """A client offers to publish on ``topic``: accepted within the settings, else refused
-        with a status message to the clients and a warning."""
-        resolved = self.resolve_topic_name(topic)
-        types = dict(self.get_topic_names_and_types()).get(resolved, [schema_name])
+        with a status message and a warning. The topic must be one of client_publish_topics
+        as written there or resolved (a client's string is never resolved: a bad name is not
+        on the list), in CDR, with the topic's own type."""
+        message_type = None
         if not self.settings["client_publish"]:
             why = "client publishing is off (client_publish)"
-        elif resolved not in self._publishable:
-            why = f"not in client_publish_topics {sorted(self._publishable)}"
+        elif topic not in self._publishable:
+            why = f"not in client_publish_topics {sorted(set(self._publishable.values()))}"
         elif encoding != ENCODING:
             why = f"encoding {encoding!r}: only {ENCODING!r} is accepted"
-        elif schema_name not in types:
-            why = f"schema {schema_name!r}: the topic's type is {types[0]!r}"
         else:
-            why = ""
-            try:
-                message_type = message_class(schema_name)
-            except (ImportError, AttributeError, ValueError):
-                why = f"schema {schema_name!r} is not an installed message type"
-        if why:
-            text = f"refused to publish on {resolved}: {why}"
-            self.get_logger().warning(text)
-            self.server.publish_status(text, foxglove.StatusLevel.Warning)
+            why, message_type = self._client_type(topic, schema_name)
+        if message_type is None:
+            self._refuse_client(client_id, f"refused to publish on {topic!r}: {why}")
             return
+        resolved = self._publishable[topic]
         if resolved not in self._client_publishers:
             self._client_publishers[resolved] = self.create_publisher(
                 message_type, resolved, CLIENT_PUBLISH_DEPTH
             )
-        self._client_channels[(client_id, channel_id)] = self._client_publishers[resolved]
+        publisher = self._client_publishers[resolved]
+        self._client_channels[(client_id, channel_id)] = publisher
         self.get_logger().info(f"client {client_id} publishes on {resolved} ({schema_name})")
 
     def client_unadvertise(self, client_id: int, channel_id: int) -> None:
@@ -459,10 +510,28 @@ class FoxgloveNode(Node):
         self._client_channels.pop((client_id, channel_id), None)
 
     def client_message(self, client_id: int, channel_id: int, data: bytes) -> None:
-        """One message from a client: published as it came if its channel was accepted."""
+        """One message from a client, on a channel that was accepted: deserialised as the
+        topic's type and published; one that does not deserialise, carries bytes after the
+        message, or is over :data:`CLIENT_MESSAGE_LIMIT`, is refused with a status message."""
         publisher = self._client_channels.get((client_id, channel_id))
-        if publisher is not None:
-            publisher.publish(data)
+        if publisher is None:
+            return
+        what = f"message of {len(data)} B on {publisher.topic_name}"
+        if len(data) > CLIENT_MESSAGE_LIMIT:
+            self._refuse_client(client_id, f"{what} refused: over {CLIENT_MESSAGE_LIMIT} B")
+            return
+        name = publisher.msg_type.__name__
+        try:
+            message = deserialize_message(data, publisher.msg_type)
+            extra = len(data) - len(serialize_message(message))
+            if extra > CDR_END_PADDING:
+                self._refuse_client(client_id, f"{what} refused: {extra} B after the {name}")
+                return
+            publisher.publish(message)
+        except Exception as exc:  # noqa: BLE001 - any bad payload: refused, the node goes on
+            self._refuse_client(
+                client_id, f"{what} refused: not a serialized {name} ({type(exc).__name__})"
+            )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
