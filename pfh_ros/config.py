@@ -8,11 +8,12 @@ the source tree beside the package (a checkout or an editable install) and in
 from __future__ import annotations
 
 import math
+import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 
@@ -88,41 +89,253 @@ def read_yaml(path: str | Path) -> Any:
     return parse_yaml(text, str(path))
 
 
-def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
-    """The ``ros__parameters`` mapping of a ROS 2 parameter file.
+#: The key under a node name that holds its parameters (rcl takes any key beginning so).
+PARAMS_KEY = "ros__parameters"
+_TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
+_FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
+_SPACE = r"[ \t\n\v\f\r]*"
+_INTEGER = re.compile(_SPACE + r"([+-]?)(?:0[xX]([0-9a-fA-F]+)|(0[0-7]*)|([1-9][0-9]*))")
+_FLOAT = re.compile(
+    _SPACE + r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+    r"|0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?"
+    r"|inf(?:inity)?|nan(?:\([0-9A-Za-z_]*\))?)",
+    re.IGNORECASE,
+)
+_YAML_SPECIALS = {".nan", ".NaN", ".NAN"} | {
+    sign + inf for sign in ("", "+", "-") for inf in (".inf", ".Inf", ".INF")
+}
+_NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_WILDCARDS = ("*", "**")
 
-    A parameter file maps node names (or ``/**``) to ``{ros__parameters: {...}}``; a file
-    holding a bare mapping of parameters is taken as it is. Where several node sections
-    exist, they are merged in file order, as rcl applies them to a node matching all.
+
+class NodeParameters(NamedTuple):
+    """The parameters parameter files give one node: flat (dotted) names to values, and the
+    file each value came from (for messages)."""
+
+    values: dict[str, Any]
+    origin: dict[str, Path]
+
+    def under(self, prefix: str) -> dict[str, Any]:
+        """The values whose names begin with ``prefix``, the prefix taken off."""
+        return {k[len(prefix) :]: v for k, v in self.values.items() if k.startswith(prefix)}
+
+
+def read_parameter_files(paths: Iterable[str | Path], node: str) -> NodeParameters:
+    """The parameters ROS 2 gives the node ``node`` from parameter files, read without ROS.
+
+    ``node`` is a name, or ``/ns/name`` for one in a namespace; ``paths`` are read as
+    ``--params-file`` arguments in turn are, by rcl's rules:
+
+    - a file maps node names to ``ros__parameters``; keys above the node name are namespaces
+      (``ns: {node: {ros__parameters: ...}}`` is ``/ns/node``); names without a leading ``/``
+      get one; nested mappings under ``ros__parameters`` are dotted names;
+    - a node name matches the node's fully qualified name with ``/*`` standing for one
+      ``/token`` and ``/**`` for any number (``/**`` every node, ``/*`` every node outside a
+      namespace, ``/**/name`` ``name`` in any namespace);
+    - every file is parsed into one table of node names, each name in the place where it
+      first appears; a name given again (in the same file or a later one) updates its values
+      there. The node takes the matching names' values in that order, later over earlier: a
+      later file's value wins over an earlier file's under the same name, and a later name's
+      over an earlier name's (with rcl's quirks where one parameter is given values of
+      several types, or both nested and dotted: see :class:`_NodeEntry`);
+    - scalars are typed as rcl types them: quoted ones are strings; ``true``, ``yes``, ``on``,
+      ``y`` (and their other spellings) are booleans, as are the ``false`` ones; then what C's
+      ``strtol`` reads whole (``0x1f``, octal ``017``) is an integer and what ``strtod`` reads
+      whole (``1e3``, ``inf``) a float; the rest is a string. A list has one type.
+
+    The rules are those of ros2/rcl's ``rcl_yaml_param_parser/src/parse.c`` (``get_value``,
+    ``parse_key``, ``find_node``, ``__validate_name``), ``src/namespace.c`` and rclpy's
+    ``_populate_node_parameters_from_rcl_params`` (``rclpy/src/rclpy/node.cpp``), which matches
+    the names; ``test/test_parameter_files.py`` holds this reader against rclpy itself.
+    A file rcl refuses (a value or list outside ``ros__parameters``, an invalid node name, an
+    alias, an empty value, a list of mixed types) is a ConfigError naming the file.
     """
-    if not isinstance(document, Mapping):
-        raise ConfigError(source, "expected a mapping of parameters")
-    sections = [
-        v["ros__parameters"]
-        for v in document.values()
-        if isinstance(v, Mapping) and "ros__parameters" in v
-    ]
-    if not sections:
-        return dict(document)
-    merged: dict[str, Any] = {}
-    for section in sections:
-        if not isinstance(section, Mapping):
-            raise ConfigError(source, "ros__parameters must be a mapping")
-        merged.update(section)
-    return merged
+    fqn = node if node.startswith("/") else "/" + node
+    table: dict[str, _NodeEntry] = {}
+    for path in map(Path, paths):
+        try:
+            text = path.read_bytes()
+        except OSError as exc:
+            raise ConfigError(str(path), f"cannot read: {exc.strerror}") from None
+        try:
+            for name, parameters in _parameter_sections(text, str(path)):
+                entry = table.setdefault(name, _NodeEntry())
+                for key, value, nested in parameters:
+                    entry.set(key, value, nested, path)
+        except ConfigError as exc:
+            raise exc.in_file(path) from None
+    values: dict[str, Any] = {}
+    origin: dict[str, Path] = {}
+    for name, entry in table.items():
+        pattern = ("" if name.startswith("/") else "/") + name
+        if re.fullmatch(pattern.replace("/*", r"(/\w+)"), fqn, re.ASCII):
+            for key, slots in entry.parameters:
+                values[key], origin[key] = slots[min(slots, key=_SLOTS.index)]
+    return NodeParameters(values, origin)
 
 
-def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested mappings to ROS-style dotted names: ``{"model": {"d33": x}}`` becomes
-    ``{"model.d33": x}``."""
-    flat: dict[str, Any] = {}
-    for key, value in mapping.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, name + "."))
+#: The types of rcl's variant in the order rclpy reads them (``_parameter_from_rcl_variant``).
+_SLOTS = ("bool", "int", "float", "str", "bool[]", "int[]", "float[]", "str[]")
+
+
+class _NodeEntry:
+    """One node name's parameters as rcl keeps them (``find_parameter``): a list of named
+    variants, each holding the last value of each type it was given. A name written in full
+    directly under ``ros__parameters`` updates the first variant of that name; a name made by
+    nesting (``servo: {kp: ...}``) adds a new variant. The node takes, for each name, the last
+    variant of that name, and of it the first type in :data:`_SLOTS`."""
+
+    def __init__(self) -> None:
+        self.parameters: list[tuple[str, dict[str, tuple[Any, Path]]]] = []
+        self._first: dict[str, dict[str, tuple[Any, Path]]] = {}
+
+    def set(self, name: str, value: Any, nested: bool, path: Path) -> None:
+        slots = None if nested else self._first.get(name)
+        if slots is None:
+            slots = {}
+            self.parameters.append((name, slots))
+            self._first.setdefault(name, slots)
+        slots[_slot(value)] = (value, path)
+
+
+def _slot(value: Any) -> str:
+    if isinstance(value, list):
+        return type(value[0]).__name__ + "[]"
+    return type(value).__name__
+
+
+def _parameter_sections(text: bytes, source: str) -> list[tuple[str, list]]:
+    """The ``(node name, flat parameters)`` sections of one parameter file, in file order."""
+    try:
+        documents = list(yaml.compose_all(text.decode("utf-8")))
+        aliases = any(isinstance(e, yaml.AliasEvent) for e in yaml.parse(text.decode("utf-8")))
+    except UnicodeDecodeError as exc:
+        raise ConfigError("", f"not a YAML text file (byte {exc.start} is not UTF-8)") from None
+    except yaml.YAMLError:
+        parse_yaml(text, source)  # raises its one-line ConfigError
+        raise
+    if aliases:
+        raise ConfigError("", "aliases are not allowed in a parameter file (rcl refuses them)")
+    sections: list[tuple[str, list]] = []
+    for document in documents:
+        if document is None:
+            continue
+        if not isinstance(document, yaml.MappingNode):
+            raise ConfigError("", f"expected node names mapped to {PARAMS_KEY}")
+        _node_sections(document, [], sections)
+    return sections
+
+
+def _node_sections(
+    mapping: yaml.MappingNode, names: list[str], sections: list[tuple[str, list]]
+) -> None:
+    for key_node, value in mapping.value:
+        key = _key(key_node)
+        if key.startswith(PARAMS_KEY):
+            if not names:
+                raise ConfigError(key, "no node name before it")
+            name = _join_names(names)
+            _check_node_name(name)
+            if not isinstance(value, yaml.MappingNode):
+                raise ConfigError(f"{name}: {key}", "expected a mapping of parameters")
+            parameters: list[tuple[str, Any, bool]] = []
+            _parameters(value, "", parameters)
+            sections.append((name, parameters))
+        elif isinstance(value, yaml.MappingNode):
+            _node_sections(value, [*names, key], sections)
         else:
-            flat[name] = value
-    return flat
+            raise ConfigError(
+                _join_names([*names, key]), f"expected a node name holding {PARAMS_KEY}"
+            )
+
+
+def _strtod(text: str) -> float | None:
+    """What ``strtod`` gives for a text of :data:`_FLOAT`; None where it sets ERANGE (the
+    value overflows, or underflows below the smallest normal double)."""
+    lower = text.lower()
+    if "inf" in lower or "nan" in lower:
+        return float(lower.split("(")[0])
+    hexadecimal = "x" in lower
+    number = float.fromhex(text) if hexadecimal else float(text)
+    mantissa = re.split("p" if hexadecimal else "e", lower)[0]
+    nonzero = re.search("[1-9a-f]" if hexadecimal else "[1-9]", mantissa.split("x")[-1])
+    if math.isinf(number) or (nonzero and abs(number) < sys.float_info.min):
+        return None
+    return number
+
+
+def _join_names(names: list[str]) -> str:
+    """Node-name keys joined as rcl joins them: by ``/``, none doubled after a trailing one."""
+    joined = names[0]
+    for name in names[1:]:
+        joined += name if joined.endswith("/") else "/" + name
+    return joined
+
+
+def _check_node_name(name: str) -> None:
+    """The names rcl refuses: split at the last ``/``, each token of the namespace and the
+    node name must be a wildcard (``*``, ``**``) or a ROS name token (letters, digits and
+    ``_``, not beginning with a digit); a namespace has no empty token."""
+    namespace, slash, node = name.rpartition("/")
+    tokens = namespace.split("/")[1:] if namespace.startswith("/") else namespace.split("/")
+    if (
+        slash
+        and namespace
+        and not all(t in _WILDCARDS or _NAME_TOKEN.fullmatch(t) for t in tokens)
+    ):
+        raise ConfigError(name, "not a valid node namespace (rcl refuses it)")
+    if node not in _WILDCARDS and not _NAME_TOKEN.fullmatch(node):
+        raise ConfigError(name, "not a valid node name (rcl refuses it)")
+
+
+def _key(node: yaml.Node) -> str:
+    if not isinstance(node, yaml.ScalarNode) or node.value == "":
+        raise ConfigError("", f"a key at line {node.start_mark.line + 1} is not a name")
+    return node.value
+
+
+def _parameters(mapping: yaml.MappingNode, prefix: str, out: list[tuple[str, Any, bool]]) -> None:
+    """``(name, value, nested)`` of every parameter under ``mapping``, in file order."""
+    for key_node, value in mapping.value:
+        name = prefix + _key(key_node)
+        if isinstance(value, yaml.MappingNode):
+            _parameters(value, name + ".", out)
+        elif isinstance(value, yaml.SequenceNode):
+            items = [_scalar(v, name) for v in value.value]
+            if not items:
+                raise ConfigError(name, "an empty list: rcl gives it no type (give one element)")
+            if len({type(v) for v in items}) > 1:
+                raise ConfigError(name, f"{items!r}: the elements of a list have one type")
+            out.append((name, items, bool(prefix)))
+        else:
+            out.append((name, _scalar(value, name), bool(prefix)))
+
+
+def _scalar(node: yaml.Node, name: str) -> bool | int | float | str:
+    """A value typed as rcl's ``get_value`` types it."""
+    if not isinstance(node, yaml.ScalarNode):
+        raise ConfigError(name, "a list holds values, not lists or mappings")
+    text, quoted = node.value, node.style in ("'", '"')
+    if quoted:
+        return text
+    if text == "":
+        raise ConfigError(name, f"no value (line {node.start_mark.line + 1})")
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    match = _INTEGER.fullmatch(text)
+    if match:
+        sign, hexadecimal, octal, decimal = match.groups()
+        number = int(hexadecimal, 16) if hexadecimal else int(octal, 8) if octal else int(decimal)
+        number = -number if sign == "-" else number
+        if -(2**63) <= number < 2**63:
+            return number
+    if text in _YAML_SPECIALS:
+        return float(text.replace(".", ""))
+    if _FLOAT.fullmatch(text):
+        number = _strtod(text.strip(" \t\n\v\f\r"))
+        if number is not None:
+            return number
+    return text
 
 
 @dataclass(frozen=True)
