@@ -1,7 +1,7 @@
 """The actuator as a device: what actuator_node does, without ROS (no rclpy import here).
 
 :class:`Device` wraps the stepper (a :class:`~pfh_ros.model.protocol.Stepper`) of the model
-that :func:`~pfh_ros.model.protocol.make_model` chooses with what a real drive adds around its
+that :func:`~pfh_ros.model.factory.make_model` chooses with what a real drive adds around its
 physics: command validation (NaN and inf refused, the last valid command kept), clamping to
 ``[v_min, v_max]``, a slew-rate limit, a command watchdog, enable/disable and reset. It locks
 simulated time to a clock: every call to :meth:`Device.tick` with the clock's time steps the
@@ -32,9 +32,10 @@ from pfh_ros.config import (
     read_yaml,
     ros_parameters,
 )
-from pfh_ros.model.linear import HOLDS, STAGES
+from pfh_ros.model.factory import make_model
+from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
-from pfh_ros.model.protocol import Discrete, make_model
+from pfh_ros.model.protocol import Discrete
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoController, ServoSettings
 from pfh_ros.settings import Settings, param
@@ -273,7 +274,7 @@ class Sample(NamedTuple):
     """One published sample: the state at ``stamp_ns`` (simulated instant on the clock).
 
     ``position`` (m, noise included), ``velocity`` (m/s) and ``effort`` (N) per stage in the
-    order of :data:`~pfh_ros.model.linear.STAGES`; ``voltage`` is the applied voltage (V),
+    order of :data:`~pfh_ros.model.names.STAGES`; ``voltage`` is the applied voltage (V),
     ``current`` the drive current over the last step, C*dV/dt + T_em*dx_p/dt (A)."""
 
     stamp_ns: int

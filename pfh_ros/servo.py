@@ -55,11 +55,11 @@ from pfh_ros.config import (
     read_yaml,
     ros_parameters,
 )
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.factory import make_model
+from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel, kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import make_model
 from pfh_ros.trajectory import InterpolatedTrajectory, MotionProfile, Reference, TrajectoryPoint
 
 SECTION = "servo"
@@ -169,7 +169,7 @@ class ServoSettings:
 
     @property
     def stage_index(self) -> int:
-        """Index of the servoed stage in :data:`~pfh_ros.model.linear.STAGES`."""
+        """Index of the servoed stage in :data:`~pfh_ros.model.names.STAGES`."""
         return STAGES.index(self.stage)
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from xml.sax.saxutils import quoteattr
 
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import ServoSettings, reachable_stroke
 

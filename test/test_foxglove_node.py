@@ -27,7 +27,7 @@ from std_msgs.msg import Float64
 from support import REPO, rosbag2_reference
 from websockets.sync.client import connect
 
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 pytestmark = pytest.mark.ros
 

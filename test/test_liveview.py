@@ -18,7 +18,7 @@ from pfh_ros.liveview import (
     parse_joints,
     quaternion_from_rpy,
 )
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 URDF_TEMPLATE = """<robot name="r">
   <link name="a"/><link name="b"/><link name="c"/>

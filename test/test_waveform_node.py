@@ -26,7 +26,7 @@ from test_waveforms import SHAPE_CASES
 
 from pfh_ros.analysis.summary import table3
 from pfh_ros.config import ConfigError
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.waveform_node import WaveformNode
 
 pytestmark = pytest.mark.ros

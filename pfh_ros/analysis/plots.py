@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pfh_ros.analysis.summary import DISPLAY_UNITS
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -25,7 +25,7 @@ from pfh_ros.analysis.summary import peak_to_peak, table3
 from pfh_ros.analysis.tracking import Tracked, read_tracking, tracking
 from pfh_ros.bag import BagError, BagReader
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
@@ -82,7 +82,7 @@ class Recording:
     ``time`` is in seconds since the first displacement sample, shape ``(N,)``; ``voltage`` the
     voltage at the stack (V) at those samples, shape ``(N,)``; ``positions`` the displacements
     (m), shape ``(N, len(stages))``; ``stages`` the measured stages, in
-    :data:`~pfh_ros.model.linear.STAGES` order; ``source`` the topic the voltage came from.
+    :data:`~pfh_ros.model.names.STAGES` order; ``source`` the topic the voltage came from.
     """
 
     def __init__(

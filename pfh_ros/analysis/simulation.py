@@ -4,7 +4,7 @@ What ``pfh-sim`` computes, without its command line (which only parses, calls
 :func:`simulate` and writes the table, CSV, JSON and figures). :func:`simulate` samples a
 :class:`~pfh_ros.waveform.shapes.Waveform` (the voltage at the drive's input, V) at ``rate``,
 runs it through the model the parameters call for
-(:func:`~pfh_ros.model.protocol.make_model`), starting at rest under the first sample as after
+(:func:`~pfh_ros.model.factory.make_model`), starting at rest under the first sample as after
 a long hold (no switch-on ringing), and summarises it: the paper's Table 3
 (:func:`~pfh_ros.analysis.summary.table3`), the effects switched on and, for a periodic drive
 of at least one full cycle, the hysteresis loop width of each stage over the last cycle
@@ -28,9 +28,11 @@ from pfh_ros.analysis.summary import hysteresis_width, table3
 from pfh_ros.analysis.tracking import tracking
 from pfh_ros.config import ConfigError, ParamSpec
 from pfh_ros.device import DeviceSettings, check_discretisation
-from pfh_ros.model.linear import HOLDS, STAGES, ActuatorModel
+from pfh_ros.model.factory import make_model
+from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import Model, StageSignals, Trajectory, make_model
+from pfh_ros.model.protocol import Model, StageSignals, Trajectory
 from pfh_ros.servo import ServoRun, ServoSettings
 from pfh_ros.servo import simulate as servo_run
 from pfh_ros.waveform.shapes import Waveform

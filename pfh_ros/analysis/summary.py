@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 
 def peak_to_peak(x: np.ndarray) -> float:
@@ -30,7 +30,7 @@ def table3(voltage: np.ndarray, positions: np.ndarray) -> dict[str, Any]:
     """Table 3 of the paper for one record.
 
     ``voltage``: shape ``(N,)`` in V; ``positions``: shape ``(N, 3)`` in m, stages in the
-    order of :data:`~pfh_ros.model.linear.STAGES`. Per stage: peak to peak (m), offset (m),
+    order of :data:`~pfh_ros.model.names.STAGES`. Per stage: peak to peak (m), offset (m),
     sensitivity (pp displacement per pp volt, m/V) and amplification (pp over the previous
     stage's pp; 1 for the PSA). A ratio of swings where either is zero (a constant drive) is None.
     """

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from pfh_ros.bag import BagError, BagReader
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 

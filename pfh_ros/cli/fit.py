@@ -19,7 +19,7 @@ from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, config_path
 from pfh_ros.device import load_actuator_file
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
 
 

@@ -19,12 +19,11 @@ from typing import Literal
 import numpy as np
 from scipy import linalg, signal
 
+from pfh_ros.model.names import HOLDS
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.model.protocol import StageSignals, Trajectory, Triple
 
-STAGES = ("psa", "apa", "pha")
 Hold = Literal["zoh", "foh"]
-HOLDS: tuple[str, ...] = ("zoh", "foh")
 
 
 class ActuatorModel:

@@ -1,13 +1,13 @@
 """What every actuator model offers: one protocol for the paper's model and the non-ideal one.
 
 A caller (the device, ``pfh-sim``) holds a :class:`Model` from
-:func:`make_model` and never asks which one it is. The shape follows
+:func:`pfh_ros.model.factory.make_model` and never asks which one it is. The shape follows
 :mod:`scipy.signal` and python-control: a continuous model is discretised for a step ``dt`` and
 an input hold (``zoh`` or ``foh``, as :func:`scipy.signal.cont2discrete` names them); the
 discrete model simulates a whole input record into a :class:`Trajectory` or gives a
 :class:`Stepper` that advances in real time. The input is the command voltage (V); the outputs
 are the position (m), velocity (m/s) and force (N) of each stage in the order of
-:data:`~pfh_ros.model.linear.STAGES`, the voltage at the stack (V) and the drive current (A).
+:data:`~pfh_ros.model.names.STAGES`, the voltage at the stack (V) and the drive current (A).
 
 A state is the model's own: an array ``[p2, q3]`` for the paper's model, a
 :class:`~pfh_ros.model.nonideal.NonidealState` for the non-ideal one. A caller only passes on
@@ -35,7 +35,7 @@ Triple = tuple[float, float, float]
 @dataclass(frozen=True)
 class StageSignals:
     """Per-stage signals, each of shape ``(..., 3)`` in the order of
-    :data:`~pfh_ros.model.linear.STAGES`: position (m), velocity (m/s) and force (N)."""
+    :data:`~pfh_ros.model.names.STAGES`: position (m), velocity (m/s) and force (N)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -188,17 +188,3 @@ class Trajectory:
     def current(self) -> np.ndarray:
         """The drive current i = C*dV_s/dt + T_em*dx_p/dt (A)."""
         return self.discrete.record_current(self.record, self.voltage)
-
-
-def make_model(params: ActuatorParams) -> Model:
-    """The model the parameters call for: :class:`~pfh_ros.model.linear.ActuatorModel` when
-    no non-ideal effect is on (the paper's, exact and fastest), else
-    :class:`~pfh_ros.model.nonideal.NonidealModel` (imported only then: it compiles its
-    kernel with numba)."""
-    if params.effects:
-        from pfh_ros.model.nonideal import NonidealModel
-
-        return NonidealModel(params)
-    from pfh_ros.model.linear import ActuatorModel
-
-    return ActuatorModel(params)

@@ -52,7 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pfh_ros.bag import BagError, message_definition
 from pfh_ros.config import ConfigError, ParamSpec, config_path
 from pfh_ros.liveview import RateLimiter, UrdfError, frames, is_loopback, parse_joints
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.common import (
     NotSpun,
     adapted_qos,

@@ -12,7 +12,7 @@ import numpy as np
 from pfh_ros.analysis.fit.settings import FitError
 from pfh_ros.analysis.recording import FLOAT64, Recording, read_recording
 from pfh_ros.bag import BagReader
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 
 
 @dataclass
@@ -39,7 +39,7 @@ class Samples:
 
     @property
     def columns(self) -> list[int]:
-        """The measured stages' columns in :data:`~pfh_ros.model.linear.STAGES` order."""
+        """The measured stages' columns in :data:`~pfh_ros.model.names.STAGES` order."""
         return [STAGES.index(s) for s in self.stages]
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from pfh_ros.config import ParamSpec, load_settings
-from pfh_ros.model.linear import HOLDS, STAGES
+from pfh_ros.model.names import HOLDS, STAGES
 
 #: The models ``--model`` chooses from, and the hysteresis each fits.
 MODELS = {"linear": "none", "bouc_wen": "bouc_wen", "prandtl_ishlinskii": "prandtl_ishlinskii"}

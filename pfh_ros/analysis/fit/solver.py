@@ -16,7 +16,7 @@ from pfh_ros.analysis.fit.problem import Problem
 from pfh_ros.analysis.fit.report import Estimate, FitResult, rms_error
 from pfh_ros.analysis.fit.samples import Samples, longest_hold
 from pfh_ros.analysis.fit.settings import FitError
-from pfh_ros.model.linear import STAGES
+from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
 

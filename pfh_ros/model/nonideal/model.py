@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from pfh_ros.model.linear import HOLDS
+from pfh_ros.model.names import HOLDS
 from pfh_ros.model.nonideal import kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_scale
 from pfh_ros.model.params import ActuatorParams
