@@ -622,27 +622,36 @@ def test_with_use_sim_time_the_model_follows_clock(actuator, probe):
     actuator("-p", "use_sim_time:=true")
     probe.connect(samples=False)
     probe.wait(lambda: probe.clock.get_subscription_count() > 0, what="/clock subscriber")
-    # The first sample is published once, at the first /clock: the probe must hear it.
-    probe.wait(lambda: probe.joints.get_publisher_count() > 0, what="stage_displacements")
+    # Whether the node's writer has matched the probe's reader when the first samples go out
+    # cannot be seen from here: move the clock 1 ms at a time until a sample is heard. From
+    # that one on, the reliable stream is complete (the history holds 100 samples, each step
+    # below publishes 10).
     t0 = 100 * 10**9
-    first = Clock(clock=Time(nanoseconds=t0).to_msg())
-    # /clock is best effort: send the first instant until the node has started from it
-    probe.wait(
-        lambda: probe.samples or probe.clock.publish(first),
-        what="the first sample, at the first /clock",
-    )
-    for k in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
-        tick = Clock(clock=Time(nanoseconds=t0 + k * 10**7).to_msg())
+    k = 0
+
+    def heard() -> bool:
+        nonlocal k
+        if probe.samples:
+            return True
+        probe.clock.publish(Clock(clock=Time(nanoseconds=t0 + k * 10**6).to_msg()))
+        k += 1
+        return False
+
+    probe.wait(heard, 30.0, "a first sample")
+    first = probe.samples[0].stamp_ns
+    base = t0 + (k - 1) * 10**6  # the last instant sent
+    for j in range(1, 51):  # 0.5 s of simulated time in 10 ms steps, faster than real time
+        tick = Clock(clock=Time(nanoseconds=base + j * 10**7).to_msg())
+        # /clock is best effort: an instant is sent again until its samples are heard
         probe.wait(
-            lambda k=k, tick=tick: (
-                probe.samples[-1].stamp_ns >= t0 + k * 10**7 or probe.clock.publish(tick)
+            lambda j=j, tick=tick: (
+                probe.samples[-1].stamp_ns >= base + j * 10**7 or probe.clock.publish(tick)
             ),
-            what=f"the samples up to /clock {k * 10} ms",
+            what=f"the samples up to /clock {j * 10} ms",
         )
     stamps = [s.stamp_ns for s in probe.samples]
-    assert stamps == [
-        t0 + k * 10**6 for k in range(501)
-    ]  # every sample of the simulated 0.5 s, once
+    # every sample from the first heard on, once, in order
+    assert stamps == list(range(first, base + 5 * 10**8 + 1, 10**6))
 
 
 # -- the colcon install -------------------------------------------------------------------------

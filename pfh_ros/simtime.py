@@ -1,0 +1,451 @@
+"""Simulated time: the device as the clock, paced, paused, stepped and in lockstep (no rclpy).
+
+With ``clock.publish`` on, actuator_node does not follow a clock: it *is* one. Its simulated
+time starts at ``clock.start_time`` and moves one sample (1/rate_hz) per step; the node
+publishes it on ``/clock`` and every other node follows it with ``use_sim_time``. When the
+next step is taken is this module's business (:class:`Pacer`):
+
+- the real-time factor: 1 steps at the wall-clock rate, N at N times it, 0 as fast as the
+  machine allows;
+- pause and resume; ``step(n)``, exactly ``n`` samples while paused; ``run_to(t)``, until the
+  sample at ``t`` (the first at or after it), then paused;
+- lockstep: after publishing sample k the device waits for the controller's answer (one
+  message on a command topic) before it steps to k+1, so a slow controller stretches wall
+  time instead of changing the result; past ``lockstep.timeout`` without an answer the
+  controller counts as lost (the node says which in a WARN) and the device runs on without
+  waiting until an answer comes again.
+
+:class:`SimStamper` gives the recorder its log times under a simulated clock: the simulated
+time at which each message was sent, from the sender's source timestamp and those of the
+``/clock`` messages, so the log times do not depend on when the recorder got to a message.
+
+Times are integer nanoseconds: ``wall`` on the system clock, ``sim`` on the simulated one.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import enum
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+
+CLOCK_SECTION = "clock"
+LOCKSTEP_SECTION = "lockstep"
+#: The topics a lockstep answer may come on (actuator_node's command topics).
+COMMAND_TOPICS: tuple[str, ...] = (
+    "voltage_cmd",
+    "position_cmd",
+    "joint_commands",
+    "joint_trajectory",
+)
+
+CLOCK_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "publish",
+            bool,
+            "be the clock: publish /clock from the simulated time, paced by real_time_factor "
+            "(not with use_sim_time)",
+        ),
+        ParamSpec(
+            "real_time_factor",
+            float,
+            "simulated seconds per wall-clock second: 1 = real time, N = N times faster, "
+            "0 = as fast as the machine allows",
+            minimum=0.0,
+            maximum=1.0e6,
+        ),
+        ParamSpec(
+            "period",
+            float,
+            "/clock is published every this much simulated time; 0 = at every sample",
+            "s",
+            minimum=0.0,
+            maximum=3600.0,
+        ),
+        ParamSpec(
+            "start_time",
+            float,
+            "simulated instant of the first sample (above 0: rclpy nodes read a clock at 0 as "
+            "not started)",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0e9,
+        ),
+        ParamSpec("start_paused", bool, "hold the clock at start_time until ~/pause false"),
+        ParamSpec(
+            "start_subscribers",
+            int,
+            "the clock starts only once stage_displacements and applied_voltage each have "
+            "this many matched subscriptions (so a recorder misses nothing); 0 = at once",
+            minimum=0,
+            maximum=1000,
+        ),
+        ParamSpec(
+            "step_count",
+            int,
+            "samples that ~/step advances",
+            minimum=1,
+            maximum=2**31 - 1,
+        ),
+        ParamSpec(
+            "run_until",
+            float,
+            "simulated instant that ~/run_to runs to (then the clock pauses)",
+            "s",
+            minimum=0.0,
+            maximum=1.0e9,
+        ),
+    )
+}
+
+LOCKSTEP_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "enabled",
+            bool,
+            "after each published sample wait for the controller's answer before the next "
+            "step (with clock.publish)",
+        ),
+        ParamSpec(
+            "topics",
+            list,
+            "the command topics whose messages answer ([''] = any of "
+            + ", ".join(COMMAND_TOPICS)
+            + "); with several, one message on each",
+            item=str,
+            choices=("", *COMMAND_TOPICS),
+        ),
+        ParamSpec(
+            "answer_every",
+            int,
+            "samples per answer: a controller on a timer of answer_every samples answers "
+            "only then",
+            minimum=1,
+            maximum=1000000,
+        ),
+        ParamSpec(
+            "timeout",
+            float,
+            "wall-clock wait for an answer after which the controller counts as lost "
+            "(WARN) and the clock runs on without it until it answers again",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=3600.0,
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class ClockSettings:
+    """The settings of :data:`CLOCK_SPECS` and :data:`LOCKSTEP_SPECS`, validated; build with
+    :meth:`from_mapping` from the flat names ``clock.<key>`` and ``lockstep.<key>``."""
+
+    publish: bool
+    real_time_factor: float
+    period: float
+    start_time: float
+    start_paused: bool
+    start_subscribers: int
+    step_count: int
+    run_until: float
+    lockstep: bool
+    lockstep_topics: tuple[str, ...]
+    answer_every: int
+    lockstep_timeout: float
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> ClockSettings:
+        """Validate ``clock.<key>`` and ``lockstep.<key>`` (every key of both specs);
+        ConfigError naming the first bad one."""
+        clock = check_mapping(CLOCK_SPECS, _section(values, CLOCK_SECTION), CLOCK_SECTION + ".")
+        lockstep = check_mapping(
+            LOCKSTEP_SPECS, _section(values, LOCKSTEP_SECTION), LOCKSTEP_SECTION + "."
+        )
+        topics = tuple(dict.fromkeys(t for t in lockstep["topics"] if t))
+        if lockstep["enabled"] and not clock["publish"]:
+            raise ConfigError(
+                "lockstep.enabled", "lockstep needs clock.publish: the device must be the clock"
+            )
+        return cls(
+            lockstep=lockstep["enabled"],
+            lockstep_topics=topics,
+            answer_every=lockstep["answer_every"],
+            lockstep_timeout=lockstep["timeout"],
+            **clock,
+        )
+
+    def as_flat(self) -> dict[str, Any]:
+        """The flat parameter names and values (the inverse of :meth:`from_mapping`)."""
+        values = dataclasses.asdict(self)
+        flat = {f"{CLOCK_SECTION}.{k}": values[k] for k in CLOCK_SPECS}
+        flat.update(
+            {
+                "lockstep.enabled": self.lockstep,
+                "lockstep.topics": list(self.lockstep_topics) or [""],
+                "lockstep.answer_every": self.answer_every,
+                "lockstep.timeout": self.lockstep_timeout,
+            }
+        )
+        return flat
+
+    @property
+    def answer_topics(self) -> tuple[str, ...]:
+        """The topics that answer: the configured ones, or any command topic."""
+        return self.lockstep_topics or COMMAND_TOPICS
+
+
+def _section(values: Mapping[str, Any], section: str) -> dict[str, Any]:
+    prefix = section + "."
+    return {k[len(prefix) :]: v for k, v in values.items() if k.startswith(prefix)}
+
+
+class State(enum.Enum):
+    """What the clock is doing (the diagnostics' ``clock_state``)."""
+
+    STARTING = "starting"  # waiting for the subscribers of start_subscribers
+    RUNNING = "running"
+    PAUSED = "paused"
+    STEPPING = "stepping"  # paused, with steps of ~/step or ~/run_to left
+    WAITING = "waiting"  # lockstep: for the controller's answer
+    LOST = "lost"  # lockstep: the controller did not answer in time; running without it
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the loop does next: ``step`` now, or wait until the wall instant ``until_ns``
+    (None: until something happens, e.g. a service call or an answer). ``lost`` names the
+    topics whose answer timed out on this call (to be warned about once), ``regained`` is
+    True when an answer came back after a loss."""
+
+    step: bool
+    until_ns: int | None = None
+    lost: tuple[str, ...] = ()
+    regained: bool = False
+
+
+#: How far behind its pacing deadline the clock may fall and still catch up (wall ns): a
+#: longer stall (a lockstep wait, a busy machine) re-anchors the pace instead of a burst.
+MAX_PACE_LAG_NS = 50_000_000
+
+
+class Pacer:
+    """When the device steps; see the module docstring. Pure: the caller gives it the wall
+    time and the answers it took, it says whether to step. Not thread-safe (the node holds
+    its lock)."""
+
+    def __init__(self, settings: ClockSettings, rate_hz: float):
+        self.settings = settings
+        self.period_ns = 1e9 / rate_hz
+        self.paused = settings.start_paused
+        self.started = False
+        self.steps = 0  # steps taken since the start
+        self.steps_left = 0  # of ~/step and ~/run_to while paused
+        self.target_ns: int | None = None  # ~/run_to's instant
+        self.lost = False
+        self.timeouts = 0
+        self.answers = 0
+        self._answered: set[str] = set()
+        self._waiting_since: int | None = None
+        self._pace_ns: float | None = None  # wall instant of the next paced step
+
+    # -- commands ---------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """The clock has started (sample 0 published at start_time)."""
+        self.started = True
+
+    def pause(self) -> None:
+        self.paused = True
+        self.steps_left = 0
+        self.target_ns = None
+
+    def resume(self) -> None:
+        self.paused = False
+        self.steps_left = 0
+        self.target_ns = None
+        self._pace_ns = None
+
+    def step(self, count: int) -> None:
+        """Exactly ``count`` more samples, then paused."""
+        self.paused = True
+        self.target_ns = None
+        self.steps_left = count
+        self._pace_ns = None
+
+    def run_to(self, target_ns: int, stamp: Callable[[int], int]) -> int:
+        """Step until the sample at ``target_ns`` (the first at or after it), then pause;
+        ``stamp(i)`` is the simulated instant ``i`` steps ahead (``stamp(0)`` now). Returns
+        the number of steps that takes (0 if the clock is already there)."""
+        count = max(0, math.ceil((target_ns - stamp(0)) / self.period_ns))
+        while count > 0 and stamp(count - 1) >= target_ns:
+            count -= 1
+        while stamp(count) < target_ns:
+            count += 1
+        self.step(count)
+        return count
+
+    def rebind(self, settings: ClockSettings, rate_hz: float) -> None:
+        """New settings (a parameter change): the pace starts again from now."""
+        self.settings = settings
+        self.period_ns = 1e9 / rate_hz
+        self._pace_ns = None
+
+    def answered(self, topic: str) -> None:
+        """A message came on ``topic`` (a command topic the loop took from)."""
+        if topic in self.settings.answer_topics:
+            self._answered.add(topic)
+
+    # -- the decision -----------------------------------------------------------------------
+
+    @property
+    def state(self) -> State:
+        if not self.started:
+            return State.STARTING
+        if self.paused:
+            return State.STEPPING if self.steps_left else State.PAUSED
+        if self._waiting_since is not None:
+            return State.WAITING
+        return State.LOST if self.lost else State.RUNNING
+
+    def _may_step(self) -> bool:
+        return self.started and (not self.paused or self.steps_left > 0)
+
+    def _answer_due(self) -> bool:
+        """Whether the sample just published (number ``steps``) needs an answer first."""
+        return self.settings.lockstep and self.steps % self.settings.answer_every == 0
+
+    def _answer_complete(self) -> bool:
+        wanted = self.settings.lockstep_topics
+        if wanted:
+            return all(t in self._answered for t in wanted)
+        return bool(self._answered)
+
+    def decide(self, wall_ns: int) -> Decision:
+        """Whether to step now, or until when to wait."""
+        if not self._may_step():
+            self._waiting_since = None
+            return Decision(False)
+        regained = False
+        if self._answer_due():
+            if self._answer_complete():
+                regained, self.lost = self.lost, False
+                self._waiting_since = None
+            elif not self.lost:
+                if self._waiting_since is None:
+                    self._waiting_since = wall_ns
+                timeout_ns = round(self.settings.lockstep_timeout * 1e9)
+                if wall_ns - self._waiting_since < timeout_ns:
+                    return Decision(False, self._waiting_since + timeout_ns)
+                missing = tuple(t for t in self.settings.answer_topics if t not in self._answered)
+                self.lost = True
+                self.timeouts += 1
+                self._waiting_since = None
+                return Decision(*self._paced(wall_ns), lost=missing)
+        step, until = self._paced(wall_ns)
+        return Decision(step, until, regained=regained)
+
+    def _paced(self, wall_ns: int) -> tuple[bool, int | None]:
+        factor = self.settings.real_time_factor
+        if factor == 0.0 or self.paused:  # ~/step and ~/run_to go as fast as they can
+            return True, None
+        if self._pace_ns is None or wall_ns - self._pace_ns > MAX_PACE_LAG_NS:
+            self._pace_ns = float(wall_ns)
+        if wall_ns >= self._pace_ns:
+            return True, None
+        return False, int(self._pace_ns)
+
+    def stepped(self) -> None:
+        """One step was taken (and its sample published)."""
+        if self._answer_due():  # the answers so far were for the sample just stepped from
+            self.answers += bool(self._answered)
+            self._answered.clear()
+        self.steps += 1
+        if self.paused and self.steps_left > 0:
+            self.steps_left -= 1
+        if self._pace_ns is not None and self.settings.real_time_factor > 0:
+            self._pace_ns += self.period_ns / self.settings.real_time_factor
+
+
+T = TypeVar("T")
+#: How long (wall ns) the stamper remembers a /clock message for messages still to come.
+CLOCK_MEMORY_NS = 10_000_000_000
+
+
+class SimStamper(Generic[T]):
+    """Log times on a simulated clock for messages taken in any order.
+
+    A message gets the simulated time of the latest ``/clock`` message its sender could have
+    seen: the one with the latest source timestamp at or before the message's own (every
+    sender stamps on the same machine's system clock). A message is held until a ``/clock``
+    sent after it has been seen (before that, a later clock may still arrive), or until
+    :meth:`flush`; messages sent before the first ``/clock`` take its time.
+    """
+
+    def __init__(self) -> None:
+        self._sources: list[int] = []  # source timestamps of the clocks, ascending
+        self._times: list[int] = []  # their simulated times
+        self._held: deque[tuple[int, T]] = deque()
+
+    def clock(self, source_ns: int, sim_ns: int) -> None:
+        """A ``/clock`` message, sent at ``source_ns`` (the clocks of one publisher come in
+        order)."""
+        if self._sources and source_ns < self._sources[-1]:
+            return
+        self._sources.append(source_ns)
+        self._times.append(sim_ns)
+
+    def add(self, source_ns: int, item: T) -> None:
+        self._held.append((source_ns, item))
+
+    def _time(self, source_ns: int) -> int:
+        i = bisect.bisect_right(self._sources, source_ns)
+        return self._times[max(i - 1, 0)]
+
+    def release(self) -> list[tuple[int, T]]:
+        """``(log time, item)`` of every held message whose time is settled, in the order
+        added (held ones stay)."""
+        if not self._sources:
+            return []
+        last = self._sources[-1]
+        out, kept = [], deque()
+        for source, item in self._held:
+            if source < last:
+                out.append((self._time(source), item))
+            else:
+                kept.append((source, item))
+        self._held = kept
+        self._forget()
+        return out
+
+    def flush(self) -> list[tuple[int, T]]:
+        """Every held message with the time the clocks seen so far give (at the end)."""
+        if not self._sources:
+            out, self._held = [(0, item) for _, item in self._held], deque()
+            return out
+        out = [(self._time(s), item) for s, item in self._held]
+        self._held.clear()
+        self._forget()
+        return out
+
+    def _forget(self) -> None:
+        """Drop the clocks sent more than :data:`CLOCK_MEMORY_NS` before the last one (a message
+        taken that much after it was sent would be beyond any subscription queue)."""
+        if len(self._sources) < 1024:
+            return
+        keep = bisect.bisect_left(self._sources, self._sources[-1] - CLOCK_MEMORY_NS)
+        keep = min(keep, len(self._sources) - 1)
+        if keep:
+            del self._sources[:keep]
+            del self._times[:keep]
