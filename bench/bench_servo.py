@@ -40,7 +40,7 @@ from timing import cpu_seconds, ratio  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
-from pfh_ros.servo import load_settings, simulate  # noqa: E402
+from pfh_ros.servo import load_servo_settings, simulate  # noqa: E402
 
 DT = 1e-3
 PP, OFFSET = 8e-3, 5.05e-3
@@ -57,7 +57,7 @@ PLANTS = {
     "(b) realistic preset": REALISTIC,
     "(b) without Coulomb friction": REALISTIC.replace(seal_coulomb_friction=0.0),
 }
-DEFAULTS = load_settings()
+DEFAULTS = load_servo_settings()
 STRATEGIES = {
     "open loop, inverse static gain": dict(
         kp=0.0, ki=0.0, kd=0.0, feedforward="static", inverse_dynamics=False

@@ -145,16 +145,45 @@ _NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _WILDCARDS = ("*", "**")
 
 
+#: The nodes' default names: a parameter file is read for a node by its name, and the offline
+#: tools read each file for the node that takes it (the actuator's files for actuator_node).
+ACTUATOR_NODE = "actuator_node"
+WAVEFORM_NODE = "waveform_node"
+RECORDER_NODE = "recorder_node"
+REPLAY_NODE = "replay_node"
+FOXGLOVE_NODE = "foxglove_node"
+
+
 class NodeParameters(NamedTuple):
-    """The parameters parameter files give one node: flat (dotted) names to values, and the
-    file each value came from (for messages)."""
+    """The parameters parameter files give one node: flat (dotted) names to values, the file
+    each value came from, and the files read (for messages)."""
 
     values: dict[str, Any]
     origin: dict[str, Path]
+    files: tuple[Path, ...] = ()
 
     def under(self, prefix: str) -> dict[str, Any]:
         """The values whose names begin with ``prefix``, the prefix taken off."""
         return {k[len(prefix) :]: v for k, v in self.values.items() if k.startswith(prefix)}
+
+    def located(self, error: ConfigError) -> ConfigError:
+        """``error`` naming the file that gave its key (the last file read when none of them
+        gave it: a condition between keys, or a default), or as it is when no file was read."""
+        path = self.origin.get(error.key.split("[")[0], self.files[-1] if self.files else None)
+        return error.in_file(path) if path is not None else error
+
+
+def package_parameters(file_name: str, node: str) -> dict[str, Any]:
+    """The parameters the package's ``config/<file_name>`` gives ``node``: its defaults."""
+    return read_parameter_files([config_path(file_name)], node).values
+
+
+def node_parameters(file_name: str, paths: Iterable[str | Path], node: str) -> NodeParameters:
+    """What ``node`` runs with when started with ``paths`` as ``--params-file`` arguments: the
+    defaults of ``config/<file_name>`` (as the node declares them) with what the files give
+    it over them (:func:`read_parameter_files`); ``origin`` holds only the files' keys."""
+    given = read_parameter_files(paths, node)
+    return given._replace(values={**package_parameters(file_name, node), **given.values})
 
 
 def read_parameter_files(paths: Iterable[str | Path], node: str) -> NodeParameters:
@@ -188,14 +217,15 @@ def read_parameter_files(paths: Iterable[str | Path], node: str) -> NodeParamete
     alias, an empty value, a list of mixed types) is a ConfigError naming the file.
     """
     fqn = node if node.startswith("/") else "/" + node
+    files = tuple(map(Path, paths))
     table: dict[str, _NodeEntry] = {}
-    for path in map(Path, paths):
+    for path in files:
         try:
             text = path.read_bytes()
         except OSError as exc:
             raise ConfigError(str(path), f"cannot read: {exc.strerror}") from None
         try:
-            for name, parameters in _parameter_sections(text, str(path)):
+            for name, parameters in _parameter_sections(text):
                 entry = table.setdefault(name, _NodeEntry())
                 for key, value, nested in parameters:
                     entry.set(key, value, nested, path)
@@ -208,7 +238,7 @@ def read_parameter_files(paths: Iterable[str | Path], node: str) -> NodeParamete
         if re.fullmatch(pattern.replace("/*", r"(/\w+)"), fqn, re.ASCII):
             for key, slots in entry.parameters:
                 values[key], origin[key] = slots[min(slots, key=_SLOTS.index)]
-    return NodeParameters(values, origin)
+    return NodeParameters(values, origin, files)
 
 
 #: The types of rcl's variant in the order rclpy reads them (``_parameter_from_rcl_variant``).
@@ -241,15 +271,14 @@ def _slot(value: Any) -> str:
     return type(value).__name__
 
 
-def _parameter_sections(text: bytes, source: str) -> list[tuple[str, list]]:
+def _parameter_sections(text: bytes) -> list[tuple[str, list]]:
     """The ``(node name, flat parameters)`` sections of one parameter file, in file order."""
     try:
-        documents = list(yaml.compose_all(text.decode("utf-8")))
-        aliases = any(isinstance(e, yaml.AliasEvent) for e in yaml.parse(text.decode("utf-8")))
-    except UnicodeDecodeError as exc:
-        raise ConfigError("", f"not a YAML text file (byte {exc.start} is not UTF-8)") from None
-    except yaml.YAMLError:
-        parse_yaml(text, source)  # raises its one-line ConfigError
+        decoded = text.decode("utf-8")
+        documents = list(yaml.compose_all(decoded))
+        aliases = any(isinstance(e, yaml.AliasEvent) for e in yaml.parse(decoded))
+    except (UnicodeDecodeError, yaml.YAMLError, RecursionError):
+        parse_yaml(text, "")  # raises the one-line ConfigError that says what is wrong
         raise
     if aliases:
         raise ConfigError("", "aliases are not allowed in a parameter file (rcl refuses them)")

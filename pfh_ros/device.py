@@ -25,13 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from pfh_ros.config import (
-    ConfigError,
-    config_path,
-    flatten,
-    read_yaml,
-    ros_parameters,
-)
+from pfh_ros.config import ACTUATOR_NODE, ConfigError, package_parameters, read_parameter_files
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
@@ -202,7 +196,7 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
     settings of :data:`DEVICE_SPECS`) over the defaults of ``config/actuator.yaml``, validated
     as the node validates them: an unknown name, a bad value or a model that cannot be stepped
     is a ConfigError naming it. The one check of a parameter file for the node and the tools
-    (the servo's settings are checked here and read by :func:`pfh_ros.servo.load_settings`)."""
+    (the servo's settings are checked here, read by :func:`~pfh_ros.servo.load_servo_settings`)."""
     servo = f"{SERVO_SECTION}."
     known = (
         {f"{SECTION}.{k}" for k in MODEL_SPECS}
@@ -216,8 +210,7 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
             f"unknown parameter; known: {SECTION}.<key> for {', '.join(MODEL_SPECS)}, "
             f"{servo}<key> for {', '.join(SERVO_SPECS)}, and {', '.join(DEVICE_SPECS)}",
         )
-    path = config_path("actuator.yaml")
-    merged = {**flatten(ros_parameters(read_yaml(path), str(path))), **values}
+    merged = {**package_parameters("actuator.yaml", ACTUATOR_NODE), **values}
     prefix = f"{SECTION}."
     params = ActuatorParams.from_mapping(
         {k[len(prefix) :]: v for k, v in merged.items() if k.startswith(prefix)}
@@ -230,44 +223,19 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
     return params, settings
 
 
-#: The node-name keys of a parameter file whose ``ros__parameters`` reach actuator_node (run
-#: under its default name, without a namespace).
-NODE_KEYS = ("/**", "/*", "actuator_node", "/actuator_node", "/**/actuator_node")
-
-
-def load_actuator_file(*paths: str | Path) -> tuple[ActuatorParams, DeviceSettings]:
+def load_actuator_file(
+    *paths: str | Path, node: str = ACTUATOR_NODE
+) -> tuple[ActuatorParams, DeviceSettings]:
     """Actuator parameter files (the ``--params-file`` arguments of actuator_node, the
-    ``--params`` of pfh-sim) read as rcl and the node read them: each file's top level maps
-    node names to ``ros__parameters`` (rcl refuses anything else), the sections for
-    actuator_node (:data:`NODE_KEYS`) apply in file order, the files in turn over the defaults
-    of ``config/actuator.yaml``, and :func:`actuator_parameters` checks the result. No file or
-    an empty one gives the defaults; an error names the file that gave the key."""
-    values: dict[str, Any] = {}
-    origin: dict[str, Path] = {}
-    for path in map(Path, paths):
-        document = read_yaml(path)
-        try:
-            if document is not None and not isinstance(document, Mapping):
-                raise ConfigError("", "expected node names mapped to ros__parameters")
-            for node, section in (document or {}).items():
-                if not isinstance(section, Mapping) or not isinstance(
-                    section.get("ros__parameters"), Mapping
-                ):
-                    raise ConfigError(
-                        str(node), "expected a node name holding ros__parameters (as rcl reads it)"
-                    )
-                if node in NODE_KEYS:
-                    flat = flatten(section["ros__parameters"])
-                    values.update(flat)
-                    origin.update(dict.fromkeys(flat, path))
-        except ConfigError as exc:
-            raise exc.in_file(path) from None
+    ``--params`` of pfh-sim and pfh-fit) read as rcl reads them for ``node``
+    (:func:`~pfh_ros.config.read_parameter_files`), over the defaults of
+    ``config/actuator.yaml``, and checked by :func:`actuator_parameters`. No file or an empty
+    one gives the defaults; an error names the file that gave the key."""
+    given = read_parameter_files(paths, node)
     try:
-        return actuator_parameters(values)
+        return actuator_parameters(given.values)
     except ConfigError as exc:
-        if not paths:
-            raise
-        raise exc.in_file(origin.get(exc.key, Path(paths[-1]))) from None
+        raise given.located(exc) from None
 
 
 class Sample(NamedTuple):

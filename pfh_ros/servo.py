@@ -46,15 +46,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from pfh_ros.config import (
-    ConfigError,
-    ParamSpec,
-    check_mapping,
-    config_path,
-    flatten,
-    read_yaml,
-    ros_parameters,
-)
+from pfh_ros.config import ACTUATOR_NODE, ConfigError, ParamSpec, check_mapping, node_parameters
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel, kernel
@@ -63,6 +55,7 @@ from pfh_ros.model.params import ActuatorParams
 from pfh_ros.trajectory import InterpolatedTrajectory, MotionProfile, Reference, TrajectoryPoint
 
 SECTION = "servo"
+PREFIX = SECTION + "."
 FEEDFORWARDS: tuple[str, ...] = ("none", "static", "hysteresis")
 ANTI_WINDUPS: tuple[str, ...] = ("conditional", "none")
 
@@ -586,21 +579,13 @@ def simulate(
     return ServoRun(dt, r, position, voltage)
 
 
-def load_settings(*paths: str | Path) -> ServoSettings:
-    """The ``servo`` sections of actuator parameter files laid in turn over that of
-    ``config/actuator.yaml`` (a file without one, as ``actuator_realistic.yaml``, leaves the
-    defaults), validated; an error names the last file and the key."""
-    prefix = SECTION + "."
-
-    def section(file: Path) -> dict[str, Any]:
-        flat = flatten(ros_parameters(read_yaml(file), str(file)))
-        return {k[len(prefix) :]: v for k, v in flat.items() if k.startswith(prefix)}
-
-    files = [config_path("actuator.yaml"), *map(Path, paths)]
-    values: dict[str, Any] = {}
-    for file in files:
-        values.update(section(file))
+def load_servo_settings(*paths: str | Path, node: str = ACTUATOR_NODE) -> ServoSettings:
+    """The ``servo.*`` settings that actuator parameter files give ``node``, read as rcl reads
+    them (:func:`~pfh_ros.config.read_parameter_files`) over the defaults of
+    ``config/actuator.yaml`` (a file without them, as ``actuator_realistic.yaml``, leaves the
+    defaults), validated; an error names the file that gave the key."""
+    given = node_parameters("actuator.yaml", paths, node)
     try:
-        return ServoSettings.from_mapping(values, prefix)
+        return ServoSettings.from_mapping(given.under(PREFIX), PREFIX)
     except ConfigError as exc:
-        raise exc.in_file(files[-1]) from None
+        raise given.located(exc) from None

@@ -74,15 +74,11 @@ def generate(
 
 def default_urdf() -> str:
     """The URDF of the defaults in ``config/actuator.yaml``."""
-    from pfh_ros.config import config_path, flatten, read_yaml, ros_parameters
-    from pfh_ros.model.params import load_params
-    from pfh_ros.servo import load_settings
+    from pfh_ros.device import load_actuator_file
+    from pfh_ros.servo import load_servo_settings
 
-    path = config_path("actuator.yaml")
-    values = flatten(ros_parameters(read_yaml(path), str(path)))
-    return generate(
-        load_params(), values["v_min"], values["v_max"], values["joint_prefix"], load_settings()
-    )
+    params, device = load_actuator_file()
+    return generate(params, device.v_min, device.v_max, device.joint_prefix, load_servo_settings())
 
 
 if __name__ == "__main__":

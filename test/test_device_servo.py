@@ -13,7 +13,7 @@ from pfh_ros.config import config_path
 from pfh_ros.device import DEVICE_SPECS, WARN, Device, DeviceSettings, diagnose
 from pfh_ros.model.params import load_params
 from pfh_ros.nodes.common import config_defaults
-from pfh_ros.servo import load_settings
+from pfh_ros.servo import load_servo_settings
 from pfh_ros.trajectory import TrajectoryPoint
 
 MS = 1_000_000
@@ -38,7 +38,7 @@ def ticks(device, start, count):
 
 @pytest.mark.parametrize("params", [PAPER, REALISTIC], ids=["paper", "realistic"])
 def test_switching_on_and_off_is_bumpless(settings, params):
-    device = Device(params, settings, load_settings())
+    device = Device(params, settings, load_servo_settings())
     device.command(80.0, T0)
     before = ticks(device, 0, 300)[-1]
     device.set_servo(True)
@@ -51,7 +51,7 @@ def test_switching_on_and_off_is_bumpless(settings, params):
 
 
 def test_a_position_target_is_reached_and_the_reference_published(settings):
-    device = Device(PAPER, settings, load_settings())
+    device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
     assert device.position_command(4e-3, T0) == "accepted"
@@ -61,7 +61,7 @@ def test_a_position_target_is_reached_and_the_reference_published(settings):
 
 
 def test_voltage_commands_are_refused_in_servo_mode(settings):
-    device = Device(PAPER, settings, load_settings())
+    device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
     assert device.command(100.0, T0) == "refused_in_servo"
@@ -71,7 +71,7 @@ def test_voltage_commands_are_refused_in_servo_mode(settings):
 
 
 def test_targets_beyond_the_stroke_are_clamped_and_counted(settings):
-    device = Device(PAPER, settings, load_settings())
+    device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     assert device.position_command(1e-3, T0) == "not_servo"
     device.set_servo(True)
@@ -87,7 +87,7 @@ def test_targets_beyond_the_stroke_are_clamped_and_counted(settings):
 
 
 def test_a_trajectory_runs_at_its_times(settings):
-    device = Device(PAPER, settings, load_settings())
+    device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
     points = [TrajectoryPoint(0.2, 2e-3), TrajectoryPoint(0.4, 6e-3)]
@@ -104,7 +104,7 @@ def test_a_trajectory_runs_at_its_times(settings):
 
 
 def test_trajectory_points_beyond_the_stroke_are_clamped_and_nan_refused(settings):
-    device = Device(PAPER, settings, load_settings())
+    device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
     beyond = [TrajectoryPoint(0.1, 2 * STROKE)]

@@ -107,30 +107,37 @@ def test_file_errors_name_the_file(tmp_path):
     broken.write_text("model: [unclosed\n")
     with pytest.raises(ConfigError, match="broken.yaml: not valid YAML"):
         load_params(broken)
-    empty = tmp_path / "empty.yaml"
-    empty.write_text("other: 1\n")
-    with pytest.raises(ConfigError, match="empty.yaml: model: missing"):
-        load_params(empty)
+    bare = tmp_path / "bare.yaml"
+    bare.write_text("model:\n  psa_mass: 1.0\n")  # no node name: rcl refuses it
+    with pytest.raises(ConfigError, match="bare.yaml: model.psa_mass: expected a node name"):
+        load_params(bare)
 
 
-def test_bare_mapping_file_and_error_location(tmp_path, table_values):
+def test_an_error_names_the_file_and_the_key(tmp_path, table_values):
     table_values["chamber_depth"] = -4e-3
-    path = tmp_path / "bare.yaml"
-    path.write_text(yaml.safe_dump({"model": table_values}))
+    path = tmp_path / "full.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"model": table_values}}}))
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert str(info.value).startswith(f"{path}: model.chamber_depth: -0.004 is out of range")
 
 
+def section(node: str, text: str) -> str:
+    return f"{node}:\n  ros__parameters:\n    model:\n" + "".join(
+        f"      {line}\n" for line in text.splitlines()
+    )
+
+
 def test_files_are_laid_over_the_defaults_in_order(tmp_path):
     first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
-    first.write_text("model:\n  psa_damping: 100.0\n  psa_mass: 4.0e-3\n")
-    second.write_text("/**:\n  ros__parameters:\n    model:\n      psa_damping: 200.0\n")
+    first.write_text(section("actuator_node", "psa_damping: 100.0\npsa_mass: 4.0e-3"))
+    second.write_text(section("/**", "psa_damping: 200.0") + section("other_node", "d33: 1.0"))
     p = load_params(first, second)
     assert (p.psa_damping, p.psa_mass) == (200.0, 4.0e-3)
     assert p.psa_stiffness == 50.0e6  # Table 2, from config/actuator.yaml
+    assert p.d33 == load_params().d33  # other_node's section is not actuator_node's
     bad = tmp_path / "bad.yaml"
-    bad.write_text("model:\n  chamber_depth: -4.0e-3\n")
+    bad.write_text(section("/**", "chamber_depth: -4.0e-3"))
     with pytest.raises(ConfigError) as info:
         load_params(first, bad, second)
     assert str(info.value).startswith(f"{bad}: model.chamber_depth: -0.004 is out of range")

@@ -19,7 +19,7 @@ from pfh_ros.servo import (
     PrandtlIshlinskiiInverse,
     Servo,
     ServoController,
-    load_settings,
+    load_servo_settings,
     reachable_stroke,
     simulate,
     static_gain,
@@ -28,7 +28,7 @@ from pfh_ros.trajectory import Reference
 
 PAPER = load_params()
 REALISTIC = load_params(config_path("actuator_realistic.yaml"))
-DEFAULTS = load_settings()
+DEFAULTS = load_servo_settings()
 DT = 1e-3
 
 

@@ -159,3 +159,26 @@ def test_servo_refuses_a_bad_servo_setting(tmp_path):
     result = pfh_sim("--servo", "--params", str(params))
     assert result.returncode == 2
     assert "servo.kp" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_servo_takes_the_model_and_the_gains_from_actuator_nodes_section(tmp_path, monkeypatch):
+    """Issue 16: with another node's section in the file, pfh-sim --servo read kp from it."""
+    from pfh_ros.cli import sim as sim_cli
+
+    params = tmp_path / "two_nodes.yaml"
+    params.write_text(
+        "actuator_node:\n  ros__parameters:\n    rate_hz: 2000.0\n"
+        "    model: {d33: 3.0e-10}\n    servo: {kp: 0.2}\n"
+        "other_node:\n  ros__parameters:\n    rate_hz: 500.0\n"
+        "    model: {d33: 9.0e-10}\n    servo: {kp: 0.9}\n"
+    )
+    seen = {}
+
+    def capture(model, servo, shape, duration, rate, device, hold):
+        seen.update(d33=model.d33, kp=servo.kp, rate=rate, rate_hz=device.rate_hz)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(sim_cli, "simulate_servo", capture)
+    with pytest.raises(SystemExit):
+        sim_cli.main(["--servo", "--params", str(params)])
+    assert seen == {"d33": 3.0e-10, "kp": 0.2, "rate": 2000.0, "rate_hz": 2000.0}

@@ -32,7 +32,7 @@ from pfh_ros.config import ConfigError, load_settings
 from pfh_ros.device import DeviceSettings, load_actuator_file
 from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import HYSTERESIS_MODELS, ActuatorParams
-from pfh_ros.servo import load_settings as load_servo_settings
+from pfh_ros.servo import load_servo_settings
 from pfh_ros.waveform.shapes import KINDS, Waveform, load_drive
 
 

@@ -20,12 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from pfh_ros.config import (
+    ACTUATOR_NODE,
     ConfigError,
     ParamSpec,
     check_mapping,
     config_path,
-    read_yaml,
-    ros_parameters,
+    node_parameters,
+    package_parameters,
 )
 
 SECTION = "model"
@@ -461,10 +462,14 @@ class ActuatorParams:
 
 def _default_model_section() -> Mapping[str, Any]:
     """The ``model`` mapping of the installed ``config/actuator.yaml``."""
-    path = config_path("actuator.yaml")
-    model = ros_parameters(read_yaml(path), str(path)).get(SECTION)
-    if not isinstance(model, Mapping) or not set(NONIDEAL_SPECS) <= set(model):
-        raise ConfigError(str(path), "the default model section must give every non-ideal key")
+    prefix = f"{SECTION}."
+    defaults = package_parameters("actuator.yaml", ACTUATOR_NODE)
+    model = {k[len(prefix) :]: v for k, v in defaults.items() if k.startswith(prefix)}
+    if not set(NONIDEAL_SPECS) <= set(model):
+        raise ConfigError(
+            str(config_path("actuator.yaml")),
+            "the default model section must give every non-ideal key",
+        )
     return model
 
 
@@ -504,26 +509,16 @@ def _check_nonideal(values: Mapping[str, Any], prefix: str) -> None:
         )
 
 
-def load_params(*paths: str | Path) -> ActuatorParams:
-    """The ``model`` section of ``config/actuator.yaml`` with that of each file in ``paths``
-    laid over it in turn, as a node applies several ``--params-file`` arguments.
+def load_params(*paths: str | Path, node: str = ACTUATOR_NODE) -> ActuatorParams:
+    """The ``model.*`` parameters that actuator parameter files give ``node``, read as rcl
+    reads them (:func:`~pfh_ros.config.read_parameter_files`) over the defaults of
+    ``config/actuator.yaml``, as the node takes several ``--params-file`` arguments.
 
     A file therefore gives only the keys it changes (``config/actuator_realistic.yaml`` turns
     on the non-ideal effects); an error names the file that gave the bad value.
     """
-    files = [config_path("actuator.yaml"), *map(Path, paths)]
-    model: dict[str, Any] = {}
-    origin: dict[str, Path] = {}
-    for path in files:
-        section = ros_parameters(read_yaml(path), str(path)).get(SECTION)
-        if not isinstance(section, Mapping):
-            raise ConfigError(
-                SECTION, "missing: the file has no 'model' mapping of parameters"
-            ).in_file(path)
-        model.update(section)
-        origin.update(dict.fromkeys(section, path))
+    given = node_parameters("actuator.yaml", paths, node)
     try:
-        return ActuatorParams.from_mapping(model)
+        return ActuatorParams.from_mapping(given.under(f"{SECTION}."))
     except ConfigError as exc:
-        key = exc.key.removeprefix(f"{SECTION}.")
-        raise exc.in_file(origin.get(key, files[-1])) from None
+        raise given.located(exc) from None
