@@ -65,6 +65,7 @@ class Bench:
             Float64, "generator_output", lambda m: self.generator.append(m.data), 1000
         )
         self.clock = self.probe.create_publisher(Clock, "/clock", 10)
+        self.t = 0.0  # the clock's last instant after T0 (s)
         self.parameters = AsyncParameterClient(self.probe, "waveform_node")
 
     def spin(self) -> None:
@@ -85,15 +86,22 @@ class Bench:
         return self.voltage[0], self.generator[0]
 
     def at(self, t: float) -> tuple[float, float]:
-        """Move the clock to T0 + t; the (voltage, generator) the node publishes for it."""
-        counts = len(self.voltage), len(self.generator)
+        """Move the clock to T0 + t; the (voltage, generator) the node publishes for it, the
+        last of the values for every 1 ms period since the previous instant (the default rate)
+        and the one at t, or the one at t alone after a jump beyond 1 s."""
+        before, now = round((T0 + self.t) * 1e9), round((T0 + t) * 1e9)
+        assert now - before >= 1_000_000, "a test moves the clock a period or more"
+        ticks = -(-(now - before) // 1_000_000) if now - before <= 10**9 else 1
+        expected = len(self.voltage) + ticks
+        self.t = t
         self.set_clock(T0 + t)
         wait_for(
-            lambda: len(self.voltage) > counts[0] and len(self.generator) > counts[1],
+            lambda: len(self.voltage) >= expected and len(self.generator) >= expected,
             5.0,
             self.spin,
-            f"the message for t = {t} s",
+            f"the {ticks} values up to t = {t} s",
         )
+        assert len(self.voltage) == len(self.generator) == expected
         return self.voltage[-1], self.generator[-1]
 
     def call(self, service: str) -> Trigger.Response:
@@ -150,6 +158,38 @@ def test_default_is_the_papers_drive_at_every_published_instant(bench):
         voltage, generator = b.at(t)
         assert generator == pytest.approx(sine(t), abs=1e-6)
         assert voltage == pytest.approx(10.0 * sine(t), abs=1e-5)
+
+
+def test_a_clock_in_coarse_steps_gets_a_value_at_every_period_of_its_time(bench):
+    """A clock faster than real time that moves 10 ms at a time (actuator_node's clock.period):
+    rate_hz of simulated time, each value the waveform's at its own instant."""
+    b = bench()
+    b.begin()
+    for k in range(1, 51):
+        b.at(k * 0.01)
+    instants = np.arange(501) * 1e-3
+    assert len(b.generator) == 501
+    assert np.allclose(b.generator, [sine(t) for t in instants], atol=1e-6, rtol=0)
+    assert np.allclose(b.voltage, 10.0 * np.array(b.generator), atol=1e-5, rtol=0)
+
+
+def test_start_subscribers_holds_the_first_message_until_each_topic_has_them(bench):
+    b = bench(start_subscribers=2)  # the probe's subscriptions are one each
+
+    def clock_read() -> bool:
+        b.set_clock(T0 + 0.005)
+        return b.node.get_clock().now().nanoseconds == round((T0 + 0.005) * 1e9)
+
+    wait_for(clock_read, 10.0, b.spin, "the node to read the clock")
+    for _ in range(20):
+        b.spin()
+    assert b.voltage == b.generator == []
+    b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
+    b.probe.create_subscription(Float64, "generator_output", lambda m: None, 10)
+    b.set_clock(T0 + 0.006)
+    wait_for(lambda: b.generator, 10.0, b.spin, "the first message once both are matched")
+    # the clock's instant when the hold ends (1 ms after the node first read it)
+    assert b.generator[0] == pytest.approx(sine(0.001), abs=1e-6)
 
 
 @pytest.mark.parametrize("kind", sorted(SHAPE_CASES))

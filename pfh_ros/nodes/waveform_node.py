@@ -13,18 +13,25 @@ Timing: a dedicated thread sleeps to absolute deadlines of the steady clock (rcl
 loses ticks at 1 kHz on a 2-core machine; ``Clock.sleep_until`` keeps the rate but, measured,
 costs twice the CPU of this plain wait, a jump callback and an event per call). After a stall
 it catches up on the missed deadlines at once, up to :data:`MAX_LAG_NS`, so the count of
-messages holds. Under ``use_sim_time`` the thread still wakes at ``rate_hz`` of wall time but
-publishes only when the ROS clock has advanced by a period.
+messages holds. Under ``use_sim_time`` the instants are those of the ROS clock: the thread
+wakes when the clock moves (a jump callback) and publishes the value at the clock's instant
+once a period has passed since the last one, and the values at every period in between, so
+that it keeps ``rate_hz`` of simulated time however fast the clock runs (a jump beyond
+:data:`MAX_SIM_CATCH_UP_NS` or back publishes the new instant alone). ``start_subscribers`` holds
+the first message until each topic has that many matched subscriptions, so that in a
+simulated run a recorder misses nothing.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -61,6 +68,14 @@ NODE_SPECS: dict[str, ParamSpec] = {
             bool,
             "start a run at the first valid clock reading; false: wait for ~/start",
         ),
+        ParamSpec(
+            "start_subscribers",
+            int,
+            "the first message waits until voltage_cmd and generator_output each have this "
+            "many matched subscriptions; 0 = at once",
+            minimum=0,
+            maximum=1000,
+        ),
     )
 }
 #: Every parameter of the node.
@@ -69,6 +84,12 @@ QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: How far behind its deadlines the publishing thread may fall and still catch up (publishing
 #: the missed ticks at once, each with the value at its clock time); beyond it, it skips them.
 MAX_LAG_NS = 100_000_000
+#: Under use_sim_time, the longest step of the clock whose periods are filled in; after a longer
+#: one the node publishes the new instant alone.
+MAX_SIM_CATCH_UP_NS = 1_000_000_000
+#: Under use_sim_time, how long the thread waits for the clock to move before it looks again
+#: (a change of use_sim_time, a shutdown).
+SIM_WAIT = 0.1
 
 
 class WaveformNode(Node):
@@ -85,7 +106,8 @@ class WaveformNode(Node):
         self._generator = Generator(settings)
         self._period_ns = _period_ns(values["rate_hz"])
         self._epoch_ns: int | None = None
-        self._last_sim_ns: int | None = None
+        self._last_tick_ns: int | None = None  # under use_sim_time, the last instant published
+        self._holding = values["start_subscribers"] > 0
         self._voltage_pub = self.create_publisher(Float64, "voltage_cmd", QOS)
         self._generator_pub = self.create_publisher(Float64, "generator_output", QOS)
         self.create_service(Trigger, "~/start", self._on_start)
@@ -98,6 +120,13 @@ class WaveformNode(Node):
             + ("" if values["autostart"] else "; waiting for ~/start")
         )
         self._halt = threading.Event()
+        self._moved = threading.Event()
+        self._jump = self.get_clock().create_jump_callback(
+            JumpThreshold(
+                min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1)
+            ),
+            post_callback=lambda jump: self._moved.set(),
+        )
         self._thread = threading.Thread(
             target=self._loop, name="waveform_node publisher", daemon=True
         )
@@ -107,6 +136,7 @@ class WaveformNode(Node):
         """Stop the publishing thread, then destroy the node."""
         self._halt.set()
         self._thread.join()
+        self._jump.unregister()
         super().destroy_node()
 
     # --- time --------------------------------------------------------------------------------
@@ -125,6 +155,12 @@ class WaveformNode(Node):
     def _loop(self) -> None:
         deadline = time.monotonic_ns()
         while not self._halt.is_set():
+            if self.get_clock().ros_time_is_active:
+                self._moved.wait(SIM_WAIT)
+                self._moved.clear()
+                self._guarded(self._tick_sim)
+                deadline = time.monotonic_ns()
+                continue
             wait = deadline - time.monotonic_ns()
             if wait > 0 and self._halt.wait(wait * 1e-9):
                 return
@@ -132,28 +168,57 @@ class WaveformNode(Node):
             now = time.monotonic_ns()
             if now - deadline > MAX_LAG_NS:  # stalled too long to catch up: start afresh
                 deadline = now + self._period_ns
-            try:
-                self._tick()
-            except Exception:
-                if not self.context.ok():
-                    return
+            self._guarded(self._tick)
+
+    def _guarded(self, tick: Callable[[], None]) -> None:
+        try:
+            tick()
+        except Exception:
+            if self.context.ok():
                 raise
 
+    def _held(self) -> bool:
+        """Whether start_subscribers still holds the first message back."""
+        if self._holding:
+            wanted = self._values["start_subscribers"]
+            self._holding = any(
+                p.get_subscription_count() < wanted
+                for p in (self._voltage_pub, self._generator_pub)
+            )
+        return self._holding
+
     def _tick(self) -> None:
-        clock = self.get_clock()
-        now_ns = clock.now().nanoseconds
+        """One tick of the steady clock: the value at the node clock's time now."""
+        now_ns = self.get_clock().now().nanoseconds
         with self._lock:
             t = self._seconds(now_ns)
-            if t is None:
+            if t is None or self._held():
                 return
-            if clock.ros_time_is_active:
-                last = self._last_sim_ns
-                if last is not None and last <= now_ns < last + self._period_ns:
-                    return
-                self._last_sim_ns = now_ns
             out = self._generator.output(t)
-        self._voltage_pub.publish(Float64(data=out.command))
-        self._generator_pub.publish(Float64(data=out.generator))
+        self._publish(out.command, out.generator)
+
+    def _tick_sim(self) -> None:
+        """The ROS clock moved: the value at its instant, and at every period since the last
+        one published (so a clock faster than real time, or one that moves in coarse steps,
+        still gets rate_hz of its time); nothing until a period has passed."""
+        now_ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            if self._seconds(now_ns) is None or self._held():
+                return
+            last, period = self._last_tick_ns, self._period_ns
+            if last is not None and 0 <= now_ns - last < period:
+                return
+            instants = [now_ns]
+            if last is not None and period <= now_ns - last <= MAX_SIM_CATCH_UP_NS:
+                instants = list(range(last + period, now_ns, period)) + instants
+            self._last_tick_ns = now_ns
+            outputs = [self._generator.output((i - self._epoch_ns) * 1e-9) for i in instants]
+        for out in outputs:
+            self._publish(out.command, out.generator)
+
+    def _publish(self, command: float, generator: float) -> None:
+        self._voltage_pub.publish(Float64(data=command))
+        self._generator_pub.publish(Float64(data=generator))
 
     # --- services ----------------------------------------------------------------------------
 
