@@ -1,5 +1,6 @@
-"""A writer SIGKILLed mid-run, then ``pfh-bag repair``: the bag is complete for rosbags and
-holds every message older than flush_period before the kill. Bad input to ``pfh-bag``."""
+"""A writer SIGKILLed mid-run, then ``pfh-bag repair``: the bag is complete for rosbags and for
+rosbag2's own decoding (test/rosbag2_yaml.py) and holds every message older than flush_period
+before the kill. Bad input to ``pfh-bag``."""
 
 import signal
 import subprocess
@@ -9,6 +10,7 @@ import time
 
 import pytest
 import yaml
+from rosbag2_yaml import check_bag
 from rosbags.highlevel import AnyReader
 from support import run_tool
 
@@ -24,7 +26,7 @@ WRITER = textwrap.dedent("""
     Float64 = store.types["std_msgs/msg/Float64"]
     writer = BagWriter(sys.argv[1], WriterOptions(compression="zstd", chunk_size=1 << 20,
                                                   flush_period=float(sys.argv[2])))
-    writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
+    writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64", sys.argv[3])
     writer.add_metadata("pfh_ros", {"version": "test"})
     print("ready", flush=True)
     i = 0
@@ -41,10 +43,10 @@ def pfh_bag(*args):
     return run_tool("pfh-bag", *args)
 
 
-def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(tmp_path):
+def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(tmp_path, qos_yaml):
     bag = tmp_path / "killed"
     writer = subprocess.Popen(
-        [sys.executable, "-c", WRITER, str(bag), str(FLUSH_PERIOD)],
+        [sys.executable, "-c", WRITER, str(bag), str(FLUSH_PERIOD), qos_yaml],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -72,6 +74,9 @@ def test_sigkilled_writer_then_repair_keeps_everything_older_than_flush_period(t
     assert meta["message_count"] == len(values)
     assert meta["topics_with_message_count"][0]["message_count"] == len(values)
     assert meta["custom_data"] == {"pfh_ros.version": "test"}
+    decoded = check_bag(bag)  # what rosbag2 reads of metadata.yaml and the repaired file
+    assert decoded.message_count == len(values)
+    assert decoded.topics[0].offered_qos_profiles == yaml.safe_load(qos_yaml)
     assert pfh_bag("repair", bag).stdout.startswith(f"{bag}: complete, nothing to repair")
 
 
@@ -93,6 +98,7 @@ def test_repair_of_a_bare_truncated_mcap(tmp_path, make_cdr, write_bag):
         assert reader.message_count == kept
         for connection, _, raw in reader.messages():
             reader.deserialize(raw, connection.msgtype)
+    assert check_bag(file).message_count == kept
 
 
 def test_cli_bad_input_exits_2_with_one_line(tmp_path):

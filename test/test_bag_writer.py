@@ -1,19 +1,24 @@
 """The bag writer's output, read by independent readers: rosbags (AnyReader) and mcap with
-mcap_ros2's decoder; plus what rosbag2's format requires of metadata.yaml and the channels."""
+mcap_ros2's decoder; plus what rosbag2's format requires of metadata.yaml and the channels, held
+against rosbag2's own decoding (test/rosbag2_yaml.py, ported from rosbag2 jazzy), and
+``pfh-bag info`` against ``ros2 bag info``'s layout (format_bag_metadata.cpp)."""
 
 import os
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rosbag2_yaml import Rosbag2Error, check_bag, read_mcap_metadata, read_metadata_yaml
 from rosbags.highlevel import AnyReader
 from support import rosbag2_reference, writer_options
 
-from pfh_ros.bag import BagError, BagReader, BagWriter
+from pfh_ros.bag import BagError, BagReader, BagWriter, repair
+from pfh_ros.bag.info import format_bag_info
 
 TOPICS = {"/stage_displacements": "joint", "/voltage_cmd": "float", "/diagnostics": "diag"}
 T0 = 1_700_000_000_000_000_000
@@ -201,3 +206,100 @@ def test_full_disk_stops_with_a_clear_error_and_keeps_what_reached_the_disk(tmp_
     assert not (tmp_path / "full" / "metadata.yaml").exists()
     with pytest.raises(BagError, match="repair"):
         BagReader(tmp_path / "full" / "full_0.mcap")
+
+
+def test_rosbag2_decodes_metadata_yaml_the_rosbag2_record_and_the_channels(
+    tmp_path, write_test_bag, qos_yaml
+):
+    bag = tmp_path / "decoded"
+    write_test_bag(bag, count=300, chunk_size=1024, max_file_size=8192)
+    offered = yaml.safe_load(qos_yaml)
+    top = check_bag(bag)
+    assert top.version == 9 and top.message_count == 900 and top.ros_distro == "jazzy"
+    assert [t.name for t in top.topics] == list(TOPICS)
+    assert all(t.offered_qos_profiles == offered for t in top.topics)
+    assert all(t.type_description_hash.startswith("RIHS01_") for t in top.topics)
+    assert top.custom_data == {"pfh_ros.parameters./actuator_node": "model:\n  d33: 1.334e-07\n"}
+    assert len(top.relative_file_paths) > 2
+    for name in top.relative_file_paths:
+        inner = read_mcap_metadata(bag / name)
+        assert inner.version == 9
+        assert {t.name: t.offered_qos_profiles for t in inner.topics} == {
+            topic: offered for topic in TOPICS
+        }
+    # The MCAP channel keeps the text: rosbag2 dumps the sequence (mcap_storage.cpp 936-937).
+    with open(bag / top.relative_file_paths[0], "rb") as stream:
+        channels = make_reader(stream).get_summary().channels.values()
+        assert {c.metadata["offered_qos_profiles"] for c in channels} == {qos_yaml}
+
+
+def test_a_string_where_version_9_has_a_sequence_is_refused_and_repair_rewrites_it(
+    tmp_path, write_test_bag
+):
+    bag = tmp_path / "old"
+    write_test_bag(bag, count=5)
+    text = (bag / "metadata.yaml").read_text()
+    meta = yaml.safe_load(text)
+    for topic in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        profiles = topic["topic_metadata"]["offered_qos_profiles"]
+        topic["topic_metadata"]["offered_qos_profiles"] = yaml.safe_dump(profiles)
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    # What earlier versions wrote: rosbags reads it, rosbag2 does not.
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == 15
+    with pytest.raises(Rosbag2Error, match="Exception on parsing info file"):
+        read_metadata_yaml(bag)
+    with pytest.raises(BagError, match="offered_qos_profiles.*pfh-bag repair"):
+        BagReader(bag)
+    assert repair(bag).metadata_written
+    assert check_bag(bag).message_count == 15
+
+
+def test_a_qos_policy_rmw_does_not_know_is_caught_by_the_decoder(tmp_path, write_bag, make_cdr):
+    # The decoder can fail: rmw_qos_reliability_policy_from_str("Reliable") is UNKNOWN.
+    zero = {"sec": 0, "nsec": 0}
+    profile = dict(history="keep_last", depth=1, reliability="Reliable", durability="volatile")
+    profile.update(deadline=zero, lifespan=zero, liveliness="automatic")
+    profile.update(liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+    data, type_name = make_cdr("float", 0)
+    write_bag(tmp_path / "bad", [("/x", type_name, data, 1, 1)], yaml.safe_dump([profile]))
+    with pytest.raises(Rosbag2Error, match="unknown QoS policies"):
+        check_bag(tmp_path / "bad")
+
+
+def test_info_prints_what_ros2_bag_info_prints(tmp_path, write_bag, make_cdr, monkeypatch):
+    monkeypatch.setenv("TZ", "UTC")
+    time.tzset()
+    try:
+        data, type_name = make_cdr("float", 1)
+        messages = [
+            ("/voltage_cmd", type_name, data, T0 + i * 250_000_000 + 7, T0) for i in range(5)
+        ]
+        write_bag(tmp_path / "shown", messages)
+        out = format_bag_info(tmp_path / "shown")
+        size = sum(p.stat().st_size for p in (tmp_path / "shown").iterdir())
+        single = format_bag_info(tmp_path / "shown" / "shown_0.mcap")
+        file_size = (tmp_path / "shown" / "shown_0.mcap").stat().st_size
+    finally:
+        monkeypatch.delenv("TZ")
+        time.tzset()
+    # Written out by hand from format_bag_metadata.cpp 232-278 (T0 is Nov 14 2023 22:13:20 UTC).
+    lines = [
+        "",
+        "Files:             shown_0.mcap",
+        f"Bag size:          {size / 1024:.1f} KiB",
+        "Storage id:        mcap",
+        "ROS Distro:        jazzy",
+        "Duration:          1.000000000s",
+        "Start:             Nov 14 2023 22:13:20.000000007 (1700000000.000000007)",
+        "End:               Nov 14 2023 22:13:21.000000007 (1700000001.000000007)",
+        "Messages:          5",
+        "Topic information: Topic: /voltage_cmd | Type: std_msgs/msg/Float64 | Count: 5 | "
+        "Serialization Format: cdr",
+        "Service:           0",
+        "Service information: ",
+    ]
+    assert out == "\n".join(lines)
+    lines[1] = f"Files:             {tmp_path / 'shown' / 'shown_0.mcap'}"
+    lines[2] = f"Bag size:          {file_size / 1024:.1f} KiB"
+    assert single == "\n".join(lines)

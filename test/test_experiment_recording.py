@@ -11,6 +11,7 @@ import rclpy
 import yaml
 from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
+from rosbag2_yaml import check_bag
 from rosutil import executable, start, stop, wait_for
 from std_srvs.srv import Trigger
 from support import VENV_BIN
@@ -73,6 +74,7 @@ def record(folder, nodes, topics, seconds):
     assert [status for status, _, _ in results] == [0] * len(results), [
         err for _, _, err in results
     ]
+    check_bag(folder / "experiment")  # what rosbag2 decodes of it (test/rosbag2_yaml.py)
     return folder / "experiment"
 
 
@@ -141,3 +143,4 @@ def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     assert report["rms_error_percent"] < 1.0
     bags = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (bags[0] / "fig2_tracking.png").exists()
+    assert check_bag(bags[0]).message_count > 1500

@@ -12,6 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbag2_yaml import check_bag
 from rosbags.highlevel import AnyReader
 from rosutil import executable, spinning_node, start, stop, wait_for
 from sensor_msgs.msg import JointState
@@ -107,6 +108,11 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
         qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
     assert received == sent
     assert qos["/voltage_cmd"].reliability.name == "RELIABLE"
+    # rosbag2's decoding of metadata.yaml and the file: the publisher's offer as DDS reports
+    # it (history unknown, durations infinite with Fast DDS), one profile per publisher.
+    decoded = {t.name: t.offered_qos_profiles for t in check_bag(bag).topics}
+    (offer,) = decoded["/voltage_cmd"]
+    assert (offer["reliability"], offer["durability"]) == ("reliable", "volatile")
 
     with open(bag / "bag_0.mcap", "rb") as stream:
         mcap = make_reader(stream, decoder_factories=[DecoderFactory()])
@@ -335,3 +341,4 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
     assert values[:old_enough] == [0.5 * k for k in range(old_enough)]
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["custom_data"]["pfh_ros.recorder"] == "/recorder_node"
+    check_bag(bag)

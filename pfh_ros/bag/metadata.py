@@ -4,6 +4,13 @@ The field names and order follow rosbag2_storage's ``yaml.hpp`` (``convert<BagMe
 ``qos.cpp`` (``convert<Rosbag2QoS>``, version 9: policies as strings, durations as
 ``{sec, nsec}``). One helper builds the mapping, :func:`dump_metadata_yaml` writes
 ``metadata.yaml``, :func:`serialized_metadata` the text of the MCAP ``rosbag2`` record.
+
+A topic's ``offered_qos_profiles`` has two forms, as in rosbag2 jazzy: in the MCAP channel
+metadata it is text (``serialize_rclcpp_qos_vector``: the sequence of profiles dumped to YAML),
+in ``metadata.yaml`` and the ``rosbag2`` record (version 9) it is the YAML sequence itself
+(``convert<TopicMetadata>::encode``); a string there is what rosbag2 refuses with "Exception on
+parsing info file". :class:`TopicInfo` keeps the text; :meth:`BagInfo.as_dict` writes the
+sequence.
 """
 
 from __future__ import annotations
@@ -57,6 +64,34 @@ def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
             )
         ordered.append({k: profile[k] for k in QOS_KEYS})
     return yaml.safe_dump(ordered, sort_keys=False, default_flow_style=False)
+
+
+def qos_profiles(text: str) -> list[dict[str, Any]]:
+    """The profiles of an ``offered_qos_profiles`` text as the YAML sequence version 9 writes
+    (an empty text: no profiles); a :class:`~pfh_ros.bag.errors.BagError` if it is not one."""
+    try:
+        profiles = yaml.safe_load(text) if text else []
+    except yaml.YAMLError as error:
+        raise BagError(f"offered_qos_profiles is not YAML: {error}") from None
+    if not isinstance(profiles, list) or not all(isinstance(p, dict) for p in profiles):
+        raise BagError(f"offered_qos_profiles {text!r} is not a sequence of QoS profiles")
+    return [dict(p) for p in profiles]
+
+
+def _topic_qos_text(meta: Mapping[str, Any], version: int, path: str) -> str:
+    """A topic's ``offered_qos_profiles`` read from ``metadata.yaml`` as text: a sequence from
+    version 9 on and a string before, as rosbag2's ``convert<TopicMetadata>::decode`` takes
+    them."""
+    value = meta.get("offered_qos_profiles")
+    if version < 9:
+        return value or ""
+    if not isinstance(value, list):
+        raise BagError(
+            f"{path}: topic {meta['name']}: offered_qos_profiles is a {type(value).__name__}, "
+            "where a version 9 metadata.yaml has a sequence of QoS profiles (rosbag2 refuses "
+            "it: 'Exception on parsing info file'); 'pfh-bag repair' rewrites it"
+        )
+    return qos_profiles_yaml(value) if value else ""
 
 
 @dataclass
@@ -129,7 +164,7 @@ class BagInfo:
                         "name": t.name,
                         "type": t.type,
                         "serialization_format": t.serialization_format,
-                        "offered_qos_profiles": t.offered_qos_profiles,
+                        "offered_qos_profiles": qos_profiles(t.offered_qos_profiles),
                         "type_description_hash": t.type_description_hash,
                     },
                     "message_count": t.message_count,
@@ -220,7 +255,7 @@ def load_metadata_yaml(folder: str | Path) -> BagInfo:
                 name=meta["name"],
                 type=meta["type"],
                 serialization_format=meta["serialization_format"],
-                offered_qos_profiles=meta.get("offered_qos_profiles") or "",
+                offered_qos_profiles=_topic_qos_text(meta, version, path),
                 type_description_hash=meta.get("type_description_hash") or "",
                 message_count=entry["message_count"],
             )

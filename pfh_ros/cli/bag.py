@@ -1,6 +1,6 @@
 """``pfh-bag``: look at, repair and replay rosbag2 MCAP bags.
 
-``pfh-bag info BAG`` prints what the bag holds (like ``ros2 bag info``); ``pfh-bag repair BAG``
+``pfh-bag info BAG`` prints what ``ros2 bag info`` prints for the bag; ``pfh-bag repair BAG``
 completes a bag left by a killed recorder; ``pfh-bag play BAG`` runs replay_node on it (the only
 subcommand that needs ROS: rclpy is imported for it alone). A bag that cannot be read exits with
 status 2 and a one-line message.
@@ -25,7 +25,7 @@ CLOCK_HZ = 40.0  # the frequency of `pfh-bag play --clock` without a value (as `
 
 def _info(args: argparse.Namespace) -> int:
     """``pfh-bag info``: print what the bag holds."""
-    print(format_bag_info(args.bag))
+    print(format_bag_info(args.bag, custom_data=args.custom_data))
     return 0
 
 
@@ -89,6 +89,11 @@ def parser() -> argparse.ArgumentParser:
     commands = top.add_subparsers(dest="command", required=True)
     info = commands.add_parser("info", help="print what a bag holds")
     info.add_argument("bag", help="a bag folder or a .mcap file")
+    info.add_argument(
+        "--custom-data",
+        action="store_true",
+        help="also print the bag's custom data (ros2 bag info does not)",
+    )
     info.set_defaults(run=_info)
     fix = commands.add_parser("repair", help="complete a bag left by a killed recorder")
     fix.add_argument("bag", help="a bag folder or a .mcap file")
