@@ -89,43 +89,6 @@ def read_yaml(path: str | Path) -> Any:
     return parse_yaml(text, str(path))
 
 
-def ros_parameters(document: Any, source: str = "") -> dict[str, Any]:
-    """The ``ros__parameters`` mapping of a ROS 2 parameter file.
-
-    A parameter file maps node names (or ``/**``) to ``{ros__parameters: {...}}``; a file
-    holding a bare mapping of parameters is taken as it is. Where several node sections
-    exist, they are merged in file order, as rcl applies them to a node matching all.
-    """
-    if not isinstance(document, Mapping):
-        raise ConfigError(source, "expected a mapping of parameters")
-    sections = [
-        v["ros__parameters"]
-        for v in document.values()
-        if isinstance(v, Mapping) and "ros__parameters" in v
-    ]
-    if not sections:
-        return dict(document)
-    merged: dict[str, Any] = {}
-    for section in sections:
-        if not isinstance(section, Mapping):
-            raise ConfigError(source, "ros__parameters must be a mapping")
-        merged.update(section)
-    return merged
-
-
-def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested mappings to ROS-style dotted names: ``{"model": {"d33": x}}`` becomes
-    ``{"model.d33": x}``."""
-    flat: dict[str, Any] = {}
-    for key, value in mapping.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
-
-
 #: The key under a node name that holds its parameters (rcl takes any key beginning so).
 PARAMS_KEY = "ros__parameters"
 _TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())

@@ -25,7 +25,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pfh_ros.config import ParamSpec, config_path, flatten, read_yaml, ros_parameters
+from pfh_ros.config import (
+    ACTUATOR_NODE,
+    FOXGLOVE_NODE,
+    RECORDER_NODE,
+    REPLAY_NODE,
+    WAVEFORM_NODE,
+    ParamSpec,
+    config_path,
+    package_parameters,
+    read_yaml,
+)
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 SECTION = re.compile(
@@ -36,12 +46,14 @@ _KIND = {float: "double", int: "integer", bool: "bool", str: "string"}
 
 @dataclass(frozen=True)
 class Table:
-    """One generated table: the specs of some keys of a config file, under ``prefix``."""
+    """One generated table: the specs of some keys of a config file, under ``prefix``; a
+    node's parameter file is read for ``node``, a tool's own file (``node`` empty) as it is."""
 
     file: str
     name: str
     prefix: str
     specs: Mapping[str, ParamSpec]
+    node: str = ""
 
 
 def tables() -> list[Table]:
@@ -65,17 +77,17 @@ def tables() -> list[Table]:
     model = {k: v for k, v in MODEL_SPECS.items() if k not in NONIDEAL_SPECS}
     waveform = {**WAVEFORM_SPECS, **GENERATOR_SPECS}
     return [
-        Table("actuator.yaml", "device", "", DEVICE_SPECS),
-        Table("actuator.yaml", "model", f"{SECTION}.", model),
-        Table("actuator.yaml", "nonideal", f"{SECTION}.", NONIDEAL_SPECS),
-        Table("actuator.yaml", "servo", "servo.", SERVO_SPECS),
-        Table("waveform.yaml", "generator", "", waveform),
-        Table("waveform.yaml", "node", "", NODE_SPECS),
-        Table("recorder.yaml", "recorder", "", RECORDER_SPECS),
-        Table("recorder.yaml", "storage", "storage.", STORAGE_SPECS),
-        Table("replay.yaml", "replay", "", REPLAY_SPECS),
-        Table("foxglove.yaml", "foxglove", "", FOXGLOVE_SPECS),
-        Table("foxglove.yaml", "visual_scale", SCALE_PREFIX, SCALE_SPECS),
+        Table("actuator.yaml", "device", "", DEVICE_SPECS, ACTUATOR_NODE),
+        Table("actuator.yaml", "model", f"{SECTION}.", model, ACTUATOR_NODE),
+        Table("actuator.yaml", "nonideal", f"{SECTION}.", NONIDEAL_SPECS, ACTUATOR_NODE),
+        Table("actuator.yaml", "servo", "servo.", SERVO_SPECS, ACTUATOR_NODE),
+        Table("waveform.yaml", "generator", "", waveform, WAVEFORM_NODE),
+        Table("waveform.yaml", "node", "", NODE_SPECS, WAVEFORM_NODE),
+        Table("recorder.yaml", "recorder", "", RECORDER_SPECS, RECORDER_NODE),
+        Table("recorder.yaml", "storage", "storage.", STORAGE_SPECS, RECORDER_NODE),
+        Table("replay.yaml", "replay", "", REPLAY_SPECS, REPLAY_NODE),
+        Table("foxglove.yaml", "foxglove", "", FOXGLOVE_SPECS, FOXGLOVE_NODE),
+        Table("foxglove.yaml", "visual_scale", SCALE_PREFIX, SCALE_SPECS, FOXGLOVE_NODE),
         Table("sim.yaml", "sim", "", SIM_SPECS),
         Table("experiment.yaml", "experiment", "", EXPERIMENT_SPECS),
         Table("analyze.yaml", "analyze", "", ANALYZE_SPECS),
@@ -84,10 +96,12 @@ def tables() -> list[Table]:
     ]
 
 
-def config_values(file: str) -> dict[str, Any]:
-    """The parameters of ``config/<file>`` under ROS-style dotted names."""
-    path = config_path(file)
-    return flatten(ros_parameters(read_yaml(path) or {}, str(path)))
+def config_values(file: str, node: str = "") -> dict[str, Any]:
+    """The parameters of ``config/<file>`` under ROS-style dotted names: those it gives
+    ``node``, or for a tool's own file (``node`` empty) its mapping."""
+    if node:
+        return package_parameters(file, node)
+    return dict(read_yaml(config_path(file)) or {})
 
 
 def _value_text(value: Any) -> str:
@@ -117,7 +131,7 @@ def _cell(text: str) -> str:
 
 def render(table: Table) -> str:
     """The Markdown rows of ``table``: key, type, unit, allowed values, default, meaning."""
-    defaults = config_values(table.file)
+    defaults = config_values(table.file, table.node)
     rows = [
         "| key | type | unit | allowed | default | meaning |",
         "|---|---|---|---|---|---|",

@@ -7,8 +7,7 @@ import re
 import pytest
 from support import REPO
 
-from pfh_ros.config import flatten, read_yaml, ros_parameters
-from pfh_ros.docs import SECTION, stale, tables
+from pfh_ros.docs import SECTION, config_values, stale, tables
 
 #: The file whose schema an overlay's keys belong to.
 OVERLAYS = {"actuator_realistic.yaml": "actuator.yaml"}
@@ -19,14 +18,15 @@ def test_every_generated_table_is_up_to_date():
 
 
 def test_every_config_key_has_a_spec():
-    known = {}
+    known, nodes = {}, {}
     for table in tables():
         known.setdefault(table.file, set()).update(table.prefix + name for name in table.specs)
+        nodes[table.file] = table.node
     unspecified = set()
     for path in sorted((REPO / "config").glob("*.yaml")):
-        keys = flatten(ros_parameters(read_yaml(path) or {}, str(path)))
         schema = OVERLAYS.get(path.name, path.name)
         assert schema in known, f"{path.name}: no table covers this file"
+        keys = config_values(path.name, nodes[schema])
         unspecified |= {(schema, key) for key in keys if key not in known[schema]}
     assert unspecified == set()
 

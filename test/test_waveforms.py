@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from pfh_ros.config import ConfigError, config_path, read_yaml, ros_parameters
+from pfh_ros.config import WAVEFORM_NODE, ConfigError, package_parameters
 from pfh_ros.waveform.generator import SETTING_NAMES, Generator, GeneratorSettings
 from pfh_ros.waveform.shapes import Waveform, load_drive
 
@@ -18,7 +18,7 @@ TWO_PI = 2.0 * math.pi
 
 def base_values() -> dict:
     """The generator's settings from config/waveform.yaml (the node's own keys left out)."""
-    values = ros_parameters(read_yaml(config_path("waveform.yaml")))
+    values = package_parameters("waveform.yaml", WAVEFORM_NODE)
     return {k: v for k, v in values.items() if k in SETTING_NAMES}
 
 

@@ -27,13 +27,12 @@ from typing import TYPE_CHECKING
 
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import (
+    FOXGLOVE_NODE,
     ConfigError,
     ParamSpec,
     config_path,
-    flatten,
     load_settings,
-    read_yaml,
-    ros_parameters,
+    node_parameters,
 )
 
 if TYPE_CHECKING:
@@ -183,10 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def live_address(params: Sequence[Path] = ()) -> str:
     """What to open in the Foxglove app to watch foxglove_node with its settings: the package's
-    config/foxglove.yaml, overridden by each file of ``params`` in turn."""
-    settings: dict = {}
-    for path in (config_path("foxglove.yaml"), *params):
-        settings.update(flatten(ros_parameters(read_yaml(path), str(path))))
+    config/foxglove.yaml, and what the files of ``params`` give the node over it (read as rcl
+    reads them, :func:`~pfh_ros.config.node_parameters`)."""
+    settings = node_parameters("foxglove.yaml", params, FOXGLOVE_NODE).values
     layout = config_path("pfh_layout.json", kind="config/foxglove")
     return (
         f"live view: in Foxglove, open a connection to ws://{settings['host']}:{settings['port']}"

@@ -50,7 +50,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pfh_ros.config import ConfigError
+from pfh_ros.config import ACTUATOR_NODE, ConfigError
 from pfh_ros.device import (
     DEVICE_SPECS,
     ERROR,
@@ -69,7 +69,7 @@ from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoSettings
 from pfh_ros.trajectory import TrajectoryPoint
 
-NODE_NAME = "actuator_node"
+NODE_NAME = ACTUATOR_NODE
 MODEL_PREFIX = f"{SECTION}."
 SERVO_PREFIX = f"{SERVO_SECTION}."
 #: History depth of the published topics: how far a reliable subscriber may fall behind
@@ -176,7 +176,7 @@ class ActuatorNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
         super().__init__(node_name, **kwargs)
-        defaults = config_defaults("actuator.yaml")
+        defaults = config_defaults(self, "actuator.yaml")
         model = declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
         device = declare_from_specs(self, DEVICE_SPECS, defaults)
         servo = ServoSettings.from_mapping(

@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from pfh_ros.config import ConfigError, ParamSpec, config_path, flatten, read_yaml, ros_parameters
+from pfh_ros.config import ConfigError, ParamSpec, package_parameters
 from pfh_ros.nodes import stopping
 
 _TYPES = {
@@ -45,10 +45,10 @@ _ARRAY_TYPES = {
 }
 
 
-def config_defaults(file_name: str) -> dict[str, Any]:
-    """The flat (dotted) parameter values of an installed ``config/<file_name>``."""
-    path = config_path(file_name)
-    return flatten(ros_parameters(read_yaml(path), str(path)))
+def config_defaults(node: Node, file_name: str) -> dict[str, Any]:
+    """The flat (dotted) parameter values that the installed ``config/<file_name>`` gives
+    ``node`` by its name, read as rcl reads it (:func:`~pfh_ros.config.package_parameters`)."""
+    return package_parameters(file_name, node.get_fully_qualified_name())
 
 
 def descriptor(spec: ParamSpec, name: str | None = None) -> ParameterDescriptor:

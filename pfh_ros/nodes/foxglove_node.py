@@ -50,7 +50,7 @@ from std_msgs.msg import Float64, String
 from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.bag import BagError, message_definition
-from pfh_ros.config import ConfigError, ParamSpec, config_path
+from pfh_ros.config import FOXGLOVE_NODE, ConfigError, ParamSpec, config_path
 from pfh_ros.liveview import RateLimiter, UrdfError, frames, is_loopback, parse_joints
 from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.common import (
@@ -209,8 +209,8 @@ class FoxgloveNode(Node):
     """The live view; see the module docstring. Parameters: ``config/foxglove.yaml``."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__("foxglove_node", **kwargs)
-        defaults = config_defaults(CONFIG)
+        super().__init__(FOXGLOVE_NODE, **kwargs)
+        defaults = config_defaults(self, CONFIG)
         self.settings = declare_from_specs(self, FOXGLOVE_SPECS, defaults)
         self._scales = declare_from_specs(self, SCALE_SPECS, defaults, prefix=SCALE_PREFIX)
         for name in ("topics", "client_publish_topics"):

@@ -41,7 +41,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
-from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.config import RECORDER_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes.common import (
     NotSpun,
     adapted_qos,
@@ -226,8 +226,8 @@ class RecorderNode(Node):
     """The recorder; see the module docstring. Parameters: ``config/recorder.yaml``."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__("recorder_node", **kwargs)
-        defaults = config_defaults(CONFIG)
+        super().__init__(RECORDER_NODE, **kwargs)
+        defaults = config_defaults(self, CONFIG)
         self.settings = declare_from_specs(self, RECORDER_SPECS, defaults)
         self.storage = declare_from_specs(self, STORAGE_SPECS, defaults, prefix="storage.")
         for name in ("topics", "parameters_from"):

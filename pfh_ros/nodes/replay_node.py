@@ -26,7 +26,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagReader
-from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.config import REPLAY_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes import stopping
 from pfh_ros.nodes.common import (
     adapted_qos,
@@ -108,8 +108,8 @@ class ReplayNode(Node):
     """The player; see the module docstring. Parameters: ``config/replay.yaml``."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__("replay_node", **kwargs)
-        self.settings = declare_from_specs(self, REPLAY_SPECS, config_defaults(CONFIG))
+        super().__init__(REPLAY_NODE, **kwargs)
+        self.settings = declare_from_specs(self, REPLAY_SPECS, config_defaults(self, CONFIG))
         if not self.settings["bag"]:
             raise ConfigError("bag", "no bag given: set the bag folder or .mcap file to play")
         try:

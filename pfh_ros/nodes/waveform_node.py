@@ -38,7 +38,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.config import WAVEFORM_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
 from pfh_ros.waveform.generator import (
     GENERATOR_SPECS,
@@ -48,7 +48,7 @@ from pfh_ros.waveform.generator import (
 )
 from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 
-NODE_NAME = "waveform_node"
+NODE_NAME = WAVEFORM_NODE
 CONFIG_FILE = "waveform.yaml"
 
 NODE_SPECS: dict[str, ParamSpec] = {
@@ -97,7 +97,7 @@ class WaveformNode(Node):
 
     def __init__(self, **kwargs: Any):
         super().__init__(NODE_NAME, **kwargs)
-        defaults = config_defaults(CONFIG_FILE)
+        defaults = config_defaults(self, CONFIG_FILE)
         values = declare_from_specs(self, PARAMETER_SPECS, defaults)
         settings = GeneratorSettings.from_mapping({k: values[k] for k in SETTING_NAMES})
         self._values = values

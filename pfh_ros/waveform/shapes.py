@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from pfh_ros.config import (
+    WAVEFORM_NODE,
     ConfigError,
     ParamSpec,
     check_mapping,
     config_path,
-    read_yaml,
-    ros_parameters,
+    read_parameter_files,
 )
 
 
@@ -340,9 +340,10 @@ AMPLIFIER_GAIN = ParamSpec(
 
 def load_drive(path: str | Path | None = None) -> tuple[Waveform, float]:
     """The generator's waveform and the amplifier gain from a waveform parameter file
-    (default: ``config/waveform.yaml``). Keys of waveform_node's own are left to the node."""
+    (default: ``config/waveform.yaml``), read as rcl reads it for waveform_node
+    (:func:`~pfh_ros.config.read_parameter_files`). Keys of the node's own are left to it."""
     path = Path(path) if path is not None else config_path("waveform.yaml")
-    parameters = ros_parameters(read_yaml(path), str(path))
+    parameters = read_parameter_files([path], WAVEFORM_NODE).values
     try:
         generator = Waveform.from_mapping(
             {k: v for k, v in parameters.items() if k in WAVEFORM_SPECS}
