@@ -50,7 +50,7 @@ from pfh_ros.config import ACTUATOR_NODE, ConfigError, ParamSpec, check_mapping,
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel, kernel
-from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update
+from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_update, play
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.trajectory import InterpolatedTrajectory, MotionProfile, Reference, TrajectoryPoint
 
@@ -167,26 +167,9 @@ class ServoSettings:
 
 
 def static_gain(params: ActuatorParams, stage: str) -> float:
-    """The stage's displacement per effective stack volt at rest (m/V): the free stroke d33
-    (less where the flexure or a load spring loads the stack, through the fluid's stiffness
-    where it is compliant) times the stage's gain; creep as at its reference time (the
-    nominal displacement), the chamber sealed. The inverse of the feed-forward."""
-    p = params
-    g = p.flexure_gain * p.hydraulic_gain
-    stiffness = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
-    spring = p.load_stiffness * g**2
-    output_per_stack = 1.0
-    if spring > 0.0 and p.fluid_bulk_modulus > 0.0:
-        area_in = math.pi / 4.0 * p.input_piston_diameter**2
-        volume = math.pi / 4.0 * p.chamber_diameter**2 * p.chamber_depth
-        a = p.entrained_air_fraction
-        beta = 1.0 / ((1.0 - a) / p.fluid_bulk_modulus + a / p.air_pressure)
-        fluid = (p.flexure_gain * area_in) ** 2 * beta / volume
-        output_per_stack = fluid / (fluid + spring)
-    stack = p.transformer_ratio / (stiffness + spring * output_per_stack)
-    gains = p.stage_gains
-    index = STAGES.index(stage)
-    return stack * gains[index] * (output_per_stack if index == 2 else 1.0)
+    """The stage's displacement per effective stack volt at rest (m/V), the model's
+    :meth:`~pfh_ros.model.protocol.Model.static_gains`: the inverse of the feed-forward."""
+    return float(make_model(params).static_gains()[STAGES.index(stage)])
 
 
 class Compensator(Protocol):
@@ -301,9 +284,8 @@ class PrandtlIshlinskiiInverse:
         return float(np.interp(effective, outputs[::-1], corners[::-1]))
 
     def commit(self, voltage: float) -> None:
-        v = float(voltage)
-        self.z = np.maximum(v - self.r, np.minimum(v + self.r, self.z))
-        self.v = v
+        self.v = float(voltage)
+        play(self.z, self.r, self.v)
 
 
 def compensator(params: ActuatorParams) -> Compensator:
@@ -338,11 +320,13 @@ class Servo:
         self.dt = float(dt)
         self.v_min, self.v_max = float(v_min), float(v_max)
         self.slew = slew_rate_limit * self.dt if slew_rate_limit > 0.0 else math.inf
-        self.gain = static_gain(params, settings.stage)
+        model = make_model(params)
+        self.gain = float(model.static_gains()[settings.stage_index])
         self.compensator: Compensator = (
             compensator(params) if settings.feedforward == "hysteresis" else NoHysteresis()
         )
-        wn, zeta = dominant_mode(params) if settings.inverse_dynamics else (math.inf, 0.0)
+        mode = model.lowest_mode() if settings.inverse_dynamics else None
+        wn, zeta = (mode.angular_frequency, mode.damping_ratio) if mode else (math.inf, 0.0)
         self._damping, self._inertia = 2.0 * zeta / wn, 1.0 / wn**2
         self.saturations = 0
         self.integral = 0.0
@@ -502,22 +486,12 @@ class ServoController:
         return voltage
 
 
-def dominant_mode(params: ActuatorParams) -> tuple[float, float]:
-    """The model's lowest oscillating mode: natural frequency (rad/s) and damping ratio."""
-    model = make_model(params)
-    eigenvalues = np.linalg.eigvals(model.A)
-    oscillating = eigenvalues[np.abs(eigenvalues.imag) > 0.0]
-    if oscillating.size == 0:
-        return math.inf, 0.0
-    lowest = oscillating[np.argmin(np.abs(oscillating))]
-    return float(abs(lowest)), float(-lowest.real / abs(lowest))
-
-
 def reachable_stroke(
     params: ActuatorParams, stage: str, v_min: float, v_max: float
 ) -> tuple[float, float]:
     """The stage's positions at v_min and v_max through the static gain (m), low first."""
-    ends = sorted((static_gain(params, stage) * v_min, static_gain(params, stage) * v_max))
+    gain = static_gain(params, stage)
+    ends = sorted((gain * v_min, gain * v_max))
     return ends[0], ends[1]
 
 

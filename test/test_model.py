@@ -1,6 +1,8 @@
 """The model and its discretisation against independent references: docs/model.md's figures, the
 analytic second-order system, scipy's cont2discrete, and solve_ivp at tight tolerance."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import integrate, signal
@@ -59,6 +61,17 @@ def test_dynamics_match_model_md(params, f_n, zeta, eigen):
     assert m.damping_ratio == pytest.approx(zeta, abs=1e-4)
     eig = np.linalg.eigvals(m.A)
     assert eig[np.argmax(eig.imag)] == pytest.approx(eigen, abs=0.1)
+    (mode,) = m.modes()
+    assert m.lowest_mode() == mode
+    assert mode.frequency == pytest.approx(f_n, rel=1e-4)
+    assert mode.damping_ratio == pytest.approx(zeta, abs=1e-4)
+    assert mode.angular_frequency == pytest.approx(abs(eigen), rel=1e-6)
+
+
+def test_an_overdamped_stack_has_no_mode():
+    critical = 2.0 * math.sqrt(PAPER.psa_stiffness * PAPER.psa_mass)
+    model = ActuatorModel(PAPER.replace(psa_damping=1.01 * critical))
+    assert model.modes() == () and model.lowest_mode() is None
 
 
 def test_static_gain_is_d33_exactly_or_loaded_by_the_flexure(model):
@@ -75,6 +88,9 @@ def test_static_gain_is_d33_exactly_or_loaded_by_the_flexure(model):
 def test_dc_gain_of_each_stage_is_d33_times_the_stage_gain(model):
     np.testing.assert_allclose(
         model.dc_gain(), PAPER.d33 * np.array(PAPER.stage_gains), rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        model.static_gains(), PAPER.d33 * np.array(PAPER.stage_gains), rtol=1e-15
     )
 
 

@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate
+from scipy import integrate, linalg
 
 from pfh_ros.analysis.summary import hysteresis_width, table3
 from pfh_ros.config import ConfigError, config_path
 from pfh_ros.model.nonideal import NonidealModel, PrandtlIshlinskii
+from pfh_ros.model.nonideal.hysteresis import plays
 from pfh_ros.model.params import load_params
 
 PAPER = load_params()
@@ -165,6 +166,122 @@ def test_reflected_mass_mode_against_the_analytic_frequency(loading, fluid):
     f = np.linspace(0.5 * analytic, 1.5 * analytic, 2001)
     peak = f[np.argmax(abs(NonidealModel(params).frequency_response(f)[:, 2]))]
     assert peak == pytest.approx(analytic, rel=0.01)
+
+
+def reflected_modes(params):
+    """The oscillating modes (Hz, damping ratio) of the mechanics written here in physical
+    coordinates at the stack, as a quadratic eigenproblem M*s^2 + C*s + K solved by scipy:
+    one body (rigid fluid) or the stack and the output on the fluid's spring (chamber sealed)."""
+    p = params
+    k = p.psa_stiffness + (p.flexure_stiffness if p.flexure_loading else 0.0)
+    m_out, c_out, k_out = (
+        (p.output_piston_mass + p.load_mass) * G**2,
+        p.seal_viscous_friction * G**2,
+        p.load_stiffness * G**2,
+    )
+    if p.fluid_bulk_modulus == 0.0:
+        mass = np.array([[p.psa_mass + m_out]])
+        damping = np.array([[p.psa_damping + c_out]])
+        stiffness = np.array([[k + k_out]])
+    else:
+        volume = math.pi / 4 * p.chamber_diameter**2 * p.chamber_depth
+        area = math.pi / 4 * p.input_piston_diameter**2
+        kf = (p.flexure_gain * area) ** 2 * p.fluid_bulk_modulus / volume
+        mass = np.diag([p.psa_mass, m_out])
+        damping = np.diag([p.psa_damping, c_out])
+        stiffness = np.array([[k + kf, -kf], [-kf, kf + k_out]])
+    n = mass.shape[0]
+    companion = np.block([[np.zeros((n, n)), np.eye(n)], [-stiffness, -damping]])
+    eigenvalues = linalg.eigvals(
+        companion, np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), mass]])
+    )
+    upper = sorted(eigenvalues[eigenvalues.imag > 0], key=abs)
+    return [(abs(e) / (2 * math.pi), -e.real / abs(e)) for e in upper]
+
+
+@pytest.mark.parametrize("loading", [False, True])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"output_piston_mass": 2e-3},
+        {"output_piston_mass": 2e-3, "seal_viscous_friction": 0.5, "creep_per_decade": 0.015},
+        {"output_piston_mass": 2e-3, "load_mass": 1e-3, "fluid_bulk_modulus": 1.5e9},
+        {"output_piston_mass": 2e-3, "fluid_bulk_modulus": 1e8, "load_stiffness": 50.0},
+    ],
+)
+def test_the_models_modes_against_the_mechanics_solved_by_scipy(loading, changes):
+    """Creep adds only decaying states; with a 2 g piston the lowest mode is docs/nonideal.md's
+    reflected-mass mode (50 Hz, 63 Hz with the flexure's stiffness)."""
+    params = PAPER.replace(flexure_loading=loading, **changes)
+    modes = NonidealModel(params).modes()
+    expected = reflected_modes(params)
+    assert len(modes) == len(expected)
+    for mode, (frequency, zeta) in zip(modes, expected, strict=True):
+        assert mode.frequency == pytest.approx(frequency, rel=1e-6)
+        assert mode.damping_ratio == pytest.approx(zeta, rel=1e-5, abs=1e-12)
+    lowest = NonidealModel(params).lowest_mode()
+    assert lowest == modes[0]
+    if changes == {"output_piston_mass": 2e-3}:
+        assert lowest.frequency == pytest.approx(63.0 if loading else 50.0, rel=0.02)
+
+
+@pytest.mark.parametrize("fluid", [0.0, 1.5e9, 1e8])
+@pytest.mark.parametrize("spring", [0.0, 50.0])
+def test_static_gains_are_the_series_springs_without_hysteresis_or_creep(fluid, spring):
+    """Per effective stack volt: the stack against k (and the load spring k_L*G^2 behind the
+    fluid's k_f, in series), the output's share k_f/(k_f + k_L*G^2); hysteresis and creep
+    change the DC gain, not these."""
+    p = PAPER.replace(
+        fluid_bulk_modulus=fluid,
+        load_stiffness=spring,
+        flexure_loading=True,
+        output_piston_mass=2e-3,
+    )
+    k = p.psa_stiffness + p.flexure_stiffness
+    k_out = spring * G**2
+    share = 1.0
+    if fluid > 0.0 and spring > 0.0:
+        volume = math.pi / 4 * p.chamber_diameter**2 * p.chamber_depth
+        kf = (p.flexure_gain * math.pi / 4 * p.input_piston_diameter**2) ** 2 * fluid / volume
+        share = kf / (kf + k_out)
+    stack = p.transformer_ratio / (k + k_out * share)
+    expected = stack * np.array(p.stage_gains) * np.array([1.0, 1.0, share])
+    for changes in ({}, {"hysteresis_model": "bouc_wen", "creep_per_decade": 0.015}):
+        np.testing.assert_allclose(
+            NonidealModel(p.replace(**changes)).static_gains(), expected, rtol=1e-12
+        )
+
+
+def test_static_gains_hold_at_the_creep_reference_time_after_a_step():
+    """The nominal displacement: creep_start_time after a step from rest, the stack's ringing
+    long gone, each stage stands at static_gains times the step."""
+    params = PAPER.replace(creep_per_decade=0.015)
+    rate = 1e4
+    steps = int(round(params.creep_start_time * rate))
+    position = run(params, np.full(steps + 1, 100.0), rate, hold="zoh", start=0.0)
+    np.testing.assert_allclose(
+        position.stages.position[steps],
+        100.0 * NonidealModel(params).static_gains(),
+        rtol=1e-6,
+    )
+
+
+def test_the_play_operator_against_its_closed_form():
+    """A rise, a fall and a rise again from no memory: each play follows max(V - r, z) up,
+    min(V + r, z) down, its value frozen inside the band of width 2r."""
+    thresholds = np.array([0.5, 2.0, 5.0])
+    up, down, again = np.linspace(0, 8, 81), np.linspace(8, 3, 51)[1:], np.linspace(3, 6, 31)[1:]
+    z = plays(np.concatenate([up, down, again]), thresholds)
+    top = np.maximum(8.0 - thresholds, 0.0)
+    expected = np.concatenate(
+        [
+            np.maximum(up[:, None] - thresholds, 0.0),
+            np.minimum(down[:, None] + thresholds, top),
+            np.maximum(again[:, None] - thresholds, np.minimum(3.0 + thresholds, top)),
+        ]
+    )
+    np.testing.assert_allclose(z, expected, atol=1e-12)
 
 
 @pytest.mark.parametrize(

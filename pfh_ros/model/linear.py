@@ -21,7 +21,7 @@ from scipy import linalg, signal
 
 from pfh_ros.model.names import HOLDS
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import StageSignals, Trajectory, Triple
+from pfh_ros.model.protocol import Mode, StageSignals, Trajectory, Triple, oscillating_modes
 
 Hold = Literal["zoh", "foh"]
 
@@ -67,7 +67,22 @@ class ActuatorModel:
 
     def dc_gain(self) -> np.ndarray:
         """Displacement of each stage per volt at DC, shape ``(3,)`` (m/V)."""
+        return self.static_gains()
+
+    def static_gains(self) -> np.ndarray:
+        """Displacement of each stage per volt at rest, shape ``(3,)`` (m/V): the DC gain, as
+        the paper's model has neither hysteresis nor creep."""
         return self.static_gain * self.gains
+
+    def modes(self) -> tuple[Mode, ...]:
+        """The stack's mode (:attr:`natural_frequency`, :attr:`damping_ratio`) if it
+        oscillates: one or none."""
+        return oscillating_modes(self.A)
+
+    def lowest_mode(self) -> Mode | None:
+        """The stack's mode (None: overdamped)."""
+        modes = self.modes()
+        return modes[0] if modes else None
 
     def stage_signals(self, state: np.ndarray, voltage: np.ndarray | float) -> StageSignals:
         """Stage position, velocity and force from states of shape ``(..., 2)``."""

@@ -20,6 +20,7 @@ what :meth:`Model.rest_state` or :attr:`Stepper.state` gave it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Protocol
@@ -30,6 +31,30 @@ from pfh_ros.model.params import ActuatorParams
 
 #: Three floats, one per stage.
 Triple = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Mode:
+    """An oscillating mode of a model's linear part: a pair of complex eigenvalues
+    ``lambda = -zeta*w_n +- j*w_n*sqrt(1 - zeta^2)`` of its state matrix."""
+
+    #: Undamped natural frequency ``w_n/(2*pi) = |lambda|/(2*pi)`` (Hz).
+    frequency: float
+    #: Damping ratio ``zeta = -Re(lambda)/|lambda|``.
+    damping_ratio: float
+
+    @property
+    def angular_frequency(self) -> float:
+        """``w_n`` (rad/s)."""
+        return 2.0 * math.pi * self.frequency
+
+
+def oscillating_modes(a: np.ndarray) -> tuple[Mode, ...]:
+    """The oscillating modes of the state matrix ``a`` (its eigenvalues with a positive
+    imaginary part, one of each conjugate pair), lowest natural frequency first."""
+    eigenvalues = np.linalg.eigvals(a)
+    upper = sorted(eigenvalues[eigenvalues.imag > 0.0], key=abs)
+    return tuple(Mode(abs(e) / (2.0 * math.pi), -e.real / abs(e)) for e in upper)
 
 
 @dataclass(frozen=True)
@@ -54,6 +79,22 @@ class Model(Protocol):
     def dc_gain(self) -> np.ndarray:
         """Small-signal displacement of each stage per command volt at DC, shape ``(3,)``
         (m/V), as python-control's ``dcgain``."""
+        ...
+
+    def static_gains(self) -> np.ndarray:
+        """Displacement of each stage per effective stack volt at rest, shape ``(3,)`` (m/V):
+        the chain's statics alone, the voltage taken after the hysteresis, creep as at its
+        reference time (the nominal displacement), the chamber sealed. What a feed-forward
+        inverts; :meth:`dc_gain` is it with the hysteresis's initial slope and creep
+        settled."""
+        ...
+
+    def modes(self) -> tuple[Mode, ...]:
+        """The oscillating modes of the model's linear part, lowest first."""
+        ...
+
+    def lowest_mode(self) -> Mode | None:
+        """The oscillating mode of the lowest natural frequency (None: the model has none)."""
         ...
 
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:

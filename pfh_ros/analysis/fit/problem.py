@@ -13,7 +13,7 @@ import numpy as np
 from pfh_ros.analysis.fit.samples import Samples
 from pfh_ros.analysis.fit.settings import MODELS
 from pfh_ros.model.nonideal import NonidealModel
-from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii
+from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, plays
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
 
 
@@ -64,16 +64,6 @@ def predict(
         state = stepper.state
     trajectory = discrete.simulate(samples.voltage, state)
     return trajectory.stages.position[samples.index][:, samples.columns]
-
-
-def _plays(voltage: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
-    """The play operators' outputs for ``voltage`` from no memory, ``(len(voltage), n)``."""
-    z = np.full(thresholds.size, voltage[0])
-    out = np.empty((voltage.size, thresholds.size))
-    for k, v in enumerate(voltage):
-        z = np.maximum(v - thresholds, np.minimum(v + thresholds, z))
-        out[k] = z
-    return out
 
 
 class Problem:
@@ -233,8 +223,8 @@ class Problem:
             thresholds = PrandtlIshlinskii.from_params(
                 b.pi_operator_count, b.pi_threshold_max, b.pi_hysteretic_fraction
             ).thresholds
-            plays = _plays(s.voltage, thresholds)[s.index].mean(axis=1)
-            design = np.column_stack([v, plays, np.ones_like(v)])
+            mean_play = plays(s.voltage, thresholds)[s.index].mean(axis=1)
+            design = np.column_stack([v, mean_play, np.ones_like(v)])
             j = len(s.stages) - 1  # the last stage of the chain measured
             (w_linear, w_plays, _), *_ = np.linalg.lstsq(design, s.measured[:, j], rcond=None)
             total = w_linear + w_plays

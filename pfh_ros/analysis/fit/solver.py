@@ -16,14 +16,10 @@ from pfh_ros.analysis.fit.problem import Problem
 from pfh_ros.analysis.fit.report import Estimate, FitResult, rms_error
 from pfh_ros.analysis.fit.samples import Samples, longest_hold
 from pfh_ros.analysis.fit.settings import FitError
+from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
-
-
-def _stack_mode_hz(params: ActuatorParams) -> float:
-    stiffness = params.psa_stiffness + (params.flexure_stiffness if params.flexure_loading else 0)
-    return math.sqrt(stiffness / params.psa_mass) / (2.0 * math.pi)
 
 
 def _unit(name: str) -> str:
@@ -169,7 +165,7 @@ def _estimates(
                 note="not determined by this recording: left as configured",
             )
         )
-    stack = _stack_mode_hz(p)
+    stack = ActuatorModel(p).natural_frequency
     nyquist = 0.5 / problem.samples.dt
     out.append(
         Estimate(
@@ -191,13 +187,8 @@ def _load_mode(params: ActuatorParams) -> tuple[float, float]:
     """Frequency (Hz) and damping ratio of the slowest oscillatory mode with an output mass."""
     if params.output_piston_mass + params.load_mass == 0.0:
         return math.nan, math.nan
-    eig = np.linalg.eigvals(NonidealModel(params).A)
-    modes = eig[eig.imag > 0]
-    if modes.size == 0:
-        return math.nan, math.nan
-    slowest = modes[np.argmin(np.abs(modes))]
-    omega = abs(slowest)
-    return omega / (2 * math.pi), -slowest.real / omega
+    mode = NonidealModel(params).lowest_mode()
+    return (mode.frequency, mode.damping_ratio) if mode else (math.nan, math.nan)
 
 
 def _derived(problem: Problem, x: np.ndarray, cov: np.ndarray, t: float) -> list[Estimate]:

@@ -51,6 +51,27 @@ def bouc_wen_update(h: float, dv: float, alpha: float, beta: float, gamma: float
     return -bouc_wen_rise(-h, -dv, alpha, beta, gamma)
 
 
+@njit(cache=True)
+def play(z: np.ndarray, thresholds: np.ndarray, voltage: float) -> None:
+    """The play operators ``z`` (in place) after the input moves monotonically to ``voltage``:
+    ``z_i = max(V - r_i, min(V + r_i, z_i))`` for the thresholds ``r_i``."""
+    for i in range(z.size):
+        z[i] = max(voltage - thresholds[i], min(voltage + thresholds[i], z[i]))
+
+
+def plays(voltage: np.ndarray, thresholds: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+    """The play operators' outputs along the record ``voltage``, shape ``(len(voltage), n)``,
+    from ``z`` (default: every play at the first sample, i.e. no memory)."""
+    v = np.asarray(voltage, dtype=float)
+    thresholds = np.asarray(thresholds, dtype=float)
+    z = np.full(thresholds.size, v[0]) if z is None else np.array(z, dtype=float)
+    out = np.empty((v.size, thresholds.size))
+    for k, x in enumerate(v):
+        play(z, thresholds, x)
+        out[k] = z
+    return out
+
+
 def bouc_wen_loop_amplitude(pp: float, alpha: float, beta: float, gamma: float) -> float:
     """H of the symmetric steady loop between V0 and V0 + pp: h runs from -H to +H."""
     if alpha == 0.0:
@@ -105,12 +126,7 @@ class PrandtlIshlinskii:
 
     def __call__(self, voltage: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
         v = np.asarray(voltage, dtype=float)
-        z = np.full(self.thresholds.size, v[0]) if z is None else np.array(z, dtype=float)
-        out = np.empty_like(v)
-        for k, x in enumerate(v):
-            z = np.maximum(x - self.thresholds, np.minimum(x + self.thresholds, z))
-            out[k] = self.w0 * x + self.weights @ z
-        return out
+        return self.w0 * v + plays(v, self.thresholds, z) @ self.weights
 
     def inverse(self) -> PrandtlIshlinskii:
         """The PI operator P^-1 with P^-1[P[V]] = V for histories starting without memory:

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from pfh_ros.model.nonideal.hysteresis import bouc_wen_update
+from pfh_ros.model.nonideal.hysteresis import bouc_wen_update, play
 
 #: Hysteresis kinds in the kernel.
 NO_HYSTERESIS, BOUC_WEN, PRANDTL_ISHLINSKII = 0, 1, 2
@@ -122,10 +122,7 @@ def hysteresis_update(kind: int, hyst: np.ndarray, v0: float, v1: float, hp: np.
     if kind == BOUC_WEN:
         hyst[0] = bouc_wen_update(hyst[0], v1 - v0, hp[1], hp[2], hp[3])
     elif kind == PRANDTL_ISHLINSKII:
-        n = hyst.size
-        for i in range(n):
-            r = hp[1 + n + i]
-            hyst[i] = max(v1 - r, min(v1 + r, hyst[i]))
+        play(hyst, hp[1 + hyst.size :], v1)
 
 
 @njit(cache=True)

@@ -35,7 +35,7 @@ from pfh_ros.model.names import HOLDS
 from pfh_ros.model.nonideal import kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_scale
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import StageSignals, Trajectory, Triple
+from pfh_ros.model.protocol import Mode, StageSignals, Trajectory, Triple, oscillating_modes
 
 #: Binary fractions of a substep at which a stopping slide is cut: 2**-(LEVELS-1).
 LEVELS = 7
@@ -264,9 +264,27 @@ class NonidealModel:
         """Small-signal displacement of each stage per command volt at rest, shape ``(3,)``
         (m/V): as :meth:`rest_state`, creep settled and the chamber sealed (so that a free
         output behind a leaking seal still has one), the hysteresis at its initial slope."""
-        x_p, y, _ = self._statics(self._settled_effort(self.small_signal_gain()), 0.0)
+        settled = self._settled_effort(self.small_signal_gain()) / self.params.transformer_ratio
+        return self.static_gains() * settled
+
+    def static_gains(self) -> np.ndarray:
+        """Displacement of each stage per effective stack volt at rest, shape ``(3,)`` (m/V):
+        the effort ``T_em`` of creep at its reference time, without a load force, the chamber
+        sealed (the fluid and a load spring in series behind the stack)."""
+        x_p, y, _ = self._statics(self.params.transformer_ratio, 0.0)
         gains = self.params.stage_gains
         return np.array([x_p, gains[1] * x_p, gains[2] * y])
+
+    def modes(self) -> tuple[Mode, ...]:
+        """The oscillating modes of the linear part (stack, output on the fluid), lowest
+        first; creep and leakage only decay."""
+        return oscillating_modes(self.A)
+
+    def lowest_mode(self) -> Mode | None:
+        """The lowest oscillating mode: the reflected load's, where there is an output mass
+        (None: no mode oscillates)."""
+        modes = self.modes()
+        return modes[0] if modes else None
 
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """Small-signal displacement of each stage per command volt, complex, ``(len(f), 3)``:
