@@ -173,8 +173,8 @@ def test_a_clock_in_coarse_steps_gets_a_value_at_every_period_of_its_time(bench)
     assert np.allclose(b.voltage, 10.0 * np.array(b.generator), atol=1e-5, rtol=0)
 
 
-def test_start_subscribers_holds_the_first_message_until_each_topic_has_them(bench):
-    b = bench(start_subscribers=2)  # the probe's subscriptions are one each
+def test_start_subscribers_holds_the_first_message_until_the_topics_have_them(bench):
+    b = bench(start_subscribers=3)  # the probe's subscriptions are one on each topic
 
     def clock_read() -> bool:
         b.set_clock(T0 + 0.005)
@@ -185,7 +185,6 @@ def test_start_subscribers_holds_the_first_message_until_each_topic_has_them(ben
         b.spin()
     assert b.voltage == b.generator == []
     b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
-    b.probe.create_subscription(Float64, "generator_output", lambda m: None, 10)
     b.set_clock(T0 + 0.006)
     wait_for(lambda: b.generator, 10.0, b.spin, "the first message once both are matched")
     # the clock's instant when the hold ends (1 ms after the node first read it)

@@ -18,8 +18,8 @@ wakes when the clock moves (a jump callback) and publishes the value at the cloc
 once a period has passed since the last one, and the values at every period in between, so
 that it keeps ``rate_hz`` of simulated time however fast the clock runs (a jump beyond
 :data:`MAX_SIM_CATCH_UP_NS` or back publishes the new instant alone). ``start_subscribers`` holds
-the first message until each topic has that many matched subscriptions, so that in a
-simulated run a recorder misses nothing.
+the first message until the two topics have that many matched subscriptions in all, so
+that in a simulated run a recorder misses nothing.
 """
 
 from __future__ import annotations
@@ -71,8 +71,8 @@ NODE_SPECS: dict[str, ParamSpec] = {
         ParamSpec(
             "start_subscribers",
             int,
-            "the first message waits until voltage_cmd and generator_output each have this "
-            "many matched subscriptions; 0 = at once",
+            "the first message waits until voltage_cmd and generator_output have this many "
+            "matched subscriptions in all (a recorder of both and actuator_node: 3); 0 = at once",
             minimum=0,
             maximum=1000,
         ),
@@ -180,10 +180,8 @@ class WaveformNode(Node):
     def _held(self) -> bool:
         """Whether start_subscribers still holds the first message back."""
         if self._holding:
-            wanted = self._values["start_subscribers"]
-            self._holding = any(
-                p.get_subscription_count() < wanted
-                for p in (self._voltage_pub, self._generator_pub)
+            self._holding = self._values["start_subscribers"] > sum(
+                p.get_subscription_count() for p in (self._voltage_pub, self._generator_pub)
             )
         return self._holding
 
