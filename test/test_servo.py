@@ -13,10 +13,9 @@ from pfh_ros.config import ConfigError, config_path
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.nonideal.hysteresis import bouc_wen_update
+from pfh_ros.model.nonideal.inverse import BoucWenInverse, PrandtlIshlinskiiInverse
 from pfh_ros.model.params import load_params
 from pfh_ros.servo import (
-    BoucWenInverse,
-    PrandtlIshlinskiiInverse,
     Servo,
     ServoController,
     load_servo_settings,

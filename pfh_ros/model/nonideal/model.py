@@ -21,6 +21,12 @@ with k = k_p (+ k_s with flexure loading), 1/beta_e = (1 - a)/beta + a/p_air,
 G_leak = pi*d_2*h^3/(12*eta*l), V_0 = pi/4*D_c^2*h_c and A_1 = pi/4*d_1^2. The drive: the
 stack voltage V_s charges C through R from the command with the current limit; the drive
 current is i = C*dV_s/dt + T_em*dx_p/dt. :mod:`pfh_ros.model.nonideal.kernel` holds the update.
+
+Longer than 500 lines on purpose: the continuous model, its state, its discretisation and its
+stepper share one layout (the state's indices, the recorded columns of :data:`OUTPUTS`, the
+matrices the kernel multiplies by), and each makes the next (``discretise``, ``stepper``). Apart,
+the model's module would import the discretisation's, which needs the model's: a circle, or a
+discretisation reaching into another module's internals.
 """
 
 from __future__ import annotations
