@@ -3,8 +3,14 @@ waveform_node (and actuator_node, where installed), the bag holds their paramete
 pfh-analyze gives the paper's Table 3 from a recorded Fig. 2 experiment."""
 
 import json
+import os
+import re
+import signal
+import socket
 import subprocess
+import threading
 import time
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -144,3 +150,160 @@ def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     bags = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (bags[0] / "fig2_tracking.png").exists()
     assert check_bag(bags[0]).message_count > 1500
+
+
+def _experiment(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(VENV_BIN / "pfh-experiment"), *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_a_bag_name_that_leaves_the_output_folder_is_refused(tmp_path):
+    """``--name ../x`` (or any name with a path in it) is one line and status 2, before any node
+    starts; nothing is written beside the output folder (issue 21)."""
+    output = tmp_path / "out"
+    for name in ("../x", "a/b", "..", "."):
+        out = _experiment("--name", name, "--output", str(output), "--duration", "1")
+        assert out.returncode == 2, out.stderr
+        assert out.stderr.count("\n") == 1 and "--name" in out.stderr, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) in ([], ["out"])
+
+
+def test_an_existing_bag_name_is_refused_before_recording(tmp_path):
+    """A bag of that name in the output folder: status 2 and one line naming it, at once (the
+    recorder would refuse it only after the whole recording)."""
+    (tmp_path / "taken").mkdir()
+    out = _experiment("--name", "taken", "--output", str(tmp_path), "--duration", "30")
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and "taken" in out.stderr, out.stderr
+    assert "recording" not in out.stderr
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+class _Experiment:
+    """pfh-experiment as a process, its stderr read line by line as it comes."""
+
+    def __init__(self, *args: str):
+        self.process = subprocess.Popen(
+            [str(VENV_BIN / "pfh-experiment"), *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.process.stderr:
+            self.lines.append(line)
+
+    def wait_for_line(self, text: str, timeout: float = 120.0) -> str:
+        wait_for(
+            lambda: any(text in line for line in self.lines) or self.process.poll() is not None,
+            timeout,
+            what=f"{text!r} from pfh-experiment",
+        )
+        assert any(text in line for line in self.lines), "".join(self.lines)
+        return next(line for line in self.lines if text in line)
+
+    def finish(self, timeout: float = 60.0) -> tuple[int, str, str]:
+        out = self.process.stdout.read()
+        status = self.process.wait(timeout=timeout)
+        self._reader.join(timeout=5)
+        return status, out, "".join(self.lines)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP, signal.SIGTERM])
+def test_a_signal_to_pfh_experiment_alone_stops_its_nodes(tmp_path, sig):
+    """Ctrl-C, a closed terminal or a supervisor's SIGTERM sent to pfh-experiment's process
+    alone (not its group): the nodes stop (none outlives it), the bag is finished and its
+    path printed, no traceback, and the status is 128 + the signal's number (issue 21)."""
+    experiment = _Experiment("--duration", "60", "--output", str(tmp_path), "--name", "cut")
+    try:
+        experiment.wait_for_line("pfh-experiment: recording")
+        nodes = _children(experiment.process.pid)
+        assert len(nodes) == 3, nodes
+        experiment.process.send_signal(sig)
+        status, out, err = experiment.finish()
+        assert status == 128 + sig, err
+        assert "Traceback" not in err
+        assert str(tmp_path / "cut") in out + err
+        wait_for(lambda: not any(_alive(p) for p in nodes), 30, what="the nodes to exit")
+        assert (tmp_path / "cut" / "metadata.yaml").is_file()  # finished, not killed
+        with BagReader(tmp_path / "cut") as reader:
+            assert "/stage_displacements" in reader.topics
+    finally:
+        for pid in _children(experiment.process.pid):
+            os.kill(pid, signal.SIGKILL)
+        experiment.process.kill()
+
+
+def test_the_nodes_die_with_a_killed_pfh_experiment(tmp_path):
+    """SIGKILL to pfh-experiment (nothing it can catch): its nodes get the parent-death
+    signal (PR_SET_PDEATHSIG) and stop, the recorder finishing a readable bag."""
+    experiment = _Experiment("--duration", "60", "--output", str(tmp_path), "--name", "orphan")
+    try:
+        experiment.wait_for_line("pfh-experiment: recording")
+        nodes = _children(experiment.process.pid)
+        assert len(nodes) == 3, nodes
+        experiment.process.kill()
+        experiment.finish()
+        wait_for(lambda: not any(_alive(p) for p in nodes), 30, what="the orphaned nodes to exit")
+        assert (tmp_path / "orphan" / "metadata.yaml").is_file()  # finished, not killed
+        with BagReader(tmp_path / "orphan") as reader:
+            assert "/stage_displacements" in reader.topics
+    finally:
+        for pid in nodes:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_live_with_port_0_prints_the_port_it_got(tmp_path):
+    """``--live`` with a foxglove_node parameter file saying port 0: the printed address has
+    the port the server listens on, not 0."""
+    params = tmp_path / "fox.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    port: 0\n")
+    experiment = _Experiment(
+        "--live", "--foxglove-params", str(params), "--duration", "60", "--output", str(tmp_path)
+    )
+    try:
+        line = experiment.wait_for_line("ws://")
+        port = int(re.search(r"ws://127\.0\.0\.1:(\d+)", line).group(1))
+        assert port != 0
+
+        def listening() -> bool:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=5).close()
+            except ConnectionRefusedError:
+                return False
+            return True
+
+        wait_for(listening, 60, what=f"foxglove_node to listen on port {port}")
+        experiment.process.send_signal(signal.SIGINT)
+        status, _, err = experiment.finish()
+        assert status == 128 + signal.SIGINT, err
+    finally:
+        for pid in _children(experiment.process.pid):
+            os.kill(pid, signal.SIGKILL)
+        experiment.process.kill()

@@ -12,16 +12,25 @@ app is printed (docs/foxglove.md).
 
 The nodes run in the caller's ROS domain; set ``ROS_DOMAIN_ID`` to keep them apart from
 another experiment. Defaults: ``config/experiment.yaml``.
+
+The nodes never outlive it. They run in a process group of their own (a Ctrl-C at the terminal
+reaches pfh-experiment alone, which stops them in order), each started through
+:mod:`pfh_ros.cli.supervised`, so that the system sends it SIGTERM if pfh-experiment dies (even
+by SIGKILL). SIGINT, SIGTERM or SIGHUP to pfh-experiment stops the nodes as the end of the
+recording does, prints the bag's path and exits with 128 + the signal's number, without the
+analysis; any exit kills what is left in the group.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
+import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,6 +43,7 @@ from pfh_ros.config import (
     load_settings,
     node_parameters,
 )
+from pfh_ros.nodes import stopping
 
 if TYPE_CHECKING:
     from rclpy.executors import SingleThreadedExecutor
@@ -180,16 +190,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def live_address(params: Sequence[Path] = ()) -> str:
-    """What to open in the Foxglove app to watch foxglove_node with its settings: the package's
+def live_endpoint(params: Sequence[Path] = ()) -> tuple[str, int]:
+    """The host and port foxglove_node listens on with its settings: the package's
     config/foxglove.yaml, and what the files of ``params`` give the node over it (read as rcl
-    reads them, :func:`~pfh_ros.config.node_parameters`)."""
+    reads them, :func:`~pfh_ros.config.node_parameters`); port 0: any free one."""
     settings = node_parameters("foxglove.yaml", params, FOXGLOVE_NODE).values
+    return settings["host"], settings["port"]
+
+
+def free_port(host: str) -> int:
+    """A port free on ``host`` now, as the system picks one for port 0."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def live_address(host: str, port: int) -> str:
+    """What to open in the Foxglove app to watch foxglove_node on ``host``:``port``."""
     layout = config_path("pfh_layout.json", kind="config/foxglove")
     return (
-        f"live view: in Foxglove, open a connection to ws://{settings['host']}:{settings['port']}"
+        f"live view: in Foxglove, open a connection to ws://{host}:{port}"
         f" and import the layout {layout}"
     )
+
+
+def check_bag_name(name: str, output: Path) -> None:
+    """A ``--name`` that is a plain name, not yet taken in ``output``; ConfigError if not."""
+    if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise ConfigError(
+            "--name", f"{name!r}: a bag name, without a path (the bag goes in --output)"
+        )
+    if (output / name).exists():
+        raise ConfigError("--name", f"{output / name} exists already: choose another name")
 
 
 IDENTIFY_CSV = "identify_drive.csv"
@@ -231,7 +263,8 @@ def write_identify_preset(folder: Path) -> tuple[Path, float]:
 def _node_command(
     module: str, params: list[Path], *overrides: str, remaps: Sequence[str] = ()
 ) -> list[str]:
-    command = [sys.executable, "-m", f"pfh_ros.nodes.{module}", "--ros-args"]
+    command = [sys.executable, "-m", "pfh_ros.cli.supervised", str(os.getpid()), module]
+    command.append("--ros-args")
     for path in params:
         command += ["--params-file", str(path)]
     for override in overrides:
@@ -241,15 +274,32 @@ def _node_command(
     return command
 
 
+class Interrupted(Exception):
+    """A signal asked pfh-experiment to stop (its name: ``reason``)."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _check_interrupted() -> None:
+    if stopping.reason() is not None:
+        raise Interrupted(stopping.reason())
+
+
 class _Nodes:
-    """The experiment's node processes, stopped with SIGINT in reverse order of start."""
+    """The experiment's node processes, in one process group of their own, stopped with SIGINT
+    in reverse order of start; whatever is left in the group then is killed."""
 
     def __init__(self, stop_timeout: float):
         self.processes: list[tuple[str, subprocess.Popen]] = []
         self.stop_timeout = stop_timeout
+        self.group = 0
 
     def start(self, name: str, command: list[str]) -> None:
-        self.processes.append((name, subprocess.Popen(command, stdin=subprocess.DEVNULL)))
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, process_group=self.group)
+        self.group = self.group or process.pid
+        self.processes.append((name, process))
 
     def failed(self) -> str | None:
         for name, process in self.processes:
@@ -271,6 +321,11 @@ class _Nodes:
             except subprocess.TimeoutExpired:
                 process.kill()
                 status[name] = process.wait()
+        if self.group:
+            try:
+                os.killpg(self.group, signal.SIGKILL)
+            except ProcessLookupError:  # the group is empty: every node has exited
+                pass
         return status
 
 
@@ -297,6 +352,7 @@ def _wait_until_ready(
         )
 
     while True:
+        _check_interrupted()
         failure = nodes.failed()
         if failure:
             raise RuntimeError(failure)
@@ -308,10 +364,28 @@ def _wait_until_ready(
         executor.spin_once(timeout_sec=0.05)
 
 
-def run(args: argparse.Namespace, settings: dict) -> Path:
-    """Run the nodes and record as ``settings`` say; returns the bag folder."""
+def _spin_until(
+    executor: SingleThreadedExecutor, done: Callable[[], bool], deadline: float, nodes: _Nodes
+) -> bool:
+    """Spin until ``done()`` or the deadline (then False); a node's exit or a signal raises."""
+    while not done():
+        _check_interrupted()
+        failure = nodes.failed()
+        if failure:
+            raise RuntimeError(failure)
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
+
+
+def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | None]:
+    """Run the nodes and record as ``settings`` say; returns the bag folder and, if a signal
+    stopped the recording, its name (the bag folder None if the signal came before the
+    recorder made one)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
     from std_srvs.srv import Trigger
 
     output = Path(settings["output_folder"]).expanduser().resolve()
@@ -342,7 +416,8 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
             "out_max:=1.0",
         ]
         remaps.append("voltage_cmd:=position_cmd")
-    rclpy.init(args=[])
+    interrupted = None
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     probe = rclpy.create_node("pfh_experiment")
     executor = SingleThreadedExecutor()
     executor.add_node(probe)
@@ -361,38 +436,42 @@ def run(args: argparse.Namespace, settings: dict) -> Path:
             ),
         )
         if args.live:
-            nodes.start("foxglove_node", _node_command("foxglove_node", args.foxglove_params))
-            print(f"pfh-experiment: {live_address(args.foxglove_params)}", file=sys.stderr)
+            host, port = live_endpoint(args.foxglove_params)
+            port = port or free_port(host)
+            nodes.start(
+                "foxglove_node",
+                _node_command("foxglove_node", args.foxglove_params, f"port:={port}"),
+            )
+            print(f"pfh-experiment: {live_address(host, port)}", file=sys.stderr)
         deadline = time.monotonic() + settings["startup_timeout"]
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         client = probe.create_client(Trigger, "/waveform_node/start")
-        if not client.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
+        if not _spin_until(executor, client.service_is_ready, deadline, nodes):
             raise RuntimeError("waveform_node's ~/start service did not appear")
         future = client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=settings["startup_timeout"])
+        _spin_until(executor, future.done, time.monotonic() + settings["startup_timeout"], nodes)
         if future.result() is None or not future.result().success:
             raise RuntimeError(
                 f"waveform_node did not start: {future.result() and future.result().message}"
             )
         print(f"pfh-experiment: recording {settings['duration']:g} s", file=sys.stderr)
-        end = time.monotonic() + settings["duration"]
-        while time.monotonic() < end:
-            failure = nodes.failed()
-            if failure:
-                raise RuntimeError(failure)
-            executor.spin_once(timeout_sec=min(0.1, max(0.0, end - time.monotonic())))
+        _spin_until(executor, lambda: False, time.monotonic() + settings["duration"], nodes)
+    except Interrupted as exc:
+        interrupted = exc.reason
     finally:
         status = nodes.stop(first=("waveform_node", "actuator_node"))
         executor.shutdown()
         probe.destroy_node()
         rclpy.try_shutdown()
+    created = sorted(p for p in output.iterdir() if p not in before and p.is_dir())
+    if interrupted is not None:
+        return (created[0] if len(created) == 1 else None), interrupted
     bad = {name: code for name, code in status.items() if code != 0}
     if bad:
         raise RuntimeError(f"nodes did not exit cleanly: {bad}")
-    created = sorted(p for p in output.iterdir() if p not in before and p.is_dir())
     if len(created) != 1:
         raise RuntimeError(f"expected one new bag in {output}, found {[p.name for p in created]}")
-    return created[0]
+    return created[0], None
 
 
 @closed_stdout_ok
@@ -402,6 +481,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     experiment fails)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    stopping.catch(deferred=True)
     overrides = {
         "duration": args.duration,
         "output_folder": None if args.output is None else str(args.output),
@@ -416,8 +496,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         ):
             if not path.is_file():
                 raise ConfigError(str(path), "no such file")
+        if args.name is not None:
+            check_bag_name(args.name, Path(settings["output_folder"]).expanduser().resolve())
         if args.live:
-            live_address(args.foxglove_params)  # a file it cannot read fails here, not later
+            live_endpoint(args.foxglove_params)  # a file it cannot read fails here, not later
         if args.identify:
             if args.servo:
                 raise ConfigError("--identify", "not with --servo (it drives the voltage)")
@@ -431,9 +513,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, OSError) as exc:
         parser.exit(2, f"pfh-experiment: error: {exc}\n")
     try:
-        bag = run(args, settings)
+        bag, interrupted = run(args, settings)
     except (OSError, RuntimeError) as exc:
         parser.exit(1, f"pfh-experiment: failed: {exc}\n")
+    if interrupted is not None:
+        where = f"bag: {bag}" if bag is not None else "no bag was made"
+        print(f"pfh-experiment: stopped by {interrupted}, the nodes stopped; {where}")
+        return 128 + signal.Signals[interrupted].value
     if args.identify:
         print(f"bag: {bag}\nfit it: pfh-fit {bag}")
         return 0
