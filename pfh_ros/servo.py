@@ -30,7 +30,7 @@ output is the voltage applied then.
 :class:`~pfh_ros.trajectory.MotionProfile` toward a position target or a
 :class:`~pfh_ros.trajectory.InterpolatedTrajectory`), targets clamped to the reachable
 stroke, and counters.
-The settings are :data:`SERVO_SPECS` (ROS parameters ``servo.*``), their defaults in
+The settings are :class:`ServoSettings` (ROS parameters ``servo.*``), their defaults in
 ``config/actuator.yaml``, tuned at 1 kHz to be stable on the paper's model and on the
 realistic preset.
 """
@@ -39,18 +39,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from pfh_ros.config import ACTUATOR_NODE, ConfigError, ParamSpec, check_mapping, node_parameters
+from pfh_ros.config import ACTUATOR_NODE, ConfigError, node_parameters
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal.inverse import Compensator, NoHysteresis, compensator
 from pfh_ros.model.params import ActuatorParams
+from pfh_ros.settings import Settings, param
 from pfh_ros.trajectory import InterpolatedTrajectory, MotionProfile, Reference, TrajectoryPoint
 
 SECTION = "servo"
@@ -58,111 +58,68 @@ PREFIX = SECTION + "."
 FEEDFORWARDS: tuple[str, ...] = ("none", "static", "hysteresis")
 ANTI_WINDUPS: tuple[str, ...] = ("conditional", "none")
 
-SERVO_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("enabled", bool, "servo mode at start: the target is a position, not a voltage"),
-        ParamSpec("stage", str, "the stage whose position is servoed", choices=STAGES),
-        ParamSpec(
-            "kp",
-            float,
-            "proportional gain: metres asked of the plant per metre of error",
-            minimum=0.0,
-            maximum=100.0,
-        ),
-        ParamSpec(
-            "ki",
-            float,
-            "integral gain: metres per second asked per metre of error",
-            "1/s",
-            minimum=0.0,
-            maximum=100000.0,
-        ),
-        ParamSpec(
-            "kd",
-            float,
-            "derivative gain on the measurement: metres asked per metre/second",
-            "s",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "derivative_filter",
-            float,
-            "time constant of the derivative's first-order filter",
-            "s",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "anti_windup",
-            str,
-            "conditional: the integrator stops while the output is limited and the error "
-            "drives it further; none: a plain integrator",
-            choices=ANTI_WINDUPS,
-        ),
-        ParamSpec(
-            "feedforward",
-            str,
-            "none: feedback only; static: the reference through the inverse static gain; "
-            "hysteresis: and through the inverse hysteresis where a hysteresis model is on",
-            choices=FEEDFORWARDS,
-        ),
-        ParamSpec(
-            "inverse_dynamics",
-            bool,
-            "the feed-forward also inverts the model's lowest mode (velocity and acceleration "
-            "of the reference)",
-        ),
-        ParamSpec(
-            "max_velocity",
-            float,
-            "velocity limit of the motion profile toward a position target; 0 = none",
-            "m/s",
-            minimum=0.0,
-            maximum=1000.0,
-        ),
-        ParamSpec(
-            "max_acceleration",
-            float,
-            "acceleration limit of the motion profile; 0 = none (both 0: a step)",
-            "m/s^2",
-            minimum=0.0,
-            maximum=1.0e6,
-        ),
-    )
-}
-
 
 @dataclass(frozen=True)
-class ServoSettings:
-    """The servo's settings (:data:`SERVO_SPECS`), validated."""
+class ServoSettings(Settings):
+    """The servo's settings (ROS parameters ``servo.*``), validated."""
 
-    enabled: bool
-    stage: str
-    kp: float
-    ki: float
-    kd: float
-    derivative_filter: float
-    anti_windup: str
-    feedforward: str
-    inverse_dynamics: bool
-    max_velocity: float
-    max_acceleration: float
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> ServoSettings:
-        """Validate every key of :data:`SERVO_SPECS`; a ConfigError names the first bad one."""
-        return cls(**check_mapping(SERVO_SPECS, values, prefix))
-
-    def replace(self, **changes: Any) -> ServoSettings:
-        """A copy with ``changes`` applied, validated as a whole."""
-        return ServoSettings.from_mapping({**dataclasses.asdict(self), **changes})
+    enabled: bool = param("servo mode at start: the target is a position, not a voltage")
+    stage: str = param("the stage whose position is servoed", choices=STAGES)
+    kp: float = param(
+        "proportional gain: metres asked of the plant per metre of error",
+        minimum=0.0,
+        maximum=100.0,
+    )
+    ki: float = param(
+        "integral gain: metres per second asked per metre of error",
+        "1/s",
+        minimum=0.0,
+        maximum=100000.0,
+    )
+    kd: float = param(
+        "derivative gain on the measurement: metres asked per metre/second",
+        "s",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    derivative_filter: float = param(
+        "time constant of the derivative's first-order filter", "s", minimum=0.0, maximum=1.0
+    )
+    anti_windup: str = param(
+        "conditional: the integrator stops while the output is limited and the error "
+        "drives it further; none: a plain integrator",
+        choices=ANTI_WINDUPS,
+    )
+    feedforward: str = param(
+        "none: feedback only; static: the reference through the inverse static gain; "
+        "hysteresis: and through the inverse hysteresis where a hysteresis model is on",
+        choices=FEEDFORWARDS,
+    )
+    inverse_dynamics: bool = param(
+        "the feed-forward also inverts the model's lowest mode (velocity and acceleration "
+        "of the reference)"
+    )
+    max_velocity: float = param(
+        "velocity limit of the motion profile toward a position target; 0 = none",
+        "m/s",
+        minimum=0.0,
+        maximum=1000.0,
+    )
+    max_acceleration: float = param(
+        "acceleration limit of the motion profile; 0 = none (both 0: a step)",
+        "m/s^2",
+        minimum=0.0,
+        maximum=1.0e6,
+    )
 
     @property
     def stage_index(self) -> int:
         """Index of the servoed stage in :data:`~pfh_ros.model.names.STAGES`."""
         return STAGES.index(self.stage)
+
+
+#: The servo's settings by name (derived from :class:`ServoSettings`).
+SERVO_SPECS = ServoSettings.specs()
 
 
 def static_gain(params: ActuatorParams, stage: str) -> float:

@@ -603,7 +603,7 @@ def test_a_file_without_the_nonideal_keys_has_them_off(tmp_path):
         )
     }
     path = tmp_path / "paper_only.yaml"
-    path.write_text(yaml.safe_dump({"model": values}))
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"model": values}}}))
     assert load_params(path).effects == ()
     assert set(REALISTIC.effects) == {
         "hysteresis",

@@ -1,7 +1,8 @@
 """The actuator's physical parameters (the paper's Tables 1 and 2), typed, immutable, validated.
 
-The schema is :data:`MODEL_SPECS`; the values live in ``config/actuator.yaml`` under
-``model``, the same keys that actuator_node declares as ``model.<key>`` parameters.
+The schema is :class:`ActuatorParams` (:data:`MODEL_SPECS` by name); the values live in
+``config/actuator.yaml`` under ``model``, the same keys that actuator_node declares as
+``model.<key>`` parameters.
 
 Beyond the paper, :data:`NONIDEAL_SPECS` (part of the same schema) describe the non-ideal
 actuator of :mod:`pfh_ros.model.nonideal`: hysteresis, creep, output load, fluid compliance, seal
@@ -22,12 +23,12 @@ from typing import Any
 from pfh_ros.config import (
     ACTUATOR_NODE,
     ConfigError,
-    ParamSpec,
     check_mapping,
     config_path,
     node_parameters,
     package_parameters,
 )
+from pfh_ros.settings import Settings, param
 
 SECTION = "model"
 
@@ -38,351 +39,157 @@ HYDRAULIC_GAIN_TOLERANCE = 1e-3
 #: The hysteresis models of :mod:`pfh_ros.model.nonideal.hysteresis`.
 HYSTERESIS_MODELS = ("none", "bouc_wen", "prandtl_ishlinskii")
 
-#: Every number has a range that a real device of this kind could have, bounded above as well
-#: as below and wide on purpose (orders of magnitude around the paper's values): a value outside
-#: it is a slip of unit or exponent, and one like 1e+308 N/m or 5e-324 kg would make the
-#: discretised model overflow to NaN. (psa_mass goes up to the tonnes that an output mass
-#: reflected through the gains weighs at the stack: 2 g look like 510 kg.)
-MODEL_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "psa_mass",
-            float,
-            "PSA mass m_p, the bond graph's I element",
-            "kg",
-            minimum=1e-6,
-            maximum=1e4,
-        ),
-        ParamSpec(
-            "psa_stiffness",
-            float,
-            "PSA stiffness k_p (the C element is 1/k_p)",
-            "N/m",
-            minimum=1e3,
-            maximum=1e11,
-        ),
-        ParamSpec(
-            "psa_damping",
-            float,
-            "PSA damping c_p, the R element",
-            "N*s/m",
-            minimum=0.0,
-            maximum=1e6,
-        ),
-        ParamSpec(
-            "psa_capacitance",
-            float,
-            "PSA capacitance C (not used by the paper's model)",
-            "F",
-            minimum=1e-12,
-            maximum=1e-2,
-        ),
-        ParamSpec(
-            "d33",
-            float,
-            "electromechanical coupling d33 (free stroke per volt)",
-            "m/V",
-            minimum=1e-12,
-            maximum=1e-4,
-        ),
-        ParamSpec(
-            "flexure_stiffness",
-            float,
-            "flexural amplifier stiffness k_s along x",
-            "N/m",
-            minimum=1e3,
-            maximum=1e11,
-        ),
-        ParamSpec(
-            "flexure_gain",
-            float,
-            "flexural amplification factor AF_f",
-            "",
-            minimum=1e-2,
-            maximum=1e3,
-        ),
-        ParamSpec(
-            "hydraulic_gain",
-            float,
-            "hydraulic amplification factor AF_h; left out, it is (d_1/d_2)^2",
-            "",
-            minimum=1e-2,
-            maximum=1e6,
-        ),
-        ParamSpec(
-            "input_piston_diameter",
-            float,
-            "input piston diameter d_1",
-            "m",
-            minimum=1e-4,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "output_piston_diameter",
-            float,
-            "output piston diameter d_2",
-            "m",
-            minimum=1e-4,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "chamber_diameter", float, "chamber diameter D_c", "m", minimum=1e-4, maximum=1.0
-        ),
-        ParamSpec("chamber_depth", float, "chamber depth h_c", "m", minimum=1e-5, maximum=1.0),
-        ParamSpec(
-            "flexure_loading",
-            bool,
-            "true: the flexure stiffness k_s loads the stack (Section 2.2.2); "
-            "false: the bond graph of Fig. 1a, which reproduces Table 3",
-        ),
-    )
-}
-
-#: The non-ideal effects (see the module docstring); zero or ``none`` switches each off.
-NONIDEAL_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "hysteresis_model",
-            str,
-            "stack hysteresis: none, bouc_wen or prandtl_ishlinskii",
-            choices=HYSTERESIS_MODELS,
-        ),
-        ParamSpec(
-            "hysteresis_reference_pp",
-            float,
-            "peak-to-peak voltage at which the hysteretic stack keeps the free stroke d33*Vpp",
-            "V",
-            minimum=1e-3,
-            maximum=1e4,
-        ),
-        ParamSpec(
-            "bouc_wen_alpha",
-            float,
-            "Bouc-Wen alpha: initial slope of the hysteretic voltage",
-            minimum=0.0,
-            maximum=1.0,
-            exclusive_maximum=True,
-        ),
-        ParamSpec(
-            "bouc_wen_beta", float, "Bouc-Wen beta (>= |gamma|)", "1/V", minimum=0.0, maximum=10.0
-        ),
-        ParamSpec(
-            "bouc_wen_gamma",
-            float,
-            "Bouc-Wen gamma (|gamma| <= beta)",
-            "1/V",
-            minimum=-10.0,
-            maximum=10.0,
-        ),
-        ParamSpec(
-            "pi_operator_count",
-            int,
-            "Prandtl-Ishlinskii: number of play operators",
-            minimum=1,
-            maximum=100,
-        ),
-        ParamSpec(
-            "pi_threshold_max",
-            float,
-            "Prandtl-Ishlinskii: largest play threshold (thresholds evenly spaced)",
-            "V",
-            minimum=1e-3,
-            maximum=1e4,
-        ),
-        ParamSpec(
-            "pi_hysteretic_fraction",
-            float,
-            "Prandtl-Ishlinskii: weight of the play operators (the rest is linear)",
-            minimum=0.0,
-            maximum=1.0,
-            exclusive_maximum=True,
-        ),
-        ParamSpec(
-            "creep_per_decade",
-            float,
-            "logarithmic creep gamma_c: growth of a step's displacement per decade of time "
-            "(0: off)",
-            minimum=0.0,
-            maximum=0.2,
-        ),
-        ParamSpec(
-            "creep_start_time",
-            float,
-            "creep reference time t_0: the displacement is nominal there",
-            "s",
-            minimum=1e-6,
-            maximum=1e3,
-        ),
-        ParamSpec(
-            "creep_end_time",
-            float,
-            "creep modelled up to this time (one lag per decade)",
-            "s",
-            minimum=1e-6,
-            maximum=1e8,
-        ),
-        ParamSpec(
-            "output_piston_mass",
-            float,
-            "output piston mass m_o (0: the paper's massless stages)",
-            "kg",
-            minimum=0.0,
-            maximum=10.0,
-        ),
-        ParamSpec(
-            "load_mass",
-            float,
-            "external load mass moving with the output piston",
-            "kg",
-            minimum=0.0,
-            maximum=1e3,
-        ),
-        ParamSpec(
-            "load_stiffness",
-            float,
-            "external load spring at the output piston",
-            "N/m",
-            minimum=0.0,
-            maximum=1e9,
-        ),
-        ParamSpec(
-            "load_force",
-            float,
-            "constant external force on the output piston, + along the stroke",
-            "N",
-            minimum=-1e5,
-            maximum=1e5,
-        ),
-        ParamSpec(
-            "fluid_bulk_modulus",
-            float,
-            "bulk modulus of the oil (0: rigid fluid)",
-            "Pa",
-            minimum=0.0,
-            maximum=1e11,
-        ),
-        ParamSpec(
-            "entrained_air_fraction",
-            float,
-            "volume fraction of entrained air in the oil",
-            minimum=0.0,
-            maximum=1.0,
-            exclusive_maximum=True,
-        ),
-        ParamSpec(
-            "air_pressure",
-            float,
-            "absolute pressure of the entrained air (isothermal bulk modulus)",
-            "Pa",
-            minimum=1e2,
-            maximum=1e9,
-        ),
-        ParamSpec(
-            "seal_coulomb_friction",
-            float,
-            "Coulomb (and static) friction of the output seal (0: off)",
-            "N",
-            minimum=0.0,
-            maximum=1e4,
-        ),
-        ParamSpec(
-            "seal_viscous_friction",
-            float,
-            "viscous friction of the output seal",
-            "N*s/m",
-            minimum=0.0,
-            maximum=1e6,
-        ),
-        ParamSpec(
-            "leakage_clearance",
-            float,
-            "radial clearance of the output piston for laminar leakage (0: off)",
-            "m",
-            minimum=0.0,
-            maximum=1e-3,
-        ),
-        ParamSpec(
-            "leakage_length",
-            float,
-            "length of the leakage gap along the output piston",
-            "m",
-            minimum=1e-6,
-            maximum=1.0,
-        ),
-        ParamSpec(
-            "oil_viscosity",
-            float,
-            "dynamic viscosity of the oil in the leakage gap",
-            "Pa*s",
-            minimum=1e-6,
-            maximum=1e4,
-        ),
-        ParamSpec(
-            "drive_resistance",
-            float,
-            "amplifier output resistance (0: ideal voltage source)",
-            "ohm",
-            minimum=0.0,
-            maximum=1e6,
-        ),
-        ParamSpec(
-            "drive_current_limit",
-            float,
-            "amplifier current limit (0: unlimited)",
-            "A",
-            minimum=0.0,
-            maximum=1e3,
-        ),
-    )
-}
-MODEL_SPECS.update(NONIDEAL_SPECS)
-
 
 @dataclass(frozen=True)
-class ActuatorParams:
+class ActuatorParams(Settings):
     """The paper's model parameters in SI units. Build with :meth:`from_mapping` or
     :func:`load_params`, which validate; change with :meth:`replace`, which validates again."""
 
-    psa_mass: float
-    psa_stiffness: float
-    psa_damping: float
-    psa_capacitance: float
-    d33: float
-    flexure_stiffness: float
-    flexure_gain: float
-    hydraulic_gain: float
-    input_piston_diameter: float
-    output_piston_diameter: float
-    chamber_diameter: float
-    chamber_depth: float
-    flexure_loading: bool
-    hysteresis_model: str
-    hysteresis_reference_pp: float
-    bouc_wen_alpha: float
-    bouc_wen_beta: float
-    bouc_wen_gamma: float
-    pi_operator_count: int
-    pi_threshold_max: float
-    pi_hysteretic_fraction: float
-    creep_per_decade: float
-    creep_start_time: float
-    creep_end_time: float
-    output_piston_mass: float
-    load_mass: float
-    load_stiffness: float
-    load_force: float
-    fluid_bulk_modulus: float
-    entrained_air_fraction: float
-    air_pressure: float
-    seal_coulomb_friction: float
-    seal_viscous_friction: float
-    leakage_clearance: float
-    leakage_length: float
-    oil_viscosity: float
-    drive_resistance: float
-    drive_current_limit: float
+    # Every number has a range that a real device of this kind could have, bounded above as
+    # well as below and wide on purpose (orders of magnitude around the paper's values): a
+    # value outside it is a slip of unit or exponent, and one like 1e+308 N/m or 5e-324 kg
+    # would make the discretised model overflow to NaN. (psa_mass goes up to the tonnes that an
+    # output mass reflected through the gains weighs at the stack: 2 g look like 510 kg.)
+    psa_mass: float = param(
+        "PSA mass m_p, the bond graph's I element", "kg", minimum=1e-6, maximum=1e4
+    )
+    psa_stiffness: float = param(
+        "PSA stiffness k_p (the C element is 1/k_p)", "N/m", minimum=1e3, maximum=1e11
+    )
+    psa_damping: float = param("PSA damping c_p, the R element", "N*s/m", minimum=0.0, maximum=1e6)
+    psa_capacitance: float = param(
+        "PSA capacitance C (not used by the paper's model)", "F", minimum=1e-12, maximum=1e-2
+    )
+    d33: float = param(
+        "electromechanical coupling d33 (free stroke per volt)", "m/V", minimum=1e-12, maximum=1e-4
+    )
+    flexure_stiffness: float = param(
+        "flexural amplifier stiffness k_s along x", "N/m", minimum=1e3, maximum=1e11
+    )
+    flexure_gain: float = param(
+        "flexural amplification factor AF_f", "", minimum=1e-2, maximum=1e3
+    )
+    hydraulic_gain: float = param(
+        "hydraulic amplification factor AF_h; left out, it is (d_1/d_2)^2",
+        "",
+        minimum=1e-2,
+        maximum=1e6,
+    )
+    input_piston_diameter: float = param(
+        "input piston diameter d_1", "m", minimum=1e-4, maximum=1.0
+    )
+    output_piston_diameter: float = param(
+        "output piston diameter d_2", "m", minimum=1e-4, maximum=1.0
+    )
+    chamber_diameter: float = param("chamber diameter D_c", "m", minimum=1e-4, maximum=1.0)
+    chamber_depth: float = param("chamber depth h_c", "m", minimum=1e-5, maximum=1.0)
+    flexure_loading: bool = param(
+        "true: the flexure stiffness k_s loads the stack (Section 2.2.2); "
+        "false: the bond graph of Fig. 1a, which reproduces Table 3"
+    )
+    # The non-ideal effects (see the module docstring); zero or ``none`` switches each off.
+    hysteresis_model: str = param(
+        "stack hysteresis: none, bouc_wen or prandtl_ishlinskii", choices=HYSTERESIS_MODELS
+    )
+    hysteresis_reference_pp: float = param(
+        "peak-to-peak voltage at which the hysteretic stack keeps the free stroke d33*Vpp",
+        "V",
+        minimum=1e-3,
+        maximum=1e4,
+    )
+    bouc_wen_alpha: float = param(
+        "Bouc-Wen alpha: initial slope of the hysteretic voltage",
+        minimum=0.0,
+        maximum=1.0,
+        exclusive_maximum=True,
+    )
+    bouc_wen_beta: float = param("Bouc-Wen beta (>= |gamma|)", "1/V", minimum=0.0, maximum=10.0)
+    bouc_wen_gamma: float = param(
+        "Bouc-Wen gamma (|gamma| <= beta)", "1/V", minimum=-10.0, maximum=10.0
+    )
+    pi_operator_count: int = param(
+        "Prandtl-Ishlinskii: number of play operators", minimum=1, maximum=100
+    )
+    pi_threshold_max: float = param(
+        "Prandtl-Ishlinskii: largest play threshold (thresholds evenly spaced)",
+        "V",
+        minimum=1e-3,
+        maximum=1e4,
+    )
+    pi_hysteretic_fraction: float = param(
+        "Prandtl-Ishlinskii: weight of the play operators (the rest is linear)",
+        minimum=0.0,
+        maximum=1.0,
+        exclusive_maximum=True,
+    )
+    creep_per_decade: float = param(
+        "logarithmic creep gamma_c: growth of a step's displacement per decade of time (0: off)",
+        minimum=0.0,
+        maximum=0.2,
+    )
+    creep_start_time: float = param(
+        "creep reference time t_0: the displacement is nominal there",
+        "s",
+        minimum=1e-6,
+        maximum=1e3,
+    )
+    creep_end_time: float = param(
+        "creep modelled up to this time (one lag per decade)", "s", minimum=1e-6, maximum=1e8
+    )
+    output_piston_mass: float = param(
+        "output piston mass m_o (0: the paper's massless stages)", "kg", minimum=0.0, maximum=10.0
+    )
+    load_mass: float = param(
+        "external load mass moving with the output piston", "kg", minimum=0.0, maximum=1e3
+    )
+    load_stiffness: float = param(
+        "external load spring at the output piston", "N/m", minimum=0.0, maximum=1e9
+    )
+    load_force: float = param(
+        "constant external force on the output piston, + along the stroke",
+        "N",
+        minimum=-1e5,
+        maximum=1e5,
+    )
+    fluid_bulk_modulus: float = param(
+        "bulk modulus of the oil (0: rigid fluid)", "Pa", minimum=0.0, maximum=1e11
+    )
+    entrained_air_fraction: float = param(
+        "volume fraction of entrained air in the oil",
+        minimum=0.0,
+        maximum=1.0,
+        exclusive_maximum=True,
+    )
+    air_pressure: float = param(
+        "absolute pressure of the entrained air (isothermal bulk modulus)",
+        "Pa",
+        minimum=1e2,
+        maximum=1e9,
+    )
+    seal_coulomb_friction: float = param(
+        "Coulomb (and static) friction of the output seal (0: off)", "N", minimum=0.0, maximum=1e4
+    )
+    seal_viscous_friction: float = param(
+        "viscous friction of the output seal", "N*s/m", minimum=0.0, maximum=1e6
+    )
+    leakage_clearance: float = param(
+        "radial clearance of the output piston for laminar leakage (0: off)",
+        "m",
+        minimum=0.0,
+        maximum=1e-3,
+    )
+    leakage_length: float = param(
+        "length of the leakage gap along the output piston", "m", minimum=1e-6, maximum=1.0
+    )
+    oil_viscosity: float = param(
+        "dynamic viscosity of the oil in the leakage gap", "Pa*s", minimum=1e-6, maximum=1e4
+    )
+    drive_resistance: float = param(
+        "amplifier output resistance (0: ideal voltage source)", "ohm", minimum=0.0, maximum=1e6
+    )
+    drive_current_limit: float = param(
+        "amplifier current limit (0: unlimited)", "A", minimum=0.0, maximum=1e3
+    )
 
     @classmethod
     def from_mapping(
@@ -430,10 +237,6 @@ class ActuatorParams:
         values.update(changes)
         return ActuatorParams.from_mapping(values)
 
-    def as_dict(self) -> dict[str, Any]:
-        """The parameters as the ``model`` mapping of ``config/actuator.yaml``."""
-        return dataclasses.asdict(self)
-
     @property
     def transformer_ratio(self) -> float:
         """T_em = k_p * d33 (N/V): the force the stack generates per volt."""
@@ -458,6 +261,12 @@ class ActuatorParams:
             "drive": self.drive_resistance > 0.0 or self.drive_current_limit > 0.0,
         }
         return tuple(name for name, enabled in on.items() if enabled)
+
+
+#: The model's parameters by name (derived from :class:`ActuatorParams`).
+MODEL_SPECS = ActuatorParams.specs()
+#: The non-ideal ones: the fields from ``hysteresis_model`` on.
+NONIDEAL_SPECS = dict(list(MODEL_SPECS.items())[list(MODEL_SPECS).index("hysteresis_model") :])
 
 
 def _default_model_section() -> Mapping[str, Any]:
