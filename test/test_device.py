@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pfh_ros.config import ConfigError
+from pfh_ros.config import ACTUATOR_NODE, ConfigError, package_parameters
 from pfh_ros.device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, diagnose
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
-from pfh_ros.nodes.common import config_defaults
 
 MS = 1_000_000  # ns
 T0 = 1_700_000_000 * 10**9  # a wall-clock-like start instant, ns
@@ -24,7 +23,7 @@ T0 = 1_700_000_000 * 10**9  # a wall-clock-like start instant, ns
 
 @pytest.fixture(scope="module")
 def defaults():
-    values = config_defaults("actuator.yaml")
+    values = package_parameters("actuator.yaml", ACTUATOR_NODE)
     return DeviceSettings.from_mapping({k: values[k] for k in DEVICE_SPECS})
 
 

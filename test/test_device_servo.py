@@ -9,10 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from pfh_ros.config import config_path
+from pfh_ros.config import ACTUATOR_NODE, config_path, package_parameters
 from pfh_ros.device import DEVICE_SPECS, WARN, Device, DeviceSettings, diagnose
 from pfh_ros.model.params import load_params
-from pfh_ros.nodes.common import config_defaults
 from pfh_ros.servo import load_servo_settings
 from pfh_ros.trajectory import TrajectoryPoint
 
@@ -25,7 +24,7 @@ STROKE = PAPER.d33 * 150.0 * PAPER.stage_gains[2]
 
 @pytest.fixture(scope="module")
 def settings():
-    values = config_defaults("actuator.yaml")
+    values = package_parameters("actuator.yaml", ACTUATOR_NODE)
     return DeviceSettings.from_mapping({k: values[k] for k in DEVICE_SPECS})
 
 
