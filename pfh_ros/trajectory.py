@@ -6,8 +6,14 @@ joint_trajectory_controller does. Pure (no rclpy); times in seconds, positions i
 any instant and the profile continues from the present position and velocity.
 :class:`InterpolatedTrajectory` holds the points of a trajectory_msgs/JointTrajectory (one
 joint) and samples it at any time: positions only give linear segments, with velocities cubic
-(Hermite) ones, with accelerations too quintic ones; the first segment starts from the
-reference's state when the trajectory arrived, the last point is held after its time.
+(Hermite) ones, with accelerations too quintic ones; the first segment starts from the state
+given when the trajectory arrived, the last point is held after its time. Given the stroke, a
+trajectory whose interpolation overflows or swings far beyond it is refused, and every sample
+is kept inside it.
+
+:func:`check_acceptance` holds a trajectory message to joint_trajectory_controller's acceptance
+rules (``validate_trajectory_msg``); :func:`stamp_ns` and :func:`duration_s` read its times as
+builtin_interfaces defines them.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
+
+import numpy as np
 
 
 class Reference(NamedTuple):
@@ -91,38 +99,46 @@ class MotionProfile:
         return self.state
 
 
-def _segment(start: Reference, end: Reference, duration: float, order: int, t: float) -> Reference:
-    """The interpolating polynomial of a segment at ``t`` (0 ... duration): linear (order 1,
-    positions), cubic Hermite (3, positions and velocities) or quintic (5, accelerations too)."""
-    if duration <= 0.0:
-        return end
+def _coefficients(
+    start: Reference, end: Reference, duration: float, order: int
+) -> tuple[float, ...]:
+    """The interpolating polynomial of a segment, c0 ... c5 (ascending powers of the time
+    since its start): linear (order 1, positions), cubic Hermite (3, positions and velocities)
+    or quintic (5, accelerations too). A segment of no duration is its end point."""
     p0, v0, a0 = start
     p1, v1, a1 = end
     T = duration
+    if T <= 0.0:
+        return (p1, v1, 0.5 * a1, 0.0, 0.0, 0.0)
     if order == 1:
-        slope = (p1 - p0) / T
-        return Reference(p0 + slope * t, slope, 0.0)
+        return (p0, (p1 - p0) / T, 0.0, 0.0, 0.0, 0.0)
     if order == 3:
-        c0, c1 = p0, v0
         c2 = (3.0 * (p1 - p0) - (2.0 * v0 + v1) * T) / T**2
         c3 = (2.0 * (p0 - p1) + (v0 + v1) * T) / T**3
-        return Reference(
-            c0 + t * (c1 + t * (c2 + t * c3)),
-            c1 + t * (2.0 * c2 + 3.0 * c3 * t),
-            2.0 * c2 + 6.0 * c3 * t,
-        )
-    c0, c1, c2 = p0, v0, 0.5 * a0
+        return (p0, v0, c2, c3, 0.0, 0.0)
     h = p1 - p0 - v0 * T - 0.5 * a0 * T**2
     dv = v1 - v0 - a0 * T
     da = a1 - a0
     c3 = (20.0 * h - 8.0 * dv * T + da * T**2) / (2.0 * T**3)
     c4 = (-30.0 * h + 14.0 * dv * T - 2.0 * da * T**2) / (2.0 * T**4)
     c5 = (12.0 * h - 6.0 * dv * T + da * T**2) / (2.0 * T**5)
+    return (p0, v0, 0.5 * a0, c3, c4, c5)
+
+
+def _evaluate(c: tuple[float, ...], t: float) -> Reference:
+    """A segment's polynomial ``c`` (see :func:`_coefficients`) at ``t``: position, velocity,
+    acceleration."""
+    c0, c1, c2, c3, c4, c5 = c
     return Reference(
         c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5)))),
         c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))),
         2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5)),
     )
+
+
+#: Samples per segment at which :class:`InterpolatedTrajectory` checks the swing of its
+#: interpolation beyond the stroke (besides the points themselves).
+SWING_SAMPLES = 32
 
 
 @dataclass(frozen=True)
@@ -141,12 +157,17 @@ class TrajectoryError(ValueError):
 
 
 class InterpolatedTrajectory:
-    """A one-joint trajectory from ``start`` (the reference's state at ``received``, s) through
-    ``points`` timed from ``start_time`` (s), interpolated as joint_trajectory_controller does.
+    """A one-joint trajectory from ``start`` (the state at ``received``, s) through ``points``
+    timed from ``start_time`` (s), interpolated as joint_trajectory_controller does.
 
     The interpolation follows what the points carry: positions only -> linear, with velocities
     -> cubic, with accelerations too -> quintic; every point must carry the same fields. Before
     ``received`` the start state holds; after the last point its position holds at rest.
+
+    With ``stroke`` (low, high in m), the interpolation must stay finite and within one stroke's
+    length of it (checked at the points and :data:`SWING_SAMPLES` instants of each segment):
+    boundary velocities of 1e5 m/s, which swing it hundreds of metres away, are refused, not
+    followed; and each sample is clamped into the stroke (at rest where clamped).
     """
 
     def __init__(
@@ -155,6 +176,7 @@ class InterpolatedTrajectory:
         received: float,
         start_time: float,
         points: Sequence[TrajectoryPoint],
+        stroke: tuple[float, float] | None = None,
     ):
         if not points:
             raise TrajectoryError("points: a trajectory needs at least one point")
@@ -184,7 +206,43 @@ class InterpolatedTrajectory:
         self.states = [Reference(*start)] + [
             Reference(p.position, p.velocity or 0.0, p.acceleration or 0.0) for p in points
         ]
+        self.coefficients = [
+            _coefficients(a, b, t1 - t0, self.order)
+            for a, b, t0, t1 in zip(
+                self.states, self.states[1:], self.knots, self.knots[1:], strict=False
+            )
+        ]
+        self.stroke = stroke
+        if stroke is not None:
+            self._check_swing(*stroke)
         self._segment = 0
+
+    def _check_swing(self, low: float, high: float) -> None:
+        """Refuse an interpolation that is not finite or leaves the stroke by more than its
+        length (TrajectoryError naming the segment)."""
+        c = np.array(self.coefficients)
+        durations = np.diff(np.array(self.knots))[:, None]
+        t = durations * np.linspace(0.0, 1.0, SWING_SAMPLES)[None, :]
+        with np.errstate(all="ignore"):
+            x = c[:, 5:6]
+            for k in range(4, -1, -1):
+                x = x * t + c[:, k : k + 1]
+        span = high - low
+        bad = ~np.all(np.isfinite(c), axis=1) | ~np.all(np.isfinite(x), axis=1)
+        bad |= (x.min(axis=1) < low - span) | (x.max(axis=1) > high + span)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            reach = (
+                "is not finite"
+                if not np.all(np.isfinite(x[i]))
+                else (f"reaches {x[i].min():.6g} ... {x[i].max():.6g} m")
+            )
+            before = "the start" if i == 0 else f"points[{i - 1}]"
+            raise TrajectoryError(
+                f"points[{i}]: the interpolation from {before} {reach}, beyond the stroke "
+                f"[{low:.6g}, {high:.6g}] m by more than its length (velocities or "
+                "accelerations too large for the segment's time)"
+            )
 
     @property
     def end_time(self) -> float:
@@ -195,13 +253,72 @@ class InterpolatedTrajectory:
         """The reference at time ``t`` (s); successive calls are fastest with growing ``t``."""
         knots = self.knots
         if t <= knots[0]:
-            return self.states[0]
-        if t >= knots[-1]:
-            return Reference(self.states[-1].position)
-        i = self._segment if knots[self._segment] <= t else 0
-        while knots[i + 1] < t:
-            i += 1
-        self._segment = i
-        return _segment(
-            self.states[i], self.states[i + 1], knots[i + 1] - knots[i], self.order, t - knots[i]
+            reference = self.states[0]
+        elif t >= knots[-1]:
+            reference = Reference(self.states[-1].position)
+        else:
+            i = self._segment if knots[self._segment] <= t else 0
+            while knots[i + 1] < t:
+                i += 1
+            self._segment = i
+            reference = _evaluate(self.coefficients[i], t - knots[i])
+        if self.stroke is not None:
+            low, high = self.stroke
+            if not low <= reference.position <= high:
+                return Reference(min(max(reference.position, low), high))
+        return reference
+
+
+#: joint_trajectory_controller's tolerance for "zero" velocity at the last point:
+#: std::numeric_limits<float>::epsilon().
+FLOAT_EPSILON = float(np.finfo(np.float32).eps)
+NANOSECONDS = 1_000_000_000
+
+
+def duration_s(sec: int, nanosec: int, what: str) -> float:
+    """A builtin_interfaces/Duration in seconds; its ``nanosec`` must lie in [0, 1e9), as the
+    message defines it (TrajectoryError naming ``what`` if not)."""
+    if not 0 <= nanosec < NANOSECONDS:
+        raise TrajectoryError(f"{what}.nanosec: {nanosec} must be in [0, 1e9)")
+    return sec + nanosec * 1e-9
+
+
+def stamp_ns(sec: int, nanosec: int, what: str = "header.stamp") -> int:
+    """A builtin_interfaces/Time in nanoseconds; ``nanosec`` in [0, 1e9) and the time not
+    negative (rclcpp::Time refuses a negative one), else TrajectoryError."""
+    if not 0 <= nanosec < NANOSECONDS:
+        raise TrajectoryError(f"{what}.nanosec: {nanosec} must be in [0, 1e9)")
+    if sec < 0:
+        raise TrajectoryError(f"{what}: {sec} s is negative")
+    return sec * NANOSECONDS + nanosec
+
+
+def check_acceptance(
+    points: Sequence[TrajectoryPoint],
+    start_ns: int,
+    now_ns: int,
+    allow_nonzero_velocity_at_trajectory_end: bool = False,
+) -> None:
+    """joint_trajectory_controller's acceptance rules (``validate_trajectory_msg``) for one
+    joint's points and the message's stamp ``start_ns`` (0 = now) at ``now_ns``: the last
+    point at rest (velocity within a float's epsilon of 0) unless
+    ``allow_nonzero_velocity_at_trajectory_end``; with a stamp, the end not in the past.
+    TrajectoryError saying why; the points' own checks are :class:`InterpolatedTrajectory`'s."""
+    if not points:
+        raise TrajectoryError("points: a trajectory needs at least one point")
+    last = points[-1]
+    if (
+        not allow_nonzero_velocity_at_trajectory_end
+        and last.velocity is not None
+        and not abs(last.velocity) <= FLOAT_EPSILON
+    ):
+        raise TrajectoryError(
+            f"points[{len(points) - 1}].velocities: {last.velocity!r} m/s, the last point must "
+            "be at rest (allow_nonzero_velocity_at_trajectory_end is false)"
         )
+    if start_ns != 0:
+        end_ns = start_ns + round(last.time * NANOSECONDS)
+        if end_ns < now_ns:
+            raise TrajectoryError(
+                f"header.stamp: the trajectory ends {(now_ns - end_ns) / 1e9:.9g} s in the past"
+            )

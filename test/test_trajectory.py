@@ -14,6 +14,9 @@ from pfh_ros.trajectory import (
     Reference,
     TrajectoryError,
     TrajectoryPoint,
+    check_acceptance,
+    duration_s,
+    stamp_ns,
 )
 
 DT = 1e-3
@@ -141,3 +144,115 @@ def test_quintic_with_accelerations_and_a_later_start():
 def test_bad_trajectories_refused(points, field):
     with pytest.raises(TrajectoryError, match=field):
         InterpolatedTrajectory(START, 0.0, 0.0, points)
+
+
+# Hostile trajectories (issue 21) and joint_trajectory_controller's acceptance rules (issue 20)
+
+STROKE = (0.0, 10e-3)  # m, about the PHA's reachable stroke
+
+
+@pytest.mark.parametrize("field", ["velocity", "acceleration"])
+def test_velocities_or_accelerations_of_1e308_are_refused(field):
+    """Two points on pha with 1e308 m/s (or m/s^2): the cubic (quintic) overflows; refused,
+    where before NaN reached the stepper and stopped the node."""
+    values = {"velocity": 1e308, "acceleration": 1e308 if field == "acceleration" else None}
+    if field == "acceleration":
+        values["velocity"] = 0.0
+    points = [TrajectoryPoint(t, 4e-3, **values) for t in (1.0, 2.0)]
+    with pytest.raises(TrajectoryError, match="points"):
+        InterpolatedTrajectory(Reference(2e-3), 0.0, 0.0, points, stroke=STROKE)
+
+
+def test_a_boundary_velocity_of_1e5_m_per_s_is_refused():
+    """A 4 mm target reached at 1e5 m/s: the cubic swings to 147 m (the reference went there
+    and wound the integrator up); refused with the reach in the message."""
+    points = [TrajectoryPoint(0.5, 4e-3, 1e5), TrajectoryPoint(1.0, 4e-3, 0.0)]
+    with pytest.raises(TrajectoryError, match="beyond the stroke"):
+        InterpolatedTrajectory(Reference(2e-3), 0.0, 0.0, points, stroke=STROKE)
+
+
+def test_every_sample_lies_in_the_stroke_and_follows_the_spline_inside_it():
+    """A seeded matrix of cubic trajectories whose velocities swing the interpolation up to a
+    few mm past the stroke's ends: every sample is inside the stroke; where scipy's
+    CubicHermiteSpline is inside it, the sample equals it; where it is outside, the sample is
+    the nearer end, at rest."""
+    rng = np.random.default_rng(21)
+    low, high = STROKE
+    outside = 0
+    for _ in range(40):
+        n = int(rng.integers(2, 6))
+        times = np.cumsum(rng.uniform(0.05, 0.3, n))
+        positions = rng.uniform(low, high, n)
+        velocities = np.append(rng.uniform(-0.08, 0.08, n - 1), 0.0)
+        points = [
+            TrajectoryPoint(t, p, v) for t, p, v in zip(times, positions, velocities, strict=True)
+        ]
+        start = Reference(float(rng.uniform(low, high)))
+        traj = InterpolatedTrajectory(start, 0.0, 0.0, points, stroke=STROKE)
+        spline = interpolate.CubicHermiteSpline(
+            np.concatenate([[0.0], times]),
+            np.concatenate([[start.position], positions]),
+            np.concatenate([[0.0], velocities]),
+        )
+        t = np.linspace(0.0, times[-1], 2001)
+        got = np.array([traj.sample(x) for x in t])
+        want = spline(t)
+        assert np.all((got[:, 0] >= low) & (got[:, 0] <= high))
+        inside = (want >= low) & (want <= high)
+        outside += int(np.sum(~inside))
+        np.testing.assert_allclose(got[inside, 0], want[inside], atol=1e-15)
+        np.testing.assert_allclose(got[~inside, 0], np.clip(want[~inside], low, high))
+        assert np.all(got[~inside, 1] == 0.0)
+    assert outside > 100  # the matrix does reach beyond the stroke
+
+
+# joint_trajectory_controller, ros-controls/ros2_controllers branch jazzy (ed360c97),
+# src/joint_trajectory_controller.cpp, validate_trajectory_msg:
+#   lines 1715-1729: with allow_nonzero_velocity_at_trajectory_end false (its default,
+#     src/joint_trajectory_controller_parameters.yaml lines 129-133), a last point whose
+#     |velocity| > std::numeric_limits<float>::epsilon() is rejected;
+#   lines 1731-1748: a non-zero header.stamp whose stamp + last time_from_start is before
+#     now is rejected ("ends in the past"); a zero stamp means now.
+# rclcpp (src/rclcpp/time.cpp, Time(const builtin_interfaces::msg::Time &)) throws on a
+# negative sec; builtin_interfaces/msg/Duration.msg and Time.msg: nanosec in [0, 1e9).
+NOW = 1_797_000_000 * 1_000_000_000
+AT_REST = [TrajectoryPoint(1.0, 4e-3, 0.0), TrajectoryPoint(2.0, 6e-3, 0.0)]
+
+
+@pytest.mark.parametrize(
+    "stamp, refused",
+    [
+        (0, False),  # now
+        (NOW - 8 * 1_000_000_000, True),  # all points 8 s ago
+        (NOW - 100 * 1_000_000_000, True),
+        (1, True),  # 1 ns after the epoch
+        (NOW - 1_500_000_000, False),  # ends 0.5 s from now: taken, as JTC takes it
+    ],
+)
+def test_a_trajectory_that_ends_in_the_past_is_rejected(stamp, refused):
+    if refused:
+        with pytest.raises(TrajectoryError, match="in the past"):
+            check_acceptance(AT_REST, stamp, NOW)
+    else:
+        check_acceptance(AT_REST, stamp, NOW)
+
+
+def test_a_last_point_in_motion_is_rejected_unless_allowed():
+    moving = [TrajectoryPoint(1.0, 4e-3, 0.0), TrajectoryPoint(2.0, 6e-3, 1e-3)]
+    with pytest.raises(TrajectoryError, match="allow_nonzero_velocity_at_trajectory_end"):
+        check_acceptance(moving, 0, NOW)
+    check_acceptance(moving, 0, NOW, allow_nonzero_velocity_at_trajectory_end=True)
+    almost = [TrajectoryPoint(1.0, 4e-3, 0.0), TrajectoryPoint(2.0, 6e-3, 1e-8)]
+    check_acceptance(almost, 0, NOW)  # within a float's epsilon of 0, as JTC reads it
+    check_acceptance(AT_REST[:1] + [TrajectoryPoint(2.0, 6e-3)], 0, NOW)  # positions only
+
+
+def test_times_are_read_as_builtin_interfaces_defines_them():
+    assert duration_s(1, 500_000_000, "t") == 1.5
+    assert stamp_ns(3, 7) == 3_000_000_007
+    with pytest.raises(TrajectoryError, match="nanosec"):
+        duration_s(0, 4_000_000_000, "points[0].time_from_start")
+    with pytest.raises(TrajectoryError, match="nanosec"):
+        stamp_ns(1, 1_000_000_000)
+    with pytest.raises(TrajectoryError, match="negative"):
+        stamp_ns(-5, 0)
