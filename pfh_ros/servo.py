@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from pfh_ros.config import ACTUATOR_NODE, ConfigError, node_parameters
+from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal.inverse import Compensator, NoHysteresis, compensator
@@ -132,8 +133,8 @@ class Servo:
     """The PID with feed-forward of the module docstring, for one stage.
 
     ``dt`` is the sample time (s); the output is limited to ``[v_min, v_max]`` (V) and to
-    ``slew_rate_limit`` (V/s, 0 = none), as a voltage command is. Counts the samples whose
-    output was limited in :attr:`saturations`.
+    ``slew_rate_limit`` (V/s, 0 = none), as a voltage command is; :attr:`saturated` says
+    whether the last output was limited.
     """
 
     def __init__(
@@ -157,7 +158,7 @@ class Servo:
         mode = model.lowest_mode() if settings.inverse_dynamics else None
         wn, zeta = (mode.angular_frequency, mode.damping_ratio) if mode else (math.inf, 0.0)
         self._damping, self._inertia = 2.0 * zeta / wn, 1.0 / wn**2
-        self.saturations = 0
+        self.saturated = False
         self.integral = 0.0
         self.derivative = 0.0
         self.voltage = 0.0
@@ -198,8 +199,8 @@ class Servo:
         low = max(self.v_min, self.voltage - self.slew)
         high = min(self.v_max, self.voltage + self.slew)
         voltage = min(max(wanted, low), high)
-        if voltage != wanted:
-            self.saturations += 1
+        self.saturated = voltage != wanted
+        if self.saturated:
             deeper = (wanted > voltage) == (error > 0.0) and error != 0.0
             if s.anti_windup == "conditional" and deeper:
                 integral = self.integral
@@ -216,7 +217,7 @@ class ServoController:
     target (:meth:`set_target`) or the last :class:`~pfh_ros.trajectory.InterpolatedTrajectory`
     (:meth:`set_trajectory`), each replacing the other from the present reference. Targets
     outside the stroke the stage reaches between v_min and v_max (through the static gain)
-    are clamped and counted; non-finite ones refused and counted.
+    are clamped; non-finite ones refused (the device counts both).
     """
 
     def __init__(
@@ -236,8 +237,6 @@ class ServoController:
         self.trajectory: InterpolatedTrajectory | None = None
         self.reference = Reference(0.0)
         self.time = 0.0
-        self.clamped_targets = 0
-        self.refused_targets = 0
         self.error = 0.0
 
     def clamp(self, position: float) -> tuple[float, bool]:
@@ -258,11 +257,11 @@ class ServoController:
         self.error = 0.0
         self.servo.start(position, voltage)
 
-    def set_target(self, position: float) -> str:
-        """A new position target (m): ``accepted``, ``clamped`` (to the stroke) or ``refused``."""
+    def set_target(self, position: float) -> Outcome:
+        """A new position target (m): accepted, clamped (to the stroke) or refused (not
+        finite)."""
         if not math.isfinite(position):
-            self.refused_targets += 1
-            return "refused"
+            return Outcome.REFUSED
         target, clamped = self.clamp(float(position))
         self.profile = MotionProfile(
             self.dt,
@@ -273,15 +272,14 @@ class ServoController:
         )
         self.profile.set_target(target)
         self.trajectory = None
-        if clamped:
-            self.clamped_targets += 1
-            return "clamped"
-        return "accepted"
+        return Outcome.CLAMPED if clamped else Outcome.ACCEPTED
 
-    def set_trajectory(self, start_time: float | None, points: Sequence[TrajectoryPoint]) -> str:
+    def set_trajectory(
+        self, start_time: float | None, points: Sequence[TrajectoryPoint]
+    ) -> Outcome:
         """A new trajectory from the present reference; ``start_time`` (s on the controller's
-        clock) None = now. Points beyond the stroke are clamped (``clamped``, counted once);
-        a trajectory that cannot be followed raises TrajectoryError."""
+        clock) None = now: accepted, or clamped (a point beyond the stroke); a trajectory that
+        cannot be followed raises TrajectoryError."""
         clamped_any = False
         kept = []
         for p in points:
@@ -292,10 +290,7 @@ class ServoController:
             kept.append(p)
         start = self.time if start_time is None else start_time
         self.trajectory = InterpolatedTrajectory(self.reference, self.time, start, kept)
-        if clamped_any:
-            self.clamped_targets += 1
-            return "clamped"
-        return "accepted"
+        return Outcome.CLAMPED if clamped_any else Outcome.ACCEPTED
 
     def _next_reference(self, time: float) -> Reference:
         if self.trajectory is not None:

@@ -32,7 +32,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from support import installed_env
 
-from pfh_ros.device import Sample
+from pfh_ros.drive.output import Sample
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
 from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes

@@ -13,7 +13,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pfh_ros.config import ACTUATOR_NODE, ConfigError, package_parameters
-from pfh_ros.device import DEVICE_SPECS, ERROR, OK, WARN, Device, DeviceSettings, diagnose
+from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings
+from pfh_ros.drive.diagnostics import ERROR, OK, WARN, diagnose
+from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
 
@@ -272,8 +274,8 @@ def test_a_new_rate_continues_from_the_current_simulated_instant(params, default
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_a_non_finite_command_is_refused_and_the_last_valid_one_stays(params, defaults, bad):
     device = Device(params, defaults)
-    assert device.command(90.0, T0) == "accepted"
-    assert device.command(bad, T0) == "refused"
+    assert device.command(90.0, T0) is Outcome.ACCEPTED
+    assert device.command(bad, T0) is Outcome.REFUSED
     last = run(device, 0.005)[-1]
     assert last.voltage == 90.0
     assert (device.counters.refused_commands, device.counters.commands) == (1, 1)
@@ -281,11 +283,11 @@ def test_a_non_finite_command_is_refused_and_the_last_valid_one_stays(params, de
 
 def test_out_of_range_commands_are_clamped_and_counted(params, defaults):
     device = Device(params, defaults)
-    assert device.command(200.0, T0) == "clamped"
+    assert device.command(200.0, T0) is Outcome.CLAMPED
     assert run(device, 0.003)[-1].voltage == 150.0
-    assert device.command(-20.0, T0) == "clamped"
+    assert device.command(-20.0, T0) is Outcome.CLAMPED
     assert at(device, T0 + 4 * MS).voltage == 0.0
-    assert device.command(150.0, T0) == "accepted"
+    assert device.command(150.0, T0) is Outcome.ACCEPTED
     assert device.counters.clamped_commands == 2
 
 
@@ -498,8 +500,23 @@ def test_diagnostics_levels_follow_the_rules(params, defaults):
     device.set_enabled(True)
     now = device.simulated_ns
     before = device.status(now)
-    level, message, values = diagnose(device.status(now + 800 * MS), before)
+    run(device, 0.8, start_ns=now + MS)
+    level, message, values = diagnose(device.status(now + 801 * MS), before)
     assert level == ERROR and "watchdog" in message and dict(values)["watchdog"] == "tripped"
+
+
+def test_status_only_reads(params, defaults):
+    """A status between ticks changes nothing: the watchdog trips at the step, not when the
+    diagnostics look (status() used to trip it)."""
+    device = Device(params, defaults.replace(command_timeout=0.01))
+    device.command(50.0, T0)
+    run(device, 0.005)
+    counters = dataclasses.replace(device.counters)
+    late = device.status(T0 + 500 * MS)
+    assert not late.watchdog_tripped and device.counters == counters
+    assert device.status(T0 + 500 * MS) == late
+    assert at(device, T0 + 500 * MS).voltage == 50.0  # hold: the command stays
+    assert device.status(T0 + 500 * MS).watchdog_tripped and device.counters.watchdog_trips == 1
 
 
 # -- drive current and the non-ideal model --------------------------------------------------------

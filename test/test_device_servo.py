@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from pfh_ros.config import ACTUATOR_NODE, config_path, package_parameters
-from pfh_ros.device import DEVICE_SPECS, WARN, Device, DeviceSettings, diagnose
+from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings
+from pfh_ros.drive.diagnostics import WARN, diagnose
+from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.params import load_params
 from pfh_ros.servo import load_servo_settings
 from pfh_ros.trajectory import TrajectoryPoint
@@ -53,7 +55,7 @@ def test_a_position_target_is_reached_and_the_reference_published(settings):
     device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
-    assert device.position_command(4e-3, T0) == "accepted"
+    assert device.position_command(4e-3, T0) is Outcome.ACCEPTED
     last = ticks(device, 1, 300)[-1]
     assert last.reference == (4e-3, 0.0)
     assert last.position[2] == pytest.approx(4e-3, rel=1e-3)
@@ -63,7 +65,7 @@ def test_voltage_commands_are_refused_in_servo_mode(settings):
     device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
     device.set_servo(True)
-    assert device.command(100.0, T0) == "refused_in_servo"
+    assert device.command(100.0, T0) is Outcome.REFUSED_IN_SERVO
     assert device.counters.refused_in_servo == 1
     level, message, _ = diagnose(device.status(T0 + MS), None)
     assert level >= WARN and "refused in servo mode" in message
@@ -72,17 +74,22 @@ def test_voltage_commands_are_refused_in_servo_mode(settings):
 def test_targets_beyond_the_stroke_are_clamped_and_counted(settings):
     device = Device(PAPER, settings, load_servo_settings())
     ticks(device, 0, 1)
-    assert device.position_command(1e-3, T0) == "not_servo"
+    assert device.position_command(1e-3, T0) is Outcome.NOT_SERVO
     device.set_servo(True)
-    assert device.position_command(2 * STROKE, T0) == "clamped"
-    assert device.position_command(math.nan, T0) == "refused"
+    assert device.position_command(2 * STROKE, T0) is Outcome.CLAMPED
+    assert device.position_command(math.nan, T0) is Outcome.REFUSED
     last = ticks(device, 1, 300)[-1]
     assert last.reference[0] == pytest.approx(STROKE)
     assert last.voltage <= 150.0
     c = device.counters
     assert (c.clamped_targets, c.refused_targets) == (1, 2)
+    # a step to the end of the stroke asks v_max through the feed-forward and more through the
+    # error: the first samples are limited, counted as they are stepped (not when looked at)
+    saturations = c.servo_saturations
+    assert saturations > 0
     values = dict(diagnose(device.status(T0 + 301 * MS), None)[2])
     assert values["mode"] == "servo (pha)" and values["clamped_targets"] == "1"
+    assert values["servo_saturations"] == str(saturations) == str(c.servo_saturations)
 
 
 def test_a_trajectory_runs_at_its_times(settings):
@@ -91,7 +98,7 @@ def test_a_trajectory_runs_at_its_times(settings):
     device.set_servo(True)
     points = [TrajectoryPoint(0.2, 2e-3), TrajectoryPoint(0.4, 6e-3)]
     start = T0 + 100 * MS
-    assert device.trajectory(points, start, T0) == "accepted"
+    assert device.trajectory(points, start, T0) is Outcome.ACCEPTED
     samples = ticks(device, 1, 700)
     stamps = np.array([s.stamp_ns for s in samples])
     reference = np.array([s.reference[0] for s in samples])
@@ -107,12 +114,11 @@ def test_trajectory_points_beyond_the_stroke_are_clamped_and_nan_refused(setting
     ticks(device, 0, 1)
     device.set_servo(True)
     beyond = [TrajectoryPoint(0.1, 2 * STROKE)]
-    assert device.trajectory(beyond, None, T0) == "clamped"
+    assert device.trajectory(beyond, None, T0) is Outcome.CLAMPED
     last = ticks(device, 1, 300)[-1]
     assert last.reference[0] == pytest.approx(STROKE)
-    assert device.trajectory([TrajectoryPoint(0.1, math.nan)], None, T0) == "refused"
-    assert device.trajectory([TrajectoryPoint(0.2, 0.0), TrajectoryPoint(0.1, 0.0)], None, T0) == (
-        "refused"
-    )
+    assert device.trajectory([TrajectoryPoint(0.1, math.nan)], None, T0) is Outcome.REFUSED
+    backwards = [TrajectoryPoint(0.2, 0.0), TrajectoryPoint(0.1, 0.0)]
+    assert device.trajectory(backwards, None, T0) is Outcome.REFUSED
     c = device.counters
     assert (c.clamped_targets, c.refused_targets) == (1, 2)

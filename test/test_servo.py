@@ -10,6 +10,7 @@ import pytest
 from scipy import signal
 
 from pfh_ros.config import ConfigError, config_path
+from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.nonideal.hysteresis import bouc_wen_update
@@ -183,11 +184,11 @@ def test_controller_clamps_targets_to_the_stroke():
     low, high = reachable_stroke(PAPER, "pha", 0.0, 150.0)
     assert high == pytest.approx(PAPER.d33 * 150.0 * PAPER.stage_gains[2])
     controller.start(0.0, 0.0, 0.0)
-    assert controller.set_target(high * 2) == "clamped"
+    assert controller.set_target(high * 2) is Outcome.CLAMPED
     assert controller.profile.target == high
-    assert controller.set_target(float("nan")) == "refused"
-    assert (controller.clamped_targets, controller.refused_targets) == (1, 1)
-    assert controller.set_target(high / 2) == "accepted"
+    assert controller.set_target(float("nan")) is Outcome.REFUSED
+    assert controller.profile.target == high
+    assert controller.set_target(high / 2) is Outcome.ACCEPTED
 
 
 def test_settings_refuse_bad_values():

@@ -51,20 +51,19 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.config import ACTUATOR_NODE, ConfigError
-from pfh_ros.device import (
-    DEVICE_SPECS,
-    ERROR,
-    OK,
-    WARN,
-    Device,
-    DeviceSettings,
-    Sample,
-    Status,
-    actuator_parameters,
-    diagnose,
-)
+from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parameters
+from pfh_ros.drive.diagnostics import ERROR, OK, WARN, Status, diagnose
+from pfh_ros.drive.outcome import Outcome
+from pfh_ros.drive.output import Sample
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
-from pfh_ros.nodes.common import NotSpun, config_defaults, declare_from_specs, run
+from pfh_ros.nodes.common import (
+    NotSpun,
+    config_defaults,
+    declare_from_specs,
+    drain,
+    run,
+    undeclared_overrides,
+)
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoSettings
 from pfh_ros.trajectory import TrajectoryPoint
@@ -175,6 +174,8 @@ class ActuatorNode(Node):
     the caller (e.g. a benchmark that drives :meth:`cycle` from another timer)."""
 
     def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
+        # The overrides declared as given, so that undeclared_overrides reads them.
+        kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__(node_name, **kwargs)
         defaults = config_defaults(self, "actuator.yaml")
         model = declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
@@ -184,11 +185,12 @@ class ActuatorNode(Node):
         )
         # A parameter given to this node that it does not declare is a typo that rclpy would
         # silently ignore: actuator_parameters refuses it, as it refuses it in a file.
-        undeclared = {
-            name: parameter.value
-            for name, parameter in self._parameter_overrides.items()
-            if name not in self._parameters
-        }
+        undeclared = undeclared_overrides(
+            self,
+            [MODEL_PREFIX + k for k in MODEL_SPECS]
+            + list(DEVICE_SPECS)
+            + [SERVO_PREFIX + k for k in SERVO_SPECS],
+        )
         params, settings = actuator_parameters(
             {**{MODEL_PREFIX + k: v for k, v in model.items()}, **device, **undeclared}
         )
@@ -217,13 +219,12 @@ class ActuatorNode(Node):
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.create_service(SetBool, "~/servo", self._on_servo)
         command_qos = QoSProfile(depth=COMMAND_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        # The servo's inputs, taken by the loop thread as voltage_cmd is: (topic, type, taker)
+        # The servo's inputs, taken by the loop thread as voltage_cmd is: (subscription, taker)
         self._targets = [
             (
                 self.create_subscription(
                     t, name, lambda msg: None, command_qos, callback_group=NotSpun()
                 ),
-                t,
                 take,
             )
             for name, t, take in (
@@ -312,26 +313,20 @@ class ActuatorNode(Node):
         now = self._clock.now().nanoseconds if simulated else time.time_ns()
         if now == 0:  # use_sim_time and no /clock yet
             return
-        refused = clamped = in_servo = None
-        handle = self._commands.handle
+        last: dict[Outcome, float] = {}
+        warnings: list[str | None] = []
+
+        def command(msg: Float64, info: Any) -> None:
+            last[self._device.command(msg.data, now)] = msg.data
+
         with self._lock:
-            with handle:
-                while (taken := handle.take_message(Float64, False)) is not None:
-                    value = taken[0].data
-                    outcome = self._device.command(value, now)
-                    if outcome == "refused":
-                        refused = value
-                    elif outcome == "clamped":
-                        clamped = value
-                    elif outcome == "refused_in_servo":
-                        in_servo = value
-            warnings = []
-            for subscription, msg_type, take in self._targets:
-                target = subscription.handle
-                with target:
-                    while (taken := target.take_message(msg_type, False)) is not None:
-                        warnings.append(take(taken[0], now))
+            drain(self._commands, command)
+            for subscription, take in self._targets:
+                drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now)))
             samples = self._device.tick(now, every=simulated)
+        refused = last.get(Outcome.REFUSED)
+        clamped = last.get(Outcome.CLAMPED)
+        in_servo = last.get(Outcome.REFUSED_IN_SERVO)
         if refused is not None:
             self.get_logger().warning(
                 f"voltage_cmd {refused!r} refused: not a finite number; "
@@ -392,11 +387,11 @@ class ActuatorNode(Node):
         return self._device.settings.joint_prefix + self._device.servo_settings.stage
 
     @staticmethod
-    def _outcome_warning(outcome: str, what: str) -> str | None:
+    def _outcome_warning(outcome: Outcome, what: str) -> str | None:
         reason = {
-            "refused": "not a finite number or not a followable trajectory",
-            "not_servo": "servo mode is off",
-            "clamped": "beyond the reachable stroke, clamped",
+            Outcome.REFUSED: "not a finite number or not a followable trajectory",
+            Outcome.NOT_SERVO: "servo mode is off",
+            Outcome.CLAMPED: "beyond the reachable stroke, clamped",
         }.get(outcome)
         return None if reason is None else f"{what}: {reason}"
 

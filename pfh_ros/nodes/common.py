@@ -5,8 +5,11 @@ A node's parameters are declared once, from :class:`~pfh_ros.config.ParamSpec` t
 core also validates against (list parameters included); their default values come from the
 node's installed YAML in ``config/``, and ``--ros-args --params-file`` overrides them as usual.
 Beside them: :class:`NotSpun`, the callback group of subscriptions a node's own thread takes
-from; :func:`message_class`, a message type's Python class from its name; and
-:func:`adapted_qos`, rosbag2's rule for a QoS that matches every publisher of a topic.
+from, and :func:`drain`, which takes their messages (the one place that touches rclpy's
+subscription handles) with :func:`receive`, the loop of a receive thread;
+:func:`undeclared_overrides`, the parameters given to a node that it does not declare;
+:func:`message_class`, a message type's Python class from its name; and :func:`adapted_qos`,
+rosbag2's rule for a QoS that matches every publisher of a topic.
 """
 
 from __future__ import annotations
@@ -14,18 +17,22 @@ from __future__ import annotations
 import gc
 import importlib
 import sys
-from collections.abc import Callable, Mapping, Sequence
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from rclpy.task import Future
 
 from pfh_ros.config import ConfigError, ParamSpec, package_parameters
@@ -87,9 +94,29 @@ def declare_from_specs(
         full = prefix + name
         if full not in defaults:
             raise ConfigError(full, "no default in the node's config file")
+        if node.has_parameter(full):  # declared from its override (see undeclared_overrides)
+            node.undeclare_parameter(full)
         value = node.declare_parameter(full, defaults[full], descriptor(spec, full)).value
         values[name] = spec.check(value, full)
     return values
+
+
+#: The parameters rclpy declares on every node itself.
+RCLPY_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def undeclared_overrides(node: Node, declared: Iterable[str]) -> dict[str, Any]:
+    """The parameters given to ``node`` (``--params-file``, ``-p``) that are neither in
+    ``declared`` nor rclpy's own: typos that rclpy would silently ignore. ``node`` is built
+    with ``automatically_declare_parameters_from_overrides=True``, so that its overrides are
+    parameters read through the public API (:func:`declare_from_specs` declares them again
+    with their specs)."""
+    known = set(declared) | RCLPY_PARAMETERS
+    return {
+        name: parameter.value
+        for name, parameter in node.get_parameters_by_prefix("").items()
+        if name not in known
+    }
 
 
 class NotSpun(CallbackGroup):
@@ -105,6 +132,83 @@ class NotSpun(CallbackGroup):
 
     def ending_execution(self, entity: Any) -> None:
         pass
+
+
+class SubscriptionClosed(Exception):
+    """The subscription or its context is gone: the node is shutting down."""
+
+
+def drain(subscription: Subscription, take: Callable[[Any, dict[str, Any]], object]) -> int:
+    """Take every message queued on ``subscription`` (of a :class:`NotSpun` group), oldest
+    first, and hand each to ``take`` with its message info (``received_timestamp``,
+    ``source_timestamp``, ``publication_sequence_number``...): the CDR bytes if the
+    subscription is raw, else the message. Returns how many were taken; an exception of
+    ``take`` ends the drain. Raises :class:`SubscriptionClosed` once the subscription or the
+    context is gone."""
+    handle = subscription.handle
+    msg_type, raw = subscription.msg_type, subscription.raw
+    taken = 0
+    try:
+        with handle:
+            while (got := handle.take_message(msg_type, raw)) is not None:
+                taken += 1
+                take(*got)
+    except (InvalidHandle, _rclpy.RCLError) as exc:
+        raise SubscriptionClosed(str(exc)) from None
+    return taken
+
+
+def trigger(guard: GuardCondition) -> bool:
+    """Trigger ``guard`` (from any thread); False if it or its context is gone."""
+    try:
+        guard.trigger()
+    except (InvalidHandle, _rclpy.RCLError):
+        return False
+    return True
+
+
+#: The settings of a receive thread (:func:`receive`), for a node's specs.
+POLL_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec(
+            "poll_period",
+            float,
+            "sleep of the receive thread when all queues are empty",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=0.1,
+        ),
+        ParamSpec(
+            "idle_poll_period",
+            float,
+            "longest sleep of the receive thread: its sleep doubles "
+            "from poll_period up to this while nothing arrives",
+            "s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=1.0,
+        ),
+    )
+}
+
+
+def receive(
+    stop: threading.Event, take_all: Callable[[], int], poll_period: float, idle_poll_period: float
+) -> None:
+    """The loop of a receive thread, until ``stop`` is set: ``take_all()`` (how many messages
+    it took, e.g. by :func:`drain`) again at once while it takes some; else a sleep of
+    ``poll_period``, doubling up to ``idle_poll_period`` while nothing arrives. An executor
+    hands over one message per wake-up and falls behind at 10 kHz; this takes every queue
+    empty per pass."""
+    sleep = poll_period
+    while not stop.is_set():
+        if take_all():
+            sleep = poll_period
+        else:
+            time.sleep(sleep)
+            sleep = min(2.0 * sleep, max(poll_period, idle_poll_period))
 
 
 def message_class(type_name: str) -> type:

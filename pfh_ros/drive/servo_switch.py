@@ -1,0 +1,111 @@
+"""Servo mode switched on and off, and the targets given to it: one place that counts them.
+
+:class:`ServoSwitch` holds the :class:`~pfh_ros.servo.ServoController` while servo mode is on
+(None while off), its time base (the clock instant it started at) and counts the targets and
+trajectories it is given, taken, clamped or refused, and the samples whose output was limited.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from pfh_ros.drive.diagnostics import Counters
+from pfh_ros.drive.outcome import Outcome
+from pfh_ros.model.params import ActuatorParams
+from pfh_ros.servo import ServoController, ServoSettings
+from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint
+
+
+class ServoSwitch:
+    """Servo mode of the device; ``settings`` None = no servo available."""
+
+    def __init__(self, settings: ServoSettings | None, counters: Counters):
+        self.settings = settings
+        self.counters = counters
+        self.controller: ServoController | None = None
+        #: The clock instant (ns) of the servo's time 0.
+        self.origin_ns = 0
+
+    @property
+    def on(self) -> bool:
+        """Whether the servo drives the stage."""
+        return self.controller is not None
+
+    def start(
+        self,
+        params: ActuatorParams,
+        dt: float,
+        v_min: float,
+        v_max: float,
+        slew_rate_limit: float,
+        origin_ns: int,
+        position: float,
+        voltage: float,
+    ) -> None:
+        """(Re)start the servo bumplessly at the measured ``position`` (m) with ``voltage``
+        (V) applied, its time 0 at the clock's ``origin_ns``."""
+        self.controller = ServoController(self.settings, params, dt, v_min, v_max, slew_rate_limit)
+        self.origin_ns = origin_ns
+        self.controller.start(position, voltage, 0.0)
+
+    def stop(self) -> None:
+        """Servo mode off."""
+        self.controller = None
+
+    def seconds(self, stamp_ns: int) -> float:
+        """A clock instant on the servo's time base (s since it started)."""
+        return (stamp_ns - self.origin_ns) / 1e9
+
+    def step(self, position: float, stamp_ns: int) -> float:
+        """The voltage (V) for the step to the sample at ``stamp_ns`` from the measured
+        ``position`` (m); a sample whose output was limited is counted."""
+        controller = self.controller
+        voltage = controller.step(position, self.seconds(stamp_ns))
+        if controller.servo.saturated:
+            self.counters.servo_saturations += 1
+        return voltage
+
+    def target(self, position: float) -> Outcome:
+        """A position target (m); counted."""
+        if self.controller is None:
+            return self._count(Outcome.NOT_SERVO)
+        return self._count(self.controller.set_target(position))
+
+    def trajectory(self, points: Sequence[TrajectoryPoint], start_ns: int | None) -> Outcome:
+        """A trajectory from ``start_ns`` (None = now); counted."""
+        if self.controller is None:
+            return self._count(Outcome.NOT_SERVO)
+        start = None if start_ns is None else self.seconds(start_ns)
+        try:
+            outcome = self.controller.set_trajectory(start, points)
+        except TrajectoryError:
+            outcome = Outcome.REFUSED
+        return self._count(outcome)
+
+    def refuse(self) -> None:
+        """Count a target refused before it reached the servo (e.g. an unknown joint)."""
+        self.counters.refused_targets += 1
+
+    def _count(self, outcome: Outcome) -> Outcome:
+        c = self.counters
+        if outcome in (Outcome.REFUSED, Outcome.NOT_SERVO):
+            c.refused_targets += 1
+        else:
+            c.position_commands += 1
+            if outcome is Outcome.CLAMPED:
+                c.clamped_targets += 1
+        return outcome
+
+    def status(self) -> dict[str, Any]:
+        """The servo's part of the device's status (empty while off)."""
+        servo = self.controller
+        if servo is None:
+            return {}
+        target = servo.profile.target if servo.trajectory is None else servo.reference.position
+        return dict(
+            servo=True,
+            servo_stage=servo.settings.stage,
+            servo_target=target,
+            servo_error=servo.error,
+        )
