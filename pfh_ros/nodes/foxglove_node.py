@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,8 +38,6 @@ import foxglove
 from foxglove.channels import FrameTransformsChannel
 from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from foxglove.websocket import Capability, ChannelView, Client, ClientChannel, ServerListener
-from rclpy.exceptions import InvalidHandle
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message, serialize_message
@@ -54,12 +51,17 @@ from pfh_ros.config import FOXGLOVE_NODE, ConfigError, ParamSpec, config_path
 from pfh_ros.liveview import RateLimiter, UrdfError, frames, is_loopback, parse_joints
 from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.common import (
+    POLL_SPECS,
     NotSpun,
+    SubscriptionClosed,
     adapted_qos,
     config_defaults,
     declare_from_specs,
+    drain,
     message_class,
+    receive,
     run,
+    trigger,
 )
 
 CONFIG = "foxglove.yaml"
@@ -102,24 +104,7 @@ FOXGLOVE_SPECS: dict[str, ParamSpec] = {
             "max_rate_hz", float, "most messages per second per channel (0: all)", "Hz", 0.0
         ),
         ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
-        ParamSpec(
-            "poll_period",
-            float,
-            "sleep of the receive thread when all queues are empty",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=0.1,
-        ),
-        ParamSpec(
-            "idle_poll_period",
-            float,
-            "longest sleep of the receive thread while nothing arrives",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1.0,
-        ),
+        *POLL_SPECS.values(),
         ParamSpec("robot_description_file", str, "URDF file served (empty: the package's URDF)"),
         ParamSpec("joint_states_topic", str, "sensor_msgs/JointState topic that moves the URDF"),
         ParamSpec(
@@ -294,10 +279,7 @@ class FoxgloveNode(Node):
 
     def _post(self, function: Callable[..., None], *args: Any) -> None:
         self._calls.put((function, args))
-        try:
-            self._wake.trigger()
-        except (InvalidHandle, _rclpy.RCLError):  # shutting down: nobody left to serve
-            pass
+        trigger(self._wake)  # False once shutting down: nobody left to serve
 
     def _run_calls(self) -> None:
         while True:
@@ -378,39 +360,32 @@ class FoxgloveNode(Node):
                 self.destroy_subscription(subscription)
 
     def _receive_loop(self) -> None:
-        fast, slow = self.settings["poll_period"], self.settings["idle_poll_period"]
-        sleep = fast
-        while not self._stop.is_set():
-            taken = 0
-            with self._lock:
-                for bridged in self._bridged.values():
-                    if bridged.subscription is not None:
-                        taken += self._drain_locked(bridged)
-            if taken:
-                sleep = fast
-            else:
-                time.sleep(sleep)
-                sleep = min(2.0 * sleep, max(fast, slow))
+        receive(
+            self._stop,
+            self._take_all,
+            self.settings["poll_period"],
+            self.settings["idle_poll_period"],
+        )
 
-    def _drain_locked(self, bridged: _Bridged) -> int:
-        subscription = bridged.subscription
-        taken = 0
-        try:
-            with subscription.handle:
-                while True:
-                    got = subscription.handle.take_message(subscription.msg_type, True)
-                    if got is None:
-                        return taken
-                    taken += 1
-                    data, info = got
-                    if bridged.topic == self._joint_topic:
-                        self._latest_joints = data
-                    stamp = info["received_timestamp"]
-                    if bridged.watchers > 0 and bridged.limiter.allow(stamp):
-                        bridged.channel.log(data, log_time=stamp)
-        except (InvalidHandle, _rclpy.RCLError):  # shutting down: nothing more to take
-            self._stop.set()
-        return taken
+    def _take_all(self) -> int:
+        with self._lock:
+            try:
+                return sum(
+                    drain(b.subscription, lambda data, info, b=b: self._forward(b, data, info))
+                    for b in self._bridged.values()
+                    if b.subscription is not None
+                )
+            except SubscriptionClosed:  # shutting down: nothing more to take
+                self._stop.set()
+                return 0
+
+    def _forward(self, bridged: _Bridged, data: bytes, info: dict[str, Any]) -> None:
+        """One message taken (under the lock): to the channel's watchers, within its rate."""
+        if bridged.topic == self._joint_topic:
+            self._latest_joints = data
+        stamp = info["received_timestamp"]
+        if bridged.watchers > 0 and bridged.limiter.allow(stamp):
+            bridged.channel.log(data, log_time=stamp)
 
     # The 3D view
 

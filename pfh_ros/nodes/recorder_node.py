@@ -31,8 +31,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidHandle
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -43,11 +41,15 @@ from std_srvs.srv import Trigger
 from pfh_ros.bag import BagError, BagWriter, WriterOptions, qos_profiles_yaml
 from pfh_ros.config import RECORDER_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes.common import (
+    POLL_SPECS,
     NotSpun,
+    SubscriptionClosed,
     adapted_qos,
     config_defaults,
     declare_from_specs,
+    drain,
     message_class,
+    receive,
     run,
 )
 
@@ -86,25 +88,7 @@ RECORDER_SPECS: dict[str, ParamSpec] = {
         ParamSpec("output_folder", str, "folder in which bags are created"),
         ParamSpec("bag_name", str, "name of the next bag (empty: pfh_<local time>)"),
         ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
-        ParamSpec(
-            "poll_period",
-            float,
-            "sleep of the receive thread when all queues are empty",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=0.1,
-        ),
-        ParamSpec(
-            "idle_poll_period",
-            float,
-            "longest sleep of the receive thread: its sleep doubles "
-            "from poll_period up to this while nothing arrives",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1.0,
-        ),
+        *POLL_SPECS.values(),
         ParamSpec(
             "parameters_timeout",
             float,
@@ -517,38 +501,28 @@ class RecorderNode(Node):
         self.get_logger().warning(f"{topic} {why}")
 
     def _receive_loop(self) -> None:
-        fast, slow = self.settings["poll_period"], self.settings["idle_poll_period"]
-        sleep = fast
-        while not self._stop_event.is_set():
-            taken = 0
-            with self._lock:
-                for entry in self._recorded:
-                    taken += self._drain_locked(entry)
-            if taken:
-                sleep = fast
-            else:
-                time.sleep(sleep)
-                sleep = min(2.0 * sleep, max(fast, slow))
-        with self._lock:  # what arrived while it slept: every message received is kept
-            for entry in self._recorded:
-                self._drain_locked(entry)
+        receive(
+            self._stop_event,
+            self._take_all,
+            self.settings["poll_period"],
+            self.settings["idle_poll_period"],
+        )
+        self._take_all()  # what arrived while it slept: every message received is kept
+
+    def _take_all(self) -> int:
+        with self._lock:
+            return sum(self._drain_locked(entry) for entry in self._recorded)
 
     def _drain_locked(self, entry: _Recorded) -> int:
-        handle = entry.subscription.handle
-        taken = 0
         try:
-            with handle:
-                while True:
-                    got = handle.take_message(entry.subscription.msg_type, True)
-                    if got is None:
-                        return taken
-                    taken += 1
-                    self._store_locked(entry, *got)
+            return drain(
+                entry.subscription, lambda data, info: self._store_locked(entry, data, info)
+            )
         except BagError as exc:
             self._fail_locked(exc)
-        except (InvalidHandle, _rclpy.RCLError):  # shutting down: nothing more to take
+        except SubscriptionClosed:  # shutting down: nothing more to take
             self._stop_event.set()
-        return taken
+        return 0
 
     def _store_locked(self, entry: _Recorded, data: bytes, info: dict[str, Any]) -> None:
         sequence = info.get("publication_sequence_number")
