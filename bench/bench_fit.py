@@ -37,7 +37,7 @@ from pfh_ros.analysis import fit as fitting
 from pfh_ros.config import config_path
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
-from pfh_ros.waveform.identification import identification_drive, load_identify_settings
+from pfh_ros.waveform.identification import IdentifySettings, identification_drive
 
 NOISE = np.array([2e-9, 1e-8, 1e-6])
 START = {
@@ -77,8 +77,8 @@ def python_simulation_seconds(seconds: float) -> float:
         "from pfh_ros.model.params import load_params\n"
         "from pfh_ros.analysis.fit import Samples, predict\n"
         "from pfh_ros.waveform.identification import identification_drive, "
-        "load_identify_settings\n"
-        f"v = identification_drive(load_identify_settings())[: int({seconds} * 1000)]\n"
+        "IdentifySettings\n"
+        f"v = identification_drive(IdentifySettings.load())[: int({seconds} * 1000)]\n"
         "p = load_params(config_path('actuator_realistic.yaml'))\n"
         "s = Samples(v, np.arange(v.size), np.zeros((v.size, 3)), ('psa', 'apa', 'pha'), "
         "1e-3, '')\n"
@@ -96,9 +96,9 @@ def main() -> None:
     parser.add_argument("--baseline-seconds", type=float, default=2.0)
     parser.add_argument("--json", action="store_true", help="also print the figures as JSON")
     args = parser.parse_args()
-    settings = fitting.load_fit_settings()
+    settings = fitting.FitSettings.load()
     true = load_params(config_path("actuator_realistic.yaml"))
-    drive = identification_drive(load_identify_settings())[: int(60 * RATE)]
+    drive = identification_drive(IdentifySettings.load())[: int(60 * RATE)]
     t = np.arange(int(15 * RATE)) / RATE
     held_out = np.where(
         t < 10.0, 75.0 - 75.0 * np.cos(2 * np.pi * t), 75.0 - 20.0 * np.sin(2 * np.pi * 15 * t)

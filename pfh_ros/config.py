@@ -492,21 +492,3 @@ def check_mapping(
     if missing:
         raise ConfigError(prefix + missing[0], "missing")
     return {k: specs[k].check(v, prefix + k) for k, v in values.items()}
-
-
-def load_settings(
-    specs: Mapping[str, ParamSpec],
-    file_name: str,
-    path: str | Path | None = None,
-    overrides: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """A tool's settings file (default: the package's ``config/<file_name>``), checked
-    against ``specs``; an error names the file and the key. ``overrides`` (a tool's options)
-    replace the file's values where they are not None, checked the same way."""
-    path = Path(path) if path is not None else config_path(file_name)
-    try:
-        settings = check_mapping(specs, read_yaml(path) or {})
-    except ConfigError as exc:
-        raise exc.in_file(path) from None
-    given = {k: v for k, v in (overrides or {}).items() if v is not None}
-    return check_mapping(specs, {**settings, **given}) if given else settings

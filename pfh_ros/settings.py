@@ -6,7 +6,8 @@ from the field's annotation (``float``, ``int``, ``bool``, ``str``, or ``tuple[X
 list parameter of ``X``). Everything else is derived from the fields: :meth:`Settings.specs`
 (what the docs' tables, the nodes' ROS descriptors and the checks use),
 :meth:`Settings.from_mapping` (every key checked, errors naming the key and its range),
-:meth:`Settings.replace` and :meth:`Settings.load` (a tool's own settings file in ``config/``).
+:meth:`Settings.replace` and :meth:`Settings.load` (a tool's own settings file in ``config/``,
+:attr:`Settings.FILE`).
 Conditions between fields that no single range says are a class's :meth:`Settings.check`.
 """
 
@@ -17,7 +18,7 @@ import functools
 import typing
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
 
@@ -62,6 +63,9 @@ def _kind(hint: Any, where: str) -> tuple[type, type | None]:
 class Settings:
     """The base of a settings dataclass (see the module's docstring)."""
 
+    #: A tool's own settings file in ``config/`` (for :meth:`load`).
+    FILE: ClassVar[str] = ""
+
     @classmethod
     def specs(cls) -> dict[str, ParamSpec]:
         """The spec of every field, by name, in the order of the fields."""
@@ -77,15 +81,12 @@ class Settings:
 
     @classmethod
     def load(
-        cls: type[S],
-        file_name: str,
-        path: str | Path | None = None,
-        overrides: Mapping[str, Any] | None = None,
+        cls: type[S], path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
     ) -> S:
         """A tool's own settings file (a plain mapping; default: the package's
-        ``config/<file_name>``), checked; an error names the file and the key. ``overrides``
-        (a tool's options) replace the file's values where they are not None."""
-        path = Path(path) if path is not None else config_path(file_name)
+        ``config/<FILE>``), checked; an error names the file and the key. ``overrides`` (a
+        tool's options) replace the file's values where they are not None."""
+        path = Path(path) if path is not None else config_path(cls.FILE)
         try:
             settings = cls.from_mapping(read_yaml(path) or {})
         except ConfigError as exc:

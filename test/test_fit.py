@@ -15,7 +15,7 @@ from pfh_ros.analysis import fit as fitting
 from pfh_ros.cli.fit import parameter_file
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import load_params
-from pfh_ros.waveform.identification import load_identify_settings
+from pfh_ros.waveform.identification import IdentifySettings
 
 STAGES = ("psa", "apa", "pha")
 
@@ -164,7 +164,7 @@ def test_with_position_noise_the_true_values_lie_within_the_intervals(tmp_path, 
     voltage = identification_drive()
     sigma = (20e-9, 100e-9, 10e-6)  # about 0.1 % of each stage's stroke
     noisy_bag(tmp_path / "rec", typestore, true, voltage, sigma)
-    settings = fitting.load_fit_settings()
+    settings = fitting.FitSettings.load()
     samples = fitting.load_samples(
         tmp_path / "rec", "/stage_displacements", ["/applied_voltage"], None, settings
     )
@@ -288,18 +288,18 @@ def test_the_identification_preset_stays_within_the_device(tmp_path):
     slope = np.abs(np.diff(volts)) / dt
     steps = np.count_nonzero(slope > 64.5e3)
     assert steps <= 4  # the chirp's end and the held steps, nothing else
-    settings = fitting.load_fit_settings()
+    settings = fitting.FitSettings.load()
     samples = fitting.Samples(volts, np.arange(volts.size), np.zeros((volts.size, 1)),
                               ("pha",), float(dt[0]), "preset")  # fmt: skip
-    assert fitting.longest_hold(samples, settings["hold_tolerance"]) >= 8.0
+    assert fitting.longest_hold(samples, settings.hold_tolerance) >= 8.0
     # the realistic preset's load mode, sqrt(k/M) of its reflected piston, lies in the chirp
-    identify = load_identify_settings()
+    identify = IdentifySettings.load()
     realistic = load_params(REPO / "config" / "actuator_realistic.yaml")
     big_g2 = (realistic.flexure_gain * realistic.hydraulic_gain) ** 2
     mass = realistic.psa_mass + realistic.output_piston_mass * big_g2
     load_mode_hz = np.sqrt(realistic.psa_stiffness / mass) / (2 * np.pi)
     assert 45.0 < load_mode_hz < 55.0
-    assert identify["chirp_start_frequency"] < load_mode_hz / 10
-    assert identify["chirp_end_frequency"] > 1.5 * load_mode_hz
-    samples_per_cycle = identify["rate"] / identify["chirp_end_frequency"]
+    assert identify.chirp_start_frequency < load_mode_hz / 10
+    assert identify.chirp_end_frequency > 1.5 * load_mode_hz
+    samples_per_cycle = identify.rate / identify.chirp_end_frequency
     assert samples_per_cycle >= 10

@@ -74,11 +74,11 @@ def test_replace_validates_the_whole_again():
 def test_load_reads_a_file_and_overrides_what_is_given(tmp_path):
     path = tmp_path / "example.yaml"
     path.write_text("rate: 2.0\ncount: 3\nname: b\nenabled: false\nlevels: [0.5]\n")
-    loaded = Example.load("example.yaml", path, overrides={"count": 4, "rate": None})
+    loaded = Example.load(path, overrides={"count": 4, "rate": None})
     assert (loaded.rate, loaded.count, loaded.name) == (2.0, 4, "b")
     path.write_text("rate: 2.0\ncount: 30\nname: b\nenabled: false\nlevels: [0.5]\n")
     with pytest.raises(ConfigError, match=f"^{path}: count: 30 is out of range"):
-        Example.load("example.yaml", path)
+        Example.load(path)
 
 
 def test_a_field_without_param_or_of_another_type_is_a_class_error():

@@ -15,8 +15,9 @@ Defaults (topics, sweep detection) live in ``config/analyze.yaml``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy import stats
@@ -24,56 +25,43 @@ from scipy import stats
 from pfh_ros.analysis.summary import peak_to_peak, table3
 from pfh_ros.analysis.tracking import Tracked, read_tracking, tracking
 from pfh_ros.bag import BagError, BagReader
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
 from pfh_ros.model.names import STAGES
+from pfh_ros.settings import Settings, param
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
 
-ANALYZE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("displacements_topic", str, "the stages' displacements (JointState)"),
-        ParamSpec(
-            "voltage_topics",
-            list,
-            "the drive voltage at the stack (Float64), the first present in the bag used",
-            item=str,
-            min_length=1,
-        ),
-        ParamSpec(
-            "servo_reference_topic",
-            str,
-            "the servo's reference (JointState); when the bag has it, the tracking is reported",
-        ),
-        ParamSpec(
-            "sweep_min_span",
-            float,
-            "smallest span of the drive's pp voltage, as a fraction of "
-            "its largest value, for a sweep",
-            minimum=0.0,
-            maximum=1.0,
-        ),
-        ParamSpec("sweep_min_levels", int, "fewest distinct drive levels for a sweep", minimum=2),
-        ParamSpec(
-            "sweep_level_tolerance",
-            float,
-            "relative difference below which two periods have the same drive level",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1.0,
-        ),
+
+@dataclass(frozen=True)
+class AnalyzeSettings(Settings):
+    """Which topics of a recording hold the experiment, and how a sweep is recognised
+    (``config/analyze.yaml``)."""
+
+    FILE: ClassVar[str] = "analyze.yaml"
+
+    displacements_topic: str = param("the stages' displacements (JointState)")
+    voltage_topics: tuple[str, ...] = param(
+        "the drive voltage at the stack (Float64), the first present in the bag used", min_length=1
     )
-}
+    servo_reference_topic: str = param(
+        "the servo's reference (JointState); when the bag has it, the tracking is reported"
+    )
+    sweep_min_span: float = param(
+        "smallest span of the drive's pp voltage, as a fraction of its largest value, for a sweep",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    sweep_min_levels: int = param("fewest distinct drive levels for a sweep", minimum=2)
+    sweep_level_tolerance: float = param(
+        "relative difference below which two periods have the same drive level",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+    )
 
 
-def load_settings(path: str | Path | None = None) -> dict[str, Any]:
-    """``config/analyze.yaml``, validated."""
-    path = Path(path) if path is not None else config_path("analyze.yaml")
-    try:
-        return check_mapping(ANALYZE_SPECS, read_yaml(path) or {})
-    except ConfigError as exc:
-        raise exc.in_file(path) from None
+#: The same by name (derived from :class:`AnalyzeSettings`).
+ANALYZE_SPECS = AnalyzeSettings.specs()
 
 
 class Recording:
@@ -213,7 +201,7 @@ def _drive_period(time: np.ndarray, voltage: np.ndarray) -> float | None:
     return grid[-1] * len(grid) / (len(grid) - 1) / k
 
 
-def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str, Any] | None:
+def amplitude_sweep(recording: Recording, settings: AnalyzeSettings) -> dict[str, Any] | None:
     """The Fig. 3 data of a recording whose drive amplitude varies, or None if it does not.
 
     Points: per whole drive period, the pp voltage and each stage's pp displacement. Fit per
@@ -234,16 +222,16 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
                 [peak_to_peak(c) for c in recording.positions[inside].T],
             )
         )
-    if len(points) < settings["sweep_min_levels"]:
+    if len(points) < settings.sweep_min_levels:
         return None
     pp_v = np.array([p[0] for p in points])
-    if pp_v.max() <= 0 or (pp_v.max() - pp_v.min()) < settings["sweep_min_span"] * pp_v.max():
+    if pp_v.max() <= 0 or (pp_v.max() - pp_v.min()) < settings.sweep_min_span * pp_v.max():
         return None
     levels = []
     for value in np.sort(pp_v):
-        if not levels or value > levels[-1] * (1.0 + settings["sweep_level_tolerance"]):
+        if not levels or value > levels[-1] * (1.0 + settings.sweep_level_tolerance):
             levels.append(value)
-    if len(levels) < settings["sweep_min_levels"]:
+    if len(levels) < settings.sweep_min_levels:
         return None
     fits = {}
     pp_x = np.array([p[1] for p in points])
@@ -264,9 +252,9 @@ def amplitude_sweep(recording: Recording, settings: dict[str, Any]) -> dict[str,
     }
 
 
-def analyze(path: str | Path, settings: dict[str, Any]) -> tuple[dict[str, Any], Recording]:
+def analyze(path: str | Path, settings: AnalyzeSettings) -> tuple[dict[str, Any], Recording]:
     """Table 3 of the recording at ``path`` (and ``sweep`` when there is one)."""
-    recording = read_recording(path, settings["displacements_topic"], settings["voltage_topics"])
+    recording = read_recording(path, settings.displacements_topic, settings.voltage_topics)
     try:
         summary = table3(recording.voltage, recording.positions)
     except ValueError as exc:
@@ -274,9 +262,7 @@ def analyze(path: str | Path, settings: dict[str, Any]) -> tuple[dict[str, Any],
     sweep = amplitude_sweep(recording, settings)
     if sweep is not None:
         summary["sweep"] = sweep
-    tracked = read_tracking(
-        path, settings["servo_reference_topic"], settings["displacements_topic"]
-    )
+    tracked = read_tracking(path, settings.servo_reference_topic, settings.displacements_topic)
     if tracked is not None:
         summary["tracking"] = {
             "joint": tracked.joint,

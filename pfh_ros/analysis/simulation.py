@@ -14,19 +14,19 @@ of at least one full cycle, the hysteresis loop width of each stage over the las
 model following a position waveform (m), summarised as its tracking
 (:func:`~pfh_ros.analysis.tracking.tracking`).
 
-The run's settings are :data:`SIM_SPECS`; their defaults live in ``config/sim.yaml``.
+The run's settings are :class:`SimSettings`; their defaults live in ``config/sim.yaml``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from pfh_ros.analysis.summary import hysteresis_width, table3
 from pfh_ros.analysis.tracking import tracking
-from pfh_ros.config import ConfigError, ParamSpec
+from pfh_ros.config import ConfigError
 from pfh_ros.device import DeviceSettings, check_discretisation
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.linear import ActuatorModel
@@ -35,37 +35,35 @@ from pfh_ros.model.params import ActuatorParams
 from pfh_ros.model.protocol import Model, StageSignals, Trajectory
 from pfh_ros.servo import ServoRun, ServoSettings
 from pfh_ros.servo import simulate as servo_run
+from pfh_ros.settings import Settings, param
 from pfh_ros.waveform.shapes import Waveform
 
-SIM_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("duration", float, "simulated time", "s", minimum=0.0, exclusive_minimum=True),
-        ParamSpec(
-            "rate",
-            float,
-            "simulation rate, the step being 1/rate",
-            "Hz",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1e8,
-        ),
-        ParamSpec("discretisation", str, "input hold between samples", choices=HOLDS),
-        ParamSpec(
-            "servo_position_pp",
-            float,
-            "--servo: peak-to-peak of the position waveform of the servoed stage",
-            "m",
-            minimum=0.0,
-        ),
-        ParamSpec(
-            "servo_position_offset",
-            float,
-            "--servo: offset (mean) of the position waveform of the servoed stage",
-            "m",
-        ),
+
+@dataclass(frozen=True)
+class SimSettings(Settings):
+    """pfh-sim's run: what it simulates when no option says otherwise (``config/sim.yaml``)."""
+
+    FILE: ClassVar[str] = "sim.yaml"
+
+    duration: float = param("simulated time", "s", minimum=0.0, exclusive_minimum=True)
+    rate: float = param(
+        "simulation rate, the step being 1/rate",
+        "Hz",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e8,
     )
-}
+    discretisation: str = param("input hold between samples", choices=HOLDS)
+    servo_position_pp: float = param(
+        "--servo: peak-to-peak of the position waveform of the servoed stage", "m", minimum=0.0
+    )
+    servo_position_offset: float = param(
+        "--servo: offset (mean) of the position waveform of the servoed stage", "m"
+    )
+
+
+#: The same by name (derived from :class:`SimSettings`).
+SIM_SPECS = SimSettings.specs()
 
 #: The most samples one run may have (duration * rate): a run holds about 120 bytes a sample
 #: (measured: 1e6 samples peak at 220 MB), so this bounds it near 600 MB; longer runs are

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from pfh_ros.analysis.recording import analyze, format_sweep, load_settings
+from pfh_ros.analysis.recording import AnalyzeSettings, analyze, format_sweep
 from pfh_ros.analysis.summary import format_table3
 from pfh_ros.analysis.tracking import format_tracking
 from pfh_ros.bag import BagError
@@ -49,11 +49,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        settings = load_settings()
-        if args.displacements_topic:
-            settings["displacements_topic"] = args.displacements_topic
-        if args.voltage_topic:
-            settings["voltage_topics"] = [args.voltage_topic]
+        options = {
+            "displacements_topic": args.displacements_topic,
+            "voltage_topics": [args.voltage_topic] if args.voltage_topic else None,
+        }
+        settings = AnalyzeSettings.load(overrides=options)
         summary, recording = analyze(args.bag, settings)
         if args.plot:
             from pfh_ros.analysis.plots import plot_fig2, plot_fig3

@@ -31,76 +31,59 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import (
     FOXGLOVE_NODE,
     ConfigError,
-    ParamSpec,
     config_path,
-    load_settings,
     node_parameters,
 )
 from pfh_ros.nodes import stopping
+from pfh_ros.settings import Settings, param
 
 if TYPE_CHECKING:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-EXPERIMENT_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "duration",
-            float,
-            "recorded time of the waveform",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec("output_folder", str, "where the bag folder is created"),
-        ParamSpec(
-            "startup_timeout",
-            float,
-            "how long the nodes may take to start and discover each other",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec(
-            "stop_timeout",
-            float,
-            "how long a node may take to exit after SIGINT",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec(
-            "servo_position_pp",
-            float,
-            "--servo: peak to peak of the position sine of the servoed stage",
-            "m",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec(
-            "servo_position_offset",
-            float,
-            "--servo: offset (mean) of the position sine",
-            "m",
-        ),
-        ParamSpec(
-            "servo_frequency",
-            float,
-            "--servo: frequency of the position sine",
-            "Hz",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
+
+@dataclass(frozen=True)
+class ExperimentSettings(Settings):
+    """pfh-experiment's own settings (``config/experiment.yaml``); the nodes take theirs
+    from their own files."""
+
+    FILE: ClassVar[str] = "experiment.yaml"
+
+    duration: float = param(
+        "recorded time of the waveform", "s", minimum=0.0, exclusive_minimum=True
     )
-}
+    output_folder: str = param("where the bag folder is created")
+    startup_timeout: float = param(
+        "how long the nodes may take to start and discover each other",
+        "s",
+        minimum=0.0,
+        exclusive_minimum=True,
+    )
+    stop_timeout: float = param(
+        "how long a node may take to exit after SIGINT", "s", minimum=0.0, exclusive_minimum=True
+    )
+    servo_position_pp: float = param(
+        "--servo: peak to peak of the position sine of the servoed stage",
+        "m",
+        minimum=0.0,
+        exclusive_minimum=True,
+    )
+    servo_position_offset: float = param("--servo: offset (mean) of the position sine", "m")
+    servo_frequency: float = param(
+        "--servo: frequency of the position sine", "Hz", minimum=0.0, exclusive_minimum=True
+    )
+
+
+#: The same by name (derived from :class:`ExperimentSettings`).
+EXPERIMENT_SPECS = ExperimentSettings.specs()
 #: The topics the recorder must have subscribed to before the waveform starts.
 EXPERIMENT_TOPICS = (
     "/voltage_cmd",
@@ -234,30 +217,30 @@ def write_identify_preset(folder: Path) -> tuple[Path, float]:
     import yaml
 
     from pfh_ros.waveform.identification import (
+        IdentifySettings,
         identification_drive,
-        load_identify_settings,
         write_drive_csv,
     )
     from pfh_ros.waveform.shapes import load_drive
 
-    settings = load_identify_settings()
+    settings = IdentifySettings.load()
     _, gain = load_drive()
     drive = identification_drive(settings)
     folder.mkdir(parents=True, exist_ok=True)
-    csv = write_drive_csv(folder / IDENTIFY_CSV, drive, settings["rate"], gain)
+    csv = write_drive_csv(folder / IDENTIFY_CSV, drive, settings.rate, gain)
     preset = folder / IDENTIFY_WAVEFORM
     parameters = {
         "waveform": "file",
         "file_path": str(csv.resolve()),
         "cycles": 1,
         "after": "zero",
-        "rate_hz": settings["rate"],
+        "rate_hz": settings.rate,
     }
     preset.write_text(
         "# pfh-experiment --identify: the identification drive of config/identify.yaml for "
         "waveform_node\n" + yaml.safe_dump({"/**": {"ros__parameters": parameters}})
     )
-    return preset, (drive.size - 1) / settings["rate"]
+    return preset, (drive.size - 1) / settings.rate
 
 
 def _node_command(
@@ -388,10 +371,10 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
     from rclpy.signals import SignalHandlerOptions
     from std_srvs.srv import Trigger
 
-    output = Path(settings["output_folder"]).expanduser().resolve()
+    output = Path(settings.output_folder).expanduser().resolve()
     output.mkdir(parents=True, exist_ok=True)
     before = {p for p in output.iterdir()}
-    nodes = _Nodes(settings["stop_timeout"])
+    nodes = _Nodes(settings.stop_timeout)
     recorder_overrides = [f"output_folder:={output}"] + (
         [f"bag_name:={args.name}"] if args.name else []
     )
@@ -408,9 +391,9 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         # waveform_node's sine in metres, on position_cmd: gain 1, clamped to [0, 1] m
         waveform_overrides += [
             "waveform:=sine",
-            f"amplitude_pp:={settings['servo_position_pp']!r}",
-            f"offset:={settings['servo_position_offset']!r}",
-            f"frequency:={settings['servo_frequency']!r}",
+            f"amplitude_pp:={settings.servo_position_pp!r}",
+            f"offset:={settings.servo_position_offset!r}",
+            f"frequency:={settings.servo_frequency!r}",
             "amplifier_gain:=1.0",
             "out_min:=0.0",
             "out_max:=1.0",
@@ -443,19 +426,19 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
                 _node_command("foxglove_node", args.foxglove_params, f"port:={port}"),
             )
             print(f"pfh-experiment: {live_address(host, port)}", file=sys.stderr)
-        deadline = time.monotonic() + settings["startup_timeout"]
+        deadline = time.monotonic() + settings.startup_timeout
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         client = probe.create_client(Trigger, "/waveform_node/start")
         if not _spin_until(executor, client.service_is_ready, deadline, nodes):
             raise RuntimeError("waveform_node's ~/start service did not appear")
         future = client.call_async(Trigger.Request())
-        _spin_until(executor, future.done, time.monotonic() + settings["startup_timeout"], nodes)
+        _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
         if future.result() is None or not future.result().success:
             raise RuntimeError(
                 f"waveform_node did not start: {future.result() and future.result().message}"
             )
-        print(f"pfh-experiment: recording {settings['duration']:g} s", file=sys.stderr)
-        _spin_until(executor, lambda: False, time.monotonic() + settings["duration"], nodes)
+        print(f"pfh-experiment: recording {settings.duration:g} s", file=sys.stderr)
+        _spin_until(executor, lambda: False, time.monotonic() + settings.duration, nodes)
     except Interrupted as exc:
         interrupted = exc.reason
     finally:
@@ -487,7 +470,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "output_folder": None if args.output is None else str(args.output),
     }
     try:
-        settings = load_settings(EXPERIMENT_SPECS, "experiment.yaml", overrides=overrides)
+        settings = ExperimentSettings.load(overrides=overrides)
         for path in (
             *args.actuator_params,
             *args.waveform_params,
@@ -497,7 +480,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not path.is_file():
                 raise ConfigError(str(path), "no such file")
         if args.name is not None:
-            check_bag_name(args.name, Path(settings["output_folder"]).expanduser().resolve())
+            check_bag_name(args.name, Path(settings.output_folder).expanduser().resolve())
         if args.live:
             live_endpoint(args.foxglove_params)  # a file it cannot read fails here, not later
         if args.identify:
@@ -505,11 +488,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("--identify", "not with --servo (it drives the voltage)")
             if args.waveform_params:
                 raise ConfigError("--waveform-params", "not with --identify (it plays its own)")
-            folder = Path(settings["output_folder"]).expanduser()
+            folder = Path(settings.output_folder).expanduser()
             preset, length = write_identify_preset(folder)
             args.waveform_params = [preset]
             if args.duration is None:
-                settings["duration"] = length + IDENTIFY_TAIL
+                settings = settings.replace(duration=length + IDENTIFY_TAIL)
     except (ConfigError, OSError) as exc:
         parser.exit(2, f"pfh-experiment: error: {exc}\n")
     try:

@@ -13,8 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pfh_ros.analysis.fit import MODELS, FitError, fit, load_fit_settings, load_samples
-from pfh_ros.analysis.recording import load_settings as load_topics
+from pfh_ros.analysis.fit import MODELS, FitError, FitSettings, fit, load_samples
+from pfh_ros.analysis.recording import AnalyzeSettings
 from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError, config_path
@@ -137,17 +137,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        settings = load_fit_settings()
-        topics = load_topics()
-        displacements = args.displacements_topic or topics["displacements_topic"]
-        voltages = [args.voltage_topic] if args.voltage_topic else topics["voltage_topics"]
+        settings = FitSettings.load()
+        topics = AnalyzeSettings.load()
+        displacements = args.displacements_topic or topics.displacements_topic
+        voltages = [args.voltage_topic] if args.voltage_topic else topics.voltage_topics
         stages = check_stages(args.stages.split(",")) if args.stages else None
         base, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
         samples = load_samples(args.bag, displacements, voltages, stages, settings)
         result = fit(
             samples,
             base,
-            args.model or settings["model"],
+            args.model or settings.model,
             settings,
             creep=args.creep,
             friction=args.friction,

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from pfh_ros.analysis.simulation import (
-    SIM_SPECS,
     ServoSimulation,
+    SimSettings,
     Simulation,
     model_label,
     simulate,
@@ -28,7 +28,7 @@ from pfh_ros.analysis.simulation import (
 from pfh_ros.analysis.summary import format_table3
 from pfh_ros.analysis.tracking import format_tracking
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, load_settings
+from pfh_ros.config import ConfigError
 from pfh_ros.device import DeviceSettings, load_actuator_file
 from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import HYSTERESIS_MODELS, ActuatorParams
@@ -236,20 +236,20 @@ def run_servo(
         "servo_position_pp": args.position_pp,
         "servo_position_offset": args.position_offset,
     }
-    settings = load_settings(SIM_SPECS, "sim.yaml", overrides=overrides)
+    settings = SimSettings.load(overrides=overrides)
     shape = dataclasses.replace(
         _drive(args),
-        amplitude_pp=settings["servo_position_pp"],
-        offset=settings["servo_position_offset"],
+        amplitude_pp=settings.servo_position_pp,
+        offset=settings.servo_position_offset,
     )
     result = simulate_servo(
         params,
         load_servo_settings(*args.params),
         shape,
-        settings["duration"],
-        settings["rate"],
+        settings.duration,
+        settings.rate,
         device,
-        settings["discretisation"],
+        settings.discretisation,
     )
     _write_servo(args, result)
     return result.summary
@@ -266,9 +266,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.servo:
         return run_servo(args, params, device)
     overrides = {"duration": args.duration, "rate": args.rate, "discretisation": args.hold}
-    settings = load_settings(SIM_SPECS, "sim.yaml", overrides=overrides)
+    settings = SimSettings.load(overrides=overrides)
     result = simulate(
-        params, _drive(args), settings["duration"], settings["rate"], settings["discretisation"]
+        params, _drive(args), settings.duration, settings.rate, settings.discretisation
     )
     if args.csv:
         _write_csv(args.csv, result)

@@ -9,86 +9,77 @@ friction), a logarithmic chirp through the reflected-load mode, and steps held f
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import ClassVar
 
 import numpy as np
 
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, read_yaml
+from pfh_ros.config import ConfigError
+from pfh_ros.settings import Settings, param
 
 _POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
 _VOLTS = {"minimum": 0.0, "maximum": 150.0}
 
-IDENTIFY_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "sine_amplitudes_pp",
-            list,
-            "the cycles' amplitudes, in the order played",
-            "V",
-            item=float,
-            min_length=1,
-            **_VOLTS,
-        ),
-        ParamSpec("sine_frequency", float, "frequency of the cycles", "Hz", **_POSITIVE),
-        ParamSpec("sine_cycles", int, "cycles per amplitude", minimum=1),
-        ParamSpec("chirp_offset", float, "centre of the chirp", "V", **_VOLTS),
-        ParamSpec("chirp_amplitude_pp", float, "chirp amplitude", "V", **_VOLTS),
-        ParamSpec("chirp_start_frequency", float, "chirp's first frequency", "Hz", **_POSITIVE),
-        ParamSpec("chirp_end_frequency", float, "chirp's last frequency", "Hz", **_POSITIVE),
-        ParamSpec("chirp_time", float, "duration of the chirp", "s", **_POSITIVE),
-        ParamSpec(
-            "step_levels",
-            list,
-            "the levels stepped to, in the order played",
-            "V",
-            item=float,
-            min_length=1,
-            **_VOLTS,
-        ),
-        ParamSpec("step_hold", float, "time each step is held", "s", **_POSITIVE),
-        ParamSpec("rate", float, "sample rate of the drive", "Hz", **_POSITIVE),
+
+@dataclass(frozen=True)
+class IdentifySettings(Settings):
+    """The identification drive's settings (``config/identify.yaml``)."""
+
+    FILE: ClassVar[str] = "identify.yaml"
+
+    sine_amplitudes_pp: tuple[float, ...] = param(
+        "the cycles' amplitudes, in the order played", "V", min_length=1, **_VOLTS
     )
-}
+    sine_frequency: float = param("frequency of the cycles", "Hz", **_POSITIVE)
+    sine_cycles: int = param("cycles per amplitude", minimum=1)
+    chirp_offset: float = param("centre of the chirp", "V", **_VOLTS)
+    chirp_amplitude_pp: float = param("chirp amplitude", "V", **_VOLTS)
+    chirp_start_frequency: float = param("chirp's first frequency", "Hz", **_POSITIVE)
+    chirp_end_frequency: float = param("chirp's last frequency", "Hz", **_POSITIVE)
+    chirp_time: float = param("duration of the chirp", "s", **_POSITIVE)
+    step_levels: tuple[float, ...] = param(
+        "the levels stepped to, in the order played", "V", min_length=1, **_VOLTS
+    )
+    step_hold: float = param("time each step is held", "s", **_POSITIVE)
+    rate: float = param("sample rate of the drive", "Hz", **_POSITIVE)
+
+    def check(self, prefix: str = "") -> None:
+        """The chirp within 0 ... 150 V."""
+        half = 0.5 * self.chirp_amplitude_pp
+        if not 0.0 <= self.chirp_offset - half <= self.chirp_offset + half <= 150.0:
+            raise ConfigError(
+                prefix + "chirp_amplitude_pp", "the chirp must stay within 0.0 ... 150.0 V"
+            )
 
 
-def load_identify_settings(path: str | Path | None = None) -> dict[str, Any]:
-    """``config/identify.yaml``, validated."""
-    path = Path(path) if path is not None else config_path("identify.yaml")
-    try:
-        settings = check_mapping(IDENTIFY_SPECS, read_yaml(path) or {})
-        half = 0.5 * settings["chirp_amplitude_pp"]
-        if not 0.0 <= settings["chirp_offset"] - half <= settings["chirp_offset"] + half <= 150.0:
-            raise ConfigError("chirp_amplitude_pp", "the chirp must stay within 0.0 ... 150.0 V")
-    except ConfigError as exc:
-        raise exc.in_file(path) from None
-    return settings
+#: The same by name (derived from :class:`IdentifySettings`).
+IDENTIFY_SPECS = IdentifySettings.specs()
 
 
-def identification_drive(settings: dict[str, Any]) -> np.ndarray:
+def identification_drive(settings: IdentifySettings) -> np.ndarray:
     """The drive at the stack (V), sampled at ``rate``, from 0 V."""
-    rate = settings["rate"]
+    rate = settings.rate
     parts = []
-    cycle = np.arange(int(round(settings["sine_cycles"] / settings["sine_frequency"] * rate)))
-    for amplitude in settings["sine_amplitudes_pp"]:
-        phase = 2 * np.pi * settings["sine_frequency"] * cycle / rate
+    cycle = np.arange(int(round(settings.sine_cycles / settings.sine_frequency * rate)))
+    for amplitude in settings.sine_amplitudes_pp:
+        phase = 2 * np.pi * settings.sine_frequency * cycle / rate
         parts.append(0.5 * amplitude * (1.0 - np.cos(phase)))
-    t = np.arange(int(round(settings["chirp_time"] * rate))) / rate
+    t = np.arange(int(round(settings.chirp_time * rate))) / rate
     f0, f1, duration = (
-        settings["chirp_start_frequency"],
-        settings["chirp_end_frequency"],
-        settings["chirp_time"],
+        settings.chirp_start_frequency,
+        settings.chirp_end_frequency,
+        settings.chirp_time,
     )
     k = np.log(f1 / f0) / duration
     cycles = f0 * np.expm1(k * t) / k if f1 != f0 else f0 * t
-    offset, half = settings["chirp_offset"], 0.5 * settings["chirp_amplitude_pp"]
+    offset, half = settings.chirp_offset, 0.5 * settings.chirp_amplitude_pp
     # From 0 V: a raised cosine up to the offset over the first cycle, then the chirp.
     ramp = np.minimum(cycles, 1.0)
     start = 0.5 * offset * (1.0 - np.cos(np.pi * ramp))
     parts.append(np.where(cycles < 1.0, start, offset + half * np.sin(2 * np.pi * cycles)))
-    hold = int(round(settings["step_hold"] * rate))
-    for level in settings["step_levels"]:
+    hold = int(round(settings.step_hold * rate))
+    for level in settings.step_levels:
         parts.append(np.full(hold, level))
     parts.append(np.zeros(1))
     return np.concatenate(parts)

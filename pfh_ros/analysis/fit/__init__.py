@@ -39,7 +39,7 @@ it writes are :mod:`pfh_ros.cli.fit`.
 from pfh_ros.analysis.fit.problem import Problem, predict
 from pfh_ros.analysis.fit.report import Estimate, FitResult, rms_error
 from pfh_ros.analysis.fit.samples import Samples, load_samples, longest_hold, samples_from
-from pfh_ros.analysis.fit.settings import FIT_SPECS, MODELS, FitError, load_fit_settings
+from pfh_ros.analysis.fit.settings import FIT_SPECS, MODELS, FitError, FitSettings
 from pfh_ros.analysis.fit.solver import fit
 
 __all__: list[str] = [
@@ -47,11 +47,11 @@ __all__: list[str] = [
     "MODELS",
     "Estimate",
     "FitError",
+    "FitSettings",
     "FitResult",
     "Problem",
     "Samples",
     "fit",
-    "load_fit_settings",
     "load_samples",
     "longest_hold",
     "predict",

@@ -6,12 +6,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from pfh_ros.analysis.fit.samples import Samples
-from pfh_ros.analysis.fit.settings import MODELS
+from pfh_ros.analysis.fit.settings import MODELS, FitSettings
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, plays
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
@@ -77,10 +76,10 @@ class Problem:
         model: str,
         creep: bool,
         friction: bool,
-        settings: dict[str, Any],
+        settings: FitSettings,
         fixed: Sequence[str] = (),
     ):
-        self.samples, self.settings, self.hold = samples, settings, settings["hold"]
+        self.samples, self.settings, self.hold = samples, settings, settings.hold
         self.base = base.replace(hysteresis_model=MODELS[model])
         measured = set(samples.stages)
         names = ["d33"]
@@ -109,8 +108,8 @@ class Problem:
             "pi_hysteretic_fraction": b.pi_hysteretic_fraction,
         }
         for name in ("output_piston_mass", "seal_viscous_friction", "seal_coulomb_friction"):
-            starts[name] = getattr(b, name) or settings[f"start_{name}"]
-        starts["creep_per_decade"] = b.creep_per_decade or settings["start_creep_per_decade"]
+            starts[name] = getattr(b, name) or getattr(settings, f"start_{name}")
+        starts["creep_per_decade"] = b.creep_per_decade or settings.start_creep_per_decade
         bounds = {
             "bouc_wen_alpha": (0.0, 0.999),
             "pi_hysteretic_fraction": (0.0, 0.999),
@@ -170,7 +169,7 @@ class Problem:
 
     def predict(self, params: ActuatorParams) -> np.ndarray:
         """:func:`predict` with this problem's recording and settings."""
-        return predict(params, self.samples, self.hold, self.settings["prehistory"])
+        return predict(params, self.samples, self.hold, self.settings.prehistory)
 
     def prediction(self, x: np.ndarray) -> np.ndarray:
         """The model with the offsets at the samples, ``(N, S)`` (m)."""
@@ -194,7 +193,7 @@ class Problem:
         n, stages = len(self.free), self.offsets
         jac = np.zeros((r0.size, n + stages))
         for i in range(n):
-            h = self.settings["diff_step"] * max(abs(x[i]), 1.0)
+            h = self.settings.diff_step * max(abs(x[i]), 1.0)
             if x[i] + h > high[i]:
                 h = -h
             step = x.copy()

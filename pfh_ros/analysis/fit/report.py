@@ -10,7 +10,7 @@ import numpy as np
 
 from pfh_ros.analysis.fit.problem import predict
 from pfh_ros.analysis.fit.samples import Samples
-from pfh_ros.analysis.fit.settings import FitError
+from pfh_ros.analysis.fit.settings import FitError, FitSettings
 from pfh_ros.model.params import ActuatorParams
 
 
@@ -58,7 +58,7 @@ class FitResult:
     confidence: float
     notes: list[str] = field(default_factory=list)
 
-    def holdout(self, samples: Samples, settings: dict[str, Any]) -> dict[str, dict[str, float]]:
+    def holdout(self, samples: Samples, settings: FitSettings) -> dict[str, dict[str, float]]:
         """The RMS error of the fitted model on another recording of the same stages.
 
         Its sensor offsets are estimated afresh (the mean residual per stage): a sensor zeroed
@@ -77,7 +77,7 @@ class FitResult:
             samples.dt,
             samples.source,
         )
-        predicted = predict(self.params, other, settings["hold"], settings["prehistory"])
+        predicted = predict(self.params, other, settings.hold, settings.prehistory)
         predicted += (other.measured - predicted).mean(axis=0)
         return rms_error(predicted, other)
 

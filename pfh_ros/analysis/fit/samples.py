@@ -5,11 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from pfh_ros.analysis.fit.settings import FitError
+from pfh_ros.analysis.fit.settings import FitError, FitSettings
 from pfh_ros.analysis.recording import FLOAT64, Recording, read_recording
 from pfh_ros.bag import BagReader
 from pfh_ros.model.names import STAGES
@@ -48,7 +47,7 @@ def load_samples(
     displacements_topic: str,
     voltage_topics: Sequence[str],
     stages: Sequence[str] | None,
-    settings: dict[str, Any],
+    settings: FitSettings,
 ) -> Samples:
     """The recording of the bag at ``path`` on the model's grid (see :func:`samples_from`).
 
@@ -61,12 +60,12 @@ def load_samples(
         with BagReader(path) as reader:
             info = reader.topics.get(displacements_topic)
         if info is not None and info.type == FLOAT64:
-            stages = (settings["float64_stage"],)
+            stages = (settings.float64_stage,)
     recording = read_recording(path, displacements_topic, voltage_topics, stages, "nearest")
     return samples_from(recording, settings, str(path))
 
 
-def samples_from(recording: Recording, settings: dict[str, Any], source: str = "") -> Samples:
+def samples_from(recording: Recording, settings: FitSettings, source: str = "") -> Samples:
     """Put ``recording`` on a uniform grid at its median sample interval; the voltage of a
     sample acts over the step that ends at it, and over a gap of missing samples before it.
 
@@ -74,15 +73,15 @@ def samples_from(recording: Recording, settings: dict[str, Any], source: str = "
     """
     t, source = recording.time, source or recording.source
     n = t.size
-    if n < settings["min_samples"]:
+    if n < settings.min_samples:
         raise FitError(
-            f"{source}: {n} displacement samples; at least {settings['min_samples']} are needed"
+            f"{source}: {n} displacement samples; at least {settings.min_samples} are needed"
         )
     span = float(np.ptp(recording.voltage))
-    if span < settings["min_voltage_span"]:
+    if span < settings.min_voltage_span:
         raise FitError(
             f"{source}: the voltage spans {span:.3g} V; a drive of at least "
-            f"{settings['min_voltage_span']:g} V peak to peak is needed to see the model"
+            f"{settings.min_voltage_span:g} V peak to peak is needed to see the model"
         )
     steps = np.diff(t)
     dt = float(np.median(steps))
@@ -91,11 +90,11 @@ def samples_from(recording: Recording, settings: dict[str, Any], source: str = "
     position = (t - t[0]) / dt
     index = np.rint(position).astype(np.int64)
     off = np.abs(position - index)
-    if off.max() > settings["sampling_tolerance"] or np.any(np.diff(index) < 1):
+    if off.max() > settings.sampling_tolerance or np.any(np.diff(index) < 1):
         worst = int(np.argmax(off))
         raise FitError(
             f"{source}: sample {worst} lies {off[worst]:.2f} steps off the {dt * 1e3:.4g} ms grid "
-            f"(at most {settings['sampling_tolerance']:g}): the sampling is irregular"
+            f"(at most {settings.sampling_tolerance:g}): the sampling is irregular"
         )
     # Sample k's voltage acts over the step before it; across missing samples, the voltage of
     # the sample after the gap (as actuator_node steps a late wake-up: its command from the first).

@@ -7,7 +7,6 @@ import itertools
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -15,7 +14,7 @@ from scipy import optimize, stats
 from pfh_ros.analysis.fit.problem import Problem
 from pfh_ros.analysis.fit.report import Estimate, FitResult, rms_error
 from pfh_ros.analysis.fit.samples import Samples, longest_hold
-from pfh_ros.analysis.fit.settings import FitError
+from pfh_ros.analysis.fit.settings import FitError, FitSettings
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
@@ -28,7 +27,7 @@ def _unit(name: str) -> str:
 
 
 def _solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
-    tol = problem.settings["tolerance"]
+    tol = problem.settings.tolerance
     return optimize.least_squares(
         problem.residual,
         x0,
@@ -39,7 +38,7 @@ def _solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
         xtol=tol,
         ftol=tol,
         gtol=tol,
-        max_nfev=problem.settings["max_evaluations"],
+        max_nfev=problem.settings.max_evaluations,
     )
 
 
@@ -68,7 +67,7 @@ def fit(
     samples: Samples,
     base: ActuatorParams,
     model: str,
-    settings: dict[str, Any],
+    settings: FitSettings,
     creep: bool = False,
     friction: bool = False,
 ) -> FitResult:
@@ -78,11 +77,11 @@ def fit(
     """
     started = time.perf_counter()
     if creep:
-        hold = longest_hold(samples, settings["hold_tolerance"])
-        if hold < settings["creep_min_hold"]:
+        hold = longest_hold(samples, settings.hold_tolerance)
+        if hold < settings.creep_min_hold:
             raise FitError(
                 f"{samples.source}: --creep needs the voltage held for at least "
-                f"{settings['creep_min_hold']:g} s; the longest hold is {hold:.3g} s"
+                f"{settings.creep_min_hold:g} s; the longest hold is {hold:.3g} s"
             )
     fixed: list[str] = []
     evaluations = 0
@@ -91,7 +90,7 @@ def fit(
         result = _solve(problem, problem.start())
         evaluations += problem.evaluations
         cov = _covariance(problem, result)
-        t = float(stats.t.ppf(0.5 + 0.5 * settings["confidence"], max(result.fun.size - 1, 1)))
+        t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, max(result.fun.size - 1, 1)))
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         loose = []
         for i, f in enumerate(problem.free):
@@ -125,7 +124,7 @@ def fit(
         prediction=prediction,
         evaluations=evaluations,
         seconds=time.perf_counter() - started,
-        confidence=settings["confidence"],
+        confidence=settings.confidence,
         notes=notes,
     )
 
@@ -133,7 +132,7 @@ def fit(
 def _estimates(
     problem: Problem, x: np.ndarray, cov: np.ndarray, t: float, fixed: Sequence[str]
 ) -> list[Estimate]:
-    relative = problem.settings["determined_relative_ci"]
+    relative = problem.settings.determined_relative_ci
     names = [f.name for f in problem.free]
     out = []
     for i, f in enumerate(problem.free):
@@ -223,7 +222,7 @@ def _derived(problem: Problem, x: np.ndarray, cov: np.ndarray, t: float) -> list
         for k in centre:
             if k in moved:
                 grads[k][i] = (moved[k][0] - centre[k][0]) / h
-    relative = problem.settings["determined_relative_ci"]
+    relative = problem.settings.determined_relative_ci
     out = []
     for k, (value, unit) in centre.items():
         sd = math.sqrt(max(grads[k] @ cov @ grads[k], 0.0))
