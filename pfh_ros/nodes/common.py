@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
@@ -37,6 +37,9 @@ from rclpy.task import Future
 
 from pfh_ros.config import ConfigError, ParamSpec, package_parameters
 from pfh_ros.nodes import stopping
+from pfh_ros.settings import Settings
+
+S = TypeVar("S", bound=Settings)
 
 _TYPES = {
     float: ParameterType.PARAMETER_DOUBLE,
@@ -117,6 +120,16 @@ def undeclared_overrides(node: Node, declared: Iterable[str]) -> dict[str, Any]:
         for name, parameter in node.get_parameters_by_prefix("").items()
         if name not in known
     }
+
+
+def declare_settings(
+    node: Node, settings: type[S], defaults: Mapping[str, Any], prefix: str = ""
+) -> S:
+    """Declare every field of a settings class as ``prefix + name`` (:func:`declare_from_specs`)
+    and return the values in force, checked as a whole (:meth:`Settings.from_mapping`)."""
+    return settings.from_mapping(
+        declare_from_specs(node, settings.specs(), defaults, prefix), prefix
+    )
 
 
 class NotSpun(CallbackGroup):

@@ -14,6 +14,7 @@ import re
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import yaml
@@ -26,57 +27,45 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import BagError, BagReader
-from pfh_ros.config import REPLAY_NODE, ConfigError, ParamSpec
+from pfh_ros.config import REPLAY_NODE, ConfigError
 from pfh_ros.nodes import stopping
 from pfh_ros.nodes.common import (
     adapted_qos,
     config_defaults,
-    declare_from_specs,
+    declare_settings,
     message_class,
     run,
 )
+from pfh_ros.settings import Settings, param
 
 CONFIG = "replay.yaml"
 
-REPLAY_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("bag", str, "the bag folder or .mcap file to play"),
-        ParamSpec(
-            "rate",
-            float,
-            "playback speed factor",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1000.0,
-        ),
-        ParamSpec("loop", bool, "start again at the end"),
-        ParamSpec(
-            "start_offset",
-            float,
-            "time after the bag's first message where playback starts",
-            "s",
-            minimum=0.0,
-        ),
-        ParamSpec("topics_regex", str, "play only the topics this fully matches (empty: all)"),
-        ParamSpec(
-            "clock_frequency",
-            float,
-            "rate of /clock in bag time (0: none)",
-            "Hz",
-            minimum=0.0,
-            maximum=10000.0,
-        ),
-        ParamSpec("queue_depth", int, "history depth of the publishers", minimum=1),
-        ParamSpec(
-            "wait_for_subscribers",
-            int,
-            "subscribers per topic to wait for before playing",
-            minimum=0,
-        ),
-        ParamSpec("start_paused", bool, "wait for ~/resume before playing"),
+
+@dataclass(frozen=True)
+class ReplaySettings(Settings):
+    """replay_node's settings (``config/replay.yaml``)."""
+
+    bag: str = param("the bag folder or .mcap file to play")
+    rate: float = param(
+        "playback speed factor", minimum=0.0, exclusive_minimum=True, maximum=1000.0
     )
-}
+    loop: bool = param("start again at the end")
+    start_offset: float = param(
+        "time after the bag's first message where playback starts", "s", minimum=0.0
+    )
+    topics_regex: str = param("play only the topics this fully matches (empty: all)")
+    clock_frequency: float = param(
+        "rate of /clock in bag time (0: none)", "Hz", minimum=0.0, maximum=10000.0
+    )
+    queue_depth: int = param("history depth of the publishers", minimum=1)
+    wait_for_subscribers: int = param(
+        "subscribers per topic to wait for before playing", minimum=0
+    )
+    start_paused: bool = param("wait for ~/resume before playing")
+
+
+#: The same by name (derived from :class:`ReplaySettings`).
+REPLAY_SPECS = ReplaySettings.specs()
 
 _LONGEST_SLEEP = 0.05  # s: how long the player sleeps at most before looking at pause/stop
 _ACK_TIMEOUT = 1.0  # s: at the end, how long reliable subscribers may take to acknowledge
@@ -109,15 +98,15 @@ class ReplayNode(Node):
 
     def __init__(self, **kwargs: Any):
         super().__init__(REPLAY_NODE, **kwargs)
-        self.settings = declare_from_specs(self, REPLAY_SPECS, config_defaults(self, CONFIG))
-        if not self.settings["bag"]:
+        self.settings = declare_settings(self, ReplaySettings, config_defaults(self, CONFIG))
+        if not self.settings.bag:
             raise ConfigError("bag", "no bag given: set the bag folder or .mcap file to play")
         try:
-            pattern = re.compile(self.settings["topics_regex"] or ".*")
+            pattern = re.compile(self.settings.topics_regex or ".*")
         except re.error as exc:
             raise ConfigError("topics_regex", f"not a regular expression: {exc}") from None
         try:
-            self._reader = BagReader(self.settings["bag"])
+            self._reader = BagReader(self.settings.bag)
         except BagError as exc:
             raise ConfigError("bag", str(exc)) from None
         self._played = [t for t in self._reader.topics.values() if pattern.fullmatch(t.name)]
@@ -125,7 +114,7 @@ class ReplayNode(Node):
             self._reader.close()
             raise ConfigError(
                 "topics_regex",
-                f"{self.settings['topics_regex']!r} matches none of "
+                f"{self.settings.topics_regex!r} matches none of "
                 f"the bag's topics {sorted(self._reader.topics)}",
             )
         self._outputs: dict[str, Publisher] = {}
@@ -140,15 +129,15 @@ class ReplayNode(Node):
             self._outputs[topic.name] = self.create_publisher(
                 python_class,
                 topic.name,
-                recorded_qos(topic.offered_qos_profiles, self.settings["queue_depth"]),
+                recorded_qos(topic.offered_qos_profiles, self.settings.queue_depth),
             )
         self._clock_out = (
             self.create_publisher(Clock, "/clock", 10)
-            if self.settings["clock_frequency"] > 0
+            if self.settings.clock_frequency > 0
             else None
         )
         self._paused = threading.Event()
-        if self.settings["start_paused"]:
+        if self.settings.start_paused:
             self._paused.set()
         self._stopping = threading.Event()
         self.create_service(Trigger, "~/pause", self._on_pause)
@@ -182,7 +171,7 @@ class ReplayNode(Node):
             self._wait_for_subscribers()
             while not self._stopping.is_set():
                 self._play_once()
-                if not self.settings["loop"]:
+                if not self.settings.loop:
                     break
         except BagError as exc:
             self.get_logger().error(f"playback stopped: {exc}")
@@ -194,7 +183,7 @@ class ReplayNode(Node):
 
     def _wait_for_subscribers(self) -> None:
         """Until every topic has ``wait_for_subscribers`` subscribers, or the node stops."""
-        wanted = self.settings["wait_for_subscribers"]
+        wanted = self.settings.wait_for_subscribers
         while (
             wanted
             and not self._stopping.is_set()
@@ -204,9 +193,9 @@ class ReplayNode(Node):
 
     def _play_once(self) -> None:
         """Publish the bag once at its recorded timing, with /clock and pauses."""
-        rate = self.settings["rate"]
-        period = 1.0 / self.settings["clock_frequency"] if self._clock_out else None
-        bag_start = self._reader.info.start_time + int(self.settings["start_offset"] * 1e9)
+        rate = self.settings.rate
+        period = 1.0 / self.settings.clock_frequency if self._clock_out else None
+        bag_start = self._reader.info.start_time + int(self.settings.start_offset * 1e9)
         clock = _BagClock(bag_start, rate)
         next_clock = time.monotonic()
         for message in self._reader.messages([t.name for t in self._played]):
