@@ -55,6 +55,26 @@ def run_tool(name: str, *args: Any) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess([name, *args], status or 0, out.getvalue(), err.getvalue())
 
 
+@contextlib.contextmanager
+def small_disk(path: Path, size: str = "2m"):
+    """A tmpfs of ``size`` mounted at ``path`` (created) for the block: a disk that fills up.
+    Skips the test where it cannot be mounted (not root, no CAP_SYS_ADMIN)."""
+    import pytest
+
+    path.mkdir(parents=True, exist_ok=True)
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+        capture_output=True,
+        text=True,
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a {size} tmpfs here: {mounted.stderr.strip()}")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=True)
+
+
 def writer_options(**changes: Any) -> WriterOptions:
     """Bag writer options for tests: zstd, 16 KiB chunks, no fsync; ``changes`` override."""
     values = dict(compression="zstd", chunk_size=16 * 1024, flush_period=1.0, fsync=False)

@@ -9,13 +9,14 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbag2_yaml import Rosbag2Error, check_bag, read_mcap_metadata, read_metadata_yaml
 from rosbags.highlevel import AnyReader
-from support import rosbag2_reference, writer_options
+from support import rosbag2_reference, run_tool, small_disk, writer_options
 
 from pfh_ros.bag import BagError, BagReader, BagWriter, repair
 from pfh_ros.bag.info import format_bag_info
@@ -206,6 +207,47 @@ def test_full_disk_stops_with_a_clear_error_and_keeps_what_reached_the_disk(tmp_
     assert not (tmp_path / "full" / "metadata.yaml").exists()
     with pytest.raises(BagError, match="repair"):
         BagReader(tmp_path / "full" / "full_0.mcap")
+
+
+@pytest.mark.parametrize("chunk_size", [16 * 1024, 786432])  # the tests', the recorder's
+def test_a_full_disk_finishes_a_readable_bag_with_every_message_taken(tmp_path, chunk_size):
+    """On a 2 MiB tmpfs, incompressible messages until the disk is full: the writer refuses
+    with "disk full", close() finishes the bag from the space it reserved (summary, footer and
+    metadata.yaml; no reserve left behind), and the mcap library, rosbags and pfh-bag info
+    read exactly the messages the writer took, the count it reports (issue 21)."""
+    rng = np.random.default_rng(5)
+    with small_disk(tmp_path / "disk") as disk:
+        writer = BagWriter(disk / "full", writer_options(chunk_size=chunk_size, fsync=True))
+        writer.add_topic("/voltage_cmd", "std_msgs/msg/Float64")
+        writer.add_metadata("pfh_ros.parameters", {"/actuator_node.rate_hz": "1000.0"})
+        taken = 0
+        with pytest.raises(BagError, match="disk full"):
+            for i in range(10**6):
+                writer.write("/voltage_cmd", rng.bytes(200), i, i)
+                taken += 1
+        writer.close()
+        assert writer.message_count == taken > 1000
+        assert sorted(p.name for p in (disk / "full").iterdir()) == [
+            "full_0.mcap",
+            "metadata.yaml",
+        ]
+        with open(disk / "full" / "full_0.mcap", "rb") as stream:
+            reader = make_reader(stream)
+            assert reader.get_summary().statistics.message_count == taken
+            assert sum(1 for _ in reader.iter_messages()) == taken
+        with AnyReader([disk / "full"]) as reader:
+            assert reader.message_count == taken
+        info = run_tool("pfh-bag", "info", disk / "full")
+        assert info.returncode == 0, info.stderr
+        assert "killed" not in info.stdout + info.stderr and str(taken) in info.stdout
+
+
+def test_a_disk_without_room_to_finish_a_bag_refuses_to_start_one(tmp_path):
+    """Less free space than finishing a bag needs: BagError at once, nothing left behind."""
+    with small_disk(tmp_path / "disk", "64k") as disk:
+        with pytest.raises(BagError, match="disk full: no room"):
+            BagWriter(disk / "none", writer_options(chunk_size=786432))
+        assert list(disk.iterdir()) == []
 
 
 def test_rosbag2_decodes_metadata_yaml_the_rosbag2_record_and_the_channels(

@@ -18,7 +18,7 @@ from rosutil import executable, spinning_node, start, stop, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
-from support import rosbag2_reference
+from support import rosbag2_reference, run_tool, small_disk
 
 from pfh_ros.bag import BagReader, repair
 
@@ -305,6 +305,53 @@ def test_full_disk_stops_the_bag_with_an_error_in_diagnostics(ros, tmp_path, mak
     assert status == 0, err
     report = repair(tmp_path / "bag")
     assert 0 < report.message_count < sent
+
+
+def test_a_full_disk_stops_the_bag_cleanly_with_everything_reported(ros, tmp_path, make_cdr):
+    """recorder_node on a 2 MiB tmpfs: an ERROR in /diagnostics and no crash, and the bag is
+    finished (summary and metadata.yaml, as rosbag2 decodes it): rosbags reads at least every
+    message the diagnostics reported as written, and pfh-bag info reads it without a guess
+    that the recorder was killed (issue 21)."""
+    with small_disk(tmp_path / "disk") as disk:
+        process = recorder(
+            disk,
+            "parameters_from:=['']",
+            "storage.compression:=none",
+            "storage.chunk_size:=16384",
+            "diagnostics_period:=0.2",
+        )
+        joints = ros.create_publisher(JointState, "stage_displacements", 1000)
+        reports = []
+        diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
+
+        def error():
+            return next((r for r in reports if r.status[0].level == DiagnosticStatus.ERROR), None)
+
+        try:
+            matched(joints)
+            sent = 0
+            while sent < 100000 and error() is None:
+                joints.publish(make_cdr("joint", sent)[0])
+                sent += 1
+                time.sleep(0.0001)
+            wait_for(error, 10, what="an ERROR in /diagnostics")
+            assert process.poll() is None
+        finally:
+            status, _, err = stop(process)
+            ros.destroy_publisher(joints)
+            ros.destroy_subscription(diagnostics)
+        assert status == 0, err
+        assert "disk full" in error().status[0].message
+        reported = max(
+            int(v.value) for r in reports for v in r.status[0].values if v.key == "messages"
+        )
+        bag = disk / "bag"
+        assert (bag / "metadata.yaml").is_file()
+        check_bag(bag)
+        with AnyReader([bag]) as reader:
+            assert reader.message_count >= reported > 1000
+        info = run_tool("pfh-bag", "info", bag)
+        assert info.returncode == 0 and "killed" not in info.stdout + info.stderr, info.stderr
 
 
 def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, make_cdr):

@@ -48,6 +48,7 @@ from mcap.writer import CompressionType, Writer
 from pfh_ros.bag import metadata as md
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.reader import READ_ERRORS, BagReader, one_line, summary_crc_error
+from pfh_ros.bag.writer import RESERVE_NAME
 
 _COMPRESSIONS = {
     "zstd": CompressionType.ZSTD,
@@ -488,6 +489,8 @@ def repair(path: str | Path) -> RepairReport:
         return report
     if not path.is_dir():
         raise BagError(f"{path}: no such bag folder or .mcap file")
+    # a killed writer's reserve: its space is what the repair may need on a full disk
+    (path / RESERVE_NAME).unlink(missing_ok=True)
     files = _bag_files(path)
     for file in files:
         _note(report, _repair_file(file, file.name))

@@ -13,10 +13,19 @@ and the ``rosbag2`` record.
 Crash safety: a background thread closes the open chunk and flushes (and, with ``fsync``, syncs)
 the file every half ``flush_period``, so that a SIGKILL or power cut loses at most the last
 ``flush_period`` of messages; ``pfh-bag repair`` then completes the bag.
+
+A full disk: the writer holds, beside the bag, a file of the space that finishing needs
+(:data:`RESERVE_NAME`: a chunk, its indexes, the summary and ``metadata.yaml``), allocated
+before it is needed and grown as the bag's metadata grows. What the disk refuses is kept in
+memory, in order (:class:`_SpillStream`), the message that met the full disk is the last one
+taken (the next :meth:`BagWriter.write` raises), and :meth:`BagWriter.close` releases the
+reserve, writes what was kept and finishes the bag: a clean stop, summary and metadata.yaml
+included. :attr:`BagWriter.message_count` counts only what reached the file.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import threading
 from collections.abc import Callable, Mapping
@@ -33,6 +42,15 @@ from pfh_ros.bag.msgdef import message_definition, type_hash
 PROFILE = "ros2"
 MESSAGE_ENCODING = "cdr"
 MIN_SPLIT_SIZE = 1024  # bytes: rosbag2 MCAP storage's get_minimum_split_file_size()
+#: The file in the bag folder that holds the space finishing the bag needs (removed at close).
+RESERVE_NAME = ".finish_reserve"
+#: Space reserved besides a chunk and the metadata: the records around them (bytes).
+RESERVE_MARGIN = 64 * 1024
+#: Space the summary takes per chunk (its chunk index) and per topic (bytes, generous).
+RESERVE_PER_CHUNK = 256
+RESERVE_PER_TOPIC = 1024
+#: The errors of a disk without space for the write.
+FULL_DISK = (errno.ENOSPC, errno.EDQUOT)
 COMPRESSIONS = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
@@ -89,6 +107,52 @@ class _Topic:
     channel_id: int = 0
 
 
+class _SpillStream:
+    """The file under the MCAP writer: bytes written at once where the disk takes them; once
+    it refuses them for want of space (``full``), these and all later ones are kept in memory,
+    in order, until :meth:`drain` writes them. ``tell`` counts both, as the writer expects."""
+
+    def __init__(self, raw: IO[bytes]):
+        self.raw = raw
+        self.pending = bytearray()
+        self.position = 0
+        self.full: OSError | None = None
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        done = 0
+        if not self.pending:
+            try:
+                while done < len(view):
+                    done += self.raw.write(view[done:])
+            except OSError as error:
+                if error.errno not in FULL_DISK:
+                    raise
+                self.full = error
+        self.pending += view[done:]
+        self.position += len(view)
+        return len(view)
+
+    def drain(self) -> None:
+        """Write what was kept; OSError if the disk still refuses (what it took is gone from
+        memory, the rest stays)."""
+        while self.pending:
+            written = self.raw.write(self.pending)
+            del self.pending[:written]
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        """Nothing is buffered here but what the disk refused."""
+
+    def fileno(self) -> int:
+        return self.raw.fileno()
+
+    def close(self) -> None:
+        self.raw.close()
+
+
 def _os_error(action: str, path: str | Path, error: OSError) -> BagError:
     """The error for an ``action`` on ``path`` that the operating system refused."""
     return BagError(f"cannot {action} {path}: {error.strerror or error}")
@@ -121,12 +185,19 @@ class BagWriter:
         self._metadata_records: list[tuple[str, dict[str, str]]] = []
         self._files: list[md.FileInfo] = []
         self._lock = threading.Lock()
-        self._stream: IO[bytes] | None = None
+        self._stream: _SpillStream | None = None
         self._mcap: Writer | None = None
         self._schema_ids: dict[str, int] = {}
         self._unflushed = False
         self._error: BagError | None = None
         self._closed = False
+        self._full: BagError | None = None
+        self._reserve = self.path / RESERVE_NAME
+        self._reserved = 0
+        self._chunks = 0
+        self._bytes = 0
+        self._committed = 0
+        self._position = 0
         if os.path.lexists(self.path):
             raise BagError(
                 f"bag {self.path} already exists: choose another name (bags are never overwritten)"
@@ -137,6 +208,11 @@ class BagWriter:
         except OSError as error:
             raise _os_error("create the bag folder", self.path, error) from None
         with self._lock:
+            self._grow_reserve()
+            if self._full is not None:
+                self._release_reserve()
+                self.path.rmdir()
+                raise self._full
             self._open_file()
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="bag-flush", daemon=True)
@@ -160,7 +236,10 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        """Messages written so far."""
+        """Messages that reached the file so far (or will at :meth:`close`, from the space it
+        reserved; not those still in memory if that failed)."""
+        if self._error is not None:
+            return self._committed
         return sum(f.message_count for f in self._files)
 
     @property
@@ -240,6 +319,8 @@ class BagWriter:
             if entry is None:
                 raise BagError(f"topic {topic!r} was not added to bag {self.path}")
             self._check_open()
+            if self._full is not None:
+                raise self._full
             current = self._files[-1]
             opts = self.options
             if current.message_count and (
@@ -255,14 +336,18 @@ class BagWriter:
                 self._mcap.add_message, entry.channel_id, log_time, data, publish_time, sequence
             )
             current.add(log_time)
+            self._bytes += len(data)
             entry.info.message_count += 1
             self._unflushed = True
+            self._check_space()
 
     def flush(self) -> None:
         """Close the open chunk and push the file to the OS (and the disk, with ``fsync``)."""
         with self._lock:
-            if self._unflushed and self._error is None and not self._closed:
+            if self._unflushed and self._error is None and not self._closed and not self._full:
                 self._guard(self._flush_file)
+                self._check_space()
+                self._grow_reserve()
 
     def close(self) -> None:
         """Finish the last file (summary, indexes, ``rosbag2`` record) and write
@@ -277,8 +362,10 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
+            self._release_reserve()
             if self._error is None:
                 try:
+                    self._stream.drain()
                     self._finish_file()
                     md.dump_metadata_yaml(self.info, self.path)
                 except OSError as error:
@@ -295,6 +382,66 @@ class BagWriter:
                 raise self._error
 
     # Everything below runs with the lock held.
+
+    def _check_space(self) -> None:
+        """After a write: if the MCAP writer wrote its chunk (the file grew; it then holds
+        every message so far), they are committed; if the disk refused it (kept in memory),
+        the writer takes nothing more (:attr:`_full`)."""
+        stream = self._stream
+        if stream.full is None:
+            if stream.position != self._position:
+                self._position = stream.position
+                self._committed = sum(f.message_count for f in self._files)
+        elif self._full is None:
+            self._full = BagError(
+                f"disk full: cannot write {self.files[-1]} ({stream.full.strerror}); the bag is "
+                "finished with what it holds, from the space reserved for that"
+            )
+
+    def _reserve_size(self) -> int:
+        """The space finishing the open file needs: a chunk and its indexes, the summary and
+        the rosbag2 record, metadata.yaml (twice the metadata's text: the record and the
+        file)."""
+        metadata = len(md.serialized_metadata(self.info))
+        definitions = sum(len(t.definition) for t in self._topics.values())
+        return (
+            self.options.chunk_size
+            + self.options.chunk_size // 16
+            + RESERVE_MARGIN
+            + 2 * metadata
+            + definitions
+            + RESERVE_PER_TOPIC * len(self._topics)
+            + RESERVE_PER_CHUNK * (self._chunks + self._bytes // self.options.chunk_size)
+        )
+
+    def _grow_reserve(self) -> None:
+        """Make the reserve as large as finishing needs now; if the disk has not that much,
+        the writer takes nothing more (the bag can still be finished)."""
+        needed = self._reserve_size()
+        if needed <= self._reserved or self._full is not None:
+            return
+        try:
+            with open(self._reserve, "ab") as reserve:
+                os.posix_fallocate(reserve.fileno(), 0, needed)
+        except OSError as error:
+            if error.errno == errno.EFBIG:  # a limit per file (RLIMIT_FSIZE), not the disk's
+                self._reserved = needed
+                return
+            if error.errno not in FULL_DISK:
+                raise _os_error("reserve space in", self.path, error) from None
+            self._full = BagError(
+                f"disk full: no room to keep {needed} bytes for finishing {self.path}; "
+                "the bag is finished with what it holds"
+            )
+            return
+        self._reserved = needed
+
+    def _release_reserve(self) -> None:
+        try:
+            os.unlink(self._reserve)
+        except FileNotFoundError:
+            pass
+        self._reserved = 0
 
     def _check_open(self) -> None:
         """Refuse to go on once closed or after a write error."""
@@ -315,7 +462,7 @@ class BagWriter:
         """Start the next ``.mcap`` file with every topic and metadata record."""
         relative = f"{self.name}_{len(self._files)}.mcap"
         try:
-            self._stream = open(self.path / relative, "xb")
+            self._stream = _SpillStream(open(self.path / relative, "xb", buffering=0))
         except OSError as error:
             raise _os_error("create", self.path / relative, error) from None
         self._files.append(md.FileInfo(path=relative))
@@ -353,7 +500,8 @@ class BagWriter:
     def _flush_file(self) -> None:
         """Close the open chunk and push it to the OS (and the disk, with ``fsync``)."""
         self._mcap.flush()
-        if self.options.fsync:
+        self._chunks += 1
+        if self.options.fsync and self._stream.full is None:
             os.fsync(self._stream.fileno())
         self._unflushed = False
 
@@ -363,7 +511,7 @@ class BagWriter:
             "rosbag2", {"serialized_metadata": md.serialized_metadata(self.info)}
         )
         self._mcap.finish()
-        self._stream.flush()
+        self._stream.drain()
         if self.options.fsync:
             os.fsync(self._stream.fileno())
         self._stream.close()
