@@ -263,3 +263,136 @@ def test_rcl_refuses_what_the_reader_refuses(tmp_path, text):
             )
     finally:
         rclpy.try_shutdown(context=context)
+
+
+#: Actuator parameter files as users combine them: every node-name rule, another node's
+#: section, a name given again in the later file.
+ACTUATOR_FILES = (
+    "/**:\n  ros__parameters:\n    rate_hz: 2000.0\n"
+    "    model: {d33: 3.0e-10}\n    servo: {kp: 0.5, stage: apa}\n"
+    "other_node:\n  ros__parameters:\n    rate_hz: 500.0\n"
+    "    model: {d33: 9.0e-10, psa_damping: 9.0}\n    servo: {kp: 0.9}\n"
+    "/*:\n  ros__parameters:\n    servo: {ki: 50.0}\n    v_max: 120.0\n",
+    "/**/actuator_node:\n  ros__parameters:\n    model: {psa_damping: 120.0}\n"
+    "    servo: {kp: 0.2}\n"
+    "/**:\n  ros__parameters:\n    rate_hz: 4000.0\n    servo:\n      kp: 0.3\n"
+    "ns:\n  actuator_node:\n    ros__parameters:\n      v_max: 80.0\n",
+)
+
+
+@pytest.fixture(scope="module")
+def actuator_files(tmp_path_factory):
+    return write(tmp_path_factory.mktemp("actuator"), list(ACTUATOR_FILES))
+
+
+@pytest.fixture(scope="module")
+def actuator_node_parameters(actuator_files):
+    """What actuator_node runs with, started with the files, read over its service."""
+    from rcl_interfaces.srv import GetParameters, ListParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    arguments = [a for p in actuator_files for a in ("--params-file", str(p))]
+    node = rosutil.start([rosutil.executable("actuator_node"), "--ros-args", *arguments])
+    try:
+        with rosutil.spinning_node("parameter_files_probe") as probe:
+
+            def call(kind, service, request):
+                client = probe.create_client(kind, f"/actuator_node/{service}")
+                assert client.wait_for_service(timeout_sec=60.0), "actuator_node did not start"
+                future = client.call_async(request)
+                rosutil.wait_for(future.done, 30.0, what=service)
+                return future.result()
+
+            names = call(ListParameters, "list_parameters", ListParameters.Request()).result.names
+            values = call(GetParameters, "get_parameters", GetParameters.Request(names=names))
+    finally:
+        status, _, err = rosutil.stop(node)
+    assert status == 0 and "Traceback" not in err, err
+    return {n: parameter_value_to_python(v) for n, v in zip(names, values.values, strict=True)}
+
+
+def held_against(node: dict, params, device, servo) -> None:
+    """Every model.*, servo.* and device setting the node runs with is the tool's."""
+    for prefix, settings in (("model.", params), ("servo.", servo), ("", device)):
+        for name in settings.specs():
+            assert node[prefix + name] == getattr(settings, name), prefix + name
+
+
+@pytest.mark.ros
+def test_the_actuator_loaders_read_what_actuator_node_runs_with(
+    actuator_files, actuator_node_parameters
+):
+    from pfh_ros.device import load_actuator_file
+    from pfh_ros.model.params import load_params
+    from pfh_ros.servo import load_servo_settings
+
+    node = actuator_node_parameters
+    assert (node["servo.kp"], node["rate_hz"], node["model.d33"]) == (0.2, 4000.0, 3.0e-10)
+    params, device = load_actuator_file(*actuator_files)
+    held_against(node, params, device, load_servo_settings(*actuator_files))
+    assert load_params(*actuator_files) == params
+
+
+@pytest.mark.ros
+def test_pfh_sim_reads_what_actuator_node_runs_with(
+    actuator_files, actuator_node_parameters, monkeypatch
+):
+    from pfh_ros.cli import sim as sim_cli
+
+    seen = {}
+
+    def capture(params, servo, shape, duration, rate, device, hold):
+        seen.update(params=params, servo=servo, device=device)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(sim_cli, "simulate_servo", capture)
+    with pytest.raises(SystemExit):
+        sim_cli.main(["--servo", *(a for p in actuator_files for a in ("--params", str(p)))])
+    held_against(actuator_node_parameters, seen["params"], seen["device"], seen["servo"])
+
+
+@pytest.mark.ros
+def test_pfh_fit_reads_what_actuator_node_runs_with(
+    actuator_files, actuator_node_parameters, monkeypatch
+):
+    from pfh_ros.cli import fit as fit_cli
+    from pfh_ros.model.params import ActuatorParams
+
+    seen = {}
+
+    def capture(samples, base, *args, **kwargs):
+        seen["base"] = base
+        raise SystemExit(0)
+
+    monkeypatch.setattr(fit_cli, "load_samples", lambda *args: None)
+    monkeypatch.setattr(fit_cli, "fit", capture)
+    with pytest.raises(SystemExit):
+        fit_cli.main(["bag", *(a for p in actuator_files for a in ("--params", str(p)))])
+    node = actuator_node_parameters
+    assert isinstance(seen["base"], ActuatorParams)
+    for name in ActuatorParams.specs():
+        assert node["model." + name] == getattr(seen["base"], name), name
+
+
+@pytest.mark.ros
+def test_pfh_experiment_reads_foxglove_nodes_files_as_rcl(tmp_path):
+    """pfh-experiment passes the nodes' files to them as --params-file; the one it reads
+    itself, foxglove_node's, for the address it prints, it reads as rcl gives them."""
+    from pfh_ros.cli.experiment import live_endpoint
+    from pfh_ros.config import package_parameters
+
+    paths = write(
+        tmp_path,
+        [
+            "/**:\n  ros__parameters:\n    port: 9001\n"
+            "actuator_node:\n  ros__parameters:\n    host: 10.0.0.1\n",
+            "/**/foxglove_node:\n  ros__parameters:\n    host: 127.0.0.2\n"
+            "/**:\n  ros__parameters:\n    port: 9002\n"
+            "other_node:\n  ros__parameters:\n    port: 9003\n",
+        ],
+    )
+    rcl = {
+        **package_parameters("foxglove.yaml", "foxglove_node"),
+        **rcl_parameters(paths, ["/foxglove_node"])["/foxglove_node"],
+    }
+    assert live_endpoint(paths) == (rcl["host"], rcl["port"]) == ("127.0.0.2", 9002)

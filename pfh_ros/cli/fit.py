@@ -17,7 +17,7 @@ from pfh_ros.analysis.fit import MODELS, FitError, FitSettings, fit, load_sample
 from pfh_ros.analysis.recording import AnalyzeSettings
 from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
-from pfh_ros.config import ConfigError, config_path
+from pfh_ros.config import ConfigError
 from pfh_ros.device import load_actuator_file
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
@@ -117,8 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--params",
         type=Path,
+        action="append",
+        default=[],
         metavar="FILE",
-        help="base parameter file: what is not fitted (default: actuator.yaml)",
+        help="base parameter file: what is not fitted, laid over actuator.yaml; give it again "
+        "to lay another over that (as actuator_node's --params-file)",
     )
     parser.add_argument(
         "--holdout", type=Path, metavar="BAG2", help="a second recording to check the fit on"
@@ -142,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         displacements = args.displacements_topic or topics.displacements_topic
         voltages = [args.voltage_topic] if args.voltage_topic else topics.voltage_topics
         stages = check_stages(args.stages.split(",")) if args.stages else None
-        base, _ = load_actuator_file(args.params or config_path("actuator.yaml"))
+        base, _ = load_actuator_file(*args.params)
         samples = load_samples(args.bag, displacements, voltages, stages, settings)
         result = fit(
             samples,
