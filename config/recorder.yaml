@@ -15,10 +15,12 @@
     idle_poll_period: 0.01          # s, doubling up to this while nothing arrives (queue_depth must
                                     # hold this long of the fastest topic: 1000 is 0.1 s at 10 kHz)
     # Nodes whose parameters are stored in the bag at the start (MCAP metadata records and
-    # metadata.yaml custom_data); a node that does not answer within parameters_timeout is
-    # noted as unavailable.
+    # metadata.yaml custom_data); a node that does not answer within parameters_timeout of the
+    # bag's start is noted as unavailable. Started together (ros2 launch, pfh-experiment), a
+    # node comes up seconds after the recorder's bag (actuator_node: 2-4 s on a loaded machine),
+    # and the wait holds nothing else up.
     parameters_from: ["/actuator_node", "/waveform_node"]
-    parameters_timeout: 2.0         # s
+    parameters_timeout: 30.0        # s
     diagnostics_period: 1.0         # s, between /diagnostics reports
     storage:
       compression: zstd             # chunk compression: zstd, lz4 or none

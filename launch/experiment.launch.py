@@ -1,11 +1,19 @@
 """The paper's experiment on a full ROS 2 install: the three nodes with their installed configs.
 
     ros2 launch pfh_ros experiment.launch.py [output_folder:=DIR] [autostart:=true]
+        [joint_states_topic:=/joint_states]
 
-recorder_node records into ``output_folder``; waveform_node starts at once unless
-``autostart:=false`` (then ``ros2 service call /waveform_node/start std_srvs/srv/Trigger``
-once the recorder is subscribed). Afterwards: ``pfh-analyze DIR/<bag> --plot fig2.png``.
-Without a ROS install, ``pfh-experiment`` does the same and analyses the bag.
+recorder_node records into ``output_folder``. waveform_node starts by itself unless
+``autostart:=false`` (then ``ros2 service call /waveform_node/start std_srvs/srv/Trigger``),
+and its first value waits until the recorder (voltage_cmd and generator_output) and
+actuator_node (voltage_cmd) are matched (``start_subscribers: 3``) and the recorder takes
+``stage_displacements`` (``start_topics``); the run begins ``start_delay`` (0.5 s) later. So
+the bag holds the experiment from its first sample and the stage before it; the recorder
+waits up to its ``parameters_timeout`` for the parameters of the nodes that start after it.
+``joint_states_topic:=/joint_states`` remaps ``stage_displacements`` in actuator_node, the
+recorder and waveform_node, for a robot_state_publisher that reads ``/joint_states``.
+Afterwards: ``pfh-analyze DIR/<bag> --plot fig2.png``. Without a ROS install,
+``pfh-experiment`` does the same and analyses the bag.
 """
 
 import os
@@ -17,11 +25,21 @@ from launch_ros.actions import Node
 
 from launch import LaunchDescription
 
+#: What waveform_node's first value waits for: the recorder on both of its topics and
+#: actuator_node on voltage_cmd, and the recorder on the stage's displacements.
+START_SUBSCRIBERS = 3
+START_TOPICS = ["stage_displacements"]
+#: The graph shows a subscription before the middleware has matched it to its writer (a few ms,
+#: up to ~0.1 s on a loaded machine), which no node can see: the run begins this long after the
+#: first value, the drive held at the waveform's first value meanwhile.
+START_DELAY = 0.5
+
 
 def generate_launch_description() -> LaunchDescription:
     config = os.path.join(get_package_share_directory("pfh_ros"), "config")
     output_folder = LaunchConfiguration("output_folder")
     autostart = LaunchConfiguration("autostart")
+    joint_states = [("stage_displacements", LaunchConfiguration("joint_states_topic"))]
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -32,7 +50,13 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "autostart",
                 default_value="true",
-                description="start the waveform at once (false: wait for ~/start)",
+                description="start the waveform by itself (false: wait for ~/start)",
+            ),
+            DeclareLaunchArgument(
+                "joint_states_topic",
+                default_value="stage_displacements",
+                description="the topic of the stage displacements (/joint_states for a "
+                "robot_state_publisher)",
             ),
             Node(
                 package="pfh_ros",
@@ -43,6 +67,7 @@ def generate_launch_description() -> LaunchDescription:
                     os.path.join(config, "recorder.yaml"),
                     {"output_folder": output_folder},
                 ],
+                remappings=joint_states,
             ),
             Node(
                 package="pfh_ros",
@@ -50,13 +75,23 @@ def generate_launch_description() -> LaunchDescription:
                 name="actuator_node",
                 output="screen",
                 parameters=[os.path.join(config, "actuator.yaml")],
+                remappings=joint_states,
             ),
             Node(
                 package="pfh_ros",
                 executable="waveform_node",
                 name="waveform_node",
                 output="screen",
-                parameters=[os.path.join(config, "waveform.yaml"), {"autostart": autostart}],
+                parameters=[
+                    os.path.join(config, "waveform.yaml"),
+                    {
+                        "autostart": autostart,
+                        "start_subscribers": START_SUBSCRIBERS,
+                        "start_topics": START_TOPICS,
+                        "start_delay": START_DELAY,
+                    },
+                ],
+                remappings=joint_states,  # start_topics names stage_displacements
             ),
         ]
     )

@@ -149,7 +149,12 @@ def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     assert report["rms_error_percent"] < 1.0
     bags = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (bags[0] / "fig2_tracking.png").exists()
-    assert check_bag(bags[0]).message_count > 1500
+    decoded = check_bag(bags[0])
+    assert decoded.message_count > 1500
+    # Every recorded node's parameters, though actuator_node answers seconds after the bag
+    # began (it reported "no answer within 2.0 s" with the old parameters_timeout).
+    assert decoded.custom_data["pfh_ros.parameters:/actuator_node.servo.enabled"] == "true"
+    assert not [k for k in decoded.custom_data if k.endswith(".unavailable")]
 
 
 def _experiment(*args: str) -> subprocess.CompletedProcess:

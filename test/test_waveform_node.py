@@ -187,8 +187,8 @@ def test_start_subscribers_holds_the_first_message_until_the_topics_have_them(be
     b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
     b.set_clock(T0 + 0.006)
     wait_for(lambda: b.generator, 10.0, b.spin, "the first message once both are matched")
-    # the clock's instant when the hold ends (1 ms after the node first read it)
-    assert b.generator[0] == pytest.approx(sine(0.001), abs=1e-6)
+    # the run begins when the hold ends, so its subscribers get it from its first value
+    assert b.generator[0] == pytest.approx(sine(0.0), abs=1e-6)
 
 
 @pytest.mark.parametrize("kind", sorted(SHAPE_CASES))

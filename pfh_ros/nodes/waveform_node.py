@@ -76,6 +76,14 @@ NODE_SPECS: dict[str, ParamSpec] = {
             minimum=0,
             maximum=1000,
         ),
+        ParamSpec(
+            "start_topics",
+            list,
+            "the first message also waits until each of these topics has a subscription on "
+            "the graph (stage_displacements: the recorder takes the stage's response too); "
+            "[''] = none",
+            item=str,
+        ),
     )
 }
 #: Every parameter of the node.
@@ -107,7 +115,8 @@ class WaveformNode(Node):
         self._period_ns = _period_ns(values["rate_hz"])
         self._epoch_ns: int | None = None
         self._last_tick_ns: int | None = None  # under use_sim_time, the last instant published
-        self._holding = values["start_subscribers"] > 0
+        self._start_topics = [self.resolve_topic_name(t) for t in values["start_topics"] if t]
+        self._holding = values["start_subscribers"] > 0 or bool(self._start_topics)
         self._voltage_pub = self.create_publisher(Float64, "voltage_cmd", QOS)
         self._generator_pub = self.create_publisher(Float64, "generator_output", QOS)
         self.create_service(Trigger, "~/start", self._on_start)
@@ -182,15 +191,16 @@ class WaveformNode(Node):
         if self._holding:
             self._holding = self._values["start_subscribers"] > sum(
                 p.get_subscription_count() for p in (self._voltage_pub, self._generator_pub)
-            )
+            ) or any(self.count_subscribers(t) == 0 for t in self._start_topics)
         return self._holding
 
     def _tick(self) -> None:
         """One tick of the steady clock: the value at the node clock's time now."""
         now_ns = self.get_clock().now().nanoseconds
         with self._lock:
-            t = self._seconds(now_ns)
-            if t is None or self._held():
+            # Held, the clock's epoch is not taken: an autostarted run begins at its first
+            # message, so whoever start_subscribers waits for gets it from its first value.
+            if self._held() or (t := self._seconds(now_ns)) is None:
                 return
             out = self._generator.output(t)
         self._publish(out.command, out.generator)
@@ -201,7 +211,7 @@ class WaveformNode(Node):
         still gets rate_hz of its time); nothing until a period has passed."""
         now_ns = self.get_clock().now().nanoseconds
         with self._lock:
-            if self._seconds(now_ns) is None or self._held():
+            if self._held() or self._seconds(now_ns) is None:
                 return
             last, period = self._last_tick_ns, self._period_ns
             if last is not None and 0 <= now_ns - last < period:

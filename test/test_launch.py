@@ -1,0 +1,159 @@
+"""``ros2 launch pfh_ros experiment.launch.py`` as launch would run it (test/launch_emulation.py,
+from launch_ros's node.py and launch's execute_local.py): the colcon install's executables with
+the command lines launch_ros builds, all started at once, stopped by a Ctrl-C as a terminal and
+launch deliver it. The bag holds the experiment from the waveform's first sample, the
+parameters of every node it recorded, and is what rosbag2 decodes."""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import rclpy
+import yaml
+from launch_emulation import commands, load
+from rosbag2_yaml import check_bag
+from rosutil import deliver, isolate_ros_domain, wait_exit, wait_for
+from support import REPO, installed_env
+
+from pfh_ros.bag import BagReader
+
+pytestmark = pytest.mark.ros
+
+LAUNCH = REPO / "launch" / "experiment.launch.py"
+RECORDED = 3.0  # s of the experiment, start_delay included
+CTRL_C = [(0.0, signal.SIGINT, True), (0.03, signal.SIGINT, False)]  # terminal, then launch
+#: The sine of config/waveform.yaml at its start: offset 7.5 V, sin(0) = 0.
+FIRST_GENERATOR_VALUE = 7.5
+START_DELAY = 0.5  # s, the launch file's
+
+
+def launched(install, tmp_path, files, **arguments):
+    """Start the launch file's nodes as launch does; returns {name: process}, the parameter
+    files written added to ``files``."""
+    prefix = install / "pfh_ros"
+    nodes = commands(load(LAUNCH, prefix), prefix, {"output_folder": str(tmp_path), **arguments})
+    isolate_ros_domain()
+    env = installed_env(install)
+    for node in nodes:  # rcl has read them by the time the node is up; launch leaves them
+        files.extend(node.files)
+    return {
+        n.name: subprocess.Popen(
+            n.command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            start_new_session=True,
+        )
+        for n in nodes
+    }
+
+
+def stop_all(processes):
+    """Ctrl-C under launch for every node, then their exits (SIGKILL past launch's 5 + 5 s)."""
+    for process in processes.values():
+        if process.poll() is None:
+            deliver(process, CTRL_C)
+    return {name: wait_exit(p, 10.0) for name, p in processes.items()}
+
+
+def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **arguments):
+    """The launched experiment for RECORDED s after the waveform's publisher is matched by the
+    recorder and actuator_node; returns the bag folder."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node("launch_probe", context=context)
+    files = []
+    processes = launched(install, tmp_path, files, **arguments)
+    try:
+        wait_for(
+            lambda: (
+                probe.count_subscribers("/voltage_cmd") >= 2
+                and probe.count_subscribers("/generator_output") >= 1
+                and probe.count_subscribers(stage_topic) >= 1
+                or any(p.poll() is not None for p in processes.values())
+            ),
+            60,
+            what="the recorder and actuator_node on the waveform's topics",
+        )
+        time.sleep(RECORDED)  # the experiment's length, not a wait for a condition
+    finally:
+        results = stop_all(processes)
+        for file in files:
+            os.unlink(file)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert {n: r[0] for n, r in results.items()} == dict.fromkeys(results, 0), {
+        n: r[2][-3000:] for n, r in results.items()
+    }
+    (bag,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    return bag
+
+
+def check_whole_experiment(bag, stage_topic="/stage_displacements"):
+    """The bag from the waveform's first sample, with every recorded node's parameters."""
+    check_bag(bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    custom = meta["custom_data"]
+    for node in ("/actuator_node", "/waveform_node"):
+        assert f"pfh_ros.parameters:{node}.unavailable" not in custom, custom
+    assert custom["pfh_ros.parameters:/actuator_node.model.d33"] == "1.334e-07"
+    assert custom["pfh_ros.parameters:/waveform_node.start_subscribers"] == "3"
+    with BagReader(bag) as reader:
+        generator = [(m.log_time, v.data) for m, v in reader.decoded(["/generator_output"])]
+        voltage = [m.log_time for m, _ in reader.decoded(["/voltage_cmd"])]
+        stage = [m.log_time for m, _ in reader.decoded([stage_topic])]
+    # The first value, held for start_delay, then the run from the sine's beginning.
+    assert generator[0][1] == FIRST_GENERATOR_VALUE
+    run = next(i for i, (_, value) in enumerate(generator) if value != FIRST_GENERATOR_VALUE)
+    assert generator[run][1] > FIRST_GENERATOR_VALUE
+    assert (generator[run][0] - generator[0][0]) / 1e9 == pytest.approx(START_DELAY, abs=0.05)
+    assert len(generator) - run >= 0.8 * (RECORDED - START_DELAY) * 1000  # 1 kHz
+    # The stage before the run: waveform_node waits until the graph shows the recorder's
+    # subscription (start_topics), and start_delay covers its match to actuator_node's writer.
+    assert stage[0] < generator[run][0]
+    assert len(voltage) == len(generator)
+    assert stage[-1] >= voltage[-1] - 50_000_000
+
+
+def test_the_launch_file_records_the_whole_experiment(colcon_install, tmp_path):
+    check_whole_experiment(run_experiment(colcon_install, tmp_path))
+
+
+def test_joint_states_topic_remaps_the_stage_displacements(colcon_install, tmp_path):
+    bag = run_experiment(
+        colcon_install, tmp_path, "/joint_states", joint_states_topic="/joint_states"
+    )
+    check_whole_experiment(bag, "/joint_states")
+    with BagReader(bag) as reader:
+        assert "/stage_displacements" not in reader.topics
+
+
+def test_the_command_lines_are_launch_ros_ones(colcon_install, tmp_path):
+    prefix = colcon_install / "pfh_ros"
+    nodes = {n.name: n for n in commands(load(LAUNCH, prefix), prefix, {"autostart": "false"})}
+    assert list(nodes) == ["recorder_node", "actuator_node", "waveform_node"]
+    waveform = nodes["waveform_node"].command
+    assert waveform[:4] == [
+        str(prefix / "lib" / "pfh_ros" / "waveform_node"),
+        "--ros-args",
+        "-r",
+        "__node:=waveform_node",
+    ]
+    assert waveform[4:6] == ["--params-file", str(prefix / "share/pfh_ros/config/waveform.yaml")]
+    written = yaml.safe_load(open(waveform[7]))
+    assert written == {
+        "/waveform_node": {
+            "ros__parameters": {
+                "autostart": False,
+                "start_subscribers": 3,
+                "start_topics": ["stage_displacements"],
+                "start_delay": 0.5,
+            }
+        }
+    }
+    for node in nodes.values():
+        for file in node.files:
+            os.unlink(file)
