@@ -3,11 +3,12 @@
 A settings class is a ``@dataclass(frozen=True)`` subclass of :class:`Settings` whose fields
 are made by :func:`param`: the description, unit and range are given there, the kind comes
 from the field's annotation (``float``, ``int``, ``bool``, ``str``, or ``tuple[X, ...]`` for a
-list parameter of ``X``). Everything else is derived from the fields: :meth:`Settings.specs`
-(what the docs' tables, the nodes' ROS descriptors and the checks use),
-:meth:`Settings.from_mapping` (every key checked, errors naming the key and its range),
-:meth:`Settings.replace` and :meth:`Settings.load` (a tool's own settings file in ``config/``,
-:attr:`Settings.FILE`).
+list parameter of ``X``). A spec that several classes hold is declared once and given to each
+by :func:`shared`; a field made by :func:`part` holds another settings object. Everything else
+is derived from the fields: :meth:`Settings.specs` (what the docs' tables, the nodes' ROS
+descriptors and the checks use), :meth:`Settings.from_mapping` (every key checked, errors
+naming the key and its range), :meth:`Settings.replace` and :meth:`Settings.load` (a tool's
+own settings file in ``config/``, :attr:`Settings.FILE`).
 Conditions between fields that no single range says are a class's :meth:`Settings.check`.
 """
 
@@ -24,6 +25,7 @@ from pfh_ros.config import ConfigError, ParamSpec, check_mapping, config_path, r
 
 #: The key of a field's metadata that holds its spec (without name and kind).
 _SPEC = "pfh_ros.param"
+_PART = "pfh_ros.part"
 _KINDS = (float, int, bool, str)
 
 S = TypeVar("S", bound="Settings")
@@ -36,15 +38,35 @@ def param(description: str, unit: str = "", **limits: Any) -> Any:
     return dataclasses.field(metadata={_SPEC: (description, unit, limits)})
 
 
+def shared(spec: ParamSpec) -> Any:
+    """A settings field whose spec is declared once elsewhere, for more than one class (its
+    name and kind must be the field's)."""
+    return dataclasses.field(metadata={_SPEC: spec})
+
+
+def part() -> Any:
+    """A field that holds another settings object, a part of this one: not a setting itself."""
+    return dataclasses.field(metadata={_PART: True})
+
+
 @functools.cache
 def _specs(cls: type) -> dict[str, ParamSpec]:
     hints = typing.get_type_hints(cls)
     specs = {}
     for f in dataclasses.fields(cls):
+        where = f"{cls.__name__}.{f.name}"
+        if not f.init or f.metadata.get(_PART):
+            continue
         if _SPEC not in f.metadata:
-            raise TypeError(f"{cls.__name__}.{f.name}: a settings field is made by param()")
-        description, unit, limits = f.metadata[_SPEC]
-        kind, item = _kind(hints[f.name], f"{cls.__name__}.{f.name}")
+            raise TypeError(f"{where}: a settings field is made by param(), shared() or part()")
+        kind, item = _kind(hints[f.name], where)
+        declared = f.metadata[_SPEC]
+        if isinstance(declared, ParamSpec):
+            if (declared.name, declared.kind, declared.item) != (f.name, kind, item):
+                raise TypeError(f"{where}: the shared spec {declared.name!r} is not this field's")
+            specs[f.name] = declared
+            continue
+        description, unit, limits = declared
         specs[f.name] = ParamSpec(f.name, kind, description, unit, item=item, **limits)
     return specs
 

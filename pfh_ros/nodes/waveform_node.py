@@ -27,6 +27,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
@@ -40,6 +41,7 @@ from std_srvs.srv import Trigger
 
 from pfh_ros.config import WAVEFORM_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.settings import Settings, param
 from pfh_ros.waveform.generator import (
     GENERATOR_SPECS,
     SETTING_NAMES,
@@ -51,41 +53,36 @@ from pfh_ros.waveform.shapes import WAVEFORM_SPECS
 NODE_NAME = WAVEFORM_NODE
 CONFIG_FILE = "waveform.yaml"
 
-NODE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "rate_hz",
-            float,
-            "publishing rate of voltage_cmd and generator_output",
-            "Hz",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=10000.0,
-        ),
-        ParamSpec(
-            "autostart",
-            bool,
-            "start a run at the first valid clock reading; false: wait for ~/start",
-        ),
-        ParamSpec(
-            "start_subscribers",
-            int,
-            "the first message waits until voltage_cmd and generator_output have this many "
-            "matched subscriptions in all (a recorder of both and actuator_node: 3); 0 = at once",
-            minimum=0,
-            maximum=1000,
-        ),
-        ParamSpec(
-            "start_topics",
-            list,
-            "the first message also waits until each of these topics has a subscription on "
-            "the graph (stage_displacements: the recorder takes the stage's response too); "
-            "[''] = none",
-            item=str,
-        ),
+
+@dataclass(frozen=True)
+class WaveformNodeSettings(Settings):
+    """waveform_node's own settings, beside the generator's (``config/waveform.yaml``)."""
+
+    rate_hz: float = param(
+        "publishing rate of voltage_cmd and generator_output",
+        "Hz",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=10000.0,
     )
-}
+    autostart: bool = param(
+        "start a run at the first valid clock reading; false: wait for ~/start"
+    )
+    start_subscribers: int = param(
+        "the first message waits until voltage_cmd and generator_output have this many "
+        "matched subscriptions in all (a recorder of both and actuator_node: 3); 0 = at once",
+        minimum=0,
+        maximum=1000,
+    )
+    start_topics: tuple[str, ...] = param(
+        "the first message also waits until each of these topics has a subscription on "
+        "the graph (stage_displacements: the recorder takes the stage's response too); "
+        "[''] = none"
+    )
+
+
+#: The same by name (derived from :class:`WaveformNodeSettings`).
+NODE_SPECS = WaveformNodeSettings.specs()
 #: Every parameter of the node.
 PARAMETER_SPECS: dict[str, ParamSpec] = {**WAVEFORM_SPECS, **GENERATOR_SPECS, **NODE_SPECS}
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

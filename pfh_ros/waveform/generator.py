@@ -19,7 +19,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+from pfh_ros.config import ConfigError, check_mapping
+from pfh_ros.settings import Settings, param, part, shared
 from pfh_ros.waveform.shapes import AMPLIFIER_GAIN, CYCLIC_KINDS, SHAPES, WAVEFORM_SPECS, Waveform
 
 #: What the output does after a run and while stopped.
@@ -27,75 +28,38 @@ AFTER_CHOICES: tuple[str, ...] = ("hold", "offset", "zero")
 #: The kinds whose amplitude an amplitude sweep can step.
 SWEEP_KINDS: tuple[str, ...] = (*(k for k in SHAPES if k != "dc"), "chirp")
 
-#: The amplitude sweep's levels, a list parameter.
-SWEEP_AMPLITUDE = ParamSpec(
-    "sweep_amplitudes_pp",
-    list,
-    "amplitude sweep: the amplitude_pp of each level in turn, at the generator",
-    "V",
-    minimum=0.0,
-    item=float,
-    min_length=1,
-)
-GENERATOR_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        AMPLIFIER_GAIN,
-        ParamSpec(
-            "out_min",
-            float,
-            "lowest voltage_cmd: the amplifier's output is clamped to [out_min, out_max]",
-            "V",
-        ),
-        ParamSpec("out_max", float, "highest voltage_cmd, above out_min", "V"),
-        ParamSpec(
-            "start_delay", float, "from the start to the beginning of the run", "s", minimum=0.0
-        ),
-        ParamSpec(
-            "cycles",
-            int,
-            "length of the run in periods of the waveform; 0: not limited by cycles",
-            "",
-            minimum=0,
-        ),
-        ParamSpec(
-            "duration", float, "length of the run; 0.0: not limited by time", "s", minimum=0.0
-        ),
-        ParamSpec(
-            "after", str, "the output after the run and while stopped", choices=AFTER_CHOICES
-        ),
-        ParamSpec(
-            "sweep_cycles",
-            int,
-            "amplitude sweep: periods per amplitude; 0: no sweep",
-            "",
-            minimum=0,
-        ),
-        SWEEP_AMPLITUDE,
-    )
-}
-#: Every setting of the generator: the waveform's, the amplifier's and the run's.
-SETTING_NAMES: tuple[str, ...] = (*WAVEFORM_SPECS, *GENERATOR_SPECS)
 _RUN_LIMITS = ("cycles", "duration", "sweep_cycles")
 
 
 @dataclass(frozen=True)
-class GeneratorSettings:
-    """Every setting of the generator, validated on creation, also across fields."""
+class GeneratorSettings(Settings):
+    """Every setting of the generator, validated on creation, also across fields: the
+    waveform's (a :class:`~pfh_ros.waveform.shapes.Waveform`), the amplifier's and the run's.
+    :meth:`from_mapping`, :meth:`as_dict` and :meth:`replace` take them all by their names
+    (:data:`SETTING_NAMES`)."""
 
-    waveform: Waveform
-    amplifier_gain: float
-    out_min: float
-    out_max: float
-    start_delay: float
-    cycles: int
-    duration: float
-    after: str
-    sweep_amplitudes_pp: tuple[float, ...]
-    sweep_cycles: int
+    waveform: Waveform = part()
+    amplifier_gain: float = shared(AMPLIFIER_GAIN)
+    out_min: float = param(
+        "lowest voltage_cmd: the amplifier's output is clamped to [out_min, out_max]", "V"
+    )
+    out_max: float = param("highest voltage_cmd, above out_min", "V")
+    start_delay: float = param("from the start to the beginning of the run", "s", minimum=0.0)
+    cycles: int = param(
+        "length of the run in periods of the waveform; 0: not limited by cycles", "", minimum=0
+    )
+    duration: float = param("length of the run; 0.0: not limited by time", "s", minimum=0.0)
+    after: str = param("the output after the run and while stopped", choices=AFTER_CHOICES)
+    sweep_cycles: int = param("amplitude sweep: periods per amplitude; 0: no sweep", "", minimum=0)
+    sweep_amplitudes_pp: tuple[float, ...] = param(
+        "amplitude sweep: the amplitude_pp of each level in turn, at the generator",
+        "V",
+        minimum=0.0,
+        min_length=1,
+    )
 
     def __post_init__(self) -> None:
-        check_mapping(GENERATOR_SPECS, {k: getattr(self, k) for k in GENERATOR_SPECS})
+        check_mapping(self.specs(), super().as_dict())
         if not self.out_min < self.out_max:
             raise ConfigError(
                 "out_max",
@@ -123,22 +87,35 @@ class GeneratorSettings:
             )
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> GeneratorSettings:
+    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> GeneratorSettings:
         """Build from a mapping holding exactly the keys of :data:`SETTING_NAMES`."""
         unknown = sorted(set(values) - set(SETTING_NAMES))
         if unknown:
             raise ConfigError(
-                unknown[0], f"unknown parameter; known: {', '.join(sorted(SETTING_NAMES))}"
+                prefix + unknown[0],
+                f"unknown parameter; known: {', '.join(sorted(SETTING_NAMES))}",
             )
-        waveform = Waveform.from_mapping({k: v for k, v in values.items() if k in WAVEFORM_SPECS})
+        waveform = Waveform.from_mapping(
+            {k: v for k, v in values.items() if k in WAVEFORM_SPECS}, prefix
+        )
         run = check_mapping(
-            GENERATOR_SPECS, {k: v for k, v in values.items() if k in GENERATOR_SPECS}
+            cls.specs(), {k: v for k, v in values.items() if k not in WAVEFORM_SPECS}, prefix
         )
         return cls(waveform=waveform, **run)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every setting by name, the waveform's too."""
+        return {**self.waveform.as_dict(), **super().as_dict()}
 
     def command(self, generator_value: float) -> float:
         """The amplifier's output for a generator value: gain times it, clamped to the range."""
         return min(max(self.amplifier_gain * generator_value, self.out_min), self.out_max)
+
+
+#: The amplifier's and the run's settings by name (derived from :class:`GeneratorSettings`).
+GENERATOR_SPECS = GeneratorSettings.specs()
+#: Every setting of the generator: the waveform's, the amplifier's and the run's.
+SETTING_NAMES: tuple[str, ...] = (*WAVEFORM_SPECS, *GENERATOR_SPECS)
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -29,6 +28,7 @@ from pfh_ros.config import (
     config_path,
     read_parameter_files,
 )
+from pfh_ros.settings import Settings, param
 
 
 def sine_shape(phase: np.ndarray, duty_cycle: float = 0.5) -> np.ndarray:
@@ -74,70 +74,6 @@ CYCLIC_KINDS: tuple[str, ...] = (*SHAPES, "chirp", "file")
 CHIRP_SWEEPS: tuple[str, ...] = ("linear", "logarithmic")
 
 _POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
-
-WAVEFORM_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("waveform", str, "the shape", choices=KINDS),
-        ParamSpec(
-            "amplitude_pp",
-            float,
-            "peak-to-peak amplitude (step, ramp: the rise; file: not used)",
-            "V",
-            minimum=0.0,
-        ),
-        ParamSpec(
-            "offset", float, "DC offset, the mean of the periodic shapes (file: not used)", "V"
-        ),
-        ParamSpec("frequency", float, "frequency of the periodic shapes", "Hz", **_POSITIVE),
-        ParamSpec("phase_deg", float, "phase at the start (periodic shapes, chirp, file)", "deg"),
-        ParamSpec(
-            "duty_cycle",
-            float,
-            "square: fraction of each cycle spent high",
-            "",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1.0,
-            exclusive_maximum=True,
-        ),
-        ParamSpec(
-            "step_time",
-            float,
-            "step, ramp: when the rise begins, after the start",
-            "s",
-            minimum=0.0,
-        ),
-        ParamSpec(
-            "ramp_time", float, "ramp: duration of the rise from low to high", "s", **_POSITIVE
-        ),
-        ParamSpec(
-            "chirp_start_frequency", float, "chirp: frequency at the start", "Hz", **_POSITIVE
-        ),
-        ParamSpec(
-            "chirp_end_frequency",
-            float,
-            "chirp: frequency reached after chirp_time, and kept",
-            "Hz",
-            **_POSITIVE,
-        ),
-        ParamSpec(
-            "chirp_time",
-            float,
-            "chirp: duration of the sweep from start to end frequency",
-            "s",
-            **_POSITIVE,
-        ),
-        ParamSpec(
-            "chirp_sweep", str, "chirp: how the frequency changes with time", choices=CHIRP_SWEEPS
-        ),
-        ParamSpec(
-            "file_path",
-            str,
-            "file: CSV of time (s) and voltage (V) rows, one period, repeated; empty: none",
-        ),
-    )
-}
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,44 +142,50 @@ def read_waveform_csv(path: str | Path, key: str = "file_path") -> SampledWavefo
 
 
 @dataclass(frozen=True)
-class Waveform:
+class Waveform(Settings):
     """A waveform's settings; call it with times (s) since its start for values (V). Validated
     on creation; with ``waveform: file`` (or any ``file_path``) the CSV is read then.
 
     The defaults are in ``config/waveform.yaml`` (:func:`load_drive`), not here."""
 
-    waveform: str
-    amplitude_pp: float
-    offset: float
-    frequency: float
-    phase_deg: float
-    duty_cycle: float
-    step_time: float
-    ramp_time: float
-    chirp_start_frequency: float
-    chirp_end_frequency: float
-    chirp_time: float
-    chirp_sweep: str
-    file_path: str
+    waveform: str = param("the shape", choices=KINDS)
+    amplitude_pp: float = param(
+        "peak-to-peak amplitude (step, ramp: the rise; file: not used)", "V", minimum=0.0
+    )
+    offset: float = param("DC offset, the mean of the periodic shapes (file: not used)", "V")
+    frequency: float = param("frequency of the periodic shapes", "Hz", **_POSITIVE)
+    phase_deg: float = param("phase at the start (periodic shapes, chirp, file)", "deg")
+    duty_cycle: float = param(
+        "square: fraction of each cycle spent high",
+        "",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+        exclusive_maximum=True,
+    )
+    step_time: float = param("step, ramp: when the rise begins, after the start", "s", minimum=0.0)
+    ramp_time: float = param("ramp: duration of the rise from low to high", "s", **_POSITIVE)
+    chirp_start_frequency: float = param("chirp: frequency at the start", "Hz", **_POSITIVE)
+    chirp_end_frequency: float = param(
+        "chirp: frequency reached after chirp_time, and kept", "Hz", **_POSITIVE
+    )
+    chirp_time: float = param(
+        "chirp: duration of the sweep from start to end frequency", "s", **_POSITIVE
+    )
+    chirp_sweep: str = param("chirp: how the frequency changes with time", choices=CHIRP_SWEEPS)
+    file_path: str = param(
+        "file: CSV of time (s) and voltage (V) rows, one period, repeated; empty: none"
+    )
     samples: SampledWaveform | None = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
-        check_mapping(WAVEFORM_SPECS, self.settings())
+        check_mapping(self.specs(), self.as_dict())
         if self.waveform == "file" and not self.file_path:
             raise ConfigError(
                 "file_path", "required with waveform 'file': a CSV of 'time_s, voltage_v' rows"
             )
         if self.file_path:
             object.__setattr__(self, "samples", read_waveform_csv(self.file_path))
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> Waveform:
-        """Build from a mapping holding exactly the keys of :data:`WAVEFORM_SPECS`."""
-        return cls(**check_mapping(WAVEFORM_SPECS, values))
-
-    def settings(self) -> dict[str, Any]:
-        """The settings as a mapping of the keys of :data:`WAVEFORM_SPECS`."""
-        return {name: getattr(self, name) for name in WAVEFORM_SPECS}
 
     def describe(self) -> str:
         """The waveform in a few words, e.g. ``sine, 15 Vpp, 7.5 V offset, 1 Hz``."""
@@ -326,6 +268,10 @@ class Waveform:
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         return self.at(t, self.cycles(t))
+
+
+#: The waveform's settings by name (derived from :class:`Waveform`).
+WAVEFORM_SPECS = Waveform.specs()
 
 
 AMPLIFIER_GAIN = ParamSpec(
