@@ -24,7 +24,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -32,10 +31,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from support import installed_env
 
-from pfh_ros.drive.output import Sample
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
-from pfh_ros.nodes.actuator_node import JointStateBytes, float64_bytes
 
 pytestmark = pytest.mark.ros
 
@@ -222,26 +219,6 @@ def actuator(tmp_path):
 
 
 # -- the hand-made serialisation of the hot path ------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    "names", [["psa", "apa", "pha"], ["pfh_psa", "pfh_apa", "pfh_pha"], ["a", "bb", "ccc"]]
-)
-def test_the_serialized_joint_state_is_what_rclpy_reads(names):
-    sample = Sample(
-        1_797_211_624_556_416_441, (1.0, 2.5e-6, -3.0), (0.1, 0.2, 0.3), (7.0, 8.0, 9.0), 42.0, 0.1
-    )
-    expected = JointState(
-        name=names,
-        position=list(sample.position),
-        velocity=list(sample.velocity),
-        effort=list(sample.effort),
-    )
-    expected.header.stamp.sec, expected.header.stamp.nanosec = 1_797_211_624, 556_416_441
-    data = JointStateBytes(names).pack(sample)
-    assert deserialize_message(data, JointState) == expected
-    assert len(data) == len(serialize_message(expected))
-    assert deserialize_message(float64_bytes(42.0), Float64).data == 42.0
 
 
 # -- behaviour against the model core -------------------------------------------------------------

@@ -279,14 +279,15 @@ def test_set_parameters_refuses_absurd_values_and_the_node_keeps_publishing():
     import rclpy
     from rclpy.parameter import Parameter
 
-    from pfh_ros.nodes.actuator_node import ActuatorNode, JointStateBytes
+    from pfh_ros.cdr import JointStateBytes
+    from pfh_ros.nodes.actuator_node import ActuatorNode
 
     context = rclpy.Context()
     rclpy.init(context=context)
     published = []
     try:
         node = ActuatorNode(start_loop=False, context=context)
-        node._joint_bytes = type("Keep", (JointStateBytes,), {"pack": lambda self, s: s})(
+        node._joint_bytes = type("Keep", (JointStateBytes,), {"pack": lambda self, t, *a: a})(
             node._device.settings.joint_names
         )
         node._joints = type("Sink", (), {"publish": staticmethod(published.append)})()
@@ -298,7 +299,7 @@ def test_set_parameters_refuses_absurd_values_and_the_node_keeps_publishing():
         time.sleep(0.01)
         node.cycle()
         assert len(published) >= 2
-        assert all(math.isfinite(x) for s in published for x in s.position)
+        assert all(math.isfinite(x) for arrays in published for x in arrays[0])
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)

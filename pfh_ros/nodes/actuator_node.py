@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import struct
 import sys
 import threading
 import time
@@ -50,11 +49,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from pfh_ros.cdr import JointStateBytes, float64_bytes
 from pfh_ros.config import ACTUATOR_NODE, ConfigError
 from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parameters
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN, Status, diagnose
 from pfh_ros.drive.outcome import Outcome
-from pfh_ros.drive.output import Sample
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.nodes.common import (
     NotSpun,
@@ -87,86 +86,9 @@ WARNING_THROTTLE = 1.0
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
 
 
-class JointStateBytes:
-    """sensor_msgs/JointState for fixed joint names, serialized by hand as rmw_fastrtps does
-    (CDR little endian after a 4-byte encapsulation header, alignment counted from the end of
-    that header). The layout is built once; each sample packs its stamp and nine doubles.
-    Converting a Python message costs several times more per publish than this."""
-
-    def __init__(self, names: list[str]):
-        payload = bytearray(8)  # header.stamp: int32 sec, uint32 nanosec
-
-        def align(size: int) -> None:
-            payload.extend(bytes(-len(payload) % size))
-
-        def string(text: str) -> None:
-            data = text.encode() + b"\0"
-            align(4)
-            payload.extend(struct.pack("<I", len(data)) + data)
-
-        string("")  # header.frame_id
-        align(4)
-        payload.extend(struct.pack("<I", len(names)))
-        for name in names:
-            string(name)
-        self._arrays = []
-        for _ in range(3):  # position, velocity, effort: sequences of three doubles
-            align(4)
-            payload.extend(struct.pack("<I", 3))
-            align(8)
-            self._arrays.append(4 + len(payload))
-            payload.extend(bytes(24))
-        self._buffer = bytearray(_CDR_LE + payload)
-
-    def pack(self, sample: Sample) -> bytes:
-        """The serialized message of one sample."""
-        buffer = self._buffer
-        struct.pack_into("<iI", buffer, 4, *divmod(sample.stamp_ns, 1_000_000_000))
-        for offset, values in zip(
-            self._arrays, (sample.position, sample.velocity, sample.effort), strict=True
-        ):
-            _THREE_DOUBLES.pack_into(buffer, offset, *values)
-        return bytes(buffer)
-
-
-class ReferenceBytes:
-    """sensor_msgs/JointState of one joint with position and velocity (effort empty),
-    serialized as :class:`JointStateBytes` does: the servo's reference."""
-
-    def __init__(self, name: str):
-        payload = bytearray(8)
-        payload.extend(struct.pack("<I", 1) + b"\0")  # frame_id ""
-        payload.extend(bytes(-len(payload) % 4))
-        data = name.encode() + b"\0"
-        payload.extend(struct.pack("<II", 1, len(data)) + data)
-        self._offsets = []
-        for _ in range(2):
-            payload.extend(bytes(-len(payload) % 4))
-            payload.extend(struct.pack("<I", 1))
-            payload.extend(bytes(-len(payload) % 8))
-            self._offsets.append(4 + len(payload))
-            payload.extend(bytes(8))
-        payload.extend(bytes(-len(payload) % 4))
-        payload.extend(struct.pack("<I", 0))  # effort: empty
-        self._buffer = bytearray(_CDR_LE + payload)
-
-    def pack(self, stamp_ns: int, position: float, velocity: float) -> bytes:
-        """The serialized reference of one sample."""
-        buffer = self._buffer
-        struct.pack_into("<iI", buffer, 4, *divmod(stamp_ns, 1_000_000_000))
-        _DOUBLE.pack_into(buffer, self._offsets[0], position)
-        _DOUBLE.pack_into(buffer, self._offsets[1], velocity)
-        return bytes(buffer)
-
-
-def float64_bytes(value: float) -> bytes:
-    """std_msgs/Float64, serialized (see :class:`JointStateBytes`)."""
-    return _CDR_LE + _DOUBLE.pack(value)
-
-
-_CDR_LE = b"\x00\x01\x00\x00"
-_DOUBLE = struct.Struct("<d")
-_THREE_DOUBLES = struct.Struct("<3d")
+def reference_bytes(joint: str) -> JointStateBytes:
+    """servo_reference: the servoed joint's reference position and velocity (effort empty)."""
+    return JointStateBytes([joint], ("position", "velocity"))
 
 
 class ActuatorNode(Node):
@@ -240,7 +162,7 @@ class ActuatorNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
         self._joint_bytes = JointStateBytes(settings.joint_names)
-        self._reference_bytes = ReferenceBytes(self._servoed_joint())
+        self._reference_bytes = reference_bytes(self._servoed_joint())
         self._running = True
         self._wake = threading.Event()
         self._jump = self._clock.create_jump_callback(
@@ -348,12 +270,17 @@ class ActuatorNode(Node):
                 throttle_duration_sec=WARNING_THROTTLE,
             )
         for sample in samples:
-            self._joints.publish(self._joint_bytes.pack(sample))
+            self._joints.publish(
+                self._joint_bytes.pack(
+                    sample.stamp_ns, sample.position, sample.velocity, sample.effort
+                )
+            )
             self._applied.publish(float64_bytes(sample.voltage))
             self._current.publish(float64_bytes(sample.current))
             if sample.reference is not None:
+                position, velocity = sample.reference
                 self._reference.publish(
-                    self._reference_bytes.pack(sample.stamp_ns, *sample.reference)
+                    self._reference_bytes.pack(sample.stamp_ns, (position,), (velocity,))
                 )
 
     # -- services and diagnostics -------------------------------------------------------------
@@ -505,7 +432,7 @@ class ActuatorNode(Node):
             if servo is not None and servo.enabled != self._device.servo_on:
                 self._device.set_servo(servo.enabled)
             self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
-            self._reference_bytes = ReferenceBytes(self._servoed_joint())
+            self._reference_bytes = reference_bytes(self._servoed_joint())
 
     def destroy_node(self) -> None:
         """Stop the loop thread, then the node."""
