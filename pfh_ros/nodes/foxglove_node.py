@@ -57,12 +57,14 @@ from pfh_ros.nodes.common import (
     adapted_qos,
     config_defaults,
     declare_from_specs,
+    declare_settings,
     drain,
     message_class,
     receive,
     run,
     trigger,
 )
+from pfh_ros.settings import Settings, param, shared
 
 CONFIG = "foxglove.yaml"
 URDF = "pfh_actuator.urdf"
@@ -93,38 +95,37 @@ INPUT_TYPES: dict[str, str] = {
 }
 
 _period = dict(unit="s", minimum=0.0, exclusive_minimum=True)
-FOXGLOVE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("host", str, "address the WebSocket server listens on"),
-        ParamSpec("port", int, "port of the WebSocket server (0: any free one)", "", 0, 65535),
-        ParamSpec("topics", list, "topics bridged once they appear ([''] for none)", item=str),
-        ParamSpec("discovery_period", float, "period of the search for the topics", **_period),
-        ParamSpec(
-            "max_rate_hz", float, "most messages per second per channel (0: all)", "Hz", 0.0
-        ),
-        ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
-        *POLL_SPECS.values(),
-        ParamSpec("robot_description_file", str, "URDF file served (empty: the package's URDF)"),
-        ParamSpec("joint_states_topic", str, "sensor_msgs/JointState topic that moves the URDF"),
-        ParamSpec(
-            "frame_rate_hz",
-            float,
-            "rate of /tf while a client watches it",
-            "Hz",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1000.0,
-        ),
-        ParamSpec("client_publish", bool, "let clients publish to client_publish_topics"),
-        ParamSpec(
-            "client_publish_topics",
-            list,
-            "topics clients may publish to ([''] for none)",
-            item=str,
-        ),
+
+
+@dataclass(frozen=True)
+class FoxgloveSettings(Settings):
+    """foxglove_node's settings (``config/foxglove.yaml``); the visual scales are SCALE_SPECS."""
+
+    host: str = param("address the WebSocket server listens on")
+    port: int = param(
+        "port of the WebSocket server (0: any free one)", "", minimum=0, maximum=65535
     )
-}
+    topics: tuple[str, ...] = param("topics bridged once they appear ([''] for none)")
+    discovery_period: float = param("period of the search for the topics", **_period)
+    max_rate_hz: float = param("most messages per second per channel (0: all)", "Hz", minimum=0.0)
+    queue_depth: int = param("messages kept per topic between takes", minimum=1)
+    poll_period: float = shared(POLL_SPECS["poll_period"])
+    idle_poll_period: float = shared(POLL_SPECS["idle_poll_period"])
+    robot_description_file: str = param("URDF file served (empty: the package's URDF)")
+    joint_states_topic: str = param("sensor_msgs/JointState topic that moves the URDF")
+    frame_rate_hz: float = param(
+        "rate of /tf while a client watches it",
+        "Hz",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1000.0,
+    )
+    client_publish: bool = param("let clients publish to client_publish_topics")
+    client_publish_topics: tuple[str, ...] = param("topics clients may publish to ([''] for none)")
+
+
+#: The same by name (derived from :class:`FoxgloveSettings`).
+FOXGLOVE_SPECS = FoxgloveSettings.specs()
 SCALE_PREFIX = "visual_scale."
 SCALE_SPECS: dict[str, ParamSpec] = {
     stage: ParamSpec(
@@ -196,23 +197,27 @@ class FoxgloveNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__(FOXGLOVE_NODE, **kwargs)
         defaults = config_defaults(self, CONFIG)
-        self.settings = declare_from_specs(self, FOXGLOVE_SPECS, defaults)
+        self.settings = declare_settings(self, FoxgloveSettings, defaults)
         self._scales = declare_from_specs(self, SCALE_SPECS, defaults, prefix=SCALE_PREFIX)
-        for name in ("topics", "client_publish_topics"):
-            # [''] is how ROS says "none": an empty list has no type in a parameter file.
-            self.settings[name] = [v for v in self.settings[name] if v]
-        path = description_path(self.settings["robot_description_file"])
+        # [''] is how ROS says "none": an empty list has no type in a parameter file.
+        self.settings = self.settings.replace(
+            **{
+                n: tuple(v for v in getattr(self.settings, n) if v)
+                for n in ("topics", "client_publish_topics")
+            }
+        )
+        path = description_path(self.settings.robot_description_file)
         self._description = path.read_text()
         try:
             self._joints = parse_joints(self._description)
         except UrdfError as exc:
             raise ConfigError("robot_description_file", f"{path}: {exc}") from None
-        self._wanted = [self.resolve_topic_name(t) for t in self.settings["topics"]]
-        self._joint_topic = self.resolve_topic_name(self.settings["joint_states_topic"])
+        self._wanted = [self.resolve_topic_name(t) for t in self.settings.topics]
+        self._joint_topic = self.resolve_topic_name(self.settings.joint_states_topic)
         # what a client may name (as written in the settings, or resolved) -> resolved name
         self._publishable = {
             name: resolved
-            for t in self.settings["client_publish_topics"]
+            for t in self.settings.client_publish_topics
             for resolved in [self.resolve_topic_name(t)]
             for name in (t, resolved)
         }
@@ -237,18 +242,18 @@ class FoxgloveNode(Node):
             context=self._fox,
         )
         self._frames_channel = FrameTransformsChannel(FRAMES_TOPIC, context=self._fox)
-        host, port = self.settings["host"], self.settings["port"]
+        host, port = self.settings.host, self.settings.port
         if not is_loopback(host):
             self.get_logger().warning(
                 f"listening on {host}, not loopback: anyone who reaches this machine can watch"
-                + (" and drive the actuator" if self.settings["client_publish"] else "")
+                + (" and drive the actuator" if self.settings.client_publish else "")
             )
         try:
             self.server = foxglove.start_server(
                 name="pfh_ros",
                 host=host,
                 port=port,
-                capabilities=[Capability.ClientPublish] if self.settings["client_publish"] else [],
+                capabilities=[Capability.ClientPublish] if self.settings.client_publish else [],
                 supported_encodings=[ENCODING],
                 server_listener=_Listener(self._post, self),
                 context=self._fox,
@@ -265,8 +270,8 @@ class FoxgloveNode(Node):
         )
         self._receiver.start()
         self._discover()
-        self.create_timer(self.settings["discovery_period"], self._discover)
-        self.create_timer(1.0 / self.settings["frame_rate_hz"], self._send_view)
+        self.create_timer(self.settings.discovery_period, self._discover)
+        self.create_timer(1.0 / self.settings.frame_rate_hz, self._send_view)
 
     def destroy_node(self) -> None:
         """Stop the server and the receive thread, then destroy the node."""
@@ -313,9 +318,7 @@ class FoxgloveNode(Node):
             channel = foxglove.Channel(
                 topic, message_encoding=ENCODING, schema=schema, context=self._fox
             )
-            bridged = _Bridged(
-                topic, type_name, channel, RateLimiter(self.settings["max_rate_hz"])
-            )
+            bridged = _Bridged(topic, type_name, channel, RateLimiter(self.settings.max_rate_hz))
             self._bridged[topic] = bridged
             self._by_channel[channel.id()] = bridged
             self.get_logger().info(f"bridging {topic} ({type_name})")
@@ -348,7 +351,7 @@ class FoxgloveNode(Node):
                     message_class(bridged.type_name),
                     bridged.topic,
                     lambda *_: None,
-                    adapted_qos(offers, self.settings["queue_depth"]),
+                    adapted_qos(offers, self.settings.queue_depth),
                     callback_group=self._not_spun,
                     raw=True,
                 )
@@ -363,8 +366,8 @@ class FoxgloveNode(Node):
         receive(
             self._stop,
             self._take_all,
-            self.settings["poll_period"],
-            self.settings["idle_poll_period"],
+            self.settings.poll_period,
+            self.settings.idle_poll_period,
         )
 
     def _take_all(self) -> int:
@@ -460,7 +463,7 @@ class FoxgloveNode(Node):
         as written there or resolved (a client's string is never resolved: a bad name is not
         on the list), in CDR, with the topic's own type."""
         message_type = None
-        if not self.settings["client_publish"]:
+        if not self.settings.client_publish:
             why = "client publishing is off (client_publish)"
         elif topic not in self._publishable:
             why = f"not in client_publish_topics {sorted(set(self._publishable.values()))}"

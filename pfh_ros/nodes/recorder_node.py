@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from pfh_ros.bag import WriterOptions, qos_profiles_yaml
 from pfh_ros.bag.recorder import ParameterCollection, Recorder, Selection, Topic, next_bag_path
-from pfh_ros.config import RECORDER_NODE, ParamSpec
+from pfh_ros.config import RECORDER_NODE
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN
 from pfh_ros.nodes.common import (
     POLL_SPECS,
@@ -45,93 +46,71 @@ from pfh_ros.nodes.common import (
     SubscriptionClosed,
     adapted_qos,
     config_defaults,
-    declare_from_specs,
+    declare_settings,
     drain,
     message_class,
     receive,
     run,
 )
+from pfh_ros.settings import Settings, param, shared
 
 CONFIG = "recorder.yaml"
 
-RECORDER_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "topics",
-            list,
-            "topics to record; relative names resolve in the node's namespace",
-            item=str,
-        ),
-        ParamSpec(
-            "parameters_from",
-            list,
-            "nodes whose parameters are stored in the bag at its start ([''] for none)",
-            item=str,
-        ),
-        ParamSpec(
-            "topics_regex",
-            str,
-            "record every topic this regular expression fully matches, "
-            "as well as 'topics' (empty: only 'topics')",
-        ),
-        ParamSpec(
-            "discovery_period",
-            float,
-            "period of the search for new topics",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec("autostart", bool, "start a bag when the node starts"),
-        ParamSpec("output_folder", str, "folder in which bags are created"),
-        ParamSpec("bag_name", str, "name of the next bag (empty: pfh_<local time>)"),
-        ParamSpec("queue_depth", int, "messages kept per topic between takes", minimum=1),
-        *POLL_SPECS.values(),
-        ParamSpec(
-            "parameters_timeout",
-            float,
-            "wait for the parameters of 'parameters_from'",
-            "s",
-            minimum=0.0,
-        ),
-        ParamSpec(
-            "diagnostics_period",
-            float,
-            "period of the /diagnostics reports",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-    )
-}
 
-STORAGE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("compression", str, "chunk compression", choices=("zstd", "lz4", "none")),
-        ParamSpec("chunk_size", int, "bytes of messages per chunk", "B", minimum=1),
-        ParamSpec(
-            "flush_period",
-            float,
-            "longest time between flushes to the disk",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-        ),
-        ParamSpec("fsync", bool, "sync the file to the disk at each flush"),
-        ParamSpec(
-            "max_bag_size", int, "bytes per file before a split (0: no split)", "B", minimum=0
-        ),
-        ParamSpec(
-            "max_bag_duration",
-            float,
-            "seconds per file before a split (0: no split)",
-            "s",
-            minimum=0.0,
-        ),
+@dataclass(frozen=True)
+class RecorderSettings(Settings):
+    """recorder_node's settings (``config/recorder.yaml``)."""
+
+    topics: tuple[str, ...] = param(
+        "topics to record; relative names resolve in the node's namespace"
     )
-}
+    parameters_from: tuple[str, ...] = param(
+        "nodes whose parameters are stored in the bag at its start ([''] for none)"
+    )
+    topics_regex: str = param(
+        "record every topic this regular expression fully matches, "
+        "as well as 'topics' (empty: only 'topics')"
+    )
+    discovery_period: float = param(
+        "period of the search for new topics", "s", minimum=0.0, exclusive_minimum=True
+    )
+    autostart: bool = param("start a bag when the node starts")
+    output_folder: str = param("folder in which bags are created")
+    bag_name: str = param("name of the next bag (empty: pfh_<local time>)")
+    queue_depth: int = param("messages kept per topic between takes", minimum=1)
+    poll_period: float = shared(POLL_SPECS["poll_period"])
+    idle_poll_period: float = shared(POLL_SPECS["idle_poll_period"])
+    parameters_timeout: float = param(
+        "wait for the parameters of 'parameters_from'", "s", minimum=0.0
+    )
+    diagnostics_period: float = param(
+        "period of the /diagnostics reports", "s", minimum=0.0, exclusive_minimum=True
+    )
+
+
+#: The same by name (derived from :class:`RecorderSettings`).
+RECORDER_SPECS = RecorderSettings.specs()
+
+
+@dataclass(frozen=True)
+class StorageSettings(Settings):
+    """How recorder_node writes the bag (ROS parameters ``storage.*``, in
+    ``config/recorder.yaml``)."""
+
+    compression: str = param("chunk compression", choices=("zstd", "lz4", "none"))
+    chunk_size: int = param("bytes of messages per chunk", "B", minimum=1)
+    flush_period: float = param(
+        "longest time between flushes to the disk", "s", minimum=0.0, exclusive_minimum=True
+    )
+    fsync: bool = param("sync the file to the disk at each flush")
+    max_bag_size: int = param("bytes per file before a split (0: no split)", "B", minimum=0)
+    max_bag_duration: float = param(
+        "seconds per file before a split (0: no split)", "s", minimum=0.0
+    )
+
+
+#: The same by name (derived from :class:`StorageSettings`).
+STORAGE_SPECS = StorageSettings.specs()
 
 
 _PARAMETER_POLL = 0.1  # s, how often the parameter services of 'parameters_from' are looked at
@@ -165,22 +144,26 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__(RECORDER_NODE, **kwargs)
         defaults = config_defaults(self, CONFIG)
-        self.settings = declare_from_specs(self, RECORDER_SPECS, defaults)
-        self.storage = declare_from_specs(self, STORAGE_SPECS, defaults, prefix="storage.")
-        for name in ("topics", "parameters_from"):
-            # [''] is how ROS says "none": an empty list has no type in a parameter file.
-            self.settings[name] = [v for v in self.settings[name] if v]
+        self.settings = declare_settings(self, RecorderSettings, defaults)
+        self.storage = declare_settings(self, StorageSettings, defaults, prefix="storage.")
+        # [''] is how ROS says "none": an empty list has no type in a parameter file.
+        self.settings = self.settings.replace(
+            **{
+                n: tuple(v for v in getattr(self.settings, n) if v)
+                for n in ("topics", "parameters_from")
+            }
+        )
         self._selection = Selection(
-            (self.resolve_topic_name(t) for t in self.settings["topics"]),
-            self.settings["topics_regex"],
+            (self.resolve_topic_name(t) for t in self.settings.topics),
+            self.settings.topics_regex,
         )
         options = WriterOptions(
-            compression=self.storage["compression"],
-            chunk_size=self.storage["chunk_size"],
-            flush_period=self.storage["flush_period"],
-            fsync=self.storage["fsync"],
-            max_file_size=self.storage["max_bag_size"],
-            max_file_duration=self.storage["max_bag_duration"],
+            compression=self.storage.compression,
+            chunk_size=self.storage.chunk_size,
+            flush_period=self.storage.flush_period,
+            fsync=self.storage.fsync,
+            max_file_size=self.storage.max_bag_size,
+            max_file_duration=self.storage.max_bag_duration,
         )
         self._recorder = Recorder(options, self.get_fully_qualified_name())
         self._lock = threading.Lock()
@@ -195,7 +178,7 @@ class RecorderNode(Node):
             ("resume", self.resume),
         ):
             self.create_service(Trigger, f"~/{name}", lambda _, r, a=action: _respond(a, r))
-        if self.settings["autostart"]:
+        if self.settings.autostart:
             ok, message = self.start()
             if not ok:
                 self.get_logger().error(message)
@@ -205,22 +188,22 @@ class RecorderNode(Node):
         )
         self._receiver.start()
         self._discover()
-        self.create_timer(self.settings["discovery_period"], self._discover)
-        self.create_timer(self.settings["diagnostics_period"], self._report)
+        self.create_timer(self.settings.discovery_period, self._discover)
+        self.create_timer(self.settings.diagnostics_period, self._report)
         self.create_timer(_PARAMETER_POLL, self._collect_parameters)
 
     # Control
 
     def start(self) -> tuple[bool, str]:
         """Begin a new bag; returns (success, message)."""
-        folder = Path(os.path.expanduser(self.settings["output_folder"]))
+        folder = Path(os.path.expanduser(self.settings.output_folder))
         with self._lock:
             ok, message = self._recorder.start(
-                next_bag_path(folder, self.settings["bag_name"]),
+                next_bag_path(folder, self.settings.bag_name),
                 time.time_ns(),
                 time.monotonic(),
-                self.settings["parameters_from"],
-                self.settings["parameters_timeout"],
+                self.settings.parameters_from,
+                self.settings.parameters_timeout,
             )
         if ok:
             self.get_logger().info(message)
@@ -296,7 +279,7 @@ class RecorderNode(Node):
             python_class,
             topic,
             lambda *_: None,
-            adapted_qos(offers, self.settings["queue_depth"]),
+            adapted_qos(offers, self.settings.queue_depth),
             callback_group=self._not_spun,
             raw=True,
         )
@@ -309,7 +292,7 @@ class RecorderNode(Node):
         topic.single_publisher = len(offers) <= 1
         if not offers:
             return
-        wanted = adapted_qos(offers, self.settings["queue_depth"])
+        wanted = adapted_qos(offers, self.settings.queue_depth)
         current = topic.subscription.qos_profile
         if (wanted.reliability, wanted.durability) == (current.reliability, current.durability):
             return
@@ -335,8 +318,8 @@ class RecorderNode(Node):
         receive(
             self._stop_event,
             self._take_all,
-            self.settings["poll_period"],
-            self.settings["idle_poll_period"],
+            self.settings.poll_period,
+            self.settings.idle_poll_period,
         )
         self._take_all()  # what arrived while it slept: every message received is kept
 
