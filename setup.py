@@ -49,6 +49,7 @@ setup(
             "recorder_node = pfh_ros.nodes.recorder_node:main",
             "pfh-analyze = pfh_ros.cli.analyze:main",
             "pfh-fit = pfh_ros.cli.fit:main",
+            "pfh-tune = pfh_ros.cli.tune:main",
             "replay_node = pfh_ros.nodes.replay_node:main",
             "pfh-experiment = pfh_ros.cli.experiment:main",
             "actuator_node = pfh_ros.nodes.actuator_node:main",

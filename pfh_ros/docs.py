@@ -70,6 +70,7 @@ def tables() -> list[Table]:
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
     from pfh_ros.servo import SERVO_SPECS
+    from pfh_ros.tune import TUNE_SPECS
     from pfh_ros.waveform.generator import GENERATOR_SPECS
     from pfh_ros.waveform.identification import IDENTIFY_SPECS
     from pfh_ros.waveform.shapes import WAVEFORM_SPECS
@@ -92,6 +93,7 @@ def tables() -> list[Table]:
         Table("experiment.yaml", "experiment", "", EXPERIMENT_SPECS),
         Table("analyze.yaml", "analyze", "", ANALYZE_SPECS),
         Table("fit.yaml", "fit", "", FIT_SPECS),
+        Table("tune.yaml", "tune", "", TUNE_SPECS),
         Table("identify.yaml", "identify", "", IDENTIFY_SPECS),
     ]
 

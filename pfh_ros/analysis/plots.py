@@ -200,3 +200,62 @@ def plot_fit(
     if title:
         axes[0].set_title(title)
     return _save(fig, path)
+
+
+def plot_servo_loop(
+    params: Any,
+    stage: str,
+    result: Any,
+    dt: float,
+    delay_samples: int,
+    bode: str | Path | None = None,
+    step: str | Path | None = None,
+) -> None:
+    """The designed servo loop (:mod:`pfh_ros.tune`), by python-control: ``bode``, the Bode
+    diagram of the plant P and the loop L = C*P with the margins marked; ``step``, the
+    closed loop's response to a unit step of the reference, feedback only (the feed-forward
+    adds to it)."""
+    import control
+
+    from pfh_ros.tune import frequency_grid, loop, plant
+
+    plt = _pyplot()
+    loop_tf = loop(params, stage, result.gains, dt, delay_samples)
+    if bode is not None:
+        omega = frequency_grid(dt, 1500)
+        sampled = control.c2d(plant(params, stage), dt, "zoh")
+        fig, (mag, phase) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6.5))
+        for system, label in ((sampled, "plant P"), (loop_tf, "loop L = C·P")):
+            h = control.frd(system, omega).frdata[0, 0]
+            hz = omega / (2 * np.pi)
+            mag.semilogx(hz, 20 * np.log10(np.abs(h)), label=label)
+            phase.semilogx(hz, np.degrees(np.unwrap(np.angle(h))), label=label)
+        m = result.margins
+        mag.axhline(0.0, color="grey", lw=0.8)
+        phase.axhline(-180.0, color="grey", lw=0.8)
+        mag.axvline(m.gain_crossover, color="grey", ls=":", lw=0.8)
+        phase.axvline(m.gain_crossover, color="grey", ls=":", lw=0.8)
+        mag.set_ylabel("magnitude (dB)")
+        phase.set_ylabel("phase (deg)")
+        phase.set_xlabel("frequency (Hz)")
+        mag.set_title(
+            f"phase margin {m.phase_margin:.1f}° at {m.gain_crossover:.1f} Hz, "
+            f"gain margin {m.gain_margin:.1f} dB"
+        )
+        mag.legend()
+        mag.grid(True, which="both", alpha=0.3)
+        phase.grid(True, which="both", alpha=0.3)
+        fig.tight_layout()
+        _save(fig, bode)
+    if step is not None:
+        closed = control.feedback(loop_tf, 1)
+        response = control.step_response(closed, np.arange(0.0, 0.1 + dt / 2, dt))
+        fig, ax = plt.subplots(figsize=(7.5, 4.0))
+        ax.step(response.time * 1e3, np.squeeze(response.outputs), where="post")
+        ax.axhline(1.0, color="grey", lw=0.8)
+        ax.set_xlabel("time (ms)")
+        ax.set_ylabel("position / step")
+        ax.set_title("closed loop, feedback only: a unit step of the reference")
+        ax.grid(True, alpha=0.3)
+        fig.tight_layout()
+        _save(fig, step)
