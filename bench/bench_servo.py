@@ -1,8 +1,11 @@
-"""The servo's tracking and its cost, side by side in one run.
+"""The servo's tracking and its cost, side by side in one run: today's strategies and the
+servo designed from the model (pfh-tune) with the friction feed-forward.
 
-Tracking (the servo core offline, :func:`pfh_ros.servo.simulate`, one step per sample at
-actuator_node's 1 kHz, as the device runs it): sines of 8 mm pp about mid-stroke on the output
-stage at 5 Hz and 1 Hz, on
+Tracking (the servo core offline, one step per sample at actuator_node's 1 kHz, as the device
+runs it): sines on the output stage at 5 Hz and 1 Hz, of two sizes: 8 mm pp about mid-stroke
+(issue 18's goals), and 6 mm pp about 5.6 mm, inside the stroke the output can still move
+through against the seal's 0.2 N with 0..150 V (the 8 mm sine asks for more: the table's
+last lines show the voltage it needs). On
 
 - plant (a): hysteresis (Bouc-Wen), creep and the output piston's mass of
   ``config/actuator_realistic.yaml``, seal friction off (and fluid, leakage, drive off);
@@ -11,8 +14,15 @@ stage at 5 Hz and 1 Hz, on
 
 each under: open loop through the inverse static gain (no feedback); the PID alone (no
 feed-forward); the PID with the static-gain and inverse-dynamics feed-forward; the PID with
-the inverse hysteresis too (the default). RMS and largest error as % of the 8 mm range, over
-the last ``--measure`` seconds (the start-up transient left out).
+the inverse hysteresis too (today's default); the design of :func:`pfh_ros.tune.design` on
+(b) with the Coulomb feed-forward (:mod:`pfh_ros.compensated_servo`, ``new``); the same
+designed with the mode filter (``new + mode filter``). RMS and largest error as % of the
+sine's range, over the last ``--measure`` seconds (the start-up transient left out).
+
+Robustness: today's default (:mod:`pfh_ros.compensated_servo` without compensation, which is
+:class:`~pfh_ros.servo.Servo`) and ``new``, configured for (b), driving (b) with the Coulomb
+friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz. Step: 4 mm (3 to 7 mm) on (b)
+after a hold, overshoot and the time to stay within 1 % of the step.
 
 CPU: actuator_node at 1 kHz as a process, open loop (the baseline) and in servo mode, on the
 paper's model and on the realistic preset; printed as % of a core and as the ratio to the
@@ -37,13 +47,18 @@ sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
 from timing import cpu_seconds, ratio  # noqa: E402
 
+from pfh_ros import compensated_servo  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
+from pfh_ros.compensated_servo import Compensation  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
 from pfh_ros.servo import load_servo_settings, simulate  # noqa: E402
+from pfh_ros.trajectory import MotionProfile  # noqa: E402
+from pfh_ros.tune import design, load_tune_settings  # noqa: E402
 
 DT = 1e-3
-PP, OFFSET = 8e-3, 5.05e-3
+V_MIN, V_MAX = 0.0, 150.0
+SINES = {"8 mm pp": (8e-3, 5.05e-3), "6 mm pp": (6e-3, 5.6e-3)}
 REALISTIC = load_params(config_path("actuator_realistic.yaml"))
 PLANTS = {
     "(a) hysteresis+creep+load": REALISTIC.replace(
@@ -57,8 +72,16 @@ PLANTS = {
     "(b) realistic preset": REALISTIC,
     "(b) without Coulomb friction": REALISTIC.replace(seal_coulomb_friction=0.0),
 }
+MISMATCHES = {
+    "Coulomb 50 %": REALISTIC.replace(seal_coulomb_friction=0.5 * REALISTIC.seal_coulomb_friction),
+    "Coulomb 150 %": REALISTIC.replace(
+        seal_coulomb_friction=1.5 * REALISTIC.seal_coulomb_friction
+    ),
+    "d33 -10 %": REALISTIC.replace(d33=0.9 * REALISTIC.d33),
+    "d33 +10 %": REALISTIC.replace(d33=1.1 * REALISTIC.d33),
+}
 DEFAULTS = load_servo_settings()
-STRATEGIES = {
+TODAY = {
     "open loop, inverse static gain": dict(
         kp=0.0, ki=0.0, kd=0.0, feedforward="static", inverse_dynamics=False
     ),
@@ -66,23 +89,69 @@ STRATEGIES = {
     "PID + static/dynamic FF": dict(feedforward="static"),
     "PID + inverse hysteresis FF": dict(),
 }
+COMPENSATION_KEYS = ("friction", *Compensation.__dataclass_fields__)
 
 
-def track(params, changes: dict, frequency: float, seconds: float, measure: float) -> dict:
+def designed(mode_filter_damping: float) -> tuple[dict, Compensation]:
+    """The servo settings and the compensation pfh-tune designs on (b)."""
+    settings = {**load_tune_settings(), "mode_filter_damping": mode_filter_damping}
+    section = design(REALISTIC, DEFAULTS.stage, DT, settings, V_MIN, V_MAX).servo_section()
+    compensation = Compensation(**{k: v for k, v in section.items() if k in COMPENSATION_KEYS})
+    return {k: v for k, v in section.items() if k not in COMPENSATION_KEYS}, compensation
+
+
+def run(plant, strategy, reference: np.ndarray, v_range=(V_MIN, V_MAX), configured=None):
+    """One offline run on ``plant`` of the servo configured with ``configured`` (default: the
+    plant's own parameters); ``strategy`` is today's changes (a dict) or a designed pair."""
+    configured = configured or plant
+    if isinstance(strategy, dict):
+        if configured is not plant:
+            raise ValueError("today's servo runs on its own parameters")
+        return simulate(plant, DEFAULTS.replace(**strategy), reference, DT, *v_range)
+    changes, compensation = strategy
     settings = DEFAULTS.replace(**changes)
+    return compensated_servo.simulate(
+        configured, settings, compensation, reference, DT, *v_range, plant=plant
+    )
+
+
+def sine(size: str, frequency: float, seconds: float) -> np.ndarray:
+    pp, offset = SINES[size]
     t = np.arange(int(round(seconds / DT))) * DT
-    reference = OFFSET - 0.5 * PP * np.cos(2 * np.pi * frequency * t)
-    run = simulate(params, settings, reference, DT, 0.0, 150.0)
-    kept = t >= seconds - measure
-    report = tracking(run.reference[kept], run.position[kept])
-    report["range_m"] = PP
-    report["rms_error_percent"] = 100 * report["rms_error_m"] / PP
-    report["max_error_percent"] = 100 * report["max_error_m"] / PP
+    return offset - 0.5 * pp * np.cos(2 * np.pi * frequency * t)
+
+
+def track(
+    plant, strategy, size: str, frequency: float, seconds: float, measure: float, configured=None
+) -> dict:
+    reference = sine(size, frequency, seconds)
+    result = run(plant, strategy, reference, configured=configured)
+    kept = np.arange(reference.size) * DT >= seconds - measure
+    report = tracking(result.reference[kept], result.position[kept])
+    report["voltage_range_v"] = [float(result.voltage.min()), float(result.voltage.max())]
     return report
 
 
+def step(strategy, profile: tuple[float, float]) -> dict:
+    """A 4 mm step from 3 mm on (b) after 0.5 s of hold, through the motion profile."""
+    hold, after, low, high = 500, 300, 3e-3, 7e-3
+    motion = MotionProfile(DT, *profile, low)
+    motion.set_target(high)
+    reference = np.concatenate(
+        [np.full(hold, low), [motion.step().position for _ in range(after)]]
+    )
+    result = run(REALISTIC, strategy, reference)
+    moved = result.position[hold:] - low
+    outside = np.nonzero(np.abs(moved - (high - low)) > 0.01 * (high - low))[0]
+    return {
+        "overshoot_percent": 100 * max(0.0, moved.max() / (high - low) - 1.0),
+        "settling_ms": (outside[-1] + 1) * DT * 1e3 if outside.size else 0.0,
+        "settled": bool(outside.size == 0 or outside[-1] + 1 < after),
+    }
+
+
 def node_cpu(servo: bool, realistic: bool, seconds: float) -> float:
-    """% of a core actuator_node uses at 1 kHz (after 2 s of warm-up)."""
+    """% of a core actuator_node uses at 1 kHz (after 4 s of warm-up)."""
     args = ["--ros-args", "-p", "realtime_priority:=0"]
     if realistic:
         args += ["--params-file", str(config_path("actuator_realistic.yaml"))]
@@ -105,19 +174,60 @@ def main() -> None:
     parser.add_argument("--cpu-seconds", type=float, default=10.0, help="0: skip the CPU part")
     parser.add_argument("--json", type=Path, help="also write the results there")
     args = parser.parse_args()
-    results: dict = {"tracking": {}, "cpu": {}}
-    print(f"tracking of {PP * 1e3:g} mm pp sines on the output stage, % of the range")
-    print(f"{'plant':<30}{'strategy':<32}{'5 Hz RMS':>9}{'max':>8}{'1 Hz RMS':>10}{'max':>8}")
-    for plant, params in PLANTS.items():
-        for name, changes in STRATEGIES.items():
-            row = {f: track(params, changes, f, args.seconds, args.measure) for f in (5.0, 1.0)}
-            results["tracking"][f"{plant} / {name}"] = row
-            five, one = row[5.0], row[1.0]
+    new = designed(0.0)
+    filtered = designed(load_tune_settings()["mode_filter_damping"] or 0.7)
+    strategies = {**TODAY, "new": new, "new + mode filter": filtered}
+    print(f"designed on (b): new {new[0]}, {new[1]}")
+    print(f"with the mode filter: {filtered[0]}, {filtered[1]}")
+    results: dict = {"tracking": {}, "robustness": {}, "step": {}, "cpu": {}}
+    for size in SINES:
+        print(f"\ntracking of {size} sines on the output stage, % of the range")
+        print(f"{'plant':<30}{'strategy':<32}{'5 Hz RMS':>9}{'max':>8}{'1 Hz RMS':>10}{'max':>8}")
+        for plant, params in PLANTS.items():
+            for name, strategy in strategies.items():
+                row = {
+                    f: track(params, strategy, size, f, args.seconds, args.measure)
+                    for f in (5.0, 1.0)
+                }
+                results["tracking"][f"{size} / {plant} / {name}"] = row
+                five, one = row[5.0], row[1.0]
+                print(
+                    f"{plant:<30}{name:<32}{five['rms_error_percent']:>9.3f}"
+                    f"{five['max_error_percent']:>8.3f}{one['rms_error_percent']:>10.3f}"
+                    f"{one['max_error_percent']:>8.3f}"
+                )
+        wide = track(REALISTIC, new, size, 5.0, args.seconds, args.measure)
+        wide_run = run(REALISTIC, new, sine(size, 5.0, args.seconds), (-100.0, 250.0))
+        low, high = wide_run.voltage.min(), wide_run.voltage.max()
+        print(
+            f"(b), new, 5 Hz: the drive used {wide['voltage_range_v'][0]:.1f} .. "
+            f"{wide['voltage_range_v'][1]:.1f} V; unlimited, the servo asks {low:.1f} .. "
+            f"{high:.1f} V"
+        )
+        results["tracking"][f"{size} / voltage asked unlimited"] = [float(low), float(high)]
+    print("\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range")
+    print(f"{'mismatch':<16}{'size':<10}{'today':>9}{'new':>9}")
+    for mismatch, params in MISMATCHES.items():
+        for size in SINES:
+            row = {
+                name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
+                for name, strategy in (("today", ({}, Compensation())), ("new", new))
+            }
+            results["robustness"][f"{mismatch} / {size}"] = row
             print(
-                f"{plant:<30}{name:<32}{five['rms_error_percent']:>9.3f}"
-                f"{five['max_error_percent']:>8.3f}{one['rms_error_percent']:>10.3f}"
-                f"{one['max_error_percent']:>8.3f}"
+                f"{mismatch:<16}{size:<10}{row['today']['rms_error_percent']:>9.3f}"
+                f"{row['new']['rms_error_percent']:>9.3f}"
             )
+    print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
+    profiles = {
+        "today (a step)": ({}, (DEFAULTS.max_velocity, DEFAULTS.max_acceleration)),
+        "new (its profile)": (new, (new[0]["max_velocity"], new[0]["max_acceleration"])),
+    }
+    for name, (strategy, profile) in profiles.items():
+        result = step(strategy, profile)
+        results["step"][name] = result
+        settled = f"{result['settling_ms']:.0f} ms" if result["settled"] else "not in 300 ms"
+        print(f"{name:<20} overshoot {result['overshoot_percent']:6.2f} %   settles {settled}")
     if args.cpu_seconds > 0:
         rosutil.isolate_ros_domain()
         print(f"\nactuator_node at 1 kHz, CPU over {args.cpu_seconds:g} s (% of a core)")
