@@ -49,7 +49,7 @@ from timing import cpu_seconds, ratio  # noqa: E402
 
 from pfh_ros import compensated_servo  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
-from pfh_ros.compensated_servo import Compensation  # noqa: E402
+from pfh_ros.compensation import COMPENSATION_SPECS, NO_COMPENSATION, Compensation  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
 from pfh_ros.servo import load_servo_settings, simulate  # noqa: E402
@@ -89,15 +89,16 @@ TODAY = {
     "PID + static/dynamic FF": dict(feedforward="static"),
     "PID + inverse hysteresis FF": dict(),
 }
-COMPENSATION_KEYS = ("friction", *Compensation.__dataclass_fields__)
 
 
 def designed(mode_filter_damping: float) -> tuple[dict, Compensation]:
     """The servo settings and the compensation pfh-tune designs on (b)."""
-    settings = {**load_tune_settings(), "mode_filter_damping": mode_filter_damping}
+    settings = load_tune_settings().replace(mode_filter_damping=mode_filter_damping)
     section = design(REALISTIC, DEFAULTS.stage, DT, settings, V_MIN, V_MAX).servo_section()
-    compensation = Compensation(**{k: v for k, v in section.items() if k in COMPENSATION_KEYS})
-    return {k: v for k, v in section.items() if k not in COMPENSATION_KEYS}, compensation
+    compensation = Compensation.from_mapping(
+        {k: v for k, v in section.items() if k in COMPENSATION_SPECS}
+    )
+    return {k: v for k, v in section.items() if k not in COMPENSATION_SPECS}, compensation
 
 
 def run(plant, strategy, reference: np.ndarray, v_range=(V_MIN, V_MAX), configured=None):
@@ -175,7 +176,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="also write the results there")
     args = parser.parse_args()
     new = designed(0.0)
-    filtered = designed(load_tune_settings()["mode_filter_damping"] or 0.7)
+    filtered = designed(load_tune_settings().mode_filter_damping or 0.7)
     strategies = {**TODAY, "new": new, "new + mode filter": filtered}
     print(f"designed on (b): new {new[0]}, {new[1]}")
     print(f"with the mode filter: {filtered[0]}, {filtered[1]}")
@@ -211,7 +212,7 @@ def main() -> None:
         for size in SINES:
             row = {
                 name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
-                for name, strategy in (("today", ({}, Compensation())), ("new", new))
+                for name, strategy in (("today", ({}, NO_COMPENSATION)), ("new", new))
             }
             results["robustness"][f"{mismatch} / {size}"] = row
             print(

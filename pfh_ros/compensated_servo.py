@@ -2,7 +2,7 @@
 
 :class:`CompensatedServo` is :class:`~pfh_ros.servo.Servo` with the seal's Coulomb friction
 fed forward (adaptive where told) and the feedback through the mode filter at the model's
-lowest mode, per :data:`~pfh_ros.compensation.COMPENSATION_SPECS`::
+lowest mode, per :class:`~pfh_ros.compensation.Compensation`::
 
     w = F + f(v+ + l*e) + N(z)*(k_p*e + I + D)     f: CoulombFeedforward, N: the mode filter
 
@@ -16,45 +16,15 @@ the drive through the whole friction band before the stage breaks away).
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from pfh_ros.compensation import (
-    COMPENSATION_SPECS,
-    Biquad,
-    CoulombFeedforward,
-    mode_filter,
-)
-from pfh_ros.config import check_mapping
+from pfh_ros.compensation import Biquad, Compensation, CoulombFeedforward, mode_filter
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import Servo, ServoRun, ServoSettings
 from pfh_ros.trajectory import Reference
-
-
-@dataclass(frozen=True)
-class Compensation:
-    """The compensations' settings (:data:`~pfh_ros.compensation.COMPENSATION_SPECS`)."""
-
-    friction: str = "none"
-    friction_velocity_band: float = 1e-3
-    friction_adaptation: float = 0.0
-    friction_error_gain: float = 0.0
-    mode_filter_damping: float = 0.0
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], prefix: str = "") -> Compensation:
-        """Validate every key given; a ConfigError names the first bad one."""
-        return cls(**check_mapping(COMPENSATION_SPECS, values, prefix, tuple(COMPENSATION_SPECS)))
-
-    def replace(self, **changes: Any) -> Compensation:
-        """A copy with ``changes`` applied, validated."""
-        return Compensation.from_mapping({**dataclasses.asdict(self), **changes})
 
 
 class CompensatedServo(Servo):
@@ -121,8 +91,8 @@ class CompensatedServo(Servo):
         low = max(self.v_min, self.voltage - self.slew)
         high = min(self.v_max, self.voltage + self.slew)
         voltage = min(max(wanted, low), high)
-        if voltage != wanted:
-            self.saturations += 1
+        self.saturated = voltage != wanted
+        if self.saturated:
             deeper = (wanted > voltage) == (error > 0.0) and error != 0.0
             if s.anti_windup == "conditional" and deeper:
                 integral = self.integral

@@ -7,7 +7,7 @@ starts at the effective voltage): the model's linear part from the effective vol
 stage (:func:`plant`, a python-control state space: the drive's RC, creep, the load mode, the
 stack mode), divided by the inverse's static gain. Sampled with a zero-order hold at the
 servo's rate, the voltage computed from sample k acts from k to k+1 and shows at k+1; the loop
-adds ``delay_samples`` more samples of computation delay (:data:`TUNE_SPECS`, default one).
+adds ``delay_samples`` more samples of computation delay (:class:`TuneSettings`, default none).
 
 **The controller** on the measurement is, in z^-1 with the step T::
 
@@ -26,25 +26,22 @@ which its damping term does (2*zeta*v/w_n).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import control
 import numpy as np
 from scipy import optimize
 
 from pfh_ros.compensation import COMPENSATION_SPECS, mode_filter_coefficients
-from pfh_ros.config import ParamSpec
-from pfh_ros.config import load_settings as load_tool_settings
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import reachable_stroke, static_gain
+from pfh_ros.settings import Settings, param, shared
 
-SETTINGS_FILE = "tune.yaml"
 #: The friction feed-forward's settings, passed from config/tune.yaml to the servo section.
 FRICTION_KEYS = ("friction_velocity_band", "friction_adaptation", "friction_error_gain")
 #: The optimiser aims this far inside the stated margins (its grid is coarser than the check's).
@@ -58,52 +55,42 @@ STARTS = ((0.1, 20.0, 5e-4), (0.5, 300.0, 3e-3))
 #: The optimiser's (low, high) of k_p, k_i and k_d: within the servo's ranges.
 BOUNDS = ((1e-4, 100.0), (1e-2, 1e5), (1e-7, 1.0))
 
-TUNE_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec("phase_margin", float, "least phase margin of the loop", "deg", 1.0, 89.0),
-        ParamSpec("gain_margin", float, "least gain margin of the loop", "dB", 0.5, 40.0),
-        ParamSpec(
-            "max_sensitivity",
-            float,
-            "largest peak of the sensitivity |1/(1 + L)|",
-            "",
-            1.05,
-            10.0,
-        ),
-        ParamSpec(
-            "delay_samples",
-            int,
-            "samples of computation delay added to the sampled plant's own one",
-            "",
-            0,
-            10,
-        ),
-        COMPENSATION_SPECS["mode_filter_damping"],
-        ParamSpec(
-            "derivative_filter_samples",
-            float,
-            "time constant of the derivative's filter, in samples",
-            "",
-            0.0,
-            100.0,
-        ),
-        *(COMPENSATION_SPECS[k] for k in FRICTION_KEYS),
-        ParamSpec(
-            "profile_fraction",
-            float,
-            "share of the stroke the inverse dynamics may ask at the profile's limits",
-            "",
-            0.0,
-            1.0,
-        ),
+
+@dataclass(frozen=True)
+class TuneSettings(Settings):
+    """pfh-tune's settings (``config/tune.yaml``)."""
+
+    FILE: ClassVar[str] = "tune.yaml"
+
+    phase_margin: float = param("least phase margin of the loop", "deg", minimum=1.0, maximum=89.0)
+    gain_margin: float = param("least gain margin of the loop", "dB", minimum=0.5, maximum=40.0)
+    max_sensitivity: float = param(
+        "largest peak of the sensitivity |1/(1 + L)|", minimum=1.05, maximum=10.0
     )
-}
+    delay_samples: int = param(
+        "samples of computation delay added to the sampled plant's own one", minimum=0, maximum=10
+    )
+    mode_filter_damping: float = shared(COMPENSATION_SPECS["mode_filter_damping"])
+    derivative_filter_samples: float = param(
+        "time constant of the derivative's filter, in samples", minimum=0.0, maximum=100.0
+    )
+    friction_velocity_band: float = shared(COMPENSATION_SPECS["friction_velocity_band"])
+    friction_adaptation: float = shared(COMPENSATION_SPECS["friction_adaptation"])
+    friction_error_gain: float = shared(COMPENSATION_SPECS["friction_error_gain"])
+    profile_fraction: float = param(
+        "share of the stroke the inverse dynamics may ask at the profile's limits",
+        minimum=0.0,
+        maximum=1.0,
+    )
 
 
-def load_tune_settings(path: str | Path | None = None) -> dict[str, Any]:
-    """``config/tune.yaml`` (or ``path``), checked against :data:`TUNE_SPECS`."""
-    return load_tool_settings(TUNE_SPECS, SETTINGS_FILE, path)
+#: The same by name (derived from :class:`TuneSettings`).
+TUNE_SPECS = TuneSettings.specs()
+
+
+def load_tune_settings(path: str | Path | None = None) -> TuneSettings:
+    """``config/tune.yaml`` (or ``path``), checked."""
+    return TuneSettings.load(path)
 
 
 def plant(params: ActuatorParams, stage: str) -> control.StateSpace:
@@ -240,19 +227,19 @@ def design(
     params: ActuatorParams,
     stage: str,
     dt: float,
-    settings: Mapping[str, Any],
+    settings: TuneSettings,
     v_min: float = 0.0,
     v_max: float = 150.0,
 ) -> Design:
     """The gains with the largest integral gain that meet the margins of ``settings``
-    (:data:`TUNE_SPECS`) on the loop at step ``dt``; a ValueError when none does."""
+    on the loop at step ``dt``; a ValueError when none does."""
     mode = lowest_mode(params)
     sampled = control.c2d(plant(params, stage), dt, "zoh")
     omega = frequency_grid(dt, 1500)
-    delay = np.exp(-1j * omega * dt * settings["delay_samples"])
+    delay = np.exp(-1j * omega * dt * settings.delay_samples)
     p = control.frd(sampled, omega).frdata[0, 0] * delay
-    filtering = settings["mode_filter_damping"] if mode[0] * dt < 0.9 * math.pi else 0.0
-    tf_ = settings["derivative_filter_samples"] * dt
+    filtering = settings.mode_filter_damping if mode[0] * dt < 0.9 * math.pi else 0.0
+    tf_ = settings.derivative_filter_samples * dt
 
     def gains_of(x: np.ndarray) -> Gains:
         kp, ki, kd = np.exp(x)
@@ -264,11 +251,11 @@ def design(
     def violation(g: Gains) -> float:
         lw = response(g)
         m = _frd_margins(lw, omega)
-        bad = max(0.0, settings["phase_margin"] + SLACK_DEG - m[1]) / 10.0
-        bad += max(0.0, settings["gain_margin"] + SLACK_DB - m[0]) / 2.0
+        bad = max(0.0, settings.phase_margin + SLACK_DEG - m[1]) / 10.0
+        bad += max(0.0, settings.gain_margin + SLACK_DB - m[0]) / 2.0
         bad += max(0.0, math.log(abs(lw[-1])) + 1.0)  # the loop must roll off by Nyquist
         peak = float(np.max(1 / np.abs(1 + lw)))
-        return bad + max(0.0, peak - settings["max_sensitivity"] * (1.0 - SLACK_SENSITIVITY))
+        return bad + max(0.0, peak - settings.max_sensitivity * (1.0 - SLACK_SENSITIVITY))
 
     def cost(x: np.ndarray) -> float:
         g = gains_of(x)
@@ -287,12 +274,12 @@ def design(
             best = found
     kp, ki, kd = (float(f"{k:.4g}") for k in np.exp(best.x))
     g = Gains(kp, ki, kd, tf_, filtering)
-    loop_ = loop(params, stage, g, dt, settings["delay_samples"])
+    loop_ = loop(params, stage, g, dt, settings.delay_samples)
     m = margins(loop_)
     if (
-        m.phase_margin < settings["phase_margin"]
-        or m.gain_margin < settings["gain_margin"]
-        or m.max_sensitivity > settings["max_sensitivity"]
+        m.phase_margin < settings.phase_margin
+        or m.gain_margin < settings.gain_margin
+        or m.max_sensitivity > settings.max_sensitivity
         or not closed_loop_stable(loop_)
     ):
         raise ValueError(
@@ -302,13 +289,13 @@ def design(
         )
     wn, zeta = mode
     stroke = float(np.diff(reachable_stroke(params, stage, v_min, v_max))[0])
-    share = settings["profile_fraction"] * stroke
+    share = settings.profile_fraction * stroke
     sampled_mode = wn * dt < 0.9 * math.pi  # a mode beyond the Nyquist frequency: no profile
     accel = share * wn**2 if sampled_mode else 0.0
     velocity = share * wn / (2 * zeta) if sampled_mode and zeta > 0 else 0.0
     friction = {
         "friction": "coulomb" if params.seal_coulomb_friction > 0.0 else "none",
-        **{k: settings[k] for k in FRICTION_KEYS},
+        **{k: getattr(settings, k) for k in FRICTION_KEYS},
     }
     return Design(g, m, float(f"{velocity:.3g}"), float(f"{accel:.3g}"), friction)
 

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from pfh_ros.compensated_servo import CompensatedServo, Compensation, simulate
+from pfh_ros.compensated_servo import CompensatedServo, simulate
 from pfh_ros.compensation import (
     ADAPT_LIMIT,
+    NO_COMPENSATION,
     Biquad,
     CoulombFeedforward,
     mode_filter_coefficients,
@@ -32,7 +33,7 @@ COULOMB_PLANT = PAPER.replace(
 DT = 1e-3
 #: Feed-forward only: the steady error is what the feed-forward leaves.
 OPEN = load_servo_settings().replace(kp=0.0, ki=0.0, kd=0.0, feedforward="static")
-COULOMB = Compensation(friction="coulomb", friction_velocity_band=1e-4)
+COULOMB = NO_COMPENSATION.replace(friction="coulomb", friction_velocity_band=1e-4)
 
 
 def by_hand_shift(params) -> float:
@@ -63,7 +64,7 @@ def test_a_coulomb_plant_with_the_exact_feedforward_tracks_a_ramp(speed):
     steady = run.error[-100:]
     assert np.max(np.abs(steady)) < 1e-8 * abs(speed) / 1e-3
     # Without the friction's share the stage lags by c*F_c along the motion.
-    bare = simulate(COULOMB_PLANT, OPEN, Compensation(), reference, DT, -1e3, 1e3, hold="foh")
+    bare = simulate(COULOMB_PLANT, OPEN, NO_COMPENSATION, reference, DT, -1e3, 1e3, hold="foh")
     assert np.mean(bare.error[-100:]) == pytest.approx(
         math.copysign(by_hand_shift(COULOMB_PLANT), speed), rel=1e-4
     )
@@ -96,7 +97,7 @@ def test_no_friction_compensation_where_none_is_configured():
     realistic = load_params(config_path("actuator_realistic.yaml"))
     settings = load_servo_settings()
     assert CompensatedServo(settings, COULOMB, realistic, DT, 0.0, 150.0).friction_on
-    assert not CompensatedServo(settings, Compensation(), realistic, DT, 0.0, 150.0).friction_on
+    assert not CompensatedServo(settings, NO_COMPENSATION, realistic, DT, 0.0, 150.0).friction_on
     assert not CompensatedServo(settings, COULOMB, PAPER, DT, 0.0, 150.0).friction_on
 
 

@@ -82,10 +82,10 @@ def scipy_margins(gains: Gains, delay: int) -> tuple[float, float]:
 
 def test_the_designed_loop_meets_the_margins_by_both_libraries(designed):
     m = designed.margins
-    assert m.phase_margin >= SETTINGS["phase_margin"]
-    assert m.gain_margin >= SETTINGS["gain_margin"]
-    assert m.max_sensitivity <= SETTINGS["max_sensitivity"]
-    pm, gm = scipy_margins(designed.gains, SETTINGS["delay_samples"])
+    assert m.phase_margin >= SETTINGS.phase_margin
+    assert m.gain_margin >= SETTINGS.gain_margin
+    assert m.max_sensitivity <= SETTINGS.max_sensitivity
+    pm, gm = scipy_margins(designed.gains, SETTINGS.delay_samples)
     assert pm == pytest.approx(m.phase_margin, abs=0.2)
     assert gm == pytest.approx(m.gain_margin, abs=0.1)
     # The integral gain the design reaches is far above the hand-tuned 20/s of the past.

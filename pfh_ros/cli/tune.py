@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from pfh_ros.analysis.plots import plot_servo_loop
 
             plot_servo_loop(
-                params, stage, result, dt, settings["delay_samples"], args.bode, args.step
+                params, stage, result, dt, settings.delay_samples, args.bode, args.step
             )
     except (ConfigError, ValueError, OSError) as exc:
         parser.exit(2, f"pfh-tune: error: {' '.join(str(exc).split())}\n")
