@@ -25,7 +25,6 @@ Times are integer nanoseconds: ``wall`` on the system clock, ``sim`` on the simu
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import enum
 import math
 from collections import deque
@@ -33,7 +32,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-from pfh_ros.config import ConfigError, ParamSpec, check_mapping
+from pfh_ros.config import ConfigError
+from pfh_ros.settings import Settings, param
 
 CLOCK_SECTION = "clock"
 LOCKSTEP_SECTION = "lockstep"
@@ -45,165 +45,124 @@ COMMAND_TOPICS: tuple[str, ...] = (
     "joint_trajectory",
 )
 
-CLOCK_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "publish",
-            bool,
-            "be the clock: publish /clock from the simulated time, paced by real_time_factor "
-            "(not with use_sim_time)",
-        ),
-        ParamSpec(
-            "real_time_factor",
-            float,
-            "simulated seconds per wall-clock second: 1 = real time, N = N times faster, "
-            "0 = as fast as the machine allows",
-            minimum=0.0,
-            maximum=1.0e6,
-        ),
-        ParamSpec(
-            "period",
-            float,
-            "/clock is published every this much simulated time; 0 = at every sample",
-            "s",
-            minimum=0.0,
-            maximum=3600.0,
-        ),
-        ParamSpec(
-            "start_time",
-            float,
-            "simulated instant of the first sample (above 0: rclpy nodes read a clock at 0 as "
-            "not started)",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=1.0e9,
-        ),
-        ParamSpec("start_paused", bool, "hold the clock at start_time until ~/pause false"),
-        ParamSpec(
-            "start_subscribers",
-            int,
-            "the clock starts only once stage_displacements and applied_voltage each have "
-            "this many matched subscriptions (so a recorder misses nothing); 0 = at once",
-            minimum=0,
-            maximum=1000,
-        ),
-        ParamSpec(
-            "step_count",
-            int,
-            "samples that ~/step advances",
-            minimum=1,
-            maximum=2**31 - 1,
-        ),
-        ParamSpec(
-            "run_until",
-            float,
-            "simulated instant that ~/run_to runs to (then the clock pauses)",
-            "s",
-            minimum=0.0,
-            maximum=1.0e9,
-        ),
-    )
-}
 
-LOCKSTEP_SPECS: dict[str, ParamSpec] = {
-    s.name: s
-    for s in (
-        ParamSpec(
-            "enabled",
-            bool,
-            "after each published sample wait for the controller's answer before the next "
-            "step (with clock.publish)",
-        ),
-        ParamSpec(
-            "topics",
-            list,
-            "the command topics whose messages answer ([''] = any of "
-            + ", ".join(COMMAND_TOPICS)
-            + "); with several, one message on each",
-            item=str,
-            choices=("", *COMMAND_TOPICS),
-        ),
-        ParamSpec(
-            "answer_every",
-            int,
-            "samples per answer: a controller on a timer of answer_every samples answers "
-            "only then",
-            minimum=1,
-            maximum=1000000,
-        ),
-        ParamSpec(
-            "timeout",
-            float,
-            "wall-clock wait for an answer after which the controller counts as lost "
-            "(WARN) and the clock runs on without it until it answers again",
-            "s",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=3600.0,
-        ),
+@dataclass(frozen=True)
+class ClockPart(Settings):
+    """The clock's settings (ROS parameters ``clock.*``)."""
+
+    publish: bool = param(
+        "be the clock: publish /clock from the simulated time, paced by real_time_factor "
+        "(not with use_sim_time)"
     )
-}
+    real_time_factor: float = param(
+        "simulated seconds per wall-clock second: 1 = real time, N = N times faster, "
+        "0 = as fast as the machine allows",
+        minimum=0.0,
+        maximum=1.0e6,
+    )
+    period: float = param(
+        "/clock is published every this much simulated time; 0 = at every sample",
+        "s",
+        minimum=0.0,
+        maximum=3600.0,
+    )
+    start_time: float = param(
+        "simulated instant of the first sample (above 0: rclpy nodes read a clock at 0 as "
+        "not started)",
+        "s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0e9,
+    )
+    start_paused: bool = param("hold the clock at start_time until ~/pause false")
+    start_subscribers: int = param(
+        "the clock starts only once stage_displacements and applied_voltage each have "
+        "this many matched subscriptions (so a recorder misses nothing); 0 = at once",
+        minimum=0,
+        maximum=1000,
+    )
+    step_count: int = param("samples that ~/step advances", minimum=1, maximum=2**31 - 1)
+    run_until: float = param(
+        "simulated instant that ~/run_to runs to (then the clock pauses)",
+        "s",
+        minimum=0.0,
+        maximum=1.0e9,
+    )
+
+
+#: The same by name (derived from :class:`ClockPart`).
+CLOCK_SPECS = ClockPart.specs()
+
+
+@dataclass(frozen=True)
+class LockstepSettings(Settings):
+    """The lockstep's settings (ROS parameters ``lockstep.*``)."""
+
+    enabled: bool = param(
+        "after each published sample wait for the controller's answer before the next "
+        "step (with clock.publish)"
+    )
+    topics: tuple[str, ...] = param(
+        "the command topics whose messages answer ([''] = any of "
+        + ", ".join(COMMAND_TOPICS)
+        + "); with several, one message on each",
+        choices=("", *COMMAND_TOPICS),
+    )
+    answer_every: int = param(
+        "samples per answer: a controller on a timer of answer_every samples answers only then",
+        minimum=1,
+        maximum=1000000,
+    )
+    timeout: float = param(
+        "wall-clock wait for an answer after which the controller counts as lost "
+        "(WARN) and the clock runs on without it until it answers again",
+        "s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=3600.0,
+    )
+
+
+#: The same by name (derived from :class:`LockstepSettings`).
+LOCKSTEP_SPECS = LockstepSettings.specs()
 
 
 @dataclass(frozen=True)
 class ClockSettings:
-    """The settings of :data:`CLOCK_SPECS` and :data:`LOCKSTEP_SPECS`, validated; build with
-    :meth:`from_mapping` from the flat names ``clock.<key>`` and ``lockstep.<key>``."""
+    """The clock's and the lockstep's settings, validated; build with :meth:`from_mapping`
+    from the flat names ``clock.<key>`` and ``lockstep.<key>``. The lockstep's topics are
+    kept once each, without the empty ones."""
 
-    publish: bool
-    real_time_factor: float
-    period: float
-    start_time: float
-    start_paused: bool
-    start_subscribers: int
-    step_count: int
-    run_until: float
-    lockstep: bool
-    lockstep_topics: tuple[str, ...]
-    answer_every: int
-    lockstep_timeout: float
+    clock: ClockPart
+    lockstep: LockstepSettings
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> ClockSettings:
-        """Validate ``clock.<key>`` and ``lockstep.<key>`` (every key of both specs);
+        """Validate ``clock.<key>`` and ``lockstep.<key>`` (every key of both);
         ConfigError naming the first bad one."""
-        clock = check_mapping(CLOCK_SPECS, _section(values, CLOCK_SECTION), CLOCK_SECTION + ".")
-        lockstep = check_mapping(
-            LOCKSTEP_SPECS, _section(values, LOCKSTEP_SECTION), LOCKSTEP_SECTION + "."
+        clock = ClockPart.from_mapping(_section(values, CLOCK_SECTION), CLOCK_SECTION + ".")
+        lockstep = LockstepSettings.from_mapping(
+            _section(values, LOCKSTEP_SECTION), LOCKSTEP_SECTION + "."
         )
-        topics = tuple(dict.fromkeys(t for t in lockstep["topics"] if t))
-        if lockstep["enabled"] and not clock["publish"]:
+        if lockstep.enabled and not clock.publish:
             raise ConfigError(
                 "lockstep.enabled", "lockstep needs clock.publish: the device must be the clock"
             )
-        return cls(
-            lockstep=lockstep["enabled"],
-            lockstep_topics=topics,
-            answer_every=lockstep["answer_every"],
-            lockstep_timeout=lockstep["timeout"],
-            **clock,
-        )
+        topics = tuple(dict.fromkeys(t for t in lockstep.topics if t))
+        return cls(clock, lockstep.replace(topics=topics))
 
     def as_flat(self) -> dict[str, Any]:
         """The flat parameter names and values (the inverse of :meth:`from_mapping`)."""
-        values = dataclasses.asdict(self)
-        flat = {f"{CLOCK_SECTION}.{k}": values[k] for k in CLOCK_SPECS}
-        flat.update(
-            {
-                "lockstep.enabled": self.lockstep,
-                "lockstep.topics": list(self.lockstep_topics) or [""],
-                "lockstep.answer_every": self.answer_every,
-                "lockstep.timeout": self.lockstep_timeout,
-            }
-        )
-        return flat
+        lockstep = {**self.lockstep.as_dict(), "topics": list(self.lockstep.topics) or [""]}
+        return {
+            **{f"{CLOCK_SECTION}.{k}": v for k, v in self.clock.as_dict().items()},
+            **{f"{LOCKSTEP_SECTION}.{k}": v for k, v in lockstep.items()},
+        }
 
     @property
     def answer_topics(self) -> tuple[str, ...]:
         """The topics that answer: the configured ones, or any command topic."""
-        return self.lockstep_topics or COMMAND_TOPICS
+        return self.lockstep.topics or COMMAND_TOPICS
 
 
 def _section(values: Mapping[str, Any], section: str) -> dict[str, Any]:
@@ -248,7 +207,7 @@ class Pacer:
     def __init__(self, settings: ClockSettings, rate_hz: float):
         self.settings = settings
         self.period_ns = 1e9 / rate_hz
-        self.paused = settings.start_paused
+        self.paused = settings.clock.start_paused
         self.started = False
         self.steps = 0  # steps taken since the start
         self.steps_left = 0  # of ~/step and ~/run_to while paused
@@ -324,10 +283,13 @@ class Pacer:
 
     def _answer_due(self) -> bool:
         """Whether the sample just published (number ``steps``) needs an answer first."""
-        return self.settings.lockstep and self.steps % self.settings.answer_every == 0
+        return (
+            self.settings.lockstep.enabled
+            and self.steps % self.settings.lockstep.answer_every == 0
+        )
 
     def _answer_complete(self) -> bool:
-        wanted = self.settings.lockstep_topics
+        wanted = self.settings.lockstep.topics
         if wanted:
             return all(t in self._answered for t in wanted)
         return bool(self._answered)
@@ -345,7 +307,7 @@ class Pacer:
             elif not self.lost:
                 if self._waiting_since is None:
                     self._waiting_since = wall_ns
-                timeout_ns = round(self.settings.lockstep_timeout * 1e9)
+                timeout_ns = round(self.settings.lockstep.timeout * 1e9)
                 if wall_ns - self._waiting_since < timeout_ns:
                     return Decision(False, self._waiting_since + timeout_ns)
                 missing = tuple(t for t in self.settings.answer_topics if t not in self._answered)
@@ -357,7 +319,7 @@ class Pacer:
         return Decision(step, until, regained=regained)
 
     def _paced(self, wall_ns: int) -> tuple[bool, int | None]:
-        factor = self.settings.real_time_factor
+        factor = self.settings.clock.real_time_factor
         if factor == 0.0 or self.paused:  # ~/step and ~/run_to go as fast as they can
             return True, None
         if self._pace_ns is None or wall_ns - self._pace_ns > MAX_PACE_LAG_NS:
@@ -374,8 +336,8 @@ class Pacer:
         self.steps += 1
         if self.paused and self.steps_left > 0:
             self.steps_left -= 1
-        if self._pace_ns is not None and self.settings.real_time_factor > 0:
-            self._pace_ns += self.period_ns / self.settings.real_time_factor
+        if self._pace_ns is not None and self.settings.clock.real_time_factor > 0:
+            self._pace_ns += self.period_ns / self.settings.clock.real_time_factor
 
 
 T = TypeVar("T")
