@@ -18,10 +18,12 @@ def write_recording(
     joint_names=("psa", "apa", "pha"),
     displacements_topic="/stage_displacements",
     rate=RATE,
+    stamps=None,
 ):
     """A bag as recorder_node writes one: JointState and Float64 per step, the sender's time as
     publish_time and a little later as log_time. ``joint_names`` None: the displacement is a
-    Float64 (``positions`` one column)."""
+    Float64 (``positions`` one column). ``stamps``: each JointState's header
+    stamp (s), else ``i / rate`` as its publish time."""
     JointState = typestore.types["sensor_msgs/msg/JointState"]
     Header = typestore.types["std_msgs/msg/Header"]
     Time = typestore.types["builtin_interfaces/msg/Time"]
@@ -35,12 +37,13 @@ def write_recording(
         writer.add_topic(voltage_topic, "std_msgs/msg/Float64")
         for i, (v, x) in enumerate(zip(voltage, positions, strict=True)):
             stamp = T0 + int(i * 1e9 / rate)
+            header = stamp if stamps is None else T0 + int(round(stamps[i] * 1e9))
             volts = typestore.serialize_cdr(Float64(data=float(v)), "std_msgs/msg/Float64")
             writer.write(voltage_topic, bytes(volts), stamp + 40_000, stamp)
             if joint_names:
                 message = JointState(
                     header=Header(
-                        stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=""
+                        stamp=Time(sec=header // 10**9, nanosec=header % 10**9), frame_id=""
                     ),
                     name=list(joint_names),
                     position=np.asarray(x, dtype=float),

@@ -114,7 +114,8 @@ def read_recording(
     with BagReader(path) as reader:
         if displacements_topic not in reader.topics:
             reader.require(displacements_topic, JOINT_STATE)
-        single = reader.topics[displacements_topic].type == FLOAT64
+        kind = reader.require(displacements_topic, reader.topics[displacements_topic].type).type
+        single = kind == FLOAT64
         if single and stages is None:
             raise BagError(
                 f"{path}: {displacements_topic} is a Float64: name the one stage it measures "

@@ -257,6 +257,19 @@ class BagReader:
                 f"{self.path}: no topic {topic!r} (the bag has "
                 f"{', '.join(sorted(self.topics)) or 'no topics'})"
             )
+        types = sorted(
+            {
+                schema.name if (schema := mcap.summary.schemas.get(c.schema_id)) else ""
+                for mcap in self._mcaps
+                for c in mcap.summary.channels.values()
+                if c.topic == topic
+            }
+        )
+        if len(types) > 1:
+            raise BagError(
+                f"{self.path}: topic {topic!r} is recorded with {len(types)} types "
+                f"({', '.join(types)}); one type per topic is needed"
+            )
         if info.type != type_name:
             raise BagError(f"{self.path}: topic {topic!r} holds {info.type}, not {type_name}")
         return info

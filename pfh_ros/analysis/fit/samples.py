@@ -77,6 +77,22 @@ def samples_from(recording: Recording, settings: FitSettings, source: str = "") 
         raise FitError(
             f"{source}: {n} displacement samples; at least {settings.min_samples} are needed"
         )
+    for what, values in (("voltage", recording.voltage), ("displacement", recording.positions)):
+        bad = np.nonzero(~np.isfinite(values))[0]
+        if bad.size:
+            raise FitError(
+                f"{source}: {bad.size} {what} samples are not finite numbers (the first, "
+                f"{values.flat[np.flatnonzero(~np.isfinite(values))[0]]}, at "
+                f"{t[bad[0]]:.6g} s): they cannot be fitted"
+            )
+    still = [st for st, pp in zip(recording.stages, np.ptp(recording.positions, axis=0),
+                                  strict=True) if not pp > 0.0]  # fmt: skip
+    if still:
+        raise FitError(
+            f"{source}: the displacement of {', '.join(still)} does not change (constant at "
+            f"{recording.positions[0, recording.stages.index(still[0])]:.6g} m): a sensor that "
+            "is not connected cannot be fitted"
+        )
     span = float(np.ptp(recording.voltage))
     if span < settings.min_voltage_span:
         raise FitError(
@@ -90,6 +106,14 @@ def samples_from(recording: Recording, settings: FitSettings, source: str = "") 
     position = (t - t[0]) / dt
     index = np.rint(position).astype(np.int64)
     off = np.abs(position - index)
+    back = np.nonzero(np.diff(t) <= 0.0)[0]
+    if back.size:
+        k = int(back[0]) + 1
+        step = t[k] - t[k - 1]
+        raise FitError(
+            f"{source}: sample {k} is stamped {step * 1e3:.4g} ms after the one before it "
+            f"({step / dt:.3g} steps of {dt * 1e3:.4g} ms): the stamps must increase"
+        )
     if off.max() > settings.sampling_tolerance or np.any(np.diff(index) < 1):
         worst = int(np.argmax(off))
         raise FitError(
