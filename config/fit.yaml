@@ -27,3 +27,14 @@ start_output_piston_mass: 1.0e-3    # kg
 start_seal_viscous_friction: 0.1    # N*s/m
 start_seal_coulomb_friction: 0.05   # N
 start_creep_per_decade: 0.01        #
+# The search (docs/fit.md, section 4): seeded starts screened, the configured start and the best
+# of the others polished at once, one process each; the lower minimum wins.
+starts: 12                          # starts screened, the configured one included
+workers: 2                          # processes (1: all in this one)
+seed: 0                             # the starts' seed: the same recording gives the same fit
+# Whether to trust the fit (docs/fit.md, section 4)
+noise_min_hold: 0.5                 # s, the sensor's noise is estimated on holds this long (else from the high-frequency part)
+noise_ratio_limit: 1.5              # a residual more than this times the noise: not a trusted fit
+correlation_limit: 3.0              # a residual correlated this many times longer than the noise: not a trusted fit
+failed_percent: 10.0                # %, a residual above this part of the stroke: the fit failed (exit status 3)
+mode_content: 1.0e-4                # the load mode is determined only with this fraction of the drive's variance about it, below Nyquist

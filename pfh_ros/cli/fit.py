@@ -40,7 +40,8 @@ def format_report(report: dict[str, Any]) -> str:
         flag = "yes" if e["determined"] else "no"
         if e["ci_low"] is None:
             return f"{e['name']:<28}{value:>14}  {flag:<4}{interval}"
-        return f"{e['name']:<28}{value:>14}{interval:>30}  {e['unit']:<10}{flag}"
+        note = f"  {e['note']}" if e["note"] else ""
+        return f"{e['name']:<28}{value:>14}{interval:>30}  {e['unit']:<10}{flag}{note}"
 
     lines += [row(e) for e in report["parameters"]]
     lines.append("derived")
@@ -53,6 +54,14 @@ def format_report(report: dict[str, Any]) -> str:
                 f"RMS error ({which}) {stage}: {e['m']:.4g} m, "
                 f"{e['percent_of_stroke']:.4g} % of stroke"
             )
+    for stage, sigma in report["noise_m"].items():
+        lines.append(
+            f"noise ({report['noise_method']}) {stage}: {sigma:.4g} m; residual "
+            f"{report['residual_to_noise'][stage]:.3g} times it, correlated over "
+            f"{report['residual_correlation'][stage]:.3g} samples (the noise "
+            f"{report['noise_correlation'][stage]:.3g})"
+        )
+    lines.append(f"verdict: {report['verdict']}: {report['reason']}")
     lines += report["notes"]
     lines.append(f"{report['evaluations']} simulations in {report['fit_time_s']:.2f} s")
     return "\n".join(lines)
@@ -129,6 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, metavar="FILE.yaml", help="write the parameters")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 3 (and write no --out) unless the verdict is ok",
+    )
+    parser.add_argument(
         "--plot", type=Path, metavar="OUT.png", help="measured and predicted, and the residual"
     )
     return parser
@@ -136,7 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 @closed_stdout_ok
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``pfh-fit``; bad input exits 2 with one line on stderr."""
+    """Entry point of ``pfh-fit``; bad input exits 2 with one line on stderr, a failed fit
+    (and with ``--strict`` one not trusted) 3."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -159,7 +174,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             other = load_samples(args.holdout, displacements, voltages, stages, settings)
             result.rms["holdout"] = result.holdout(other, settings)
         report = result.report()
-        if args.out:
+        if report["verdict"] == "failed":
+            parser.exit(3, f"pfh-fit: {args.bag}: {report['reason']}\n")
+        refused = args.strict and report["verdict"] != "ok"
+        if args.out and not refused:
             worst = max(e["percent_of_stroke"] for e in report["rms"]["fit"].values())
             args.out.write_text(
                 parameter_file(
@@ -186,6 +204,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FitError, BagError, ConfigError, OSError) as exc:
         parser.exit(2, f"pfh-fit: error: {exc}\n")
     print(json.dumps(report, indent=2) if args.json else format_report(report))
+    if refused:
+        print(f"pfh-fit: --strict: {report['reason']}", file=sys.stderr)
+        return 3
     return 0
 
 

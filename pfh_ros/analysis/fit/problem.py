@@ -230,6 +230,14 @@ class Problem:
             if total > 0 and 0.0 <= w_plays / total < 0.999:
                 k = names.index("pi_hysteretic_fraction")
                 x[k] = (w_plays / total) / self.free[k].scale
+        return self.rescaled(x)
+
+    def rescaled(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with the static chain scaled onto the data by linear least squares and the
+        offsets from the mean residual (two simulations)."""
+        s = self.samples
+        x = np.array(x, dtype=float)
+        names = [f.name for f in self.free]
         predicted = self.predict(self.params(x))
         ratio = np.ones(len(s.stages))
         for j in range(len(s.stages)):

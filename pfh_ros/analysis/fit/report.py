@@ -57,6 +57,9 @@ class FitResult:
     seconds: float
     confidence: float
     notes: list[str] = field(default_factory=list)
+    #: The noise estimated from the recording, the residual against it and the verdict
+    #: (:func:`pfh_ros.analysis.fit.solver.fit`).
+    check: dict[str, Any] = field(default_factory=dict)
 
     def holdout(self, samples: Samples, settings: FitSettings) -> dict[str, dict[str, float]]:
         """The RMS error of the fitted model on another recording of the same stages.
@@ -97,6 +100,8 @@ class FitResult:
             "evaluations": self.evaluations,
             "fit_time_s": self.seconds,
             "notes": self.notes,
+            **self.check,
+            "intervals_reliable": self.check.get("verdict") == "ok",
         }
 
 

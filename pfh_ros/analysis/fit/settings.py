@@ -51,6 +51,21 @@ class FitSettings(Settings):
     start_seal_viscous_friction: float = param("starting viscous friction", "N*s/m", **_POSITIVE)
     start_seal_coulomb_friction: float = param("starting Coulomb friction", "N", **_POSITIVE)
     start_creep_per_decade: float = param("starting creep per decade", maximum=0.2, **_POSITIVE)
+    starts: int = param("starts screened, the configured one included", minimum=1)
+    workers: int = param("processes the starts are polished on", minimum=1)
+    seed: int = param("seed of the starts", minimum=0)
+    noise_min_hold: float = param("shortest hold the noise is estimated on", "s", **_POSITIVE)
+    noise_ratio_limit: float = param("largest residual / noise of a trusted fit", minimum=1.0)
+    correlation_limit: float = param(
+        "largest residual correlation / the noise's of a trusted fit", minimum=1.0
+    )
+    failed_percent: float = param("residual above which the fit failed", "%", **_POSITIVE)
+    mode_content: float = param(
+        "fraction of the drive's variance about the load mode that determines it",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+    )
 
 
 #: The same by name (derived from :class:`FitSettings`).

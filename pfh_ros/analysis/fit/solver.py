@@ -7,10 +7,12 @@ import itertools
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
 
+from pfh_ros.analysis.fit import diagnosis, search
 from pfh_ros.analysis.fit.problem import Problem
 from pfh_ros.analysis.fit.report import Estimate, FitResult, rms_error
 from pfh_ros.analysis.fit.samples import Samples, longest_hold
@@ -26,41 +28,106 @@ def _unit(name: str) -> str:
     return spec.unit if spec else ""
 
 
-def _solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
-    tol = problem.settings.tolerance
-    return optimize.least_squares(
-        problem.residual,
-        x0,
-        jac=problem.jacobian,
-        bounds=problem.bounds,
-        method="trf",
-        x_scale=1.0,
-        xtol=tol,
-        ftol=tol,
-        gtol=tol,
-        max_nfev=problem.settings.max_evaluations,
-    )
-
-
-def _covariance(problem: Problem, result: optimize.OptimizeResult) -> np.ndarray:
-    """Covariance of the scaled vector: each stage's rows weighted by its own scatter."""
-    s = problem.samples
-    rows, stages = s.measured.shape
+def _weighted(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, np.ndarray]:
+    """The Jacobian and the residual ``(N, S)`` with each stage divided by its own scatter."""
+    rows, stages = problem.samples.measured.shape
     residual = result.fun.reshape(rows, stages)
     scatter = np.sqrt(np.mean(residual**2, axis=0))
     scatter = np.where(scatter > 0, scatter, 1.0)
     jac = (result.jac.reshape(rows, stages, -1) / scatter[None, :, None]).reshape(
         rows * stages, -1
     )
-    r = (residual / scatter).ravel()
-    dof = max(r.size - jac.shape[1], 1)
-    return np.linalg.pinv(jac.T @ jac, rcond=1e-15) * (r @ r) / dof
+    return jac, residual / scatter
+
+
+def _covariance(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, int]:
+    """Covariance of the scaled vector, each stage weighted by its own scatter, summed over
+    blocks of the residual's correlation (:func:`~.diagnosis.block_covariance`), and its
+    degrees of freedom."""
+    jac, residual = _weighted(problem, result)
+    return diagnosis.block_covariance(jac, residual, diagnosis.block_length(residual))
 
 
 def _interval(value: float, sd: float, t: float, relative: float) -> tuple[float, float, bool]:
     half = t * sd
     ok = math.isfinite(half) and half <= relative * abs(value) and value != 0.0
     return value - half, value + half, ok
+
+
+def _lacking(samples: Samples, friction: bool) -> dict[str, str]:
+    """The parameters the drive cannot show whatever the fit finds, and why."""
+    span = float(np.ptp(samples.voltage))
+    if friction and diagnosis.reversals(samples.voltage, 0.1 * span) < 2:
+        return {"seal_coulomb_friction": "the drive does not reverse"}
+    return {}
+
+
+def _mode_unseen(
+    problem: Problem, x: np.ndarray, settings: FitSettings
+) -> tuple[tuple[str, ...], str] | None:
+    """The load mode's parameters and why, when the drive has no content about the mode the
+    fit found (or the mode lies above the Nyquist frequency)."""
+    names = ("output_piston_mass", "seal_viscous_friction")
+    if not any(n in problem.names for n in names):
+        return None
+    frequency, _ = _load_mode(problem.params(x))
+    nyquist = 0.5 / problem.samples.dt
+    if not math.isfinite(frequency) or frequency >= 0.8 * nyquist:
+        return names, f"the load mode lies near or above the Nyquist frequency {nyquist:g} Hz"
+    content = diagnosis.band_fraction(
+        problem.samples.voltage, problem.samples.dt, frequency / 3.0, min(3.0 * frequency, nyquist)
+    )
+    if content < settings.mode_content:
+        return names, f"the drive has no content about the load mode ({frequency:.3g} Hz)"
+    return None
+
+
+def _check(
+    samples: Samples,
+    prediction: np.ndarray,
+    rms: dict[str, dict[str, float]],
+    settings: FitSettings,
+) -> dict[str, Any]:
+    """The noise estimated from the recording, the residual against it and the verdict."""
+    noise = diagnosis.estimate_noise(
+        samples.voltage,
+        samples.index,
+        samples.measured,
+        samples.dt,
+        settings.hold_tolerance,
+        settings.noise_min_hold,
+    )
+    residual = prediction - samples.measured
+    error = np.array([rms[s]["m"] for s in samples.stages])
+    # Below a millionth of the stroke the residual is the fit's own precision, not the noise.
+    floor = np.maximum(noise.sigma, 1e-6 * samples.stroke)
+    ratio = error / np.where(floor > 0, floor, np.finfo(float).tiny)
+    correlation = np.array(
+        [diagnosis.correlation_factor(residual[:, j]) for j in range(residual.shape[1])]
+    )
+    percent = np.array([rms[s]["percent_of_stroke"] for s in samples.stages])
+    verdict, reason = diagnosis.verdict(
+        ratio,
+        correlation,
+        noise.correlation,
+        percent,
+        settings.noise_ratio_limit,
+        settings.correlation_limit,
+        settings.failed_percent,
+    )
+
+    def per_stage(values: np.ndarray) -> dict[str, float]:
+        return {s: float(v) for s, v in zip(samples.stages, values, strict=True)}
+
+    return {
+        "verdict": verdict,
+        "reason": reason,
+        "noise_m": per_stage(noise.sigma),
+        "noise_method": noise.method,
+        "noise_correlation": per_stage(noise.correlation),
+        "residual_to_noise": per_stage(ratio),
+        "residual_correlation": per_stage(correlation),
+    }
 
 
 def fit(
@@ -83,14 +150,22 @@ def fit(
                 f"{samples.source}: --creep needs the voltage held for at least "
                 f"{settings.creep_min_hold:g} s; the longest hold is {hold:.3g} s"
             )
-    fixed: list[str] = []
+    reasons = _lacking(samples, friction)
+    fixed = list(reasons)
     evaluations = 0
+    tried: dict[str, Any] = {}
+    start = base
     while True:
-        problem = Problem(samples, base, model, creep, friction, settings, fixed)
-        result = _solve(problem, problem.start())
+        problem = Problem(samples, start, model, creep, friction, settings, fixed)
+        if tried:
+            result = search.solve(problem, problem.start())
+        else:
+            result, tried = search.search(
+                problem, settings.starts, settings.workers, settings.seed
+            )
         evaluations += problem.evaluations
-        cov = _covariance(problem, result)
-        t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, max(result.fun.size - 1, 1)))
+        cov, dof = _covariance(problem, result)
+        t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, dof))
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         loose = []
         for i, f in enumerate(problem.free):
@@ -99,11 +174,19 @@ def fit(
             value = f.scale * result.x[i]
             if not t * f.scale * sd[i] < abs(value):
                 loose.append(f.name)
+        unseen = _mode_unseen(problem, result.x, settings)
+        if unseen:
+            reasons.update(dict.fromkeys(unseen[0], unseen[1]))
+            loose += [n for n in unseen[0] if n in problem.names]
         if not loose:
             break
         fixed += loose
+        fitted = problem.params(result.x)
+        start = fitted.replace(**{n: getattr(base, n) for n in fixed})
+        if "hydraulic_gain" in fixed:
+            start = start.replace(output_piston_diameter=base.output_piston_diameter)
     params = problem.params(result.x)
-    estimates = _estimates(problem, result.x, cov, t, fixed)
+    estimates = _estimates(problem, result.x, cov, t, fixed, reasons)
     derived = _derived(problem, result.x, cov, t)
     prediction = problem.prediction(result.x)
     offsets = dict(zip(samples.stages, problem.offset_values(result.x).tolist(), strict=True))
@@ -113,24 +196,37 @@ def fit(
             f"seal Coulomb friction not fitted (kept at {params.seal_coulomb_friction:g} N): "
             "the RMS error above includes what it would explain; fit with --friction to see"
         )
+    rms = rms_error(prediction, samples)
+    check = _check(samples, prediction, rms, settings)
+    if check["verdict"] != "ok":
+        for e in estimates + derived:
+            if math.isfinite(e.low):
+                e.determined = False
+                e.note = "interval not reliable: see the verdict"
     return FitResult(
         params=params,
         model=model,
         estimates=estimates,
         derived=derived,
         offsets=offsets,
-        rms={"fit": rms_error(prediction, samples)},
+        rms={"fit": rms},
         samples=samples,
         prediction=prediction,
         evaluations=evaluations,
         seconds=time.perf_counter() - started,
         confidence=settings.confidence,
         notes=notes,
+        check={**check, "search": tried},
     )
 
 
 def _estimates(
-    problem: Problem, x: np.ndarray, cov: np.ndarray, t: float, fixed: Sequence[str]
+    problem: Problem,
+    x: np.ndarray,
+    cov: np.ndarray,
+    t: float,
+    fixed: Sequence[str],
+    reasons: dict[str, str],
 ) -> list[Estimate]:
     relative = problem.settings.determined_relative_ci
     names = [f.name for f in problem.free]
@@ -161,7 +257,8 @@ def _estimates(
                 name,
                 float(getattr(p, name)),
                 _unit(name),
-                note="not determined by this recording: left as configured",
+                note=reasons.get(name, "not determined by this recording")
+                + ": left as configured",
             )
         )
     stack = ActuatorModel(p).natural_frequency

@@ -1,0 +1,204 @@
+"""Whether a fit can be trusted, from the recording itself: the sensor's noise, the residual
+against it, the residual's correlation, intervals widened for it, and whether the drive had
+content where a parameter acts.
+
+- The noise of each stage is estimated from the holds (the voltage constant for
+  ``noise_min_hold`` s or more): the second half of each hold, a quadratic in time removed (the
+  creep and leakage drift of a hold), pooled. Without holds, from the high-frequency part: the
+  second differences' median absolute deviation, which sees white noise only.
+- The residual's *correlation factor* is the ratio of its long-run variance (Bartlett weights
+  up to the lag where its autocorrelation dies out) to its variance: 1 for white noise, the
+  number of samples over which it stays correlated otherwise. The holds' noise has its own;
+  a residual correlated well beyond the noise is a structure the model lacks.
+- Intervals: the sandwich ``H^-1 S H^-1`` with ``S`` summed over blocks of consecutive samples
+  several correlation times long (batch means), which stays honest when the residual is
+  correlated, with Student's t on the blocks' degrees of freedom.
+- Content: the load mode is determined only when the mode lies below the Nyquist frequency and
+  the drive has a fraction of its variance in the band about it; the seal's friction only when
+  the drive reverses; the creep only with a hold (the fit refuses ``--creep`` without one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The verdicts, in order of gravity.
+VERDICTS = ("ok", "unreliable", "failed")
+
+
+@dataclass
+class Noise:
+    """The sensor's noise per measured stage (m), how it was estimated and its correlation
+    factor (1 for white, or unknown from the high-frequency estimate)."""
+
+    sigma: np.ndarray
+    method: str
+    correlation: np.ndarray
+
+
+def holds(voltage: np.ndarray, tolerance: float, min_steps: int) -> list[tuple[int, int]]:
+    """The grid steps ``[start, stop)`` over which the voltage stays within ``tolerance`` of
+    its first value, at least ``min_steps`` long."""
+    v = np.asarray(voltage, dtype=float)
+    out, start = [], 0
+    for k in range(1, v.size + 1):
+        if k == v.size or abs(v[k] - v[start]) > tolerance:
+            if k - start >= min_steps:
+                out.append((start, k))
+            start = k
+    return out
+
+
+def correlation_factor(r: np.ndarray) -> float:
+    """Long-run variance over variance of the series ``r`` (1: white)."""
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    n = r.size
+    if n < 8 or not np.any(r):
+        return 1.0
+    size = 1 << (2 * n - 1).bit_length()
+    spectrum = np.fft.rfft(r, size)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[:n]
+    acf /= acf[0]
+    limit = max(1, min(n // 4, 2000))
+    below = np.nonzero(acf[1 : limit + 1] < 0.05)[0]
+    lags = int(below[0]) + 1 if below.size else limit
+    width = min(4 * lags, n - 1)
+    k = np.arange(1, width + 1)
+    return float(max(1.0, 1.0 + 2.0 * np.sum((1.0 - k / (width + 1)) * acf[1 : width + 1])))
+
+
+def estimate_noise(
+    voltage: np.ndarray,
+    index: np.ndarray,
+    measured: np.ndarray,
+    dt: float,
+    tolerance: float,
+    min_hold: float,
+) -> Noise:
+    """The sensor's noise of each column of ``measured`` (samples at grid steps ``index``)."""
+    stages = measured.shape[1]
+    pieces = []
+    for start, stop in holds(voltage, tolerance, max(8, int(round(min_hold / dt)))):
+        lo, hi = np.searchsorted(index, [(start + stop) // 2, stop])
+        if hi - lo >= 8:
+            pieces.append((lo, hi))
+    if pieces:
+        resid = []
+        for lo, hi in pieces:
+            t = (index[lo:hi] - index[lo]) * dt
+            design = np.column_stack([np.ones_like(t), t, t * t])
+            coef, *_ = np.linalg.lstsq(design, measured[lo:hi], rcond=None)
+            resid.append(measured[lo:hi] - design @ coef)
+        dof = sum(max(hi - lo - 3, 1) for lo, hi in pieces)
+        sigma = np.sqrt(sum(np.sum(r**2, axis=0) for r in resid) / dof)
+        longest = max(resid, key=len)
+        correlation = np.array([correlation_factor(longest[:, j]) for j in range(stages)])
+        return Noise(sigma, "holds", correlation)
+    second = np.diff(measured, n=2, axis=0)
+    mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
+    return Noise(1.4826 * mad / math.sqrt(6.0), "high-frequency", np.ones(stages))
+
+
+def block_length(residual: np.ndarray) -> int:
+    """Samples per block of :func:`block_covariance`: five times the longest correlation of
+    the residual's columns ``(N, S)``, at most a twentieth of the recording."""
+    rows = residual.shape[0]
+    longest = max(correlation_factor(residual[:, j]) for j in range(residual.shape[1]))
+    return int(max(1, min(rows // 20, math.ceil(5.0 * longest))))
+
+
+def block_covariance(jac: np.ndarray, residual: np.ndarray, block: int) -> tuple[np.ndarray, int]:
+    """The sandwich covariance of a least-squares estimate whose residual ``(N, S)`` may be
+    correlated in time, ``jac`` its Jacobian ``(N*S, P)`` (rows sample-major, as the residual
+    flattened); the blocks' degrees of freedom beside it."""
+    rows, stages = residual.shape
+    p = jac.shape[1]
+    hessian = jac.T @ jac
+    bread = np.linalg.pinv(hessian, rcond=1e-15)
+    score = (jac * residual.reshape(-1, 1)).reshape(rows, stages, p).sum(axis=1)
+    count = rows // block
+    if count < 2:
+        dof = max(residual.size - p, 1)
+        return bread * float(np.sum(residual**2)) / dof, dof
+    sums = score[: count * block].reshape(count, block, p).sum(axis=1)
+    tail = score[count * block :].sum(axis=0)
+    meat = sums.T @ sums + np.outer(tail, tail)
+    meat *= count / max(count - 1, 1) * residual.size / max(residual.size - p, 1)
+    return bread @ meat @ bread, max(count - 1, 1)
+
+
+def band_fraction(voltage: np.ndarray, dt: float, low: float, high: float) -> float:
+    """The fraction of the drive's variance between ``low`` and ``high`` Hz."""
+    v = np.asarray(voltage, dtype=float)
+    power = np.abs(np.fft.rfft(v - v.mean())) ** 2
+    power[0] = 0.0
+    total = power.sum()
+    if total <= 0.0:
+        return 0.0
+    f = np.fft.rfftfreq(v.size, dt)
+    return float(power[(f >= low) & (f <= high)].sum() / total)
+
+
+def reversals(voltage: np.ndarray, swing: float) -> int:
+    """How many times the drive turns back after moving ``swing`` volts or more."""
+    v = np.asarray(voltage, dtype=float)
+    count, direction, top, bottom = 0, 0, v[0], v[0]
+    for x in v[1:]:
+        top, bottom = max(top, x), min(bottom, x)
+        if direction != -1 and top - x >= swing:
+            count, direction, bottom = count + (direction == 1), -1, x
+        elif direction != 1 and x - bottom >= swing:
+            count, direction, top = count + (direction == -1), 1, x
+    return count
+
+
+def verdict(
+    ratio: np.ndarray,
+    correlation: np.ndarray,
+    noise_correlation: np.ndarray,
+    percent_of_stroke: np.ndarray,
+    ratio_limit: float,
+    correlation_limit: float,
+    failed_percent: float,
+) -> tuple[str, str]:
+    """The verdict (one of :data:`VERDICTS`) and its reason in words."""
+    worst = float(np.max(percent_of_stroke))
+    if not worst <= failed_percent:
+        return "failed", (
+            f"the fit failed: the residual is {worst:.3g} % of the stroke (a sensor of the "
+            "wrong sign or scale, another topic, or a model that does not apply)"
+        )
+    high = float(np.max(ratio))
+    if not high <= ratio_limit:
+        return "unreliable", (
+            f"the residual is {high:.3g} times the sensor's noise: a local minimum or a "
+            "structure the model lacks; the intervals are not reliable"
+        )
+    # A residual within the noise shows no structure, however correlated.
+    beyond = np.where(ratio > 1.0, correlation / np.maximum(noise_correlation, 1.0), 1.0)
+    if float(np.max(beyond)) > correlation_limit:
+        return "unreliable", (
+            f"the residual is correlated over {float(np.max(correlation)):.3g} samples, beyond "
+            "the sensor's noise: a structure the model lacks; the intervals are not reliable"
+        )
+    return "ok", (
+        f"the residual is at the sensor's noise ({high:.3g} times) and as correlated as it: "
+        "the model explains the recording"
+    )
+
+
+__all__ = [
+    "VERDICTS",
+    "Noise",
+    "band_fraction",
+    "block_covariance",
+    "block_length",
+    "correlation_factor",
+    "estimate_noise",
+    "holds",
+    "reversals",
+    "verdict",
+]
