@@ -15,12 +15,12 @@ last lines show the voltage it needs). On
 each under: open loop through the inverse static gain (no feedback); the PID alone (no
 feed-forward); the PID with the static-gain and inverse-dynamics feed-forward; the PID with
 the inverse hysteresis too (today's default); the design of :func:`pfh_ros.tune.design` on
-(b) with the Coulomb feed-forward (:mod:`pfh_ros.compensated_servo`, ``new``); the same
-designed with the mode filter (``new + mode filter``). RMS and largest error as % of the
+(b) with the Coulomb feed-forward (``new``: the servo section of actuator_realistic.yaml); the
+same designed with the mode filter (``new + mode filter``). Today's strategies are the servo as
+it was before issue 18 (:data:`BEFORE`). RMS and largest error as % of the
 sine's range, over the last ``--measure`` seconds (the start-up transient left out).
 
-Robustness: today's default (:mod:`pfh_ros.compensated_servo` without compensation, which is
-:class:`~pfh_ros.servo.Servo`) and ``new``, configured for (b), driving (b) with the Coulomb
+Robustness: today's default and ``new``, configured for (b), driving (b) with the Coulomb
 friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz. Step: 4 mm (3 to 7 mm) on (b)
 after a hold, overshoot and the time to stay within 1 % of the step.
 
@@ -47,12 +47,10 @@ sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
 from timing import cpu_seconds, ratio  # noqa: E402
 
-from pfh_ros import compensated_servo  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
-from pfh_ros.compensation import COMPENSATION_SPECS, NO_COMPENSATION, Compensation  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
-from pfh_ros.servo import load_servo_settings, simulate  # noqa: E402
+from pfh_ros.servo import ServoSettings, load_servo_settings, simulate  # noqa: E402
 from pfh_ros.trajectory import MotionProfile  # noqa: E402
 from pfh_ros.tune import design, load_tune_settings  # noqa: E402
 
@@ -80,7 +78,19 @@ MISMATCHES = {
     "d33 -10 %": REALISTIC.replace(d33=0.9 * REALISTIC.d33),
     "d33 +10 %": REALISTIC.replace(d33=1.1 * REALISTIC.d33),
 }
-DEFAULTS = load_servo_settings()
+#: The servo as it was before issue 18 (config/actuator.yaml's hand-tuned gains, no friction
+#: compensation, a step toward position_cmd), and the realistic preset's own, by pfh-tune.
+BEFORE = load_servo_settings().replace(
+    kp=0.1,
+    ki=20.0,
+    kd=5.0e-4,
+    derivative_filter=1.0e-3,
+    max_velocity=0.0,
+    max_acceleration=0.0,
+    friction="none",
+    mode_filter_damping=0.0,
+)
+DEFAULTS = load_servo_settings(config_path("actuator_realistic.yaml"))
 TODAY = {
     "open loop, inverse static gain": dict(
         kp=0.0, ki=0.0, kd=0.0, feedforward="static", inverse_dynamics=False
@@ -91,29 +101,18 @@ TODAY = {
 }
 
 
-def designed(mode_filter_damping: float) -> tuple[dict, Compensation]:
-    """The servo settings and the compensation pfh-tune designs on (b)."""
+def designed(mode_filter_damping: float) -> ServoSettings:
+    """The servo pfh-tune designs on (b) (with the mode filter's damping given)."""
     settings = load_tune_settings().replace(mode_filter_damping=mode_filter_damping)
     section = design(REALISTIC, DEFAULTS.stage, DT, settings, V_MIN, V_MAX).servo_section()
-    compensation = Compensation.from_mapping(
-        {k: v for k, v in section.items() if k in COMPENSATION_SPECS}
-    )
-    return {k: v for k, v in section.items() if k not in COMPENSATION_SPECS}, compensation
+    return DEFAULTS.replace(**section)
 
 
 def run(plant, strategy, reference: np.ndarray, v_range=(V_MIN, V_MAX), configured=None):
     """One offline run on ``plant`` of the servo configured with ``configured`` (default: the
-    plant's own parameters); ``strategy`` is today's changes (a dict) or a designed pair."""
-    configured = configured or plant
-    if isinstance(strategy, dict):
-        if configured is not plant:
-            raise ValueError("today's servo runs on its own parameters")
-        return simulate(plant, DEFAULTS.replace(**strategy), reference, DT, *v_range)
-    changes, compensation = strategy
-    settings = DEFAULTS.replace(**changes)
-    return compensated_servo.simulate(
-        configured, settings, compensation, reference, DT, *v_range, plant=plant
-    )
+    plant's own parameters); ``strategy`` is changes to :data:`BEFORE` or whole settings."""
+    settings = strategy if isinstance(strategy, ServoSettings) else BEFORE.replace(**strategy)
+    return simulate(configured or plant, settings, reference, DT, *v_range, plant=plant)
 
 
 def sine(size: str, frequency: float, seconds: float) -> np.ndarray:
@@ -175,11 +174,17 @@ def main() -> None:
     parser.add_argument("--cpu-seconds", type=float, default=10.0, help="0: skip the CPU part")
     parser.add_argument("--json", type=Path, help="also write the results there")
     args = parser.parse_args()
-    new = designed(0.0)
-    filtered = designed(load_tune_settings().mode_filter_damping or 0.7)
+    new = DEFAULTS
+    filtered = designed(0.7)
     strategies = {**TODAY, "new": new, "new + mode filter": filtered}
-    print(f"designed on (b): new {new[0]}, {new[1]}")
-    print(f"with the mode filter: {filtered[0]}, {filtered[1]}")
+    for name, s in (
+        ("new (actuator_realistic.yaml's servo)", new),
+        ("with the mode filter", filtered),
+    ):
+        print(
+            f"{name}: kp {s.kp:g}, ki {s.ki:g}, kd {s.kd:g}, friction {s.friction}, "
+            f"mode filter {s.mode_filter_damping:g}"
+        )
     results: dict = {"tracking": {}, "robustness": {}, "step": {}, "cpu": {}}
     for size in SINES:
         print(f"\ntracking of {size} sines on the output stage, % of the range")
@@ -212,7 +217,7 @@ def main() -> None:
         for size in SINES:
             row = {
                 name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
-                for name, strategy in (("today", ({}, NO_COMPENSATION)), ("new", new))
+                for name, strategy in (("today", BEFORE), ("new", new))
             }
             results["robustness"][f"{mismatch} / {size}"] = row
             print(
@@ -221,8 +226,8 @@ def main() -> None:
             )
     print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
     profiles = {
-        "today (a step)": ({}, (DEFAULTS.max_velocity, DEFAULTS.max_acceleration)),
-        "new (its profile)": (new, (new[0]["max_velocity"], new[0]["max_acceleration"])),
+        "today (a step)": ({}, (BEFORE.max_velocity, BEFORE.max_acceleration)),
+        "new (its profile)": (new, (new.max_velocity, new.max_acceleration)),
     }
     for name, (strategy, profile) in profiles.items():
         result = step(strategy, profile)

@@ -20,20 +20,26 @@
     noise_pha: 0.0                  # m
     noise_seed: 0                   #           the same seed gives the same noise
     servo:
-      # Servo mode (pfh_ros/servo.py, SERVO_SPECS): a position loop on one stage. The gains act
+      # Servo mode (pfh_ros/servo.py, ServoSettings): a position loop on one stage. The gains act
       # in metres of that stage (the output goes through the inverse model to volts), so they
-      # hold for every stage; tuned at 1 kHz, stable on this model and the realistic preset.
+      # hold for every stage. Designed by pfh-tune on this file (the paper's model) at 1 kHz:
+      # pfh-tune config/actuator.yaml; actuator_realistic.yaml carries its own (docs/servo.md).
       enabled: false                #           off: voltage_cmd drives the stage (open loop)
       stage: pha                    #           psa, apa or pha
-      kp: 0.1                       #           m asked per m of error
-      ki: 20.0                      # 1/s
-      kd: 5.0e-4                    # s         on the measurement
+      kp: 0.0168                    #           m asked per m of error
+      ki: 701.9                     # 1/s
+      kd: 1.644e-7                  # s         on the measurement
       derivative_filter: 1.0e-3     # s         first-order filter of the derivative
       anti_windup: conditional      #           conditional, or none (a plain integrator)
       feedforward: hysteresis       #           none, static (inverse static gain), hysteresis (and inverse hysteresis)
       inverse_dynamics: true        #           the feed-forward also inverts the lowest mode
       max_velocity: 0.0             # m/s       motion profile toward position_cmd; 0 = none
       max_acceleration: 0.0         # m/s^2     0 = none (both 0: a step)
+      friction: none                #           none, or coulomb (the seal's friction fed forward)
+      friction_velocity_band: 1.0e-3    # m/s   tanh(v/band): the smooth sign
+      friction_adaptation: 30.0     # 1/s       learns a friction unlike the configured one
+      friction_error_gain: 10.0     # 1/s       the error's share of the sign: pushes a stuck stage on
+      mode_filter_damping: 0.0      #           0: no filter at the lowest mode
     model:
       # Piezo stack actuator (PSA), Table 2
       psa_mass: 3.8e-3              # kg        m_p, the bond graph's I element

@@ -37,3 +37,17 @@
       # 1/(2*pi*R*C) = 10.3 kHz, below the 18 kHz stack mode).
       drive_resistance: 10.0        # ohm
       drive_current_limit: 0.1      # A
+    servo:
+      # The servo designed for this actuator by pfh-tune (pfh-tune config/actuator_realistic.yaml,
+      # docs/servo.md): phase margin 45.1 deg at 74.8 Hz, gain margin 11.1 dB, |S| <= 1.87 at 1 kHz.
+      kp: 0.1302                    #           m asked per m of error
+      ki: 540.1                     # 1/s
+      kd: 5.739e-3                  # s         on the measurement: damps the 48 Hz load mode
+      derivative_filter: 1.0e-3     # s
+      max_velocity: 0.217           # m/s       the profile at which the inverse dynamics asks 5 %
+      max_acceleration: 45.7        # m/s^2     of the stroke at the load mode
+      friction: coulomb             #           the seal's 0.2 N fed forward (1.1 mm each way)
+      friction_velocity_band: 1.0e-3    # m/s
+      friction_adaptation: 30.0     # 1/s
+      friction_error_gain: 10.0     # 1/s
+      mode_filter_damping: 0.0      #           no mode filter: worse under a friction unlike this one

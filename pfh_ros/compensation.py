@@ -29,16 +29,16 @@ feed-forward of a step (a step is not smooth enough for the inverse dynamics).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.settings import Settings, param
 
 FRICTIONS: tuple[str, ...] = ("none", "coulomb")
+#: The adaptive Coulomb feed-forward's shift stays within this multiple of the configured one.
+ADAPT_LIMIT = 3.0
 
 
 def output_compliance(params: ActuatorParams, stage: str) -> float:
@@ -143,51 +143,3 @@ def mode_filter_coefficients(
 def mode_filter(frequency: float, damping: float, filter_damping: float, dt: float) -> Biquad:
     """The mode filter as a :class:`Biquad` (see :func:`mode_filter_coefficients`)."""
     return Biquad(*mode_filter_coefficients(frequency, damping, filter_damping, dt))
-
-
-#: The adaptive Coulomb feed-forward's shift stays within this multiple of the configured one.
-ADAPT_LIMIT = 3.0
-
-
-@dataclass(frozen=True)
-class Compensation(Settings):
-    """The compensations' settings: what :class:`~pfh_ros.compensated_servo.CompensatedServo`
-    adds to the servo."""
-
-    friction: str = param(
-        "none: no friction compensation; coulomb: the seal's Coulomb friction fed forward "
-        "along the reference's velocity",
-        choices=FRICTIONS,
-    )
-    friction_velocity_band: float = param(
-        "small-velocity band of the friction feed-forward's smooth sign",
-        "m/s",
-        minimum=1e-9,
-        maximum=10.0,
-    )
-    friction_adaptation: float = param(
-        "rate at which the friction feed-forward learns the friction from the error along the "
-        "motion; 0 = as configured",
-        "1/s",
-        minimum=0.0,
-        maximum=10000.0,
-    )
-    friction_error_gain: float = param(
-        "the tracking error times this is added to the reference's velocity in the friction "
-        "feed-forward's sign: at rest it pushes toward the target",
-        "1/s",
-        minimum=0.0,
-        maximum=100000.0,
-    )
-    mode_filter_damping: float = param(
-        "damping ratio of the mode filter's poles at the model's lowest mode, on the feedback; "
-        "0 = no filter",
-        minimum=0.0,
-        maximum=2.0,
-    )
-
-
-#: The same by name (derived from :class:`Compensation`).
-COMPENSATION_SPECS = Compensation.specs()
-#: No compensation: the servo as :class:`~pfh_ros.servo.Servo` runs it.
-NO_COMPENSATION = Compensation("none", 1e-3, 0.0, 0.0, 0.0)

@@ -13,7 +13,8 @@ gains are the same for every stage. Per sample ``k`` (step
     e = r - y
     D = (T_f*D - k_d*(y - y_prev)) / (T_f + dt)              derivative on the measurement
     I = I + k_i*dt*e                                         (not while saturated deeper)
-    w = F + k_p*e + I + D,   F = r+ + (k_d + 2*zeta/w_n)*v+ + a+/w_n^2     (the feed-forward)
+    w = F + f + N(z)*(k_p*e + I + D),   F = r+ + (k_d + 2*zeta/w_n)*v+ + a+/w_n^2
+    f = c*F_c*tanh((v+ + l*e)/v_b)                           (the seal's friction)
     V = slew(clamp(H^-1(w / K), v_min, v_max))               K: static gain (m/V)
 
 The voltage applied over the step comes from the sample's measurement and shows at the next
@@ -23,16 +24,22 @@ reference's velocity ``v+``, is fed forward. With ``inverse_dynamics`` the feed-
 inverts the model's lowest mode (natural frequency ``w_n``, damping ratio ``zeta``): without
 it, a drive of the realistic preset rings at its 50 Hz output mode. Anti-windup ``conditional``
 stops the integrator while the output is limited and the error drives it further into the
-limit. Switching on is bumpless: :meth:`Servo.start` sets the integrator so that the first
-output is the voltage applied then.
+limit. With ``friction: coulomb`` the seal's Coulomb friction ``F_c`` is fed forward, ``c``
+the stage's compliance to a force on the output piston, ``v_b`` the small-velocity band, ``l``
+(``friction_error_gain``) the error's share that pushes a stage stuck at rest toward its
+target, and the shift learnt from the error along the motion with ``friction_adaptation``
+(:class:`~pfh_ros.compensation.CoulombFeedforward`); with ``mode_filter_damping`` > 0 the
+feedback passes the mode filter N at the model's lowest mode
+(:func:`~pfh_ros.compensation.mode_filter`). Switching on is bumpless: :meth:`Servo.start`
+sets the integrator so that the first output is the voltage applied then.
 
 :class:`ServoController` adds what the device needs around it: the reference (a
 :class:`~pfh_ros.trajectory.MotionProfile` toward a position target or a
 :class:`~pfh_ros.trajectory.InterpolatedTrajectory`), targets clamped to the reachable
 stroke, and counters.
 The settings are :class:`ServoSettings` (ROS parameters ``servo.*``), their defaults in
-``config/actuator.yaml``, tuned at 1 kHz to be stable on the paper's model and on the
-realistic preset.
+``config/actuator.yaml`` (designed by ``pfh-tune`` on the paper's model) and
+``config/actuator_realistic.yaml`` (by ``pfh-tune`` on the realistic preset).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfh_ros.compensation import FRICTIONS, Biquad, CoulombFeedforward, mode_filter
 from pfh_ros.config import ACTUATOR_NODE, ConfigError, node_parameters
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.factory import make_model
@@ -112,6 +120,37 @@ class ServoSettings(Settings):
         minimum=0.0,
         maximum=1.0e6,
     )
+    friction: str = param(
+        "none: no friction compensation; coulomb: the seal's Coulomb friction fed forward "
+        "along the reference's velocity (where the model has it)",
+        choices=FRICTIONS,
+    )
+    friction_velocity_band: float = param(
+        "small-velocity band of the friction feed-forward's smooth sign",
+        "m/s",
+        minimum=1e-9,
+        maximum=10.0,
+    )
+    friction_adaptation: float = param(
+        "rate at which the friction feed-forward learns the friction from the error along the "
+        "motion; 0 = as configured",
+        "1/s",
+        minimum=0.0,
+        maximum=10000.0,
+    )
+    friction_error_gain: float = param(
+        "the tracking error times this is added to the reference's velocity in the friction "
+        "feed-forward's sign: at rest it pushes toward the target",
+        "1/s",
+        minimum=0.0,
+        maximum=100000.0,
+    )
+    mode_filter_damping: float = param(
+        "damping ratio of the mode filter's poles at the model's lowest mode, on the feedback; "
+        "0 = no filter",
+        minimum=0.0,
+        maximum=2.0,
+    )
 
     @property
     def stage_index(self) -> int:
@@ -158,6 +197,24 @@ class Servo:
         mode = model.lowest_mode() if settings.inverse_dynamics else None
         wn, zeta = (mode.angular_frequency, mode.damping_ratio) if mode else (math.inf, 0.0)
         self._damping, self._inertia = 2.0 * zeta / wn, 1.0 / wn**2
+        self.friction: CoulombFeedforward | None = None
+        if settings.friction == "coulomb" and params.seal_coulomb_friction > 0.0:
+            self.friction = CoulombFeedforward.from_params(
+                params,
+                settings.stage,
+                settings.friction_velocity_band,
+                settings.friction_adaptation,
+            )
+        self.filter: Biquad | None = None
+        lowest = model.lowest_mode()
+        sampled = lowest is not None and lowest.angular_frequency * self.dt < 0.9 * math.pi
+        if settings.mode_filter_damping > 0.0 and sampled:
+            self.filter = mode_filter(
+                lowest.angular_frequency,
+                lowest.damping_ratio,
+                settings.mode_filter_damping,
+                self.dt,
+            )
         self.saturated = False
         self.integral = 0.0
         self.derivative = 0.0
@@ -176,6 +233,14 @@ class Servo:
         asked = self.gain * self.compensator.reset(self.voltage)
         feedforward = reference if s.feedforward != "none" else 0.0
         self.integral = asked - feedforward - s.kp * (reference - position)
+        if self.filter is not None:  # the feedback held
+            self.filter.prime(s.kp * (reference - position) + self.integral)
+
+    @property
+    def friction_on(self) -> bool:
+        """Whether the friction feed-forward runs (``friction: coulomb`` and the model has
+        Coulomb friction)."""
+        return self.friction is not None
 
     def update(self, position: float, reference: float, ahead: Reference) -> float:
         """The voltage (V) to apply over the next step, from the measured ``position`` (m),
@@ -194,8 +259,13 @@ class Servo:
         if s.feedforward != "none":
             p, v, a = ahead
             feedforward = p + (s.kd + self._damping) * v + self._inertia * a
-        asked = feedforward + s.kp * error + integral + self.derivative
-        wanted = self.compensator.voltage_for(asked / self.gain)
+            if self.friction is not None:
+                self.friction.learn(error, v, dt)
+                feedforward += self.friction(v + s.friction_error_gain * error)
+        feedback = s.kp * error + integral + self.derivative
+        if self.filter is not None:
+            feedback = self.filter(feedback)
+        wanted = self.compensator.voltage_for((feedforward + feedback) / self.gain)
         low = max(self.v_min, self.voltage - self.slew)
         high = min(self.v_max, self.voltage + self.slew)
         voltage = min(max(wanted, low), high)
@@ -349,15 +419,17 @@ def simulate(
     v_max: float,
     slew_rate_limit: float = 0.0,
     hold: str = "zoh",
+    plant: ActuatorParams | None = None,
 ) -> ServoRun:
-    """The servo on the model, offline: from rest at ``reference[0]``'s voltage through the
-    inverse static gain, following ``reference[k]`` (m at t = k*dt), one step per sample as
-    the device runs it."""
+    """The servo configured with ``params`` on the model of ``plant`` (default: the same
+    parameters), offline: from rest at ``reference[0]``'s voltage through the inverse static
+    gain, following ``reference[k]`` (m at t = k*dt), one step per sample as the device runs
+    it."""
     r = np.asarray(reference, dtype=float)
     if r.ndim != 1 or r.size < 2 or not np.all(np.isfinite(r)):
         raise ValueError("reference: expected a finite 1-D array of at least two samples")
     servo = Servo(settings, params, dt, v_min, v_max, slew_rate_limit)
-    model = make_model(params)
+    model = make_model(plant or params)
     v0 = min(max(r[0] / servo.gain, v_min), v_max)
     stepper = model.discretise(dt, hold).stepper(voltage=v0)
     index = settings.stage_index

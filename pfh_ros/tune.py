@@ -34,12 +34,12 @@ import control
 import numpy as np
 from scipy import optimize
 
-from pfh_ros.compensation import COMPENSATION_SPECS, mode_filter_coefficients
+from pfh_ros.compensation import mode_filter_coefficients
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.servo import reachable_stroke, static_gain
+from pfh_ros.servo import SERVO_SPECS, reachable_stroke, static_gain
 from pfh_ros.settings import Settings, param, shared
 
 #: The friction feed-forward's settings, passed from config/tune.yaml to the servo section.
@@ -70,13 +70,13 @@ class TuneSettings(Settings):
     delay_samples: int = param(
         "samples of computation delay added to the sampled plant's own one", minimum=0, maximum=10
     )
-    mode_filter_damping: float = shared(COMPENSATION_SPECS["mode_filter_damping"])
+    mode_filter_damping: float = shared(SERVO_SPECS["mode_filter_damping"])
     derivative_filter_samples: float = param(
         "time constant of the derivative's filter, in samples", minimum=0.0, maximum=100.0
     )
-    friction_velocity_band: float = shared(COMPENSATION_SPECS["friction_velocity_band"])
-    friction_adaptation: float = shared(COMPENSATION_SPECS["friction_adaptation"])
-    friction_error_gain: float = shared(COMPENSATION_SPECS["friction_error_gain"])
+    friction_velocity_band: float = shared(SERVO_SPECS["friction_velocity_band"])
+    friction_adaptation: float = shared(SERVO_SPECS["friction_adaptation"])
+    friction_error_gain: float = shared(SERVO_SPECS["friction_error_gain"])
     profile_fraction: float = param(
         "share of the stroke the inverse dynamics may ask at the profile's limits",
         minimum=0.0,

@@ -19,6 +19,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pfh_ros.config import config_path
 from pfh_ros.model.params import load_params
 
 pytestmark = pytest.mark.ros
@@ -111,10 +112,9 @@ def ros():
     rclpy.try_shutdown()
 
 
-@pytest.fixture
-def probe(ros):
+def node_probe(*args: str):
     proc = rosutil.start(
-        [rosutil.executable("actuator_node"), "--ros-args", "-p", "realtime_priority:=0"]
+        [rosutil.executable("actuator_node"), "--ros-args", "-p", "realtime_priority:=0", *args]
     )
     p = Probe()
     try:
@@ -124,6 +124,48 @@ def probe(ros):
         p.close()
         status, _, err = rosutil.stop(proc)
         assert status == 0 and "Traceback" not in err, err
+
+
+@pytest.fixture
+def probe(ros):
+    yield from node_probe()
+
+
+@pytest.fixture
+def realistic(ros):
+    """actuator_node on the realistic preset, with the servo its file carries (pfh-tune's)."""
+    yield from node_probe("--params-file", str(config_path("actuator_realistic.yaml")))
+
+
+def test_position_cmd_settles_within_one_percent_on_the_realistic_preset(realistic):
+    realistic.switch(True)
+    target = 6e-3
+    realistic.position.publish(Float64(data=target))
+    realistic.settle(target, 0.01 * target, "the stage within 1 % of 6 mm")
+
+
+def test_a_trajectory_is_tracked_within_two_percent_on_the_realistic_preset(realistic):
+    realistic.switch(True)
+    realistic.position.publish(Float64(data=3e-3))
+    realistic.settle(3e-3, 0.01 * 3e-3, "the stage at 3 mm")
+    msg = JointTrajectory(joint_names=["pha"])
+    msg.points = [
+        JointTrajectoryPoint(
+            positions=[7e-3],
+            velocities=[0.0],
+            time_from_start=Duration(sec=0, nanosec=400_000_000),
+        )
+    ]
+    start = len(realistic.references)
+    realistic.trajectory.publish(msg)
+    realistic.settle(7e-3, 0.01 * 7e-3, "the stage at 7 mm")
+    # the reference and the stage are published with the same stamp each sample; the tracking
+    # as pfh-analyze reports it: the RMS error over the move as a share of its range (the
+    # largest, at the breakaway from stiction, is about 3 %: docs/servo.md)
+    positions = dict(realistic.joints)
+    errors = [x - positions[t] for t, x, _ in realistic.references[start:] if t in positions]
+    assert len(errors) > 400
+    assert math.sqrt(sum(e * e for e in errors) / len(errors)) < 0.02 * 4e-3
 
 
 def test_position_cmd_settles_within_one_percent(probe):

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from pfh_ros.compensated_servo import CompensatedServo, simulate
 from pfh_ros.compensation import (
     ADAPT_LIMIT,
-    NO_COMPENSATION,
     Biquad,
     CoulombFeedforward,
     mode_filter_coefficients,
@@ -21,7 +19,7 @@ from pfh_ros.compensation import (
 )
 from pfh_ros.config import config_path
 from pfh_ros.model.params import load_params
-from pfh_ros.servo import load_servo_settings
+from pfh_ros.servo import Servo, load_servo_settings, simulate
 
 PAPER = load_params()
 #: One body on the stack: the paper's model with a 2 g output piston, its seal's Coulomb and
@@ -32,8 +30,17 @@ COULOMB_PLANT = PAPER.replace(
 )
 DT = 1e-3
 #: Feed-forward only: the steady error is what the feed-forward leaves.
-OPEN = load_servo_settings().replace(kp=0.0, ki=0.0, kd=0.0, feedforward="static")
-COULOMB = NO_COMPENSATION.replace(friction="coulomb", friction_velocity_band=1e-4)
+OPEN = load_servo_settings().replace(
+    kp=0.0,
+    ki=0.0,
+    kd=0.0,
+    feedforward="static",
+    friction="none",
+    friction_adaptation=0.0,
+    friction_error_gain=0.0,
+    mode_filter_damping=0.0,
+)
+COULOMB = OPEN.replace(friction="coulomb", friction_velocity_band=1e-4)
 
 
 def by_hand_shift(params) -> float:
@@ -60,11 +67,11 @@ def test_a_coulomb_plant_with_the_exact_feedforward_tracks_a_ramp(speed):
     # r(t + dt) + (2*zeta/w_n)*v + c*F_c*sign(v), applied one sample late, is exactly the
     # input under which the sliding one-body plant sits on the ramp: no steady error.
     reference = ramp(speed)
-    run = simulate(COULOMB_PLANT, OPEN, COULOMB, reference, DT, -1e3, 1e3, hold="foh")
+    run = simulate(COULOMB_PLANT, COULOMB, reference, DT, -1e3, 1e3, hold="foh")
     steady = run.error[-100:]
     assert np.max(np.abs(steady)) < 1e-8 * abs(speed) / 1e-3
     # Without the friction's share the stage lags by c*F_c along the motion.
-    bare = simulate(COULOMB_PLANT, OPEN, NO_COMPENSATION, reference, DT, -1e3, 1e3, hold="foh")
+    bare = simulate(COULOMB_PLANT, OPEN, reference, DT, -1e3, 1e3, hold="foh")
     assert np.mean(bare.error[-100:]) == pytest.approx(
         math.copysign(by_hand_shift(COULOMB_PLANT), speed), rel=1e-4
     )
@@ -76,8 +83,8 @@ def test_the_adaptive_feedforward_learns_another_friction(scale):
     plant = COULOMB_PLANT.replace(seal_coulomb_friction=scale * 0.2)
     learning = COULOMB.replace(friction_adaptation=30.0)
     reference = ramp(20e-3, seconds=1.5)
-    run = simulate(COULOMB_PLANT, OPEN, learning, reference, DT, -1e3, 1e3, plant, "foh")
-    fixed = simulate(COULOMB_PLANT, OPEN, COULOMB, reference, DT, -1e3, 1e3, plant, "foh")
+    run = simulate(COULOMB_PLANT, learning, reference, DT, -1e3, 1e3, hold="foh", plant=plant)
+    fixed = simulate(COULOMB_PLANT, COULOMB, reference, DT, -1e3, 1e3, hold="foh", plant=plant)
     missed = abs(scale - 1.0) * by_hand_shift(COULOMB_PLANT)
     assert np.max(np.abs(fixed.error[-100:])) == pytest.approx(missed, rel=1e-4)
     assert np.max(np.abs(run.error[-100:])) < 1e-6 * missed
@@ -95,10 +102,11 @@ def test_the_adaptation_stays_within_its_limit():
 
 def test_no_friction_compensation_where_none_is_configured():
     realistic = load_params(config_path("actuator_realistic.yaml"))
-    settings = load_servo_settings()
-    assert CompensatedServo(settings, COULOMB, realistic, DT, 0.0, 150.0).friction_on
-    assert not CompensatedServo(settings, NO_COMPENSATION, realistic, DT, 0.0, 150.0).friction_on
-    assert not CompensatedServo(settings, COULOMB, PAPER, DT, 0.0, 150.0).friction_on
+    assert Servo(COULOMB, realistic, DT, 0.0, 150.0).friction_on
+    assert not Servo(OPEN, realistic, DT, 0.0, 150.0).friction_on
+    assert not Servo(COULOMB, PAPER, DT, 0.0, 150.0).friction_on
+    # The realistic preset's own servo section switches it on.
+    assert load_servo_settings(config_path("actuator_realistic.yaml")).friction == "coulomb"
 
 
 @pytest.mark.parametrize("frequency_hz, damping, target", [(48.0, 0.35, 0.7), (200.0, 0.05, 1.0)])

@@ -99,7 +99,10 @@ def test_anti_windup_bounds_the_overshoot():
     r[0] = 5e-3
     errors = {}
     for mode in ("conditional", "none"):
-        run = simulate(PAPER, pid(anti_windup=mode), r, DT, 0.0, 150.0)
+        # An integrator slow enough (20/s) that what it winds up takes longer than 200 ms to
+        # unwind; the default's 700/s unwinds it in less.
+        settings = pid(anti_windup=mode, kp=0.1, ki=20.0, kd=5e-4)
+        run = simulate(PAPER, settings, r, DT, 0.0, 150.0)
         errors[mode] = np.max(np.abs(run.error[700:])) / 5e-3
         assert run.voltage.max() == 150.0
     assert errors["conditional"] < 0.05
@@ -169,12 +172,15 @@ def test_static_gain_is_the_models():
     np.testing.assert_allclose(static_gain(loaded, "psa") * 100.0, position[0], rtol=1e-9)
 
 
-@pytest.mark.parametrize("params", [PAPER, REALISTIC], ids=["paper", "realistic"])
-def test_defaults_settle_a_step(params):
-    """The default gains are stable on both models: a 2 mm step settles within 1 %."""
+@pytest.mark.parametrize(
+    "files", [(), (config_path("actuator_realistic.yaml"),)], ids=["paper", "realistic"]
+)
+def test_defaults_settle_a_step(files):
+    """The servo each file configures (actuator.yaml's, the realistic preset's own) is stable
+    on its model: a 2 mm step settles within 1 %."""
     r = np.full(3000, 6e-3)
     r[:10] = 4e-3
-    run = simulate(params, DEFAULTS, r, DT, 0.0, 150.0)
+    run = simulate(load_params(*files), load_servo_settings(*files), r, DT, 0.0, 150.0)
     assert np.all(np.isfinite(run.position))
     assert np.max(np.abs(run.error[-500:])) < 0.01 * 2e-3
 
