@@ -8,6 +8,12 @@ nothing else, between marker lines::
     ...
     <!-- end params -->
 
+The diagnostics' values likewise, from their tables (:func:`diagnostics_tables`)::
+
+    <!-- diagnostics: actuator -->
+    ...
+    <!-- end diagnostics -->
+
 ``python -m pfh_ros.docs`` rewrites every marked section of a checkout's ``docs/``;
 ``--check`` changes nothing and exits 1 naming each section that is out of date. The tables
 registered here (:func:`tables`) also say which schema covers each key of each config file,
@@ -40,6 +46,9 @@ from pfh_ros.config import (
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 SECTION = re.compile(
     r"(<!-- params: (?P<file>\S+) (?P<name>\S+) -->\n)(?P<body>.*?)(<!-- end params -->)", re.S
+)
+DIAGNOSTICS = re.compile(
+    r"(<!-- diagnostics: (?P<name>\S+) -->\n)(?P<body>.*?)(<!-- end diagnostics -->)", re.S
 )
 _KIND = {float: "double", int: "integer", bool: "bool", str: "string"}
 
@@ -147,6 +156,20 @@ def render(table: Table) -> str:
     return "\n".join(rows) + "\n"
 
 
+def diagnostics_tables() -> dict[str, Sequence[tuple[str, str]]]:
+    """Every diagnostics table: its values, ``(key, meaning)``, by name."""
+    from pfh_ros.drive.diagnostics import VALUES
+
+    return {"actuator": VALUES}
+
+
+def render_diagnostics(values: Sequence[tuple[str, str]]) -> str:
+    """The Markdown rows of a diagnostics table: key, meaning."""
+    rows = ["| key | meaning |", "|---|---|"]
+    rows += [f"| `{key}` | {_cell(meaning)} |" for key, meaning in values]
+    return "\n".join(rows) + "\n"
+
+
 def refresh(text: str, known: Mapping[tuple[str, str], Table]) -> str:
     """``text`` with every marked section's body made anew; an unknown marker is an error."""
 
@@ -156,7 +179,13 @@ def refresh(text: str, known: Mapping[tuple[str, str], Table]) -> str:
             raise KeyError(f"no table {match['file']} {match['name']}")
         return match.group(1) + render(table) + match.group(5)
 
-    return SECTION.sub(body, text)
+    def diagnostics(match: re.Match[str]) -> str:
+        values = diagnostics_tables().get(match["name"])
+        if values is None:
+            raise KeyError(f"no diagnostics table {match['name']}")
+        return match.group(1) + render_diagnostics(values) + match.group(4)
+
+    return DIAGNOSTICS.sub(diagnostics, SECTION.sub(body, text))
 
 
 def stale(folder: Path = DOCS) -> list[str]:

@@ -7,7 +7,7 @@ import re
 import pytest
 from support import REPO
 
-from pfh_ros.docs import SECTION, config_values, stale, tables
+from pfh_ros.docs import DIAGNOSTICS, SECTION, config_values, diagnostics_tables, stale, tables
 
 #: The file whose schema an overlay's keys belong to.
 OVERLAYS = {"actuator_realistic.yaml": "actuator.yaml"}
@@ -36,6 +36,13 @@ def test_every_table_is_in_the_docs():
     for path in (REPO / "docs").glob("*.md"):
         shown |= {(m["file"], m["name"]) for m in SECTION.finditer(path.read_text())}
     assert {(t.file, t.name) for t in tables()} <= shown
+
+
+def test_every_diagnostics_table_is_in_the_docs():
+    shown = set()
+    for path in (REPO / "docs").glob("*.md"):
+        shown |= {m["name"] for m in DIAGNOSTICS.finditer(path.read_text())}
+    assert set(diagnostics_tables()) <= shown
 
 
 def test_no_file_points_outside_the_repository():
