@@ -9,8 +9,8 @@ model to exactly that instant (to one step), so a late wake-up steps through the
 missed instead of stretching time. Its parts are in :mod:`pfh_ros.drive`, the diagnostics
 and their OK/WARN/ERROR rules in :mod:`pfh_ros.drive.diagnostics`.
 
-Times are integer nanoseconds on the caller's clock; everything else is SI.
-The node's settings are :class:`DeviceSettings`; their defaults live in ``config/actuator.yaml``.
+Times are integer nanoseconds on the caller's clock; everything else is SI. The node's
+settings are :class:`DeviceSettings`; their defaults live in ``config/actuator.yaml``.
 """
 
 from __future__ import annotations
@@ -263,11 +263,6 @@ class Device:
         """The servo's settings (None: no servo available)."""
         return self.servo.settings
 
-    @property
-    def enabled(self) -> bool:
-        """Whether the drive is enabled."""
-        return self.drive.enabled
-
     # -- commands and modes -------------------------------------------------------------------
 
     def command(self, voltage: float, now_ns: int) -> Outcome:
@@ -288,11 +283,6 @@ class Device:
             self._start_servo()
         self.drive.enabled = bool(enabled)
 
-    @property
-    def servo_on(self) -> bool:
-        """Whether the servo drives the stage (else the voltage command does)."""
-        return self.servo.on
-
     def set_servo(self, on: bool) -> None:
         """Servo mode on (the servo takes over bumplessly, holding the present position) or off
         (the voltage applied now becomes the command: the stage stays where it is)."""
@@ -305,18 +295,10 @@ class Device:
             self.drive.command = self._stepper.voltage
 
     def _start_servo(self) -> None:
-        s, clock = self.settings, self.clock
+        clock = self.clock
         origin = clock.stamp(clock.step) if clock.started else 0
-        self.servo.start(
-            self.params,
-            s.period,
-            s.v_min,
-            s.v_max,
-            s.slew_rate_limit,
-            origin,
-            self._measured(),
-            self._stepper.voltage,
-        )
+        position = self._measured()
+        self.servo.start(self.params, self.settings, origin, position, self._stepper.voltage)
 
     def _measured(self) -> float:
         """The servoed stage's position as its sensor reads it (m, noise included)."""

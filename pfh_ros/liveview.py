@@ -1,5 +1,6 @@
-"""What the live view computes, without ROS: the frames of a URDF's links from joint
-positions, the per-channel throttle, and whether a host name stays on this machine.
+"""What the live view computes, without ROS: the URDF to serve, the frames of its links from
+joint positions (as Foxglove FrameTransforms), the per-channel throttle, and whether a host
+name stays on this machine.
 
 foxglove_node (:mod:`pfh_ros.nodes.foxglove_node`) serves these to the Foxglove app. The stages
 move by micrometres (the stack's 20 µm) up to centimetres (the piston's 10 mm); a scale per
@@ -11,12 +12,19 @@ from __future__ import annotations
 import ipaddress
 import math
 import xml.etree.ElementTree as ElementTree
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+
+from foxglove import messages
+
+from pfh_ros.config import ConfigError, config_path
 
 Vector = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]  # x, y, z, w
 
+#: The package's robot description (``urdf/``).
+URDF = "pfh_actuator.urdf"
 _MOVING = ("prismatic", "revolute", "continuous")
 _KINDS = _MOVING + ("fixed", "floating", "planar")
 
@@ -154,6 +162,37 @@ def frames(
                 rotation = _multiply(rotation, turn)
         result.append(Frame(joint.parent, joint.child, translation, rotation))
     return result
+
+
+def frame_transforms(links: Sequence[Frame], stamp_ns: int) -> messages.FrameTransforms:
+    """The frames as the Foxglove message the 3D panel reads, stamped ``stamp_ns``."""
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    return messages.FrameTransforms(
+        transforms=[
+            messages.FrameTransform(
+                timestamp=messages.Timestamp(sec, nsec),
+                parent_frame_id=f.parent,
+                child_frame_id=f.child,
+                translation=messages.Vector3(
+                    x=f.translation[0], y=f.translation[1], z=f.translation[2]
+                ),
+                rotation=messages.Quaternion(
+                    x=f.rotation[0], y=f.rotation[1], z=f.rotation[2], w=f.rotation[3]
+                ),
+            )
+            for f in links
+        ]
+    )
+
+
+def description_path(file_name: str) -> Path:
+    """The URDF to serve: ``file_name``, or the package's when it is empty."""
+    if not file_name:
+        return config_path(URDF, kind="urdf")
+    path = Path(file_name).expanduser()
+    if not path.is_file():
+        raise ConfigError("robot_description_file", f"{file_name!r}: no such file")
+    return path
 
 
 class RateLimiter:

@@ -21,14 +21,10 @@ from __future__ import annotations
 import mmap
 import os
 import re
-import struct
 from dataclasses import dataclass, field
-from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-from mcap.data_stream import ReadDataStream, RecordBuilder
-from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
@@ -41,13 +37,14 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import breakup_chunk
 from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
 from pfh_ros.bag import metadata as md
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.reader import READ_ERRORS, BagReader, one_line, summary_crc_error
+from pfh_ros.bag.records import Bytes, Damage, chunk_at, next_chunk, record_at
 from pfh_ros.bag.writer import RESERVE_NAME
 
 _COMPRESSIONS = {
@@ -56,12 +53,6 @@ _COMPRESSIONS = {
     "": CompressionType.NONE,
 }
 _MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEAD = struct.Struct("<BQ")
-#: A chunk's fixed fields after its record head: start and end time, uncompressed size and
-#: CRC, then the length of the compression name.
-_CHUNK_FIXED = struct.Struct("<QQQII")
-#: The bytes of a file as the walk reads them: in memory or mapped.
-_Bytes = bytes | mmap.mmap
 
 
 @dataclass
@@ -143,72 +134,6 @@ class _Salvage:
     footer: bool = False
 
 
-class _Damage(Exception):
-    """A record that cannot be read where the walk stands."""
-
-
-def _record_at(data: _Bytes, pos: int) -> tuple[Any, int]:
-    """The record starting at ``pos`` and the offset after it; _Damage if it does not parse
-    or its length field disagrees with what it holds."""
-    if pos + _RECORD_HEAD.size > len(data):
-        raise _Damage("an incomplete record at the end of the file")
-    opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-    end = pos + _RECORD_HEAD.size + length
-    if end > len(data):
-        raise _Damage(f"a record of {length} bytes runs past the end of the file")
-    if opcode not in Opcode.__members__.values():
-        raise _Damage(f"unknown record type {opcode:#04x}")
-    try:
-        reader = StreamReader(
-            BytesIO(data[pos:end]), skip_magic=True, emit_chunks=True, record_size_limit=None
-        )
-        record = next(reader.records)
-        builder = RecordBuilder()
-        record.write(builder)
-    except (*READ_ERRORS, StopIteration) as error:
-        raise _Damage(one_line(error)) from None
-    if len(builder.end()) != end - pos:
-        raise _Damage(f"the length field of a {type(record).__name__} record is wrong")
-    return record, end
-
-
-def _chunk_at(data: _Bytes, pos: int) -> tuple[Chunk, list[Any], int] | None:
-    """The chunk whose record starts at ``pos`` (its type byte not trusted), decompressed and
-    checked against its CRC: ``(chunk, records, end)``, or None."""
-    head = pos + _RECORD_HEAD.size
-    if head + _CHUNK_FIXED.size > len(data):
-        return None
-    _, length = _RECORD_HEAD.unpack_from(data, pos)
-    *_, name_length = _CHUNK_FIXED.unpack_from(data, head)
-    if name_length > 4 or length > len(data) - head:
-        return None
-    try:
-        stream = ReadDataStream(BytesIO(data[head : head + length]))
-        chunk = Chunk.read(stream)
-        if stream.count != length or chunk.uncompressed_crc == 0:
-            return None
-        return chunk, breakup_chunk(chunk, validate_crc=True), head + length
-    except READ_ERRORS:
-        return None
-
-
-def _next_chunk(data: _Bytes, start: int, known: set[int]) -> int | None:
-    """The first offset from ``start`` where an intact chunk starts (a chunk offset of an
-    intact summary, or a chunk record found by its type byte that passes its CRC)."""
-    ahead = sorted(o for o in known if o >= start)
-    pos = start
-    while pos < len(data):
-        candidate = data.find(bytes([Opcode.CHUNK]), pos)
-        if ahead and (candidate < 0 or ahead[0] <= candidate):
-            return ahead[0]
-        if candidate < 0:
-            return None
-        if _chunk_at(data, candidate) is not None:
-            return candidate
-        pos = candidate + 1
-    return ahead[0] if ahead else None
-
-
 def _intact_summary(path: Path) -> Summary | None:
     """The summary of ``path`` if it is there and matches its CRC, else None."""
     try:
@@ -221,7 +146,7 @@ def _intact_summary(path: Path) -> Summary | None:
         return None
 
 
-def _scan(path: Path, data: _Bytes) -> tuple[_Salvage, FileRepair]:
+def _scan(path: Path, data: Bytes) -> tuple[_Salvage, FileRepair]:
     """Walk ``data`` (the bytes of ``path``) and keep everything intact; see the module
     docstring."""
     found, result = _Salvage(), FileRepair(path)
@@ -266,15 +191,15 @@ def _scan(path: Path, data: _Bytes) -> tuple[_Salvage, FileRepair]:
     pos = len(_MAGIC)
     while pos < len(data) and not found.footer:
         try:
-            record, end = _record_at(data, pos)
-        except _Damage as damage:
-            salvaged = pos in indexes and _chunk_at(data, pos)
+            record, end = record_at(data, pos)
+        except Damage as damage:
+            salvaged = pos in indexes and chunk_at(data, pos)
             if salvaged:  # an intact chunk under a damaged record head
                 seen.add(pos)
                 keep(salvaged[1])
                 pos = salvaged[2]
                 continue
-            resume = _next_chunk(data, pos + 1, indexes.keys() - seen)
+            resume = next_chunk(data, pos + 1, indexes.keys() - seen)
             pending = None
             drop(pos, str(damage), end=resume if resume is not None else len(data))
             if resume is None:
@@ -309,7 +234,7 @@ def _scan(path: Path, data: _Bytes) -> tuple[_Salvage, FileRepair]:
                 found.footer = True
         pos = end
     for offset in sorted(indexes.keys() - seen):  # chunks the walk could not reach
-        salvaged = _chunk_at(data, offset)
+        salvaged = chunk_at(data, offset)
         if salvaged:
             keep(salvaged[1])
         else:

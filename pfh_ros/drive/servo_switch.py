@@ -12,6 +12,7 @@ from typing import Any
 
 from pfh_ros.drive.diagnostics import Counters
 from pfh_ros.drive.outcome import Outcome
+from pfh_ros.drive.path import Limits
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import ServoController, ServoSettings
 from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint
@@ -35,17 +36,18 @@ class ServoSwitch:
     def start(
         self,
         params: ActuatorParams,
-        dt: float,
-        v_min: float,
-        v_max: float,
-        slew_rate_limit: float,
+        limits: Limits,
         origin_ns: int,
         position: float,
         voltage: float,
     ) -> None:
-        """(Re)start the servo bumplessly at the measured ``position`` (m) with ``voltage``
-        (V) applied, its time 0 at the clock's ``origin_ns``."""
-        self.controller = ServoController(self.settings, params, dt, v_min, v_max, slew_rate_limit)
+        """(Re)start the servo on the model of ``params`` within the drive's ``limits``,
+        bumplessly at the measured ``position`` (m) with ``voltage`` (V) applied, its time 0
+        at the clock's ``origin_ns``."""
+        dt, v_min, v_max = 1.0 / limits.rate_hz, limits.v_min, limits.v_max
+        self.controller = ServoController(
+            self.settings, params, dt, v_min, v_max, limits.slew_rate_limit
+        )
         self.origin_ns = origin_ns
         self.controller.start(position, voltage, 0.0)
 

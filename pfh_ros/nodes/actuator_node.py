@@ -429,7 +429,7 @@ class ActuatorNode(Node):
             return
         with self._lock:
             self._device.reconfigure(params, settings, servo)
-            if servo is not None and servo.enabled != self._device.servo_on:
+            if servo is not None and servo.enabled != self._device.servo.on:
                 self._device.set_servo(servo.enabled)
             self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
             self._reference_bytes = reference_bytes(self._servoed_joint())

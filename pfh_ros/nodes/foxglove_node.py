@@ -31,12 +31,10 @@ import queue
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import foxglove
 from foxglove.channels import FrameTransformsChannel
-from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from foxglove.websocket import Capability, ChannelView, Client, ClientChannel, ServerListener
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -47,8 +45,16 @@ from std_msgs.msg import Float64, String
 from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.bag import BagError, message_definition
-from pfh_ros.config import FOXGLOVE_NODE, ConfigError, ParamSpec, config_path
-from pfh_ros.liveview import RateLimiter, UrdfError, frames, is_loopback, parse_joints
+from pfh_ros.config import FOXGLOVE_NODE, ConfigError, ParamSpec
+from pfh_ros.liveview import (
+    RateLimiter,
+    UrdfError,
+    description_path,
+    frame_transforms,
+    frames,
+    is_loopback,
+    parse_joints,
+)
 from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.common import (
     POLL_SPECS,
@@ -67,7 +73,6 @@ from pfh_ros.nodes.common import (
 from pfh_ros.settings import Settings, param, shared
 
 CONFIG = "foxglove.yaml"
-URDF = "pfh_actuator.urdf"
 DESCRIPTION_TOPIC = "/robot_description"
 FRAMES_TOPIC = "/tf"
 #: The message encoding of the bridged channels and the one accepted from clients.
@@ -179,16 +184,6 @@ class _Listener(ServerListener):
 
     def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
         self._post(self._node.client_message, client.id, client_channel_id, data)
-
-
-def description_path(file_name: str) -> Path:
-    """The URDF to serve: ``file_name``, or the package's when it is empty."""
-    if not file_name:
-        return config_path(URDF, kind="urdf")
-    path = Path(file_name).expanduser()
-    if not path.is_file():
-        raise ConfigError("robot_description_file", f"{file_name!r}: no such file")
-    return path
 
 
 class FoxgloveNode(Node):
@@ -405,24 +400,8 @@ class FoxgloveNode(Node):
             joints = deserialize_message(data, JointState)
             positions = dict(zip(joints.name, joints.position, strict=False))
             stamp = joints.header.stamp.sec * 1_000_000_000 + joints.header.stamp.nanosec
-        sec, nsec = divmod(stamp, 1_000_000_000)
         self._frames_channel.log(
-            FrameTransforms(
-                transforms=[
-                    FrameTransform(
-                        timestamp=Timestamp(sec, nsec),
-                        parent_frame_id=f.parent,
-                        child_frame_id=f.child,
-                        translation=Vector3(
-                            x=f.translation[0], y=f.translation[1], z=f.translation[2]
-                        ),
-                        rotation=Quaternion(
-                            x=f.rotation[0], y=f.rotation[1], z=f.rotation[2], w=f.rotation[3]
-                        ),
-                    )
-                    for f in frames(self._joints, positions, self._scales)
-                ]
-            )
+            frame_transforms(frames(self._joints, positions, self._scales), stamp)
         )
 
     # Client publishing
