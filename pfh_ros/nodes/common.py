@@ -6,7 +6,7 @@ core also validates against (list parameters included); their default values com
 node's installed YAML in ``config/``, and ``--ros-args --params-file`` overrides them as usual.
 Beside them: :class:`NotSpun`, the callback group of subscriptions a node's own thread takes
 from, and :func:`drain`, which takes their messages (the one place that touches rclpy's
-subscription handles) with :func:`receive`, the loop of a receive thread;
+subscription handles) in a :class:`Receiver`, a node's receive thread;
 :func:`undeclared_overrides`, the parameters given to a node that it does not declare;
 :func:`message_class`, a message type's Python class from its name; and :func:`adapted_qos`,
 rosbag2's rule for a QoS that matches every publisher of a topic.
@@ -207,21 +207,53 @@ POLL_SPECS: dict[str, ParamSpec] = {
 }
 
 
-def receive(
-    stop: threading.Event, take_all: Callable[[], int], poll_period: float, idle_poll_period: float
-) -> None:
-    """The loop of a receive thread, until ``stop`` is set: ``take_all()`` (how many messages
-    it took, e.g. by :func:`drain`) again at once while it takes some; else a sleep of
-    ``poll_period``, doubling up to ``idle_poll_period`` while nothing arrives. An executor
-    hands over one message per wake-up and falls behind at 10 kHz; this takes every queue
-    empty per pass."""
-    sleep = poll_period
-    while not stop.is_set():
-        if take_all():
-            sleep = poll_period
-        else:
-            time.sleep(sleep)
-            sleep = min(2.0 * sleep, max(poll_period, idle_poll_period))
+class Receiver:
+    """A node's receive thread: the node makes the subscriptions it takes from in
+    :attr:`group` (never run by the executor); from :meth:`start` to :meth:`stop` the thread
+    calls ``take_all()`` (how many messages it took, by :func:`drain`) again at once while it
+    takes some, else sleeps ``poll_period``, doubling up to ``idle_poll_period`` while nothing
+    arrives. An executor hands over one message per wake-up and falls behind at 10 kHz; this
+    takes every queue empty per pass. With ``last_take``, :meth:`stop` lets the thread take
+    once more what arrived while it slept. A :class:`SubscriptionClosed` ends the thread."""
+
+    def __init__(
+        self,
+        name: str,
+        take_all: Callable[[], int],
+        poll_period: float,
+        idle_poll_period: float,
+        last_take: bool = False,
+    ):
+        self.group = NotSpun()
+        self._take_all = take_all
+        self._periods = poll_period, max(poll_period, idle_poll_period)
+        self._last_take = last_take
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        """End the thread (after its last take) and wait for it."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def _run(self) -> None:
+        fast, slow = self._periods
+        sleep = fast
+        try:
+            while not self._stop.is_set():
+                if self._take_all():
+                    sleep = fast
+                else:
+                    time.sleep(sleep)
+                    sleep = min(2.0 * sleep, slow)
+            if self._last_take:
+                self._take_all()
+        except SubscriptionClosed:  # shutting down: nothing more to take
+            self._stop.set()
 
 
 def message_class(type_name: str) -> type:

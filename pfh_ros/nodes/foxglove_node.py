@@ -58,15 +58,13 @@ from pfh_ros.liveview import (
 from pfh_ros.model.names import STAGES
 from pfh_ros.nodes.common import (
     POLL_SPECS,
-    NotSpun,
-    SubscriptionClosed,
+    Receiver,
     adapted_qos,
     config_defaults,
     declare_from_specs,
     declare_settings,
     drain,
     message_class,
-    receive,
     run,
     trigger,
 )
@@ -225,7 +223,12 @@ class FoxgloveNode(Node):
         self._description_due = False
         self._client_publishers: dict[str, Publisher] = {}
         self._client_channels: dict[tuple[int, int], Publisher] = {}
-        self._not_spun = NotSpun()
+        self._receiver = Receiver(
+            "foxglove-rx",
+            self._take_all,
+            self.settings.poll_period,
+            self.settings.idle_poll_period,
+        )
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
         self._wake = self.create_guard_condition(self._run_calls)
 
@@ -259,10 +262,6 @@ class FoxgloveNode(Node):
             f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
             f"(open {self.server.app_url()})"
         )
-        self._stop = threading.Event()
-        self._receiver = threading.Thread(
-            target=self._receive_loop, name="foxglove-rx", daemon=True
-        )
         self._receiver.start()
         self._discover()
         self.create_timer(self.settings.discovery_period, self._discover)
@@ -270,8 +269,7 @@ class FoxgloveNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the server and the receive thread, then destroy the node."""
-        self._stop.set()
-        self._receiver.join()
+        self._receiver.stop()
         self.server.stop()
         super().destroy_node()
 
@@ -347,7 +345,7 @@ class FoxgloveNode(Node):
                     bridged.topic,
                     lambda *_: None,
                     adapted_qos(offers, self.settings.queue_depth),
-                    callback_group=self._not_spun,
+                    callback_group=self._receiver.group,
                     raw=True,
                 )
                 with self._lock:
@@ -357,25 +355,13 @@ class FoxgloveNode(Node):
                     subscription, bridged.subscription = bridged.subscription, None
                 self.destroy_subscription(subscription)
 
-    def _receive_loop(self) -> None:
-        receive(
-            self._stop,
-            self._take_all,
-            self.settings.poll_period,
-            self.settings.idle_poll_period,
-        )
-
     def _take_all(self) -> int:
         with self._lock:
-            try:
-                return sum(
-                    drain(b.subscription, lambda data, info, b=b: self._forward(b, data, info))
-                    for b in self._bridged.values()
-                    if b.subscription is not None
-                )
-            except SubscriptionClosed:  # shutting down: nothing more to take
-                self._stop.set()
-                return 0
+            return sum(
+                drain(b.subscription, lambda data, info, b=b: self._forward(b, data, info))
+                for b in self._bridged.values()
+                if b.subscription is not None
+            )
 
     def _forward(self, bridged: _Bridged, data: bytes, info: dict[str, Any]) -> None:
         """One message taken (under the lock): to the channel's watchers, within its rate."""

@@ -18,6 +18,7 @@ ERROR in ``/diagnostics``; what reached the disk can be completed with ``pfh-bag
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -42,14 +43,13 @@ from pfh_ros.config import RECORDER_NODE
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN
 from pfh_ros.nodes.common import (
     POLL_SPECS,
-    NotSpun,
+    Receiver,
     SubscriptionClosed,
     adapted_qos,
     config_defaults,
     declare_settings,
     drain,
     message_class,
-    receive,
     run,
 )
 from pfh_ros.settings import Settings, param, shared
@@ -168,7 +168,14 @@ class RecorderNode(Node):
         self._recorder = Recorder(options, self.get_fully_qualified_name())
         self._lock = threading.Lock()
         self._refused: set[str] = set()
-        self._not_spun = NotSpun()
+        # every message received is kept: the last take gets what came while it slept
+        self._receiver = Receiver(
+            "recorder-rx",
+            self._take_all,
+            self.settings.poll_period,
+            self.settings.idle_poll_period,
+            last_take=True,
+        )
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for name, action in (
@@ -182,10 +189,6 @@ class RecorderNode(Node):
             ok, message = self.start()
             if not ok:
                 self.get_logger().error(message)
-        self._stop_event = threading.Event()
-        self._receiver = threading.Thread(
-            target=self._receive_loop, name="recorder-rx", daemon=True
-        )
         self._receiver.start()
         self._discover()
         self.create_timer(self.settings.discovery_period, self._discover)
@@ -227,8 +230,7 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         """Stop the receive thread after a last take, finish the bag, then destroy the node
         (signals and normal ends alike; a second call has nothing left to do)."""
-        self._stop_event.set()
-        self._receiver.join()
+        self._receiver.stop()
         ok, message = self.stop()
         if ok and self.context.ok():
             self.get_logger().info(message)
@@ -280,7 +282,7 @@ class RecorderNode(Node):
             topic,
             lambda *_: None,
             adapted_qos(offers, self.settings.queue_depth),
-            callback_group=self._not_spun,
+            callback_group=self._receiver.group,
             raw=True,
         )
 
@@ -298,7 +300,8 @@ class RecorderNode(Node):
             return
         replacement = self._subscribe(topic.subscription.msg_type, topic.name, offers)
         with self._lock:
-            self._drain_locked(topic)
+            with contextlib.suppress(SubscriptionClosed):  # shutting down: nothing to take
+                self._drain_locked(topic)
             old, topic.subscription = topic.subscription, replacement
             topic.last_sequence = None
         self.destroy_subscription(old)
@@ -314,15 +317,6 @@ class RecorderNode(Node):
 
     # Messages
 
-    def _receive_loop(self) -> None:
-        receive(
-            self._stop_event,
-            self._take_all,
-            self.settings.poll_period,
-            self.settings.idle_poll_period,
-        )
-        self._take_all()  # what arrived while it slept: every message received is kept
-
     def _take_all(self) -> int:
         with self._lock:
             return sum(self._drain_locked(topic) for topic in self._recorder.topics)
@@ -333,11 +327,7 @@ class RecorderNode(Node):
             if error:
                 self.get_logger().error(f"recording stopped: {error}")
 
-        try:
-            return drain(topic.subscription, store)
-        except SubscriptionClosed:  # shutting down: nothing more to take
-            self._stop_event.set()
-        return 0
+        return drain(topic.subscription, store)
 
     # Other nodes' parameters
 
