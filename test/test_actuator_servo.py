@@ -142,6 +142,13 @@ def test_position_cmd_settles_within_one_percent_on_the_realistic_preset(realist
     target = 6e-3
     realistic.position.publish(Float64(data=target))
     realistic.settle(target, 0.01 * target, "the stage within 1 % of 6 mm")
+    values = realistic.wait(
+        lambda: next(
+            (d for d in reversed(realistic.diagnostics) if d.get("mode") == "servo (pha)"), None
+        ),
+        what="diagnostics in servo mode",
+    )
+    assert values["servo_friction_compensation"] == "on"
 
 
 def test_a_trajectory_is_tracked_within_two_percent_on_the_realistic_preset(realistic):

@@ -90,6 +90,23 @@ def test_targets_beyond_the_stroke_are_clamped_and_counted(settings):
     values = dict(diagnose(device.status(T0 + 301 * MS), None)[2])
     assert values["mode"] == "servo (pha)" and values["clamped_targets"] == "1"
     assert values["servo_saturations"] == str(saturations) == str(c.servo_saturations)
+    # the diagnostics say it: a WARN over the window in which it saturated
+    level, message, _ = diagnose(device.status(T0 + 301 * MS), None)
+    assert level >= WARN and f"servo saturated in {saturations} samples" in message
+    assert values["servo_friction_compensation"] == "off"  # the paper's model: no friction
+
+
+def test_the_diagnostics_say_when_friction_compensation_is_on(settings):
+    realistic = config_path("actuator_realistic.yaml")
+    device = Device(load_params(realistic), settings, load_servo_settings(realistic))
+    ticks(device, 0, 1)
+    values = dict(diagnose(device.status(T0 + MS), None)[2])
+    assert values["servo_friction_compensation"] == values["servo_saturated"] == "none"
+    device.set_servo(True)
+    ticks(device, 1, 20)
+    values = dict(diagnose(device.status(T0 + 21 * MS), None)[2])
+    assert values["servo_friction_compensation"] == "on"
+    assert values["servo_saturated"] == "false"
 
 
 def test_a_trajectory_runs_at_its_times(settings):

@@ -61,6 +61,8 @@ class Status:
     servo_stage: str = ""
     servo_target: float = math.nan
     servo_error: float = math.nan
+    servo_friction: bool = False
+    servo_saturated: bool = False
 
 
 #: Every value of the diagnostics, ``(key, meaning)``, in the order published.
@@ -88,6 +90,11 @@ VALUES: tuple[tuple[str, str], ...] = (
     ("servo_target_m", "the servo's target, or its trajectory's reference (m); none off servo"),
     ("servo_error_m", "reference minus measured position (m); none off servo"),
     ("servo_saturations", "samples whose servo output was limited (voltage range, slew)"),
+    ("servo_saturated", "whether the servo's last output was limited; none off servo"),
+    (
+        "servo_friction_compensation",
+        "on: the seal's Coulomb friction is fed forward (servo.friction); off; none off servo",
+    ),
     ("position_commands", "position targets and trajectories taken"),
     ("clamped_targets", "targets or trajectories clamped to the reachable stroke"),
     ("refused_targets", "targets refused (not finite, not followable, unknown joint, servo off)"),
@@ -107,7 +114,8 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
       samples due were not published.
     - WARN: any sample missed; more than :data:`WARN_LATE_FRACTION` of them published late;
       a command refused (NaN/inf) or clamped; a clock jump; the drive disabled; a voltage
-      refused in servo mode; a position target refused or clamped.
+      refused in servo mode; a position target refused or clamped; the servo's output limited
+      (saturated) in the window.
     - OK otherwise.
     """
     now, before = status.counters, previous.counters if previous is not None else Counters()
@@ -145,6 +153,8 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         warnings.append(f"{window['refused_targets']} position targets refused")
     if window["clamped_targets"]:
         warnings.append(f"{window['clamped_targets']} position targets clamped to the stroke")
+    if window["servo_saturations"]:
+        warnings.append(f"servo saturated in {window['servo_saturations']} samples")
     level = ERROR if errors else WARN if warnings else OK
     message = "; ".join(errors + warnings) or f"running at {achieved:.1f} Hz"
     c = now
@@ -177,6 +187,10 @@ def diagnose(status: Status, previous: Status | None) -> tuple[int, str, list[tu
         "servo_target_m": f"{status.servo_target:.9g}" if servo else "none",
         "servo_error_m": f"{status.servo_error:.6g}" if servo else "none",
         "servo_saturations": str(c.servo_saturations),
+        "servo_saturated": str(status.servo_saturated).lower() if servo else "none",
+        "servo_friction_compensation": ("on" if status.servo_friction else "off")
+        if servo
+        else "none",
         "position_commands": str(c.position_commands),
         "clamped_targets": str(c.clamped_targets),
         "refused_targets": str(c.refused_targets),

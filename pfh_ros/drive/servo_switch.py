@@ -110,4 +110,6 @@ class ServoSwitch:
             servo_stage=servo.settings.stage,
             servo_target=target,
             servo_error=servo.error,
+            servo_friction=servo.servo.friction_on,
+            servo_saturated=servo.servo.saturated,
         )
