@@ -41,6 +41,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import cont2discrete, place_poles
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
@@ -49,9 +50,10 @@ from timing import cpu_seconds, ratio  # noqa: E402
 
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
+from pfh_ros.model.factory import make_model  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
-from pfh_ros.servo import ServoSettings, load_servo_settings, simulate  # noqa: E402
-from pfh_ros.trajectory import MotionProfile  # noqa: E402
+from pfh_ros.servo import Servo, ServoRun, ServoSettings, load_servo_settings, simulate  # noqa: E402
+from pfh_ros.trajectory import MotionProfile, Reference  # noqa: E402
 from pfh_ros.tune import design, load_tune_settings  # noqa: E402
 
 DT = 1e-3
@@ -101,6 +103,46 @@ TODAY = {
 }
 
 
+class Observed(Servo):
+    """The servo with a disturbance observer on the nominal model (the lowest mode at unit
+    static gain, sampled with a zero-order hold, with a constant input disturbance d): an
+    extended-state observer (poles at ``observer_hz``) estimates d from the measurement and
+    the metres asked, and d is taken off what is asked. The comparison the friction
+    feed-forward was chosen against; it wraps the servo's inverse hysteresis (which sees the
+    final demand) and reads the sample's measurement the servo keeps."""
+
+    def __init__(self, settings, params, observer_hz: float):
+        super().__init__(settings, params, DT, V_MIN, V_MAX)
+        mode = make_model(params).lowest_mode()
+        wn, zeta = mode.angular_frequency, mode.damping_ratio
+        a = np.array([[0.0, 1.0], [-wn * wn, -2 * zeta * wn]])
+        b = np.array([[0.0], [wn * wn]])
+        ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), DT)
+        self.f = np.block([[ad, bd], [np.zeros((1, 2)), np.ones((1, 1))]])
+        self.g = np.concatenate([bd[:, 0], [0.0]])
+        poles = np.exp(-2 * np.pi * observer_hz * DT * np.array([1.0, 1.1, 1.2]))
+        self.l = place_poles(self.f.T, np.array([[1.0], [0.0], [0.0]]), poles).gain_matrix[0]
+        self.x = np.zeros(3)
+        self.inner, self.compensator = self.compensator, self
+        self.asked = 0.0
+
+    def start(self, position, voltage, reference=None):
+        super().start(position, voltage, reference)
+        self.x = np.array([position, 0.0, position - self.gain * self.inner.reset(voltage)])
+
+    def reset(self, voltage):
+        return self.inner.reset(voltage)
+
+    def voltage_for(self, effective):
+        self.asked = effective * self.gain - self.x[2]
+        return self.inner.voltage_for(self.asked / self.gain)
+
+    def commit(self, voltage):
+        self.inner.commit(voltage)
+        y = self._previous  # this sample's measurement
+        self.x = self.f @ self.x + self.g * self.asked + self.l * (y - self.x[0])
+
+
 def designed(mode_filter_damping: float) -> ServoSettings:
     """The servo pfh-tune designs on (b) (with the mode filter's damping given)."""
     settings = load_tune_settings().replace(mode_filter_damping=mode_filter_damping)
@@ -110,9 +152,33 @@ def designed(mode_filter_damping: float) -> ServoSettings:
 
 def run(plant, strategy, reference: np.ndarray, v_range=(V_MIN, V_MAX), configured=None):
     """One offline run on ``plant`` of the servo configured with ``configured`` (default: the
-    plant's own parameters); ``strategy`` is changes to :data:`BEFORE` or whole settings."""
+    plant's own parameters); ``strategy`` is changes to :data:`BEFORE`, whole settings, or
+    (settings, observer's Hz) for :class:`Observed`."""
+    if isinstance(strategy, tuple):
+        return run_observed(plant, configured or plant, *strategy, reference)
     settings = strategy if isinstance(strategy, ServoSettings) else BEFORE.replace(**strategy)
     return simulate(configured or plant, settings, reference, DT, *v_range, plant=plant)
+
+
+def run_observed(plant, configured, settings, hz: float, reference: np.ndarray) -> ServoRun:
+    """:class:`Observed` on ``plant`` as :func:`pfh_ros.servo.simulate` runs the servo."""
+    servo = Observed(settings, configured, hz)
+    v0 = min(max(reference[0] / servo.gain, V_MIN), V_MAX)
+    stepper = make_model(plant).discretise(DT).stepper(voltage=v0)
+    index = settings.stage_index
+    position, voltage = np.empty_like(reference), np.empty_like(reference)
+    velocity = np.gradient(reference, DT)
+    acceleration = np.gradient(velocity, DT)
+    position[0] = stepper.stage_values()[0][index]
+    servo.start(position[0], v0, reference[0])
+    for k in range(reference.size):
+        j = min(k + 1, reference.size - 1)
+        ahead = Reference(reference[j], velocity[j], acceleration[j])
+        voltage[k] = servo.update(position[k], reference[k], ahead)
+        if k + 1 < reference.size:
+            stepper.step(voltage[k])
+            position[k + 1] = stepper.stage_values()[0][index]
+    return ServoRun(DT, reference, position, voltage)
 
 
 def sine(size: str, frequency: float, seconds: float) -> np.ndarray:
@@ -176,7 +242,13 @@ def main() -> None:
     args = parser.parse_args()
     new = DEFAULTS
     filtered = designed(0.7)
-    strategies = {**TODAY, "new": new, "new + mode filter": filtered}
+    observer = (DEFAULTS.replace(friction="none"), 60.0)
+    strategies = {
+        **TODAY,
+        "new": new,
+        "new + mode filter": filtered,
+        "new gains + observer, no FF": observer,
+    }
     for name, s in (
         ("new (actuator_realistic.yaml's servo)", new),
         ("with the mode filter", filtered),
@@ -212,17 +284,18 @@ def main() -> None:
         )
         results["tracking"][f"{size} / voltage asked unlimited"] = [float(low), float(high)]
     print("\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range")
-    print(f"{'mismatch':<16}{'size':<10}{'today':>9}{'new':>9}")
+    print(f"{'mismatch':<16}{'size':<10}{'today':>9}{'new':>9}{'observer':>10}")
     for mismatch, params in MISMATCHES.items():
         for size in SINES:
             row = {
                 name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
-                for name, strategy in (("today", BEFORE), ("new", new))
+                for name, strategy in (("today", BEFORE), ("new", new), ("observer", observer))
             }
             results["robustness"][f"{mismatch} / {size}"] = row
             print(
                 f"{mismatch:<16}{size:<10}{row['today']['rms_error_percent']:>9.3f}"
                 f"{row['new']['rms_error_percent']:>9.3f}"
+                f"{row['observer']['rms_error_percent']:>10.3f}"
             )
     print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
     profiles = {
