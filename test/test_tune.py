@@ -120,3 +120,22 @@ def test_pfh_tune_refuses_bad_input_in_one_line(tmp_path, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "model.d33" in err and err.startswith("pfh-tune: error:")
+
+
+def test_pfh_tune_designs_from_a_pfh_fit_output(tmp_path, capsys):
+    # A parameter file as pfh-fit writes it (the whole model section, no servo section), of an
+    # actuator with a heavier load: the design follows its lower mode and meets the margins.
+    from pfh_ros.cli.fit import parameter_file
+
+    fitted = REALISTIC.replace(output_piston_mass=4e-3, seal_coulomb_friction=0.3)
+    path = tmp_path / "fitted.yaml"
+    path.write_text(parameter_file(fitted, ["as pfh-fit writes it"]))
+    out = tmp_path / "servo.yaml"
+    assert cli.main([str(path), "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["margins"]["phase_margin_deg"] >= 45.0
+    assert printed["margins"]["gain_margin_db"] >= 6.0
+    loaded = load_servo_settings(path, out)
+    assert loaded.friction == "coulomb" and loaded.ki == printed["servo"]["ki"]
+    wn, _ = lowest_mode(fitted)
+    assert wn < lowest_mode(REALISTIC)[0]  # the heavier load's mode, lower
