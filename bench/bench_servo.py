@@ -53,7 +53,7 @@ from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.factory import make_model  # noqa: E402
 from pfh_ros.model.params import load_params  # noqa: E402
 from pfh_ros.servo import Servo, ServoRun, ServoSettings, load_servo_settings, simulate  # noqa: E402
-from pfh_ros.trajectory import MotionProfile, Reference  # noqa: E402
+from pfh_ros.trajectory import MotionProfile  # noqa: E402
 from pfh_ros.tune import design, load_tune_settings  # noqa: E402
 
 DT = 1e-3
@@ -163,22 +163,7 @@ def run(plant, strategy, reference: np.ndarray, v_range=(V_MIN, V_MAX), configur
 def run_observed(plant, configured, settings, hz: float, reference: np.ndarray) -> ServoRun:
     """:class:`Observed` on ``plant`` as :func:`pfh_ros.servo.simulate` runs the servo."""
     servo = Observed(settings, configured, hz)
-    v0 = min(max(reference[0] / servo.gain, V_MIN), V_MAX)
-    stepper = make_model(plant).discretise(DT).stepper(voltage=v0)
-    index = settings.stage_index
-    position, voltage = np.empty_like(reference), np.empty_like(reference)
-    velocity = np.gradient(reference, DT)
-    acceleration = np.gradient(velocity, DT)
-    position[0] = stepper.stage_values()[0][index]
-    servo.start(position[0], v0, reference[0])
-    for k in range(reference.size):
-        j = min(k + 1, reference.size - 1)
-        ahead = Reference(reference[j], velocity[j], acceleration[j])
-        voltage[k] = servo.update(position[k], reference[k], ahead)
-        if k + 1 < reference.size:
-            stepper.step(voltage[k])
-            position[k + 1] = stepper.stage_values()[0][index]
-    return ServoRun(DT, reference, position, voltage)
+    return simulate(configured, settings, reference, DT, V_MIN, V_MAX, plant=plant, servo=servo)
 
 
 def sine(size: str, frequency: float, seconds: float) -> np.ndarray:

@@ -420,15 +420,16 @@ def simulate(
     slew_rate_limit: float = 0.0,
     hold: str = "zoh",
     plant: ActuatorParams | None = None,
+    servo: Servo | None = None,
 ) -> ServoRun:
     """The servo configured with ``params`` on the model of ``plant`` (default: the same
     parameters), offline: from rest at ``reference[0]``'s voltage through the inverse static
     gain, following ``reference[k]`` (m at t = k*dt), one step per sample as the device runs
-    it."""
+    it. ``servo`` runs instead of the :class:`Servo` of ``settings`` (a variant to compare)."""
     r = np.asarray(reference, dtype=float)
     if r.ndim != 1 or r.size < 2 or not np.all(np.isfinite(r)):
         raise ValueError("reference: expected a finite 1-D array of at least two samples")
-    servo = Servo(settings, params, dt, v_min, v_max, slew_rate_limit)
+    servo = servo or Servo(settings, params, dt, v_min, v_max, slew_rate_limit)
     model = make_model(plant or params)
     v0 = min(max(r[0] / servo.gain, v_min), v_max)
     stepper = model.discretise(dt, hold).stepper(voltage=v0)
