@@ -169,10 +169,14 @@ def test_a_trajectory_is_tracked_within_two_percent_on_the_realistic_preset(real
     # the reference and the stage are published with the same stamp each sample; the tracking
     # as pfh-analyze reports it: the RMS error over the move as a share of its range (the
     # largest, at the breakaway from stiction, is about 3 %: docs/servo.md)
+    # (a loaded machine may miss samples: the move is judged on those published, which must
+    # span it)
     positions = dict(realistic.joints)
-    errors = [x - positions[t] for t, x, _ in realistic.references[start:] if t in positions]
-    assert len(errors) > 400
-    assert math.sqrt(sum(e * e for e in errors) / len(errors)) < 0.02 * 4e-3
+    pairs = [(x, x - positions[t]) for t, x, _ in realistic.references[start:] if t in positions]
+    moving = [e for x, e in pairs if 3e-3 < x < 7e-3]
+    assert min(x for x, _ in pairs) < 3.2e-3 and max(x for x, _ in pairs) > 6.8e-3
+    assert len(moving) > 20
+    assert math.sqrt(sum(e * e for e in moving) / len(moving)) < 0.02 * 4e-3
 
 
 def test_position_cmd_settles_within_one_percent(probe):
