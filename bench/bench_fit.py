@@ -16,9 +16,14 @@ seal friction. Printed:
   takes minutes, so the baseline is timed on ``--baseline-seconds`` of the drive, scaled to
   60 s (the simulation's cost is linear in its length), times the number of simulations the
   compiled fit needed (a plain least_squares with its 2-point Jacobian needs no fewer). The
-  ratio is baseline / compiled.
+  ratio is baseline / compiled;
+- the same fit with a single start on one process (``starts: 1, workers: 1``: the fit before
+  the search) and the ratio of the search's time to it;
+- the matrix of test/fit_matrix.py (``--matrix N``, its first N cases; 0: skipped), each case
+  fitted from the default start as pfh-fit fits it: the hits, the misses the verdict did not
+  flag, the coverage of the 95 % intervals and the wall time per recording.
 
-    .venv/bin/python bench/bench_fit.py [--baseline-seconds 2]
+    .venv/bin/python bench/bench_fit.py [--baseline-seconds 2] [--matrix 24]
 """
 
 from __future__ import annotations
@@ -27,9 +32,11 @@ import argparse
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -69,6 +76,42 @@ def record(params, voltage, seed):
     )
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its children that have ended (the search's workers)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+def matrix(count: int) -> dict:
+    """The first ``count`` cases of test/fit_matrix.py, each fitted as pfh-fit does (the
+    search on its workers): hits, flagged misses, coverage and the time per recording."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+    import fit_matrix
+
+    settings = fitting.FitSettings.load()
+    results = []
+    for seed in range(count):
+        wall = time.perf_counter()
+        r = fit_matrix.run(fit_matrix.case(seed), settings)
+        r["wall_s"] = time.perf_counter() - wall
+        results.append(r)
+        print(
+            f"case {seed:2d} {r['excitation']:<15} {'coloured' if r['coloured'] else 'white':<9}"
+            f"friction {'on ' if r['friction'] else 'off'}  verdict {r['verdict']:<11}"
+            f"misses {','.join(r['misses']) or '-':<30} {r['wall_s']:.1f} s",
+            flush=True,
+        )
+    pairs = [ok for r in results for _, ok, _ in r["covered"]]
+    return {
+        "cases": count,
+        "hits": sum(not r["misses"] for r in results),
+        "unflagged_misses": sum(bool(r["misses"]) and r["verdict"] == "ok" for r in results),
+        "coverage": sum(pairs) / max(len(pairs), 1),
+        "wall_s_per_recording": sum(r["wall_s"] for r in results) / max(count, 1),
+        "seconds_per_recording": fit_matrix.excitation("identification", 0).size / RATE,
+    }
+
+
 def python_simulation_seconds(seconds: float) -> float:
     """Wall time of a pure-Python simulation of the preset over ``seconds`` of the drive."""
     code = (
@@ -95,6 +138,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline-seconds", type=float, default=2.0)
     parser.add_argument("--json", action="store_true", help="also print the figures as JSON")
+    parser.add_argument(
+        "--matrix", type=int, default=24, metavar="N", help="matrix cases to fit (0: none)"
+    )
     args = parser.parse_args()
     settings = fitting.FitSettings.load()
     true = load_params(config_path("actuator_realistic.yaml"))
@@ -110,11 +156,16 @@ def main() -> None:
     )
     base = true.replace(**changes)
     results = {}
-    for model in ("bouc_wen", "linear"):
-        wall, cpu = time.perf_counter(), time.process_time()
-        result = fitting.fit(samples, base, model, settings, creep=True, friction=True)
-        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-        results[model] = (result, wall, cpu, result.holdout(other, settings))
+    single = settings.replace(starts=1, workers=1)
+    for name, model, how in (
+        ("bouc_wen", "bouc_wen", settings),
+        ("single", "bouc_wen", single),
+        ("linear", "linear", settings),
+    ):
+        wall, cpu = time.perf_counter(), cpu_seconds()
+        result = fitting.fit(samples, base, model, how, creep=True, friction=True)
+        wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        results[name] = (result, wall, cpu, result.holdout(other, settings))
     result, wall, cpu, holdout = results["bouc_wen"]
     print(f"fit of {drive.size / RATE:g} s at {RATE:g} Hz, realistic preset with noise")
     print(f"{'parameter':<24}{'fitted':>14}{'preset':>14}{'error %':>10}  within 2 %")
@@ -140,10 +191,32 @@ def main() -> None:
         f"{per_sim:.1f} s per simulation, {baseline:.0f} s; ratio {baseline / wall:.0f} (wall), "
         f"{baseline / cpu:.0f} (CPU)"
     )
+    _, single_wall, single_cpu, _ = results["single"]
+    search = result.check["search"]
+    minima = ", ".join(f"{p['cost']:.6g}" for p in search["polished"])
+    print(
+        f"verdict {result.check['verdict']}; search: {search['starts']} starts, minima "
+        f"{minima}, largest relative spread "
+        f"{search['largest_relative_spread']:.3g}; against the single-start fit (starts 1, "
+        f"workers 1: {single_wall:.1f} s wall, {single_cpu:.1f} s CPU): "
+        f"{wall / single_wall:.2f} (wall), {cpu / single_cpu:.2f} (CPU)"
+    )
+    figures = matrix(args.matrix) if args.matrix else None
+    if figures:
+        print(
+            f"matrix: {figures['hits']} of {figures['cases']} within the tolerances, "
+            f"{figures['unflagged_misses']} misses with verdict ok, coverage of the 95 % "
+            f"intervals {100 * figures['coverage']:.1f} %, "
+            f"{figures['wall_s_per_recording']:.1f} s wall per recording of "
+            f"{figures['seconds_per_recording']:g} s"
+        )
     if args.json:
         print(
             json.dumps(
                 {
+                    "single_start_wall_s": single_wall,
+                    "single_start_cpu_s": single_cpu,
+                    "matrix": figures,
                     "within_2_percent": {k: bool(v) for k, v in within.items()},
                     "holdout_percent_of_stroke": {
                         m: {s: r[3][s]["percent_of_stroke"] for s in samples.stages}

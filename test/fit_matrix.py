@@ -15,7 +15,9 @@ from pfh_ros.model.names import STAGES
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams, load_params
 
-RATE = 1000.0
+#: The recordings' rate (Hz): 500 Hz halves the matrix's cost, and the load modes drawn
+#: (about 40 to 70 Hz) stay well below its Nyquist frequency.
+RATE = 500.0
 EXCITATIONS = ("identification", "stepped_sines", "triangle_sweep", "multisine")
 #: The noise of each stage as a fraction of its stroke.
 NOISE_FRACTION = 2e-4
@@ -37,36 +39,42 @@ DEFAULT_TOLERANCE = 0.02
 
 
 def _raised(amplitude: float, frequency: float, seconds: float) -> np.ndarray:
-    t = np.arange(int(round(seconds * RATE))) / RATE
-    return 0.5 * amplitude * (1.0 - np.cos(2 * np.pi * frequency * t))
+    return 0.5 * amplitude * (1.0 - np.cos(2 * np.pi * frequency * _time(seconds)))
+
+
+def _time(seconds: float) -> np.ndarray:
+    return np.arange(int(round(seconds * RATE))) / RATE
+
+
+def _held(volts: float, seconds: float) -> np.ndarray:
+    return np.full(int(round(seconds * RATE)), volts)
 
 
 def excitation(kind: str, seed: int) -> np.ndarray:
-    """About 8 s at 1 kHz of one of :data:`EXCITATIONS` (V at the stack, 0 ... 150 V, from and
-    back to rest, with a hold)."""
+    """About 8 s at :data:`RATE` of one of :data:`EXCITATIONS` (V at the stack, 0 ... 150 V,
+    from rest, with a hold)."""
     rng = np.random.default_rng(seed)
     if kind == "identification":
-        t = np.arange(2000) / RATE
+        t = _time(2.0)
         parts = [_raised(a, 2.0, 1.0) for a in (30.0, 90.0, 150.0)]
         parts.append(75.0 - 75.0 * np.cos(2 * np.pi * (2.0 + 20.0 * t) * t))
-        parts += [np.full(1500, 100.0), np.full(1500, 20.0)]
+        parts += [_held(100.0, 1.5), _held(20.0, 1.5)]
     elif kind == "stepped_sines":
         parts = []
         for a in (50.0, 100.0, 150.0):
-            parts += [_raised(a, 0.7, 1.0 / 0.7), np.zeros(1000)]
-        parts.append(np.full(1200, 60.0))
+            parts += [_raised(a, 0.7, 1.0 / 0.7), _held(0.0, 1.0)]
+        parts.append(_held(60.0, 1.2))
     elif kind == "triangle_sweep":
-        t = np.arange(6000) / RATE
-        phase = (t * 1.0) % 1.0
-        shape = 1.0 - np.abs(2.0 * phase - 1.0)
-        parts = [150.0 * (t / t[-1]) * shape, np.full(1500, 40.0)]
+        t = _time(6.0)
+        shape = 1.0 - np.abs(2.0 * (t % 1.0) - 1.0)
+        parts = [150.0 * (t / t[-1]) * shape, _held(40.0, 1.5)]
     else:
-        t = np.arange(6000) / RATE
+        t = _time(6.0)
         frequencies = np.geomspace(0.5, 80.0, 16)
         phases = rng.uniform(0, 2 * np.pi, frequencies.size)
         x = np.sum(np.sin(2 * np.pi * frequencies[:, None] * t + phases[:, None]), axis=0)
         x *= np.sin(np.pi * t / t[-1]) ** 2
-        parts = [75.0 + 70.0 * x / np.max(np.abs(x)), np.full(1500, 75.0)]
+        parts = [75.0 + 70.0 * x / np.max(np.abs(x)), _held(75.0, 1.5)]
     return np.clip(np.concatenate(parts), 0.0, 150.0)
 
 

@@ -242,3 +242,32 @@ def test_a_topic_recorded_with_two_types_is_one_line(tmp_path, typestore):
     assert out.returncode == 2, out.stderr
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
     assert "'/stage_displacements' is recorded with 2 types" in out.stderr, out.stderr
+
+
+def test_a_skew_between_voltage_and_displacement_is_not_trusted():
+    """Each sample of skew moved the fitted mass with tight, non-overlapping intervals; now
+    the residual shows the skew against the noise of the holds: not trusted, the mass not
+    determined. Without skew the mass's interval holds the truth."""
+    from test_fit import truth
+
+    from pfh_ros.analysis import fit as fitting
+
+    true = truth(hysteresis_model="none")
+    voltage = identification_drive()
+    sigma = np.array([20e-9, 100e-9, 10e-6])
+    rng = np.random.default_rng(1)
+    positions = simulate(true, voltage) + rng.normal(size=(voltage.size, 3)) * sigma
+    settings = fitting.FitSettings.load().replace(starts=1, workers=1)
+    for skew in (0, 1, 2):
+        late = np.concatenate([np.full(skew, voltage[0]), voltage[: voltage.size - skew]])
+        samples = fitting.Samples(late, np.arange(voltage.size), positions,
+                                  ("psa", "apa", "pha"), 1.0 / RATE, f"skew {skew}")  # fmt: skip
+        result = fitting.fit(samples, load_params(), "linear", settings)
+        mass = {e.name: e for e in result.estimates}["output_piston_mass"]
+        if skew == 0:
+            assert result.check["verdict"] == "ok", result.check["reason"]
+            assert mass.determined and mass.low <= true.output_piston_mass <= mass.high
+        else:
+            assert result.check["verdict"] == "unreliable", skew
+            assert "times the sensor's noise" in result.check["reason"]
+            assert not mass.determined and "not reliable" in mass.note
