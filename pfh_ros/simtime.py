@@ -8,7 +8,7 @@ next step is taken is this module's business (:class:`Pacer`):
 - the real-time factor: 1 steps at the wall-clock rate, N at N times it, 0 as fast as the
   machine allows;
 - pause and resume; ``step(n)``, exactly ``n`` samples while paused; ``run_to(t)``, until the
-  sample at ``t`` (the first at or after it), then paused;
+  sample at ``t`` (the first at or after it), then paused (both at the real-time factor);
 - lockstep: after publishing sample k the device waits for the controller's answer (one
   message on a command topic) before it steps to k+1, so a slow controller stretches wall
   time instead of changing the result; past ``lockstep.timeout`` without an answer the
@@ -74,10 +74,15 @@ class ClockPart(Settings):
         exclusive_minimum=True,
         maximum=1.0e9,
     )
-    start_paused: bool = param("hold the clock at start_time until ~/pause false")
+    start_paused: bool = param(
+        "hold the clock at start_time, the first sample unpublished, until ~/pause false, "
+        "~/step or ~/run_to"
+    )
     start_subscribers: int = param(
-        "the clock starts only once stage_displacements and applied_voltage each have "
-        "this many matched subscriptions (so a recorder misses nothing); 0 = at once",
+        "the clock starts once /clock, stage_displacements, applied_voltage and "
+        "drive_current have this many matched subscriptions in all (a recorder of two of "
+        "them under use_sim_time: 4, with its own /clock and rclpy's), so that they miss "
+        "nothing; 0 = at once",
         minimum=0,
         maximum=1000,
     )
@@ -183,17 +188,23 @@ class State(enum.Enum):
 
 @dataclass(frozen=True)
 class Decision:
-    """What the loop does next: ``step`` now, or wait until the wall instant ``until_ns``
-    (None: until something happens, e.g. a service call or an answer). ``lost`` names the
-    topics whose answer timed out on this call (to be warned about once), ``regained`` is
-    True when an answer came back after a loss."""
+    """What the loop does next: ``count`` steps now, or (0) wait until the wall instant
+    ``until_ns`` (None: until something happens, e.g. a service call or an answer). ``lost``
+    names the topics whose answer timed out on this call (to be warned about once),
+    ``regained`` is True when an answer came back after a loss."""
 
-    step: bool
+    count: int
     until_ns: int | None = None
     lost: tuple[str, ...] = ()
     regained: bool = False
 
+    @property
+    def step(self) -> bool:
+        return self.count > 0
 
+
+#: The most steps one decision allows (the commands are taken between two batches).
+MAX_BATCH = 50
 #: How far behind its pacing deadline the clock may fall and still catch up (wall ns): a
 #: longer stall (a lockstep wait, a busy machine) re-anchors the pace instead of a burst.
 MAX_PACE_LAG_NS = 50_000_000
@@ -261,7 +272,7 @@ class Pacer:
         self.period_ns = 1e9 / rate_hz
         self._pace_ns = None
 
-    def answered(self, topic: str) -> None:
+    def answer(self, topic: str) -> None:
         """A message came on ``topic`` (a command topic the loop took from)."""
         if topic in self.settings.answer_topics:
             self._answered.add(topic)
@@ -288,6 +299,11 @@ class Pacer:
             and self.steps % self.settings.lockstep.answer_every == 0
         )
 
+    @property
+    def answered(self) -> bool:
+        """Whether the sample published last has the answer it needs (True without one)."""
+        return not self._answer_due() or self._answer_complete()
+
     def _answer_complete(self) -> bool:
         wanted = self.settings.lockstep.topics
         if wanted:
@@ -298,7 +314,7 @@ class Pacer:
         """Whether to step now, or until when to wait."""
         if not self._may_step():
             self._waiting_since = None
-            return Decision(False)
+            return Decision(0)
         regained = False
         if self._answer_due():
             if self._answer_complete():
@@ -309,35 +325,48 @@ class Pacer:
                     self._waiting_since = wall_ns
                 timeout_ns = round(self.settings.lockstep.timeout * 1e9)
                 if wall_ns - self._waiting_since < timeout_ns:
-                    return Decision(False, self._waiting_since + timeout_ns)
+                    return Decision(0, self._waiting_since + timeout_ns)
                 missing = tuple(t for t in self.settings.answer_topics if t not in self._answered)
                 self.lost = True
                 self.timeouts += 1
                 self._waiting_since = None
                 return Decision(*self._paced(wall_ns), lost=missing)
-        step, until = self._paced(wall_ns)
-        return Decision(step, until, regained=regained)
+        count, until = self._paced(wall_ns)
+        return Decision(count, until, regained=regained)
 
-    def _paced(self, wall_ns: int) -> tuple[bool, int | None]:
+    def _limit(self) -> int:
+        """The most steps allowed before something must be looked at again: the next sample
+        that needs an answer, the end of a ~/step, :data:`MAX_BATCH`."""
+        limit = MAX_BATCH
+        if self.settings.lockstep.enabled and not self.lost:
+            every = self.settings.lockstep.answer_every
+            limit = min(limit, every - self.steps % every)
+        if self.paused:
+            limit = min(limit, self.steps_left)
+        return limit
+
+    def _paced(self, wall_ns: int) -> tuple[int, int | None]:
+        limit = self._limit()
         factor = self.settings.clock.real_time_factor
-        if factor == 0.0 or self.paused:  # ~/step and ~/run_to go as fast as they can
-            return True, None
+        if factor == 0.0:
+            return limit, None
         if self._pace_ns is None or wall_ns - self._pace_ns > MAX_PACE_LAG_NS:
             self._pace_ns = float(wall_ns)
-        if wall_ns >= self._pace_ns:
-            return True, None
-        return False, int(self._pace_ns)
+        if wall_ns < self._pace_ns:
+            return 0, int(self._pace_ns)
+        due = 1 + int((wall_ns - self._pace_ns) * factor // self.period_ns)
+        return min(limit, due), None
 
-    def stepped(self) -> None:
-        """One step was taken (and its sample published)."""
-        if self._answer_due():  # the answers so far were for the sample just stepped from
+    def stepped(self, count: int = 1) -> None:
+        """``count`` steps were taken (as a decision allowed) and their samples published."""
+        if self._answer_due():  # the answers so far were for the sample stepped from
             self.answers += bool(self._answered)
             self._answered.clear()
-        self.steps += 1
+        self.steps += count
         if self.paused and self.steps_left > 0:
-            self.steps_left -= 1
+            self.steps_left -= count
         if self._pace_ns is not None and self.settings.clock.real_time_factor > 0:
-            self._pace_ns += self.period_ns / self.settings.clock.real_time_factor
+            self._pace_ns += count * self.period_ns / self.settings.clock.real_time_factor
 
 
 T = TypeVar("T")

@@ -173,3 +173,43 @@ def test_a_bag_without_a_name_is_named_by_its_start_and_never_overwritten(tmp_pa
     first.mkdir()
     second = next_bag_path(tmp_path)
     assert first.name.startswith("pfh_") and second != first and not second.exists()
+
+
+def test_on_a_simulated_clock_the_log_times_are_the_senders_simulated_instants(tmp_path):
+    """A lockstep run's messages taken in a scrambled order (seeded): each is logged at the
+    /clock instant its sender had last sent or seen, read back by mcap, whatever the order."""
+    rng = random.Random(19)
+    recorder = Recorder(
+        WriterOptions(compression="none", chunk_size=65536, flush_period=1.0), "/rec", True
+    )
+    topics = {
+        n: Topic(n, "std_msgs/msg/Float64", "") for n in ("/applied_voltage", "/voltage_cmd")
+    }
+    for topic in topics.values():
+        recorder.add(topic)
+    assert recorder.start(tmp_path / "bag", T0, 0.0)[0]
+    wall, sent = T0, []
+    for k in range(300):  # /clock k, the device's output of k, the controller's answer to k
+        for name in ("/clock", "/applied_voltage", "/voltage_cmd"):
+            wall += rng.randint(1, 100_000)
+            sent.append((name, wall, 10**9 + k * 10**6, k))
+    queues = {n: [m for m in sent if m[0] == n] for n in ("/clock", *topics)}
+    while any(queues.values()):
+        name = rng.choice([n for n, q in queues.items() if q])
+        for _ in range(rng.randint(1, 4)):
+            if queues[name]:
+                _, source, sim, k = queues[name].pop(0)
+                if name == "/clock":
+                    recorder.clock(source, sim)
+                else:
+                    recorder.store(topics[name], float64(k), {"source_timestamp": source})
+        assert recorder.release() is None
+    assert recorder.stop()[0]
+    (path,) = (tmp_path / "bag").glob("*.mcap")
+    with open(path, "rb") as f:
+        got = sorted(
+            (c.topic, m.log_time, m.publish_time, m.data)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        )
+    expected = sorted((n, sim, sim, float64(k)) for n, _, sim, k in sent if n != "/clock")
+    assert got == expected

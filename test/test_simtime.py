@@ -51,9 +51,9 @@ def run(pacer: Pacer, wall_ns: int, until_ns: int, tick_ns: int = 10_000) -> int
     """Steps taken while a wall clock goes from ``wall_ns`` to ``until_ns`` in ``tick_ns``."""
     steps = 0
     while wall_ns < until_ns:
-        while pacer.decide(wall_ns).step:
-            pacer.stepped()
-            steps += 1
+        while (count := pacer.decide(wall_ns).count) > 0:
+            pacer.stepped(count)
+            steps += count
         wall_ns += tick_ns
     return steps
 
@@ -111,7 +111,7 @@ def test_step_n_takes_exactly_n_steps_then_pauses(count):
     pacer = started(clock__real_time_factor=1.0, clock__start_paused=True)
     pacer.step(count)
     assert pacer.state is State.STEPPING
-    assert run(pacer, 0, 10**9) == count  # as fast as it can, whatever the factor
+    assert run(pacer, 0, 2 * 10**9) == count  # at the real-time factor, 1 kHz
     assert pacer.state is State.PAUSED
 
 
@@ -142,27 +142,27 @@ def test_run_to_stops_at_the_first_sample_at_or_after_the_instant(
 
 def test_lockstep_waits_for_an_answer_after_every_sample():
     pacer = started(lockstep__enabled=True, lockstep__timeout=0.5)
-    pacer.answered("voltage_cmd")
+    pacer.answer("voltage_cmd")
     for k in range(20):
         assert pacer.decide(k).step
         pacer.stepped()
         decision = pacer.decide(k)
         assert not decision.step and decision.until_ns == k + 500_000_000
         assert pacer.state is State.WAITING
-        pacer.answered("stage_displacements")  # not a command topic: no answer
+        pacer.answer("stage_displacements")  # not a command topic: no answer
         assert not pacer.decide(k).step
-        pacer.answered(COMMAND_TOPICS[k % len(COMMAND_TOPICS)])  # any command topic answers
+        pacer.answer(COMMAND_TOPICS[k % len(COMMAND_TOPICS)])  # any command topic answers
     assert pacer.answers == 20  # the last answer waits for the next step
 
 
 def test_lockstep_with_a_set_of_topics_wants_one_message_on_each():
     pacer = started(lockstep__enabled=True, lockstep__topics=["voltage_cmd", "position_cmd"])
-    pacer.answered("voltage_cmd")
-    pacer.answered("voltage_cmd")
+    pacer.answer("voltage_cmd")
+    pacer.answer("voltage_cmd")
     assert not pacer.decide(0).step
-    pacer.answered("joint_commands")  # not in the set
+    pacer.answer("joint_commands")  # not in the set
     assert not pacer.decide(0).step
-    pacer.answered("position_cmd")
+    pacer.answer("position_cmd")
     assert pacer.decide(0).step
 
 
@@ -172,7 +172,7 @@ def test_answer_every_n_samples_waits_only_at_those():
     for k in range(50):
         if not pacer.decide(0).step:
             waits.append(k)
-            pacer.answered("voltage_cmd")
+            pacer.answer("voltage_cmd")
             assert pacer.decide(0).step
         pacer.stepped()
     assert waits == [0, 10, 20, 30, 40]
@@ -184,7 +184,7 @@ def test_a_lost_controller_is_named_once_the_clock_runs_on_and_an_answer_regains
         lockstep__topics=["voltage_cmd", "position_cmd"],
         lockstep__timeout=0.25,
     )
-    pacer.answered("position_cmd")
+    pacer.answer("position_cmd")
     assert not pacer.decide(0).step
     assert not pacer.decide(249_999_999).step
     lost = pacer.decide(250_000_000)
@@ -194,8 +194,8 @@ def test_a_lost_controller_is_named_once_the_clock_runs_on_and_an_answer_regains
         pacer.stepped()
         decision = pacer.decide(300_000_000)
         assert decision.step and decision.lost == ()
-    pacer.answered("voltage_cmd")
-    pacer.answered("position_cmd")
+    pacer.answer("voltage_cmd")
+    pacer.answer("position_cmd")
     regained = pacer.decide(300_000_000)
     assert regained.step and regained.regained
     pacer.stepped()

@@ -6,6 +6,11 @@ recorder_node adapts :class:`Recorder` to ROS: it discovers the topics, subscrib
 messages, asks the other nodes for their parameters and publishes the report; it holds a lock
 around every call (a Recorder is not thread-safe). Times are the caller's: ``now_ns`` on the
 system clock (the bag's start time), ``monotonic`` seconds for durations and deadlines.
+
+On a simulated clock (``simulated``, the node's use_sim_time) the log and publish times are
+simulated (:class:`pfh_ros.simtime.SimStamper`): :meth:`Recorder.clock` gives it each
+``/clock`` message, :meth:`Recorder.store` holds a message until its time is settled and
+:meth:`Recorder.release` writes those that are.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.writer import BagWriter, WriterOptions
 from pfh_ros.config import ConfigError
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN
+from pfh_ros.simtime import SimStamper
 
 #: The ``pfh_ros`` metadata record: package version, start time, recorder.
 RECORD = "pfh_ros"
@@ -153,9 +159,12 @@ class Recorder:
     """The bag being written and the topics that go into it; see the module docstring.
     ``name`` is the recorder's, stored in the bag."""
 
-    def __init__(self, options: WriterOptions, name: str):
+    def __init__(self, options: WriterOptions, name: str, simulated: bool = False):
         self.options = options
         self.name = name
+        self.stamper: SimStamper[tuple[str, bytes, int]] | None = (
+            SimStamper() if simulated else None
+        )
         self.topics: list[Topic] = []
         self.paused = False
         self.error = ""
@@ -217,8 +226,28 @@ class Recorder:
         self.last_bag = str(writer.path)
         return True, f"recording to {writer.path}"
 
+    def clock(self, source_ns: int, sim_ns: int) -> None:
+        """A ``/clock`` message (simulated): sent at ``source_ns``, the instant ``sim_ns``."""
+        self.stamper.clock(source_ns, sim_ns)
+
+    def release(self, final: bool = False) -> str | None:
+        """Simulated: write the held messages whose log time is settled (``final``: all of
+        them, with the clocks seen so far). A write error stops the bag (returned)."""
+        stamped = self.stamper.flush() if final else self.stamper.release()
+        if self._bag is None:
+            return None
+        try:
+            for log_time, (name, data, sequence) in stamped:
+                self._bag.writer.write(name, data, log_time, log_time, sequence)
+        except BagError as exc:
+            self.fail(exc)
+            return str(exc)
+        return None
+
     def stop(self) -> tuple[bool, str]:
         """Finish the bag: the drops record, then metadata.yaml. Returns (success, message)."""
+        if self.stamper is not None:
+            self.release(final=True)
         bag, self._bag = self._bag, None
         self.paused = False
         if bag is None:
@@ -280,6 +309,9 @@ class Recorder:
         sequence = info.get("publication_sequence_number")
         topic.count(sequence)
         if self._bag is None or self.paused:
+            return None
+        if self.stamper is not None:
+            self.stamper.add(info["source_timestamp"], (topic.name, data, sequence or 0))
             return None
         try:
             self._bag.writer.write(
