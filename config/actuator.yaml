@@ -19,6 +19,20 @@
     noise_apa: 0.0                  # m
     noise_pha: 0.0                  # m
     noise_seed: 0                   #           the same seed gives the same noise
+    clock:                          #           the node as the clock (docs/simtime.md)
+      publish: false                #           true: publish /clock from the simulated time (not with use_sim_time)
+      real_time_factor: 1.0         #           1 = real time, N = N times faster, 0 = as fast as it can
+      period: 0.0                   # s         /clock every this much simulated time; 0 = every sample
+      start_time: 1.0               # s         simulated instant of the first sample (> 0)
+      start_paused: false           #           hold at start_time, no sample yet, until ~/pause false, ~/step or ~/run_to
+      start_subscribers: 0          #           start once /clock and the sample topics have this many matched subscriptions in all
+      step_count: 1                 #           samples per ~/step
+      run_until: 0.0                # s         the instant ~/run_to runs to
+    lockstep:
+      enabled: false                #           wait for the controller's answer after every sample (with clock.publish)
+      topics: [""]                  #           the answering command topics; [""] = any of them
+      answer_every: 1               #           samples per answer (a controller on a timer)
+      timeout: 1.0                  # s         wall time without an answer before the controller counts as lost
     servo:
       # Servo mode (pfh_ros/servo.py, ServoSettings): a position loop on one stage. The gains act
       # in metres of that stage (the output goes through the inverse model to volts), so they

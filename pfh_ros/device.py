@@ -38,6 +38,7 @@ from pfh_ros.model.protocol import Discrete
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoSettings
 from pfh_ros.settings import Settings, param
+from pfh_ros.simtime import CLOCK_SECTION, CLOCK_SPECS, LOCKSTEP_SECTION, LOCKSTEP_SPECS
 from pfh_ros.trajectory import TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
@@ -193,6 +194,8 @@ def actuator_parameters(values: Mapping[str, Any]) -> tuple[ActuatorParams, Devi
         {f"{SECTION}.{k}" for k in MODEL_SPECS}
         | {servo + k for k in SERVO_SPECS}
         | set(DEVICE_SPECS)
+        | {f"{CLOCK_SECTION}.{k}" for k in CLOCK_SPECS}
+        | {f"{LOCKSTEP_SECTION}.{k}" for k in LOCKSTEP_SPECS}
     )
     unknown = sorted(set(values) - known)
     if unknown:

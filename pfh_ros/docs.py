@@ -79,6 +79,7 @@ def tables() -> list[Table]:
     from pfh_ros.nodes.replay_node import REPLAY_SPECS
     from pfh_ros.nodes.waveform_node import NODE_SPECS
     from pfh_ros.servo import SERVO_SPECS
+    from pfh_ros.simtime import CLOCK_SPECS, LOCKSTEP_SPECS
     from pfh_ros.tune import TUNE_SPECS
     from pfh_ros.waveform.generator import GENERATOR_SPECS
     from pfh_ros.waveform.identification import IDENTIFY_SPECS
@@ -91,6 +92,8 @@ def tables() -> list[Table]:
         Table("actuator.yaml", "model", f"{SECTION}.", model, ACTUATOR_NODE),
         Table("actuator.yaml", "nonideal", f"{SECTION}.", NONIDEAL_SPECS, ACTUATOR_NODE),
         Table("actuator.yaml", "servo", "servo.", SERVO_SPECS, ACTUATOR_NODE),
+        Table("actuator.yaml", "clock", "clock.", CLOCK_SPECS, ACTUATOR_NODE),
+        Table("actuator.yaml", "lockstep", "lockstep.", LOCKSTEP_SPECS, ACTUATOR_NODE),
         Table("waveform.yaml", "generator", "", waveform, WAVEFORM_NODE),
         Table("waveform.yaml", "node", "", NODE_SPECS, WAVEFORM_NODE),
         Table("recorder.yaml", "recorder", "", RECORDER_SPECS, RECORDER_NODE),

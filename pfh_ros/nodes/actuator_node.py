@@ -44,6 +44,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
@@ -54,6 +55,7 @@ from pfh_ros.config import ACTUATOR_NODE, ConfigError
 from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parameters
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN, Status, diagnose
 from pfh_ros.drive.outcome import Outcome
+from pfh_ros.drive.output import Sample
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.nodes.common import (
     NotSpun,
@@ -63,8 +65,16 @@ from pfh_ros.nodes.common import (
     run,
     undeclared_overrides,
 )
+from pfh_ros.nodes.simclock import SimClock
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoSettings
+from pfh_ros.simtime import (
+    CLOCK_SECTION,
+    CLOCK_SPECS,
+    LOCKSTEP_SECTION,
+    LOCKSTEP_SPECS,
+    ClockSettings,
+)
 from pfh_ros.trajectory import TrajectoryPoint
 
 NODE_NAME = ACTUATOR_NODE
@@ -73,6 +83,9 @@ SERVO_PREFIX = f"{SERVO_SECTION}."
 #: History depth of the published topics: how far a reliable subscriber may fall behind
 #: (10 ms at 10 kHz) before it loses samples.
 PUBLISH_DEPTH = 100
+#: The same as the clock (clock.publish): a clock as fast as the machine allows may run 1 s
+#: ahead of a lagging recorder at 10 kHz before it loses samples.
+CLOCK_PUBLISH_DEPTH = 10000
 #: Depth of the command queue. Commands beyond it are overwritten oldest first: the latest wins.
 COMMAND_DEPTH = 10
 DIAGNOSTICS_DEPTH = 10
@@ -105,13 +118,23 @@ class ActuatorNode(Node):
         servo = ServoSettings.from_mapping(
             declare_from_specs(self, SERVO_SPECS, defaults, SERVO_PREFIX), SERVO_PREFIX
         )
+        clock_values = {
+            f"{section}.{k}": v
+            for section, specs in (
+                (CLOCK_SECTION, CLOCK_SPECS),
+                (LOCKSTEP_SECTION, LOCKSTEP_SPECS),
+            )
+            for k, v in declare_from_specs(self, specs, defaults, f"{section}.").items()
+        }
+        clock = self._clock_settings(clock_values)
         # A parameter given to this node that it does not declare is a typo that rclpy would
         # silently ignore: actuator_parameters refuses it, as it refuses it in a file.
         undeclared = undeclared_overrides(
             self,
             [MODEL_PREFIX + k for k in MODEL_SPECS]
             + list(DEVICE_SPECS)
-            + [SERVO_PREFIX + k for k in SERVO_SPECS],
+            + [SERVO_PREFIX + k for k in SERVO_SPECS]
+            + list(clock_values),
         )
         params, settings = actuator_parameters(
             {**{MODEL_PREFIX + k: v for k, v in model.items()}, **device, **undeclared}
@@ -122,7 +145,10 @@ class ActuatorNode(Node):
         self._lock = threading.Lock()
         self._clock = self.get_clock()
 
-        reliable = QoSProfile(depth=PUBLISH_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = QoSProfile(
+            depth=CLOCK_PUBLISH_DEPTH if clock.clock.publish else PUBLISH_DEPTH,
+            reliability=ReliabilityPolicy.RELIABLE,
+        )
         self._joints = self.create_publisher(JointState, "stage_displacements", reliable)
         self._applied = self.create_publisher(Float64, "applied_voltage", reliable)
         self._current = self.create_publisher(Float64, "drive_current", reliable)
@@ -156,6 +182,20 @@ class ActuatorNode(Node):
             )
         ]
         self._reference = self.create_publisher(JointState, "servo_reference", reliable)
+        self._sim = (
+            SimClock(
+                self,
+                clock,
+                self._device,
+                self._lock,
+                self._take,
+                self._publish_samples,
+                [self._commands] + [sub for sub, _ in self._targets],
+                [self._joints, self._applied, self._current],
+            )
+            if clock.clock.publish
+            else None
+        )
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._last_status: Status | None = None
@@ -187,7 +227,9 @@ class ActuatorNode(Node):
     def _loop(self) -> None:
         priority = None
         try:
-            while self._running:
+            if self._sim is not None:  # simulated time: no deadline to meet, no SCHED_FIFO
+                self._sim.run()
+            while self._running and self._sim is None:
                 if priority != self._device.settings.realtime_priority:
                     priority = self._device.settings.realtime_priority
                     self._set_priority(priority)
@@ -235,17 +277,26 @@ class ActuatorNode(Node):
         now = self._clock.now().nanoseconds if simulated else time.time_ns()
         if now == 0:  # use_sim_time and no /clock yet
             return
+        with self._lock:
+            self._take(now)
+            samples = self._device.tick(now, every=simulated)
+        self._publish_samples(samples)
+
+    def _take(self, now: int) -> set[str]:
+        """Take every queued command (under the lock), warning about refused and clamped
+        ones; returns the command topics that had messages."""
         last: dict[Outcome, float] = {}
         warnings: list[str | None] = []
+        topics = set()
 
         def command(msg: Float64, info: Any) -> None:
             last[self._device.command(msg.data, now)] = msg.data
 
-        with self._lock:
-            drain(self._commands, command)
-            for subscription, take in self._targets:
-                drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now)))
-            samples = self._device.tick(now, every=simulated)
+        if drain(self._commands, command):
+            topics.add("voltage_cmd")
+        for subscription, take in self._targets:
+            if drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now))):
+                topics.add(subscription.topic_name.rsplit("/", 1)[-1])
         refused = last.get(Outcome.REFUSED)
         clamped = last.get(Outcome.CLAMPED)
         in_servo = last.get(Outcome.REFUSED_IN_SERVO)
@@ -269,6 +320,9 @@ class ActuatorNode(Node):
                 f"voltage_cmd {clamped!r} V clamped to [{s.v_min:g}, {s.v_max:g}] V",
                 throttle_duration_sec=WARNING_THROTTLE,
             )
+        return topics
+
+    def _publish_samples(self, samples: Sequence[Sample]) -> None:
         for sample in samples:
             self._joints.publish(
                 self._joint_bytes.pack(
@@ -372,11 +426,18 @@ class ActuatorNode(Node):
         return self._outcome_warning(outcome, f"joint_trajectory of {len(points)} points")
 
     def _publish_diagnostics(self) -> None:
-        now = self._clock.now()
+        sim = self._sim
+        now = self._clock.now() if sim is None else Time(nanoseconds=sim.now_ns())
         with self._lock:
             status = self._device.status(now.nanoseconds)
+            clock = [] if sim is None else sim.diagnostics()
+            lost = None if sim is None else sim.level_warning()
         level, message, values = diagnose(status, self._last_status)
         self._last_status = status
+        values += clock
+        if lost is not None:
+            message = lost if level == OK else f"{message}; {lost}"
+            level = max(level, WARN)
         array = DiagnosticArray()
         array.header.stamp = now.to_msg()
         array.status = [
@@ -416,15 +477,45 @@ class ActuatorNode(Node):
         device_changed = any(not name.startswith(MODEL_PREFIX) for name in changes)
         return params if model_changed else None, settings if device_changed else None, servo
 
+    def _clock_settings(self, values: dict[str, Any]) -> ClockSettings:
+        """The clock's settings from ``clock.*`` and ``lockstep.*``, validated: a device that
+        is the clock cannot follow one (use_sim_time)."""
+        clock = ClockSettings.from_mapping(values)
+        if clock.clock.publish and self.get_parameter("use_sim_time").value:
+            raise ConfigError(
+                f"{CLOCK_SECTION}.publish", "not with use_sim_time: the node is the clock"
+            )
+        return clock
+
+    def _proposed_clock(self, parameters: list[Parameter]) -> ClockSettings | None:
+        """The clock settings that ``parameters`` would give (None if they leave them alone);
+        ConfigError if not valid. clock.publish is set at start only."""
+        sections = (f"{CLOCK_SECTION}.", f"{LOCKSTEP_SECTION}.")
+        changes = {p.name: p.value for p in parameters if p.name.startswith(sections)}
+        if not changes:
+            return None
+        current = self._sim.settings if self._sim is not None else None
+        key = f"{CLOCK_SECTION}.publish"
+        if key in changes and changes[key] != (current is not None and current.clock.publish):
+            raise ConfigError(key, "set at start only (it decides what the loop follows)")
+        if current is None:
+            return None
+        return self._clock_settings({**current.as_flat(), **changes})
+
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
             self._proposed(parameters)
+            self._proposed_clock(parameters)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         params, settings, servo = self._proposed(parameters)
+        clock = self._proposed_clock(parameters)
+        if self._sim is not None and (clock is not None or settings is not None):
+            with self._lock:
+                self._sim.rebind(clock or self._sim.settings, settings)
         if params is None and settings is None and servo is None:
             return
         with self._lock:
@@ -438,8 +529,12 @@ class ActuatorNode(Node):
         """Stop the loop thread, then the node."""
         self._running = False
         self._wake.set()
+        if self._sim is not None:
+            self._sim.stop()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        if self._sim is not None and self.context.ok():
+            self._sim.flush()
         self._jump.unregister()
         super().destroy_node()
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import struct
 import sys
 import threading
 import time
@@ -33,8 +34,9 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from pfh_ros.bag import WriterOptions, qos_profiles_yaml
@@ -55,6 +57,8 @@ from pfh_ros.nodes.common import (
 from pfh_ros.settings import Settings, param, shared
 
 CONFIG = "recorder.yaml"
+#: rosgraph_msgs/Clock's stamp in its CDR bytes, after the encapsulation header.
+_CLOCK_STAMP = struct.Struct("<iI")
 
 
 @dataclass(frozen=True)
@@ -165,7 +169,8 @@ class RecorderNode(Node):
             max_file_size=self.storage.max_bag_size,
             max_file_duration=self.storage.max_bag_duration,
         )
-        self._recorder = Recorder(options, self.get_fully_qualified_name())
+        simulated = self.get_parameter("use_sim_time").value
+        self._recorder = Recorder(options, self.get_fully_qualified_name(), simulated)
         self._lock = threading.Lock()
         self._refused: set[str] = set()
         # every message received is kept: the last take gets what came while it slept
@@ -175,6 +180,22 @@ class RecorderNode(Node):
             self.settings.poll_period,
             self.settings.idle_poll_period,
             last_take=True,
+        )
+        # Under use_sim_time the log times are simulated: the recorder takes /clock itself
+        # (reliably: it needs every one), with the source timestamp of each.
+        self._clock_subscription = (
+            self.create_subscription(
+                Clock,
+                "/clock",
+                lambda *_: None,
+                QoSProfile(
+                    depth=self.settings.queue_depth, reliability=ReliabilityPolicy.RELIABLE
+                ),
+                callback_group=self._receiver.group,
+                raw=True,
+            )
+            if simulated
+            else None
         )
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -318,8 +339,20 @@ class RecorderNode(Node):
     # Messages
 
     def _take_all(self) -> int:
+        """Take every queued message (under use_sim_time /clock's first); how many."""
         with self._lock:
-            return sum(self._drain_locked(topic) for topic in self._recorder.topics)
+            if self._clock_subscription is None:
+                return sum(self._drain_locked(topic) for topic in self._recorder.topics)
+            drain(self._clock_subscription, self._on_clock_locked)
+            taken = sum(self._drain_locked(topic) for topic in self._recorder.topics)
+            error = self._recorder.release()
+            if error:
+                self.get_logger().error(f"recording stopped: {error}")
+            return taken
+
+    def _on_clock_locked(self, data: bytes, info: dict[str, Any]) -> None:
+        sec, nanosec = _CLOCK_STAMP.unpack_from(data, 4)
+        self._recorder.clock(info["source_timestamp"], sec * 10**9 + nanosec)
 
     def _drain_locked(self, topic: Topic) -> int:
         def store(data: bytes, info: dict[str, Any]) -> None:

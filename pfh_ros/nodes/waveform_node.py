@@ -222,8 +222,9 @@ class WaveformNode(Node):
             self._publish(out.command, out.generator)
 
     def _publish(self, command: float, generator: float) -> None:
-        self._voltage_pub.publish(Float64(data=command))
+        # voltage_cmd last: in lockstep it is the answer, and the clock moves on once it is in
         self._generator_pub.publish(Float64(data=generator))
+        self._voltage_pub.publish(Float64(data=command))
 
     # --- services ----------------------------------------------------------------------------
 
