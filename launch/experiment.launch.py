@@ -1,7 +1,7 @@
 """The paper's experiment on a full ROS 2 install: the three nodes with their installed configs.
 
     ros2 launch pfh_ros experiment.launch.py [output_folder:=DIR] [autostart:=true]
-        [joint_states_topic:=/joint_states]
+        [joint_states_topic:=/joint_states] [fast:=true [real_time_factor:=N]]
 
 recorder_node records into ``output_folder``. waveform_node starts by itself unless
 ``autostart:=false`` (then ``ros2 service call /waveform_node/start std_srvs/srv/Trigger``),
@@ -14,6 +14,12 @@ waits up to its ``parameters_timeout`` for the parameters of the nodes that star
 recorder and waveform_node, for a robot_state_publisher that reads ``/joint_states``.
 Afterwards: ``pfh-analyze DIR/<bag> --plot fig2.png``. Without a ROS install,
 ``pfh-experiment`` does the same and analyses the bag.
+
+``fast:=true`` runs it on simulated time (docs/simtime.md): actuator_node is the clock, at
+``real_time_factor`` (default 0: as fast as the machine allows), in lockstep with
+waveform_node, and the recorder logs simulated times; the clock starts once the recorder and
+waveform_node are matched (``clock.start_subscribers``) and runs until Ctrl-C
+(``pfh-experiment --fast`` stops it at the experiment's end).
 """
 
 import os
@@ -33,6 +39,9 @@ START_TOPICS = ["stage_displacements"]
 #: up to ~0.1 s on a loaded machine), which no node can see: the run begins this long after the
 #: first value, the drive held at the waveform's first value meanwhile.
 START_DELAY = 0.5
+#: With fast:=true, what actuator_node's clock waits for: the recorder on stage_displacements
+#: and applied_voltage and on /clock twice (its own reader and rclpy's), waveform_node on /clock.
+CLOCK_START_SUBSCRIBERS = 5
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -40,6 +49,7 @@ def generate_launch_description() -> LaunchDescription:
     output_folder = LaunchConfiguration("output_folder")
     autostart = LaunchConfiguration("autostart")
     joint_states = [("stage_displacements", LaunchConfiguration("joint_states_topic"))]
+    fast = LaunchConfiguration("fast")
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -58,6 +68,18 @@ def generate_launch_description() -> LaunchDescription:
                 description="the topic of the stage displacements (/joint_states for a "
                 "robot_state_publisher)",
             ),
+            DeclareLaunchArgument(
+                "fast",
+                default_value="false",
+                description="simulated time: actuator_node the clock, in lockstep with "
+                "waveform_node, at real_time_factor",
+            ),
+            DeclareLaunchArgument(
+                "real_time_factor",
+                default_value="0.0",
+                description="with fast:=true, simulated seconds per wall second (0: as fast "
+                "as the machine allows)",
+            ),
             Node(
                 package="pfh_ros",
                 executable="recorder_node",
@@ -65,7 +87,7 @@ def generate_launch_description() -> LaunchDescription:
                 output="screen",
                 parameters=[
                     os.path.join(config, "recorder.yaml"),
-                    {"output_folder": output_folder},
+                    {"output_folder": output_folder, "use_sim_time": fast},
                 ],
                 remappings=joint_states,
             ),
@@ -74,7 +96,16 @@ def generate_launch_description() -> LaunchDescription:
                 executable="actuator_node",
                 name="actuator_node",
                 output="screen",
-                parameters=[os.path.join(config, "actuator.yaml")],
+                parameters=[
+                    os.path.join(config, "actuator.yaml"),
+                    {
+                        "clock.publish": fast,
+                        "clock.real_time_factor": LaunchConfiguration("real_time_factor"),
+                        "clock.start_subscribers": CLOCK_START_SUBSCRIBERS,
+                        "lockstep.enabled": fast,
+                        "lockstep.topics": ["voltage_cmd"],
+                    },
+                ],
                 remappings=joint_states,
             ),
             Node(
@@ -86,6 +117,7 @@ def generate_launch_description() -> LaunchDescription:
                     os.path.join(config, "waveform.yaml"),
                     {
                         "autostart": autostart,
+                        "use_sim_time": fast,
                         "start_subscribers": START_SUBSCRIBERS,
                         "start_topics": START_TOPICS,
                         "start_delay": START_DELAY,

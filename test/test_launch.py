@@ -148,6 +148,7 @@ def test_the_command_lines_are_launch_ros_ones(colcon_install, tmp_path):
         "/waveform_node": {
             "ros__parameters": {
                 "autostart": False,
+                "use_sim_time": False,
                 "start_subscribers": 3,
                 "start_topics": ["stage_displacements"],
                 "start_delay": 0.5,
@@ -157,3 +158,31 @@ def test_the_command_lines_are_launch_ros_ones(colcon_install, tmp_path):
     for node in nodes.values():
         for file in node.files:
             os.unlink(file)
+
+
+def test_fast_runs_the_experiment_on_simulated_time(colcon_install, tmp_path):
+    """fast:=true: actuator_node the clock in lockstep on voltage_cmd at the given factor, the
+    other two under use_sim_time (docs/simtime.md); by default all of it off."""
+    prefix = colcon_install / "pfh_ros"
+
+    def parameters(given):
+        nodes = commands(load(LAUNCH, prefix), prefix, given)
+        out = {
+            n.name: yaml.safe_load(open(n.files[-1]))[f"/{n.name}"]["ros__parameters"]
+            for n in nodes
+        }
+        for node in nodes:
+            for file in node.files:
+                os.unlink(file)
+        return out
+
+    fast = parameters({"fast": "true", "real_time_factor": "5.0"})
+    actuator = fast["actuator_node"]
+    assert actuator["clock.publish"] is True and actuator["lockstep.enabled"] is True
+    assert actuator["clock.real_time_factor"] == 5.0
+    assert actuator["lockstep.topics"] == ["voltage_cmd"]
+    assert fast["recorder_node"]["use_sim_time"] is True
+    assert fast["waveform_node"]["use_sim_time"] is True
+    default = parameters({})
+    assert default["actuator_node"]["clock.publish"] is False
+    assert default["recorder_node"]["use_sim_time"] is False

@@ -24,6 +24,7 @@ analysis; any exit kills what is left in the group.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import socket
@@ -99,6 +100,15 @@ SERVO_TOPICS = (
     "/stage_displacements",
 )
 RECORDER = "recorder_node"
+#: --fast: where the simulated clock starts (s; actuator_node's clock.start_time).
+FAST_START = 1.0
+#: --fast: the subscriptions actuator_node waits for before its first sample (the recorder's to
+#: stage_displacements, applied_voltage and /clock twice, its own and rclpy's; waveform_node's
+#: rclpy /clock) and those waveform_node waits for before its first message (actuator_node's
+#: and the recorder's to voltage_cmd, the recorder's to generator_output; --servo: no
+#: generator_output).
+FAST_ACTUATOR_SUBSCRIBERS = 5
+FAST_WAVEFORM_SUBSCRIBERS = {False: 3, True: 2}
 #: Recorded time after the identification drive ends (s): the last hold's settling.
 IDENTIFY_TAIL = 0.5
 
@@ -158,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
         "parameter file are written to the output folder) and record it for pfh-fit",
     )
     parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="run on simulated time as fast as the machine allows: actuator_node is the clock, "
+        "in lockstep with waveform_node, the recorder logs simulated times; the same bag on "
+        "any machine, at any load (docs/simtime.md)",
+    )
+    parser.add_argument(
         "--live",
         action="store_true",
         help="run foxglove_node too and print the address to open in Foxglove",
@@ -178,7 +195,7 @@ def live_endpoint(params: Sequence[Path] = ()) -> tuple[str, int]:
     config/foxglove.yaml, and what the files of ``params`` give the node over it (read as rcl
     reads them, :func:`~pfh_ros.config.node_parameters`); port 0: any free one."""
     settings = node_parameters("foxglove.yaml", params, FOXGLOVE_NODE).values
-    return settings["host"], settings["port"]
+    return settings.host, settings.port
 
 
 def free_port(host: str) -> int:
@@ -347,6 +364,81 @@ def _wait_until_ready(
         executor.spin_once(timeout_sec=0.05)
 
 
+def _run_live(
+    probe: Node,
+    executor: SingleThreadedExecutor,
+    deadline: float,
+    nodes: _Nodes,
+    settings: ExperimentSettings,
+) -> None:
+    """Start the waveform (~/start) and record for ``duration`` of wall-clock time."""
+    from std_srvs.srv import Trigger
+
+    client = probe.create_client(Trigger, "/waveform_node/start")
+    if not _spin_until(executor, client.service_is_ready, deadline, nodes):
+        raise RuntimeError("waveform_node's ~/start service did not appear")
+    future = client.call_async(Trigger.Request())
+    _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
+    if future.result() is None or not future.result().success:
+        raise RuntimeError(
+            f"waveform_node did not start: {future.result() and future.result().message}"
+        )
+    print(f"pfh-experiment: recording {settings.duration:g} s", file=sys.stderr)
+    _spin_until(executor, lambda: False, time.monotonic() + settings.duration, nodes)
+
+
+def _run_fast(
+    probe: Node,
+    executor: SingleThreadedExecutor,
+    deadline: float,
+    nodes: _Nodes,
+    settings: ExperimentSettings,
+) -> None:
+    """--fast: run actuator_node's clock to the end (~/run_to) and wait until it stands there
+    with the last sample answered (its diagnostics say so)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    end = f"{FAST_START + settings.duration:.6f}"
+    state: dict[str, str] = {}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith("actuator_node: actuator"):
+                state.update({kv.key: kv.value for kv in status.values})
+
+    probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    client = probe.create_client(Trigger, "/actuator_node/run_to")
+    if not _spin_until(executor, client.service_is_ready, deadline, nodes):
+        raise RuntimeError("actuator_node's ~/run_to service did not appear")
+    future = client.call_async(Trigger.Request())
+    _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
+    if future.result() is None or not future.result().success:
+        raise RuntimeError(f"actuator_node did not run: {future.result()}")
+    print(
+        f"pfh-experiment: running {settings.duration:g} s of simulated time as fast as it can",
+        file=sys.stderr,
+    )
+    _spin_until(
+        executor,
+        lambda: state.get("clock_state") == "paused" and state.get("simulated_time_s") == end,
+        math.inf,
+        nodes,
+    )
+    if not _spin_until(
+        executor,
+        lambda: state.get("lockstep_answered") == "true",
+        time.monotonic() + settings.startup_timeout,
+        nodes,
+    ):
+        raise RuntimeError("waveform_node did not answer the last sample")
+    print(
+        f"pfh-experiment: done at {state['achieved_real_time_factor']} times real time "
+        "(the last second)",
+        file=sys.stderr,
+    )
+
+
 def _spin_until(
     executor: SingleThreadedExecutor, done: Callable[[], bool], deadline: float, nodes: _Nodes
 ) -> bool:
@@ -369,7 +461,6 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from std_srvs.srv import Trigger
 
     output = Path(settings.output_folder).expanduser().resolve()
     output.mkdir(parents=True, exist_ok=True)
@@ -399,6 +490,30 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             "out_max:=1.0",
         ]
         remaps.append("voltage_cmd:=position_cmd")
+    if args.fast:
+        end = FAST_START + settings.duration
+        recorder_overrides += [
+            "use_sim_time:=true",
+            "topics:=[" + ", ".join(f'"{t}"' for t in topics) + "]",  # no /diagnostics
+            "queue_depth:=10000",
+        ]
+        actuator_overrides += [
+            "clock.publish:=true",
+            "clock.real_time_factor:=0.0",
+            "clock.period:=0.0",
+            f"clock.start_time:={FAST_START!r}",
+            "clock.start_paused:=true",
+            f"clock.start_subscribers:={FAST_ACTUATOR_SUBSCRIBERS}",
+            f"clock.run_until:={end!r}",
+            "lockstep.enabled:=true",
+            f"lockstep.topics:=[{'position_cmd' if args.servo else 'voltage_cmd'}]",
+            "lockstep.answer_every:=1",
+        ]
+        waveform_overrides = [
+            "autostart:=true",
+            "use_sim_time:=true",
+            f"start_subscribers:={FAST_WAVEFORM_SUBSCRIBERS[args.servo]}",
+        ] + waveform_overrides[1:]
     interrupted = None
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     probe = rclpy.create_node("pfh_experiment")
@@ -428,24 +543,39 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             print(f"pfh-experiment: {live_address(host, port)}", file=sys.stderr)
         deadline = time.monotonic() + settings.startup_timeout
         _wait_until_ready(probe, executor, deadline, nodes, topics)
-        client = probe.create_client(Trigger, "/waveform_node/start")
-        if not _spin_until(executor, client.service_is_ready, deadline, nodes):
-            raise RuntimeError("waveform_node's ~/start service did not appear")
-        future = client.call_async(Trigger.Request())
-        _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
-        if future.result() is None or not future.result().success:
-            raise RuntimeError(
-                f"waveform_node did not start: {future.result() and future.result().message}"
-            )
-        print(f"pfh-experiment: recording {settings.duration:g} s", file=sys.stderr)
-        _spin_until(executor, lambda: False, time.monotonic() + settings.duration, nodes)
+        if args.fast:
+            _run_fast(probe, executor, deadline, nodes, settings)
+        else:
+            _run_live(probe, executor, deadline, nodes, settings)
     except Interrupted as exc:
         interrupted = exc.reason
-    finally:
-        status = nodes.stop(first=("waveform_node", "actuator_node"))
-        executor.shutdown()
-        probe.destroy_node()
-        rclpy.try_shutdown()
+    except BaseException:
+        _stop(nodes, executor, probe)
+        raise
+    return _finish(nodes, executor, probe, output, before, interrupted)
+
+
+def _stop(nodes: _Nodes, executor: SingleThreadedExecutor, probe: Node) -> dict[str, int]:
+    """Stop the nodes (the recorder last, so that its bag has everything) and the probe."""
+    import rclpy
+
+    status = nodes.stop(first=("waveform_node", "actuator_node"))
+    executor.shutdown()
+    probe.destroy_node()
+    rclpy.try_shutdown()
+    return status
+
+
+def _finish(
+    nodes: _Nodes,
+    executor: SingleThreadedExecutor,
+    probe: Node,
+    output: Path,
+    before: set[Path],
+    interrupted: str | None,
+) -> tuple[Path | None, str | None]:
+    """Stop everything; the new bag and ``interrupted`` (see :func:`run`)."""
+    status = _stop(nodes, executor, probe)
     created = sorted(p for p in output.iterdir() if p not in before and p.is_dir())
     if interrupted is not None:
         return (created[0] if len(created) == 1 else None), interrupted
