@@ -1,0 +1,249 @@
+"""actuator_node as the clock: how much faster than real time, beside the real-time run.
+
+Each run is actuator_node at 1 kHz as the clock (clock.publish) with recorder_node under
+use_sim_time recording stage_displacements and applied_voltage, both processes, for
+``--seconds`` of simulated time (started paused, then ~/run_to): the wall time from the
+call until /clock reaches the end, and the bag's message count against every sample
+(nothing lost). Printed: simulated seconds per wall second, and the ratio to the real-time
+run (real_time_factor 1) of the same invocation.
+
+- real time: real_time_factor 1 (the baseline);
+- free-running: real_time_factor 0, the paper's model, then the realistic preset;
+- lockstep: real_time_factor 0 in servo mode, a PID in another process (this file with
+  ``--controller``) answering every stage_displacements sample with a position_cmd; every
+  sample answered (the node's lockstep_answers), none timed out.
+
+    .venv/bin/python bench/bench_simtime.py               # 20 s of simulated time per run
+    .venv/bin/python bench/bench_simtime.py --seconds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "test"))
+import rosutil  # noqa: E402
+from timing import cpu_seconds, ratio  # noqa: E402
+
+from pfh_ros.bag import BagReader  # noqa: E402
+from pfh_ros.config import config_path  # noqa: E402
+
+RATE = 1000.0
+START = 1.0  # s, clock.start_time
+#: The subscriptions the clock waits for: the recorder's to two topics and to /clock twice, and
+#: this bench's to /clock.
+SUBSCRIPTIONS = 5
+#: The PID's target for the output stage (m) and its gains (per m of error, per m s, m/s).
+TARGET, KP, KI, KD = 5.0e-3, 0.2, 20.0, 0.0
+
+
+def controller() -> int:
+    """The lockstep bench's controller: a PID on the output stage's position, its output a
+    position_cmd, one per stage_displacements sample (the README's way, under use_sim_time)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    rclpy.init(args=[])
+    node = rclpy.create_node(
+        "pid_controller", parameter_overrides=[Parameter("use_sim_time", value=True)]
+    )
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    command = node.create_publisher(Float64, "position_cmd", reliable)
+    state = {"integral": 0.0, "previous": None}
+    dt = 1.0 / RATE
+
+    def on_sample(msg: JointState) -> None:
+        error = TARGET - msg.position[2]
+        state["integral"] += error * dt
+        previous = state["previous"]
+        derivative = 0.0 if previous is None else (error - previous) / dt
+        state["previous"] = error
+        u = TARGET + KP * error + KI * state["integral"] + KD * derivative
+        command.publish(Float64(data=u))
+
+    node.create_subscription(JointState, "stage_displacements", on_sample, reliable)
+    try:
+        while command.get_subscription_count() == 0:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        print("ready", flush=True)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+def run(seconds: float, factor: float, preset: bool = False, lockstep: bool = False) -> dict:
+    """One run; wall seconds, messages recorded against expected, lockstep counts."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    end_ns = round((START + seconds) * 1e9)
+    folder = Path(tempfile.mkdtemp(prefix="bench_simtime_"))
+    recorder = rosutil.start(
+        [
+            rosutil.executable("recorder_node"),
+            "--ros-args",
+            "-p",
+            "use_sim_time:=true",
+            "-p",
+            f"output_folder:={folder}",
+            "-p",
+            "bag_name:=run",
+            "-p",
+            'topics:=["stage_displacements", "applied_voltage"]',
+            "-p",
+            "queue_depth:=10000",
+            "-p",
+            'parameters_from:=[""]',
+        ]
+    )
+    pid = None
+    args = [
+        "-p",
+        "clock.publish:=true",
+        "-p",
+        f"clock.real_time_factor:={factor!r}",
+        "-p",
+        "clock.period:=0.01",
+        "-p",
+        "clock.start_paused:=true",
+        "-p",
+        f"clock.run_until:={START + seconds!r}",
+        "-p",
+        f"clock.start_subscribers:={SUBSCRIPTIONS + (2 if lockstep else 0)}",
+        "-p",
+        "realtime_priority:=0",
+    ]
+    if preset:
+        args = ["--params-file", str(config_path("actuator_realistic.yaml")), *args]
+    if lockstep:
+        args += ["-p", "servo.enabled:=true", "-p", "lockstep.enabled:=true"]
+        args += ["-p", "lockstep.topics:=[position_cmd]", "-p", "lockstep.timeout:=5.0"]
+        pid = rosutil.start([sys.executable, __file__, "--controller"])
+    actuator = rosutil.start([rosutil.executable("actuator_node"), "--ros-args", *args])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_simtime", context=context)
+    clock: list[int] = []
+    node.create_subscription(
+        Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 10
+    )
+    diagnostics: dict[str, str] = {}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith("actuator_node: actuator"):
+                diagnostics.update({kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin_once() -> None:
+        executor.spin_once(timeout_sec=0.001)
+
+    try:
+        if pid is not None:
+            line = pid.stdout.readline().strip()
+            if line != "ready":
+                raise RuntimeError(f"the controller did not start: {line!r}")
+        client = node.create_client(Trigger, "/actuator_node/run_to")
+        rosutil.wait_for(client.service_is_ready, 120.0, spin_once, "actuator_node's ~/run_to")
+        # the clock is held at its start until the recorder (and the controller) subscribe
+        rosutil.wait_for(lambda: clock, 120.0, spin_once, "the held /clock")
+        processes = [p for p in (actuator, recorder, pid) if p is not None]
+        cpu = [cpu_seconds(p.pid) for p in processes]
+        future = client.call_async(Trigger.Request())
+        started = time.perf_counter()
+        rosutil.wait_for(future.done, 60.0, spin_once, "the answer of ~/run_to")
+        rosutil.wait_for(lambda: clock[-1] >= end_ns, 3600.0, spin_once, "the end")
+        wall = time.perf_counter() - started
+        cpu = [cpu_seconds(p.pid) - c for p, c in zip(processes, cpu, strict=True)]
+        if lockstep:
+            rosutil.wait_for(
+                lambda: (
+                    diagnostics.get("clock_state") == "paused"
+                    and diagnostics.get("lockstep_answered") == "true"
+                ),
+                30.0,
+                spin_once,
+                "the paused clock's diagnostics",
+            )
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for process in (actuator, pid):
+            if process is not None:
+                rosutil.stop(process)
+        rosutil.stop(recorder)
+    samples = round(seconds * RATE) + 1
+    with BagReader(folder / "run") as bag:
+        recorded = sum(1 for _ in bag.messages())
+    return {
+        "wall": wall,
+        "cpu": cpu,
+        "factor": seconds / wall,
+        "recorded": recorded,
+        "expected": 2 * samples,
+        "answers": diagnostics.get("lockstep_answers"),
+        "timeouts": diagnostics.get("lockstep_timeouts"),
+        "samples": samples,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated s per run")
+    parser.add_argument("--controller", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.controller:
+        return controller()
+    rosutil.isolate_ros_domain()
+    seconds, load = args.seconds, os.getloadavg()[0]
+    baseline = run(min(seconds, 5.0), 1.0)
+    rows = [
+        ("real time (real_time_factor 1)", baseline, ""),
+        ("free-running, paper's model", run(seconds, 0.0), ">= 10"),
+        ("free-running, realistic preset", run(seconds, 0.0, preset=True), ">= 3"),
+        ("lockstep, PID on position_cmd", run(seconds, 0.0, lockstep=True), ">= 2"),
+    ]
+    print(
+        f"{seconds:g} s of simulated time at {RATE:g} Hz per run (the real-time run: "
+        f"{min(seconds, 5.0):g} s); load average {load:.1f} at the start"
+    )
+    print(
+        f"{'run':32} {'wall s':>7} {'sim s/wall s':>12} {'vs real time':>12} {'goal':>6} "
+        f"{'CPU s: actuator, recorder, controller':>38}  recorded/expected  answers"
+    )
+    for name, r, goal in rows:
+        answered = "" if r["answers"] is None else f"{r['answers']}/{r['samples'] - 1}"
+        if r["timeouts"] not in (None, "0"):
+            answered += f" ({r['timeouts']} time-outs)"
+        cpu = ", ".join(f"{c:.2f}" for c in r["cpu"])
+        print(
+            f"{name:32} {r['wall']:7.2f} {r['factor']:12.2f} "
+            f"{ratio(r['factor'], baseline['factor']):>12} {goal:>6} {cpu:>38}  "
+            f"{r['recorded']}/{r['expected']:<10} {answered}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
