@@ -54,6 +54,10 @@
       friction_adaptation: 30.0     # 1/s       learns a friction unlike the configured one
       friction_error_gain: 10.0     # 1/s       the error's share of the sign: pushes a stuck stage on
       mode_filter_damping: 0.0      #           0: no filter at the lowest mode
+      # joint_trajectory's acceptance, with joint_trajectory_controller's names and defaults
+      allow_nonzero_velocity_at_trajectory_end: false   # false: a last point that moves is refused
+      interpolate_from_desired_state: false             # false: start from the measured state
+      max_trajectory_points: 10000  #           longer trajectories are refused unread
     model:
       # Piezo stack actuator (PSA), Table 2
       psa_mass: 3.8e-3              # kg        m_p, the bond graph's I element

@@ -39,7 +39,7 @@ from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, ServoSettings
 from pfh_ros.settings import Settings, param
 from pfh_ros.simtime import CLOCK_SECTION, CLOCK_SPECS, LOCKSTEP_SECTION, LOCKSTEP_SPECS
-from pfh_ros.trajectory import TrajectoryPoint
+from pfh_ros.trajectory import Reference, TrajectoryPoint
 
 TIMEOUT_ACTIONS: tuple[str, ...] = ("hold", "zero")
 
@@ -297,11 +297,13 @@ class Device:
             self.servo.stop()
             self.drive.command = self._stepper.voltage
 
-    def _start_servo(self) -> None:
+    def _start_servo(self, resume: bool = False) -> None:
         clock = self.clock
         origin = clock.stamp(clock.step) if clock.started else 0
         position = self._measured()
-        self.servo.start(self.params, self.settings, origin, position, self._stepper.voltage)
+        self.servo.start(
+            self.params, self.settings, origin, position, self._stepper.voltage, resume
+        )
 
     def _measured(self) -> float:
         """The servoed stage's position as its sensor reads it (m, noise included)."""
@@ -320,7 +322,11 @@ class Device:
         """A trajectory for the servoed stage (times from ``start_ns``, None = now), replacing
         the present reference from where it is: accepted, clamped (a point beyond the stroke),
         refused (not followable) or not_servo; each is counted."""
-        return self._fresh(self.servo.trajectory(points, start_ns), now_ns)
+        if not self.servo.on:
+            return self._fresh(self.servo.trajectory(points, start_ns, now_ns), now_ns)
+        index = self.servo.settings.stage_index
+        measured = Reference(self._measured(), self._stepper.stage_values()[1][index])
+        return self._fresh(self.servo.trajectory(points, start_ns, now_ns, measured), now_ns)
 
     def _fresh(self, outcome: Outcome, now_ns: int) -> Outcome:
         """A target the servo took feeds the watchdog as a voltage command does."""
@@ -352,7 +358,8 @@ class Device:
         state: the model is discretised again and continues from where it is. A change of the
         model's structure (a non-ideal effect switched on or off) starts it at rest under the
         applied voltage instead. A new rate restarts the time lock from the current simulated
-        instant. In servo mode the servo starts again, bumplessly, with the new values.
+        instant. In servo mode the servo goes on with the new values, bumplessly, its target
+        or trajectory kept.
 
         Raises ConfigError, changing nothing, if the new model cannot be stepped (see
         :func:`check_discretisation`)."""
@@ -381,7 +388,7 @@ class Device:
         if servo is not None:
             self.servo.settings = servo
         if self.servo.on and (params or settings or servo):
-            self._start_servo()
+            self._start_servo(resume=True)
 
     def _restart_at_rest(self) -> None:
         """A stepper of the current model at rest under the applied voltage."""
@@ -400,7 +407,7 @@ class Device:
         tick."""
         return self.clock.simulated_ns
 
-    def tick(self, now_ns: int, every: bool = False) -> list[Sample]:
+    def tick(self, now_ns: int, every: bool = False, stalled: bool = False) -> list[Sample]:
         """Step the model to ``now_ns`` and return the samples to publish, oldest first: none
         if no sample has come due since the last tick.
 
@@ -409,7 +416,9 @@ class Device:
         the first, and returns those of the last :data:`~pfh_ros.drive.timelock.LATE_WINDOW`
         seconds: a complete stream, late. Older ones count as missed. With ``every`` (a
         simulated clock that moves in coarse steps) all are returned and nothing counts as
-        late.
+        late. ``stalled``: the caller did not run since its last tick for longer than the lock
+        catches up (:meth:`~pfh_ros.drive.timelock.TimeLock.wake`): the samples of the gap
+        count as missed, not as a jump of the clock.
         """
         clock = self.clock
         if not clock.started:
@@ -417,7 +426,7 @@ class Device:
             self.servo.origin_ns = now_ns
             self.drive.start(now_ns)
             return self._finite([self._sample()])
-        skipped, publish = clock.wake(now_ns, every)
+        skipped, publish = clock.wake(now_ns, every, stalled)
         if not publish:
             return []
         if skipped:

@@ -24,7 +24,9 @@ reference's velocity ``v+``, is fed forward. With ``inverse_dynamics`` the feed-
 inverts the model's lowest mode (natural frequency ``w_n``, damping ratio ``zeta``): without
 it, a drive of the realistic preset rings at its 50 Hz output mode. Anti-windup ``conditional``
 stops the integrator while the output is limited and the error drives it further into the
-limit. With ``friction: coulomb`` the seal's Coulomb friction ``F_c`` is fed forward, ``c``
+limit, or while the rest of the output (feed-forward, P, D) is beyond the limit by itself (a
+fast reference's feed-forward: integrating the error then only winds up). With
+``friction: coulomb`` the seal's Coulomb friction ``F_c`` is fed forward, ``c``
 the stage's compliance to a force on the output piston, ``v_b`` the small-velocity band, ``l``
 (``friction_error_gain``) the error's share that pushes a stage stuck at rest toward its
 target, and the shift learnt from the error along the motion with ``friction_adaptation``
@@ -151,6 +153,19 @@ class ServoSettings(Settings):
         minimum=0.0,
         maximum=2.0,
     )
+    allow_nonzero_velocity_at_trajectory_end: bool = param(
+        "joint_trajectory_controller's rule: take a trajectory whose last point moves "
+        "(false: it is refused)"
+    )
+    interpolate_from_desired_state: bool = param(
+        "joint_trajectory_controller's rule: a trajectory starts from the reference "
+        "(false: from the measured position and velocity)"
+    )
+    max_trajectory_points: int = param(
+        "the most points a joint_trajectory may have; a longer one is refused unread",
+        minimum=1,
+        maximum=1_000_000,
+    )
 
     @property
     def stage_index(self) -> int:
@@ -221,20 +236,30 @@ class Servo:
         self.voltage = 0.0
         self._previous = 0.0
 
-    def start(self, position: float, voltage: float, reference: float | None = None) -> None:
+    def start(
+        self, position: float, voltage: float, reference: float | Reference | None = None
+    ) -> None:
         """Switch on bumplessly at the measured ``position`` (m) with ``voltage`` (V) applied:
         the integrator takes the value that makes the output ``voltage`` for the reference
-        ``reference`` (default: ``position``)."""
-        reference = position if reference is None else reference
+        ``reference`` (a position, or a moving :class:`Reference` whose velocity and
+        acceleration are fed forward; default: ``position``)."""
+        if not isinstance(reference, Reference):
+            reference = Reference(position if reference is None else float(reference))
         s = self.settings
         self.voltage = float(voltage)
         self._previous = float(position)
         self.derivative = 0.0
         asked = self.gain * self.compensator.reset(self.voltage)
-        feedforward = reference if s.feedforward != "none" else 0.0
-        self.integral = asked - feedforward - s.kp * (reference - position)
+        feedforward = self._feedforward(reference) if s.feedforward != "none" else 0.0
+        error = reference.position - position
+        self.integral = asked - feedforward - s.kp * error
         if self.filter is not None:  # the feedback held
-            self.filter.prime(s.kp * (reference - position) + self.integral)
+            self.filter.prime(s.kp * error + self.integral)
+
+    def _feedforward(self, ahead: Reference) -> float:
+        """The reference's feed-forward (m): position, velocity and acceleration terms."""
+        p, v, a = ahead
+        return p + (self.settings.kd + self._damping) * v + self._inertia * a
 
     @property
     def friction_on(self) -> bool:
@@ -257,8 +282,8 @@ class Servo:
         integral = self.integral + s.ki * dt * error
         feedforward = 0.0
         if s.feedforward != "none":
-            p, v, a = ahead
-            feedforward = p + (s.kd + self._damping) * v + self._inertia * a
+            v = ahead.velocity
+            feedforward = self._feedforward(ahead)
             if self.friction is not None:
                 self.friction.learn(error, v, dt)
                 feedforward += self.friction(v + s.friction_error_gain * error)
@@ -270,14 +295,31 @@ class Servo:
         high = min(self.v_max, self.voltage + self.slew)
         voltage = min(max(wanted, low), high)
         self.saturated = voltage != wanted
-        if self.saturated:
+        if self.saturated and s.anti_windup == "conditional":
             deeper = (wanted > voltage) == (error > 0.0) and error != 0.0
-            if s.anti_windup == "conditional" and deeper:
+            # the rest of the output (feed-forward, P, D) beyond the limit by itself: the
+            # integrator must not wind up against it (through the static gain, V)
+            rest = (feedforward + s.kp * error + self.derivative) / self.gain
+            against = rest <= low if wanted < voltage else rest >= high
+            if deeper or against:
                 integral = self.integral
         self.integral = integral
         self.compensator.commit(voltage)
         self.voltage = voltage
         return voltage
+
+
+@dataclass
+class PreparedTrajectory:
+    """A trajectory interpolated ahead of its installation (:meth:`ServoController.prepare`):
+    whether a point was clamped, the start it was timed from (s), whether that start is the
+    instant of installation (``now``) and the servo's time base it was prepared on."""
+
+    trajectory: InterpolatedTrajectory
+    clamped: bool
+    start_time: float
+    now: bool
+    origin_ns: int = 0
 
 
 class ServoController:
@@ -315,9 +357,16 @@ class ServoController:
         clamped = min(max(position, low), high)
         return clamped, clamped != position
 
-    def start(self, position: float, voltage: float, time: float) -> None:
+    def start(
+        self,
+        position: float,
+        voltage: float,
+        time: float,
+        resume: ServoController | None = None,
+    ) -> None:
         """Switch on at the measured ``position`` (m) with ``voltage`` applied at ``time`` (s):
-        the reference holds the position."""
+        the reference holds the position; or, given the controller of the old settings
+        (``resume``), the motion goes on from where it is (:meth:`resume`), without a step."""
         self.time = float(time)
         self.reference = Reference(float(position))
         self.profile = MotionProfile(
@@ -325,7 +374,27 @@ class ServoController:
         )
         self.trajectory = None
         self.error = 0.0
-        self.servo.start(position, voltage)
+        if resume is not None:
+            self.resume(resume)
+        self.servo.start(position, voltage, self.reference)
+
+    def resume(self, other: ServoController) -> None:
+        """Take over the motion of ``other`` (a controller of the old settings) where it is:
+        its reference, target or trajectory and time, the limits of these settings applied
+        from here on."""
+        self.time = other.time
+        self.reference = other.reference
+        self.trajectory = other.trajectory
+        self.profile = MotionProfile(
+            self.dt,
+            self.settings.max_velocity,
+            self.settings.max_acceleration,
+            other.profile.state.position,
+            other.profile.state.velocity,
+        )
+        self.profile.set_target(self.clamp(other.profile.target)[0])
+        if self.trajectory is not None:
+            self.trajectory.stroke = self.stroke
 
     def set_target(self, position: float) -> Outcome:
         """A new position target (m): accepted, clamped (to the stroke) or refused (not
@@ -345,11 +414,28 @@ class ServoController:
         return Outcome.CLAMPED if clamped else Outcome.ACCEPTED
 
     def set_trajectory(
-        self, start_time: float | None, points: Sequence[TrajectoryPoint]
+        self,
+        start_time: float | None,
+        points: Sequence[TrajectoryPoint],
+        measured: Reference | None = None,
     ) -> Outcome:
-        """A new trajectory from the present reference; ``start_time`` (s on the controller's
-        clock) None = now: accepted, or clamped (a point beyond the stroke); a trajectory that
-        cannot be followed raises TrajectoryError."""
+        """A new trajectory; ``start_time`` (s on the controller's clock) None = now. It starts
+        from the ``measured`` state of the stage (joint_trajectory_controller's default), or
+        from the present reference with ``interpolate_from_desired_state`` (or no
+        measurement): accepted, or clamped (a point beyond the stroke); a trajectory that
+        cannot be followed (its interpolation not finite or swinging far beyond the stroke)
+        raises TrajectoryError. Every reference it gives lies in the stroke. The same as
+        :meth:`prepare` then :meth:`install`."""
+        start = self.time if start_time is None else start_time
+        return self.install(self.prepare(start, points, start_time is None), measured)
+
+    def prepare(
+        self, start_time: float, points: Sequence[TrajectoryPoint], now: bool = False
+    ) -> PreparedTrajectory:
+        """The work of a trajectory that does not depend on the present state, for another
+        thread to do: the points clamped into the stroke and interpolated, timed from
+        ``start_time`` (s on the controller's clock; ``now``: the instant it is installed
+        instead). Changes nothing here; TrajectoryError as :meth:`set_trajectory`."""
         clamped_any = False
         kept = []
         for p in points:
@@ -358,9 +444,23 @@ class ServoController:
                 clamped_any = True
                 p = dataclasses.replace(p, position=position)
             kept.append(p)
-        start = self.time if start_time is None else start_time
-        self.trajectory = InterpolatedTrajectory(self.reference, self.time, start, kept)
-        return Outcome.CLAMPED if clamped_any else Outcome.ACCEPTED
+        placeholder = Reference(kept[0].position if kept else 0.0)
+        trajectory = InterpolatedTrajectory(placeholder, start_time, start_time, kept, self.stroke)
+        return PreparedTrajectory(trajectory, clamped_any, start_time, now)
+
+    def install(self, prepared: PreparedTrajectory, measured: Reference | None = None) -> Outcome:
+        """Follow a :meth:`prepare` d trajectory from now (a few microseconds: only its first
+        segment is worked out, from the measured state or the reference as
+        :meth:`set_trajectory` says)."""
+        origin = self.reference
+        if measured is not None and not self.settings.interpolate_from_desired_state:
+            origin = Reference(self.clamp(measured.position)[0], measured.velocity)
+        trajectory = prepared.trajectory
+        trajectory.stroke = self.stroke
+        shift = self.time - prepared.start_time if prepared.now else 0.0
+        trajectory.rebase(origin, self.time, shift)
+        self.trajectory = trajectory
+        return Outcome.CLAMPED if prepared.clamped else Outcome.ACCEPTED
 
     def _next_reference(self, time: float) -> Reference:
         if self.trajectory is not None:

@@ -5,6 +5,8 @@ sends them, and the refused inputs counted in the diagnostics."""
 from __future__ import annotations
 
 import math
+import sys
+import time
 import uuid
 
 import pytest
@@ -12,7 +14,10 @@ import rclpy
 import rosutil
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -21,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pfh_ros.config import config_path
 from pfh_ros.model.params import load_params
+from pfh_ros.nodes.actuator_node import WARNING_THROTTLE
 
 pytestmark = pytest.mark.ros
 
@@ -229,3 +235,136 @@ def test_refused_inputs_are_counted(probe):
     probe.settle(3e-3, 0.01 * 3e-3, "joint_commands to 3 mm")
     values = probe.counter("position_commands", 2)
     assert values["mode"] == "servo (pha)"
+
+
+# Hostile inputs, round two (issue 21); joint_trajectory_controller's rules (issue 20)
+
+
+def _set(probe: Probe, name: str, value) -> None:
+    client = probe.node.create_client(SetParameters, "/actuator_node/set_parameters")
+    probe.wait(client.service_is_ready, what="set_parameters")
+    future = client.call_async(
+        SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    )
+    probe.wait(future.done, what="set_parameters reply")
+    assert future.result().results[0].successful, future.result().results[0].reason
+    probe.node.destroy_client(client)
+
+
+def _get(probe: Probe, name: str):
+    client = probe.node.create_client(GetParameters, "/actuator_node/get_parameters")
+    probe.wait(client.service_is_ready, what="get_parameters")
+    future = client.call_async(GetParameters.Request(names=[name]))
+    probe.wait(future.done, what="get_parameters reply")
+    probe.node.destroy_client(client)
+    return future.result().values[0].bool_value
+
+
+def _mode(probe: Probe) -> str:
+    start = len(probe.diagnostics)
+    probe.wait(lambda: len(probe.diagnostics) > start + 1, what="fresh diagnostics")
+    return probe.diagnostics[-1]["mode"]
+
+
+def test_the_servo_service_and_servo_enabled_are_one_state(probe):
+    """~/servo sets servo.enabled (one state), and setting another servo.* parameter never
+    switches the mode: on by the service, then servo.kp:=0.2, still on (before: back to open
+    loop with position_cmd ignored); off by the service, then servo.kd, still off."""
+    probe.switch(True)
+    assert _get(probe, "servo.enabled") is True
+    _set(probe, "servo.kp", 0.2)
+    assert _mode(probe) == "servo (pha)"
+    probe.position.publish(Float64(data=3e-3))
+    probe.settle(3e-3, 0.01 * 3e-3, "position_cmd to 3 mm after servo.kp")
+    probe.switch(False)
+    assert _get(probe, "servo.enabled") is False
+    _set(probe, "servo.kd", 1e-3)
+    assert _mode(probe) == "open loop"
+    probe.voltage.publish(Float64(data=30.0))
+    probe.counter("commands", 1)
+
+
+def _two_points(value: float, field: str) -> JointTrajectory:
+    msg = JointTrajectory(joint_names=["pha"])
+    for t in (1, 2):
+        point = JointTrajectoryPoint(positions=[4e-3], time_from_start=Duration(sec=t))
+        point.velocities = [value if field == "velocities" else 0.0]
+        if field == "accelerations":
+            point.accelerations = [value]
+        msg.points.append(point)
+    return msg
+
+
+@pytest.mark.parametrize("field", ["velocities", "accelerations"])
+def test_a_trajectory_of_1e308_is_refused_and_the_node_keeps_publishing(probe, field):
+    """Before: the cubic overflowed, NaN reached the stepper, the loop stopped with FATAL and
+    the node published nothing more (and exited 0)."""
+    probe.switch(True)
+    probe.trajectory.publish(_two_points(1e308, field))
+    probe.counter("refused_targets", 1)
+    start = len(probe.joints)
+    probe.wait(lambda: len(probe.joints) > start + 500, what="500 samples after it")
+    assert all(math.isfinite(x) for _, x in probe.joints[start:])
+
+
+def test_trajectories_jtc_rejects_are_refused_with_the_reason(probe):
+    """time_from_start.nanosec 4e9, a stamp 8 s old and a moving last point: each refused,
+    counted, and the WARN on /rosout says why."""
+    logs: list[str] = []
+    probe.node.create_subscription(Log, "/rosout", lambda m: logs.append(m.msg), 100)
+    probe.switch(True)
+    bad_time = _two_points(0.0, "velocities")
+    bad_time.points[1].time_from_start = Duration(sec=0, nanosec=4_000_000_000)
+    old = _two_points(0.0, "velocities")
+    now = probe.node.get_clock().now().nanoseconds
+    old.header.stamp.sec = now // 10**9 - 8
+    moving = _two_points(0.0, "velocities")
+    moving.points[1].velocities = [1e-3]
+    for n, (msg, why) in enumerate(
+        [
+            (bad_time, "nanosec"),
+            (old, "in the past"),
+            (moving, "allow_nonzero_velocity_at_trajectory_end"),
+        ],
+        start=1,
+    ):
+        probe.trajectory.publish(msg)
+        probe.counter("refused_targets", n)
+        probe.wait(lambda why=why: any(why in text for text in logs), what=f"a WARN: {why}")
+        # the node throttles its warnings to one per WARNING_THROTTLE s (rclpy's throttle)
+        warned = time.monotonic()
+        probe.wait(lambda w=warned: time.monotonic() - w > WARNING_THROTTLE, what="the throttle")
+
+
+def test_a_trajectory_over_max_trajectory_points_is_refused_without_a_clock_jump(probe):
+    """20000 points (servo.max_trajectory_points is 10000): refused unread, counted; no clock
+    jump (before: a 30k-point trajectory stalled the loop and a gap over 1 s was reported as a
+    clock jump with no missed samples)."""
+    probe.switch(True)
+    msg = JointTrajectory(joint_names=["pha"])
+    msg.points = [
+        JointTrajectoryPoint(positions=[4e-3], time_from_start=Duration(sec=k // 1000 + 1))
+        for k in range(20000)
+    ]
+    for k, point in enumerate(msg.points):
+        point.time_from_start.nanosec = (k % 1000) * 1_000_000
+    probe.trajectory.publish(msg)
+    values = probe.counter("refused_targets", 1)
+    assert values["clock_jumps"] == "0"
+
+
+def test_a_node_whose_loop_died_exits_non_zero(ros):
+    """Whatever stops the loop (here a fault injected into the device's step), the node says
+    FATAL and exits with status 1, so that a supervisor sees a failure (before: status 0)."""
+    script = (
+        "import sys\n"
+        "from pfh_ros.nodes import actuator_node\n"
+        "def broken(*args, **kwargs):\n"
+        "    raise RuntimeError('injected fault')\n"
+        "actuator_node.Device.tick = broken\n"
+        "sys.exit(actuator_node.main(sys.argv))\n"
+    )
+    process = rosutil.start([sys.executable, "-c", script, "--ros-args"])
+    status, _, err = rosutil.wait_exit(process, 60.0)
+    assert status == 1, err
+    assert "loop stopped by an error" in err and "injected fault" in err

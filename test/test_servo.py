@@ -202,3 +202,23 @@ def test_settings_refuse_bad_values():
         type(DEFAULTS).from_mapping({**dataclasses.asdict(DEFAULTS), "stage": "x"}, "servo.")
     with pytest.raises(ConfigError, match="kp"):
         DEFAULTS.replace(kp=-1.0)
+
+
+def test_the_anti_windup_does_not_integrate_against_a_feed_forward_saturation():
+    """A reference moving down fast enough that the feed-forward alone drives the output to
+    v_min, while the stage is still below the reference (error > 0): the integrator must not
+    wind up against the feed-forward (it went to 2.5 m under a 1e5 m/s trajectory, issue 21);
+    a plain integrator (anti_windup none) does."""
+    params = load_params()
+    settings = load_servo_settings()
+    integrals = {}
+    for anti_windup in ("conditional", "none"):
+        servo = Servo(settings.replace(anti_windup=anti_windup), params, 1e-3, 0.0, 150.0)
+        servo.start(4e-3, 60.0)
+        start = servo.integral
+        for _ in range(200):
+            voltage = servo.update(4e-3, 5e-3, Reference(5e-3, -100.0, 0.0))
+        integrals[anti_windup] = servo.integral - start
+        assert voltage == 0.0  # saturated low throughout
+    assert integrals["conditional"] == 0.0
+    assert integrals["none"] == pytest.approx(200 * settings.ki * 1e-3 * 1e-3)

@@ -15,7 +15,7 @@ from pfh_ros.drive.outcome import Outcome
 from pfh_ros.drive.path import Limits
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import ServoController, ServoSettings
-from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint
+from pfh_ros.trajectory import Reference, TrajectoryError, TrajectoryPoint, check_acceptance
 
 
 class ServoSwitch:
@@ -27,6 +27,8 @@ class ServoSwitch:
         self.controller: ServoController | None = None
         #: The clock instant (ns) of the servo's time 0.
         self.origin_ns = 0
+        #: Why the last trajectory was refused ("" if it was not).
+        self.refusal = ""
 
     @property
     def on(self) -> bool:
@@ -40,16 +42,20 @@ class ServoSwitch:
         origin_ns: int,
         position: float,
         voltage: float,
+        resume: bool = False,
     ) -> None:
         """(Re)start the servo on the model of ``params`` within the drive's ``limits``,
         bumplessly at the measured ``position`` (m) with ``voltage`` (V) applied, its time 0
-        at the clock's ``origin_ns``."""
+        at the clock's ``origin_ns``, holding the position; with ``resume`` (new settings
+        while on), its motion goes on from where it is, on its time base."""
         dt, v_min, v_max = 1.0 / limits.rate_hz, limits.v_min, limits.v_max
+        old = self.controller if resume else None
         self.controller = ServoController(
             self.settings, params, dt, v_min, v_max, limits.slew_rate_limit
         )
-        self.origin_ns = origin_ns
-        self.controller.start(position, voltage, 0.0)
+        if old is None:
+            self.origin_ns = origin_ns
+        self.controller.start(position, voltage, 0.0 if old is None else old.time, old)
 
     def stop(self) -> None:
         """Servo mode off."""
@@ -74,14 +80,34 @@ class ServoSwitch:
             return self._count(Outcome.NOT_SERVO)
         return self._count(self.controller.set_target(position))
 
-    def trajectory(self, points: Sequence[TrajectoryPoint], start_ns: int | None) -> Outcome:
-        """A trajectory from ``start_ns`` (None = now); counted."""
+    def trajectory(
+        self,
+        points: Sequence[TrajectoryPoint],
+        start_ns: int | None,
+        now_ns: int,
+        measured: Reference | None = None,
+    ) -> Outcome:
+        """A trajectory from ``start_ns`` (None = now) received at ``now_ns``, starting from
+        the ``measured`` state (see :meth:`ServoController.set_trajectory`), held to
+        joint_trajectory_controller's acceptance rules and to ``max_trajectory_points``;
+        counted, the reason of a refusal in :attr:`refusal`."""
+        self.refusal = ""
         if self.controller is None:
             return self._count(Outcome.NOT_SERVO)
+        s = self.controller.settings
         start = None if start_ns is None else self.seconds(start_ns)
         try:
-            outcome = self.controller.set_trajectory(start, points)
-        except TrajectoryError:
+            if len(points) > s.max_trajectory_points:
+                raise TrajectoryError(
+                    f"points: {len(points)}, more than servo.max_trajectory_points "
+                    f"{s.max_trajectory_points}"
+                )
+            check_acceptance(
+                points, start_ns or 0, now_ns, s.allow_nonzero_velocity_at_trajectory_end
+            )
+            outcome = self.controller.set_trajectory(start, points, measured)
+        except TrajectoryError as exc:
+            self.refusal = str(exc)
             outcome = Outcome.REFUSED
         return self._count(outcome)
 

@@ -70,14 +70,22 @@ class TimeLock:
         wake-up."""
         return None if self.anchor_ns is None else self.stamp(self.step)
 
-    def wake(self, now_ns: int, every: bool = False) -> tuple[int, int]:
+    def wake(self, now_ns: int, every: bool = False, stalled: bool = False) -> tuple[int, int]:
         """A wake-up at ``now_ns`` of a started lock: ``(skipped, published)``, the samples
         due since the last wake-up to step without publishing, then those to step and
         publish (both 0: none due). With ``every`` (a simulated clock that moves in coarse
-        steps) all are published and nothing counts as late. Does not move :attr:`step`."""
+        steps) all are published and nothing counts as late. Does not move :attr:`step`.
+
+        A gap over :data:`MAX_CATCH_UP` is not stepped through: the lock starts again from
+        ``now_ns``. It counts as a jump of the clock, unless the caller says it ``stalled``
+        itself for that long: then its samples count as due and missed."""
         behind = self._due(now_ns) - self.step
         if behind > MAX_CATCH_UP * self.rate_hz or behind < -1:
-            self.counters.clock_jumps += 1
+            if stalled and behind > 0:
+                self.counters.samples_due += behind - 1
+                self.counters.missed_samples += behind - 1
+            else:
+                self.counters.clock_jumps += 1
             self.anchor_ns, self.anchor_step = now_ns - round(self.period_ns), self.step
             behind = 1
         if behind < 1:

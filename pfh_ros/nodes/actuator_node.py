@@ -17,8 +17,11 @@ and velocity of every sample. voltage_cmd is refused (and counted) while the ser
 Loop design (measured: docs/benchmarks.md, bench/bench_actuator.py): a dedicated thread, under
 SCHED_FIFO where the system grants ``realtime_priority``, sleeps to the absolute deadline of
 each sample on the node's clock, takes every queued command from the subscriptions (voltage
-and the servo's targets), steps the device to the clock and publishes pre-serialized messages (a
-late wake-up publishes the samples it stepped through, see :meth:`pfh_ros.device.Device.tick`).
+and the servo's targets; trajectories are taken raw, bounded, deserialised and converted by a
+thread of their own, the loop only installs them), steps the device to the clock and publishes
+pre-serialized messages (a late wake-up publishes the samples it stepped through, see
+:meth:`pfh_ros.device.Device.tick`). If the loop dies of an error, the node logs FATAL and
+exits with status 1.
 The executor in the main thread serves only services, parameters, the diagnostics timer and
 ``/clock``; it never sees the command subscriptions. That also keeps a SIGINT (a Python
 exception in the main thread only) out of the conversion of a 1 kHz command stream: taken by the
@@ -30,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import queue
 import sys
 import threading
 import time
@@ -44,6 +48,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -56,9 +61,11 @@ from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parame
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN, Status, diagnose
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.drive.output import Sample
+from pfh_ros.drive.timelock import MAX_CATCH_UP
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.nodes.common import (
     NotSpun,
+    SubscriptionClosed,
     config_defaults,
     declare_from_specs,
     drain,
@@ -75,7 +82,7 @@ from pfh_ros.simtime import (
     LOCKSTEP_SPECS,
     ClockSettings,
 )
-from pfh_ros.trajectory import TrajectoryPoint
+from pfh_ros.trajectory import TrajectoryError, TrajectoryPoint, duration_s, stamp_ns
 
 NODE_NAME = ACTUATOR_NODE
 MODEL_PREFIX = f"{SECTION}."
@@ -96,6 +103,12 @@ DIAGNOSTICS_PERIOD = 1.0
 GIL_SWITCH_INTERVAL = 0.0002
 #: At most one warning about refused or clamped commands per this many seconds.
 WARNING_THROTTLE = 1.0
+#: The trajectory thread's sleep while no joint_trajectory is queued (s).
+TRAJECTORY_POLL_PERIOD = 0.005
+#: The most bytes a joint_trajectory point of the three joints takes serialised (positions,
+#: velocities, accelerations and efforts of three joints, their lengths, the time): a message
+#: larger than this many per allowed point is refused before it is deserialised.
+TRAJECTORY_BYTES_PER_POINT = 4 * (4 + 3 * 8) + 8 + 8
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
 
 
@@ -178,9 +191,22 @@ class ActuatorNode(Node):
             for name, t, take in (
                 ("position_cmd", Float64, self._position),
                 ("joint_commands", JointState, self._joint_commands),
-                ("joint_trajectory", JointTrajectory, self._trajectory),
             )
         ]
+        # Trajectories are taken raw, sized, deserialised and converted by a thread of their
+        # own; the loop only installs the result (self._trajectories).
+        self._trajectory_subscription = self.create_subscription(
+            JointTrajectory,
+            "joint_trajectory",
+            lambda msg: None,
+            command_qos,
+            callback_group=NotSpun(),
+            raw=True,
+        )
+        self._trajectories: queue.SimpleQueue = queue.SimpleQueue()
+        #: The process's exit status: 1 once the loop died of an error.
+        self.exit_status = 0
+        self._last_cycle = time.monotonic_ns()
         self._reference = self.create_publisher(JointState, "servo_reference", reliable)
         self._sim = (
             SimClock(
@@ -212,9 +238,13 @@ class ActuatorNode(Node):
             post_callback=lambda jump: self._wake.set(),
         )
         self._thread = threading.Thread(target=self._loop, name="actuator_loop", daemon=True)
+        self._receiver = threading.Thread(
+            target=self._receive_trajectories, name="actuator_trajectories", daemon=True
+        )
         if start_loop:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL)
             self._thread.start()
+        self._receiver.start()
         effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
             f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
@@ -238,6 +268,7 @@ class ActuatorNode(Node):
         except Exception:  # noqa: BLE001 - a fault after shutdown began is the shutdown itself
             if self._running and self.context.ok():
                 self.get_logger().fatal("loop stopped by an error:\n" + traceback.format_exc())
+                self.exit_status = 1
                 self.context.try_shutdown()
 
     def _set_priority(self, priority: int) -> None:
@@ -277,9 +308,14 @@ class ActuatorNode(Node):
         now = self._clock.now().nanoseconds if simulated else time.time_ns()
         if now == 0:  # use_sim_time and no /clock yet
             return
+        # the loop itself did not run for longer than the time lock catches up: a stall of
+        # this process (missed samples), not a jump of the clock
+        monotonic = time.monotonic_ns()
+        stalled = not simulated and monotonic - self._last_cycle > MAX_CATCH_UP * 1e9
+        self._last_cycle = monotonic
         with self._lock:
             self._take(now)
-            samples = self._device.tick(now, every=simulated)
+            samples = self._device.tick(now, every=simulated, stalled=stalled)
         self._publish_samples(samples)
 
     def _take(self, now: int) -> set[str]:
@@ -297,6 +333,9 @@ class ActuatorNode(Node):
         for subscription, take in self._targets:
             if drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now))):
                 topics.add(subscription.topic_name.rsplit("/", 1)[-1])
+        while not self._trajectories.empty():
+            warnings.append(self._install(*self._trajectories.get_nowait(), now))
+            topics.add("joint_trajectory")
         refused = last.get(Outcome.REFUSED)
         clamped = last.get(Outcome.CLAMPED)
         in_servo = last.get(Outcome.REFUSED_IN_SERVO)
@@ -353,9 +392,13 @@ class ActuatorNode(Node):
         return response
 
     def _on_servo(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        with self._lock:
-            self._device.set_servo(request.data)
-        response.success = True
+        """Servo mode on or off: the service sets the parameter ``servo.enabled``, the one
+        switch (so that both always agree)."""
+        result = self.set_parameters([Parameter(SERVO_PREFIX + "enabled", value=request.data)])[0]
+        response.success = result.successful
+        if not result.successful:
+            response.message = result.reason
+            return response
         response.message = (
             f"servo on: {self._servoed_joint()} holds its position; command it by position_cmd, "
             "joint_commands or joint_trajectory"
@@ -396,16 +439,54 @@ class ActuatorNode(Node):
         outcome = self._device.position_command(msg.position[list(msg.name).index(joint)], now)
         return self._outcome_warning(outcome, f"joint_commands for {joint}")
 
-    def _trajectory(self, msg: JointTrajectory, now: int) -> str | None:
-        """A joint_trajectory (under the lock): the servoed joint's points from now, or from
-        the header stamp when it is not zero."""
+    def _receive_trajectories(self) -> None:
+        """The trajectory thread: takes each joint_trajectory raw, refuses it unread when the
+        servo is off or it is larger than ``servo.max_trajectory_points`` could make it, else
+        deserialises and converts it (:meth:`_points`) and queues it for the loop."""
+        while self._running:
+            try:
+                taken = drain(self._trajectory_subscription, self._take_trajectory)
+            except SubscriptionClosed:
+                return
+            if not taken:
+                time.sleep(TRAJECTORY_POLL_PERIOD)
+
+    def _take_trajectory(self, data: bytes, info: Any) -> None:
+        limit = self._device.servo_settings.max_trajectory_points
+        why = ""
+        if not self._device.servo.on:
+            why = "servo mode is off"
+        elif len(data) > TRAJECTORY_BYTES_PER_POINT * limit:
+            why = (
+                f"{len(data)} bytes, more than servo.max_trajectory_points ({limit}) points "
+                "can take"
+            )
+        else:
+            try:
+                self._trajectories.put(self._points(deserialize_message(data, JointTrajectory)))
+                return
+            except TrajectoryError as exc:
+                why = str(exc)
+        with self._lock:
+            self._device.refuse_target()
+        self.get_logger().warning(
+            f"joint_trajectory refused: {why}", throttle_duration_sec=WARNING_THROTTLE
+        )
+
+    def _points(self, msg: JointTrajectory) -> tuple[list[TrajectoryPoint], int | None]:
+        """The servoed joint's points and the stamp (ns; None for 0 = now) of a
+        joint_trajectory; TrajectoryError if it names other joints, has more points than
+        ``servo.max_trajectory_points`` or times that builtin_interfaces does not allow."""
         joint = self._servoed_joint()
         known = set(self._device.settings.joint_names)
         if any(n not in known for n in msg.joint_names) or joint not in msg.joint_names:
-            self._device.refuse_target()
-            return (
-                f"joint_trajectory refused: it must name {joint!r} and only joints of "
-                f"{', '.join(sorted(known))}"
+            raise TrajectoryError(
+                f"it must name {joint!r} and only joints of {', '.join(sorted(known))}"
+            )
+        limit = self._device.servo_settings.max_trajectory_points
+        if len(msg.points) > limit:
+            raise TrajectoryError(
+                f"points: {len(msg.points)}, more than servo.max_trajectory_points {limit}"
             )
         i = list(msg.joint_names).index(joint)
 
@@ -414,16 +495,28 @@ class ActuatorNode(Node):
 
         points = [
             TrajectoryPoint(
-                p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                duration_s(
+                    p.time_from_start.sec,
+                    p.time_from_start.nanosec,
+                    f"points[{k}].time_from_start",
+                ),
                 float(p.positions[i]) if len(p.positions) > i else math.nan,
                 field(p.velocities),
                 field(p.accelerations),
             )
-            for p in msg.points
+            for k, p in enumerate(msg.points)
         ]
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        outcome = self._device.trajectory(points, stamp or None, now)
-        return self._outcome_warning(outcome, f"joint_trajectory of {len(points)} points")
+        stamp = stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        return points, stamp or None
+
+    def _install(self, points: list[TrajectoryPoint], stamp: int | None, now: int) -> str | None:
+        """A converted trajectory (in the loop, under the lock): handed to the device; a
+        warning text saying why if it is not taken."""
+        outcome = self._device.trajectory(points, stamp, now)
+        what = f"joint_trajectory of {len(points)} points"
+        if outcome is Outcome.REFUSED:
+            return f"{what} refused: {self._device.servo.refusal}"
+        return self._outcome_warning(outcome, what)
 
     def _publish_diagnostics(self) -> None:
         sim = self._sim
@@ -518,9 +611,10 @@ class ActuatorNode(Node):
                 self._sim.rebind(clock or self._sim.settings, settings)
         if params is None and settings is None and servo is None:
             return
+        switch = any(p.name == SERVO_PREFIX + "enabled" for p in parameters)
         with self._lock:
             self._device.reconfigure(params, settings, servo)
-            if servo is not None and servo.enabled != self._device.servo.on:
+            if switch and servo.enabled != self._device.servo.on:
                 self._device.set_servo(servo.enabled)
             self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
             self._reference_bytes = reference_bytes(self._servoed_joint())
@@ -531,8 +625,9 @@ class ActuatorNode(Node):
         self._wake.set()
         if self._sim is not None:
             self._sim.stop()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
+        for thread in (self._thread, self._receiver):
+            if thread.is_alive():
+                thread.join(timeout=2.0)
         if self._sim is not None and self.context.ok():
             self._sim.flush()
         self._jump.unregister()

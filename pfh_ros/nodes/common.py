@@ -292,7 +292,8 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     here on the first one asks for a shutdown and the others are ignored. The executor spins
     until a shutdown is asked for (or the context is shut down); then the node's
     ``destroy_node()`` stops its threads and finishes its work, once, while the context is
-    still valid, and the status is 0. A signal before the node is built (during
+    still valid, and the status is the node's ``exit_status`` if it has one (actuator_node's
+    is 1 once its loop died), else 0. A signal before the node is built (during
     ``rclpy.init``) ends the process without building it. The objects of the imports
     and of the node are frozen out of the garbage collector (they live until the exit): its
     passes skip them, and so does the interpreter's exit, which otherwise takes seconds for
@@ -335,4 +336,4 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
                 node.get_logger().info(f"{stopping.reason()}: shutting down")
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return getattr(node, "exit_status", 0)
