@@ -36,7 +36,7 @@ from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import MODEL_SPECS, SECTION, ActuatorParams
 from pfh_ros.model.protocol import Discrete
 from pfh_ros.servo import SECTION as SERVO_SECTION
-from pfh_ros.servo import SERVO_SPECS, ServoSettings
+from pfh_ros.servo import SERVO_SPECS, PreparedTrajectory, ServoSettings
 from pfh_ros.settings import Settings, param
 from pfh_ros.simtime import CLOCK_SECTION, CLOCK_SPECS, LOCKSTEP_SECTION, LOCKSTEP_SPECS
 from pfh_ros.trajectory import Reference, TrajectoryPoint
@@ -322,11 +322,27 @@ class Device:
         """A trajectory for the servoed stage (times from ``start_ns``, None = now), replacing
         the present reference from where it is: accepted, clamped (a point beyond the stroke),
         refused (not followable) or not_servo; each is counted."""
-        if not self.servo.on:
-            return self._fresh(self.servo.trajectory(points, start_ns, now_ns), now_ns)
-        index = self.servo.settings.stage_index
-        measured = Reference(self._measured(), self._stepper.stage_values()[1][index])
+        measured = self._measured_state() if self.servo.on else None
         return self._fresh(self.servo.trajectory(points, start_ns, now_ns, measured), now_ns)
+
+    def prepare_trajectory(
+        self, points: list[TrajectoryPoint], start_ns: int | None, now_ns: int
+    ) -> PreparedTrajectory:
+        """:meth:`trajectory`'s checks and interpolation, for a thread other than the loop's
+        (it only reads the device; no lock needed); TrajectoryError saying why it is refused
+        (count it with :meth:`refuse_target`)."""
+        return self.servo.prepare(points, start_ns, now_ns)
+
+    def install_trajectory(self, prepared: PreparedTrajectory, now_ns: int) -> Outcome:
+        """Follow a :meth:`prepare_trajectory` d trajectory from now, as :meth:`trajectory`
+        does; counted."""
+        measured = self._measured_state() if self.servo.on else None
+        return self._fresh(self.servo.install(prepared, measured), now_ns)
+
+    def _measured_state(self) -> Reference:
+        """The servoed stage's measured position (noise included) and velocity."""
+        index = self.servo.settings.stage_index
+        return Reference(self._measured(), self._stepper.stage_values()[1][index])
 
     def _fresh(self, outcome: Outcome, now_ns: int) -> Outcome:
         """A target the servo took feeds the watchdog as a voltage command does."""

@@ -217,11 +217,29 @@ class InterpolatedTrajectory:
             self._check_swing(*stroke)
         self._segment = 0
 
-    def _check_swing(self, low: float, high: float) -> None:
-        """Refuse an interpolation that is not finite or leaves the stroke by more than its
-        length (TrajectoryError naming the segment)."""
-        c = np.array(self.coefficients)
-        durations = np.diff(np.array(self.knots))[:, None]
+    def rebase(self, start: Reference, received: float, shift: float = 0.0) -> None:
+        """Start from ``start`` at ``received`` (s) instead, every point ``shift`` s later:
+        only the first segment is worked out again (the others depend on their durations
+        alone), so that a trajectory built elsewhere is installed in a few microseconds plus
+        the shift. TrajectoryError if the new first segment swings beyond the stroke."""
+        if shift:
+            self.knots[1:] = [k + shift for k in self.knots[1:]]
+        self.received = float(received)
+        self.knots[0] = min(self.received, self.knots[1])
+        self.states[0] = Reference(*start)
+        self.coefficients[0] = _coefficients(
+            self.states[0], self.states[1], self.knots[1] - self.knots[0], self.order
+        )
+        self._segment = 0
+        if self.stroke is not None:
+            self._check_swing(*self.stroke, segments=1)
+
+    def _check_swing(self, low: float, high: float, segments: int | None = None) -> None:
+        """Refuse an interpolation (its first ``segments``; default all) that is not finite
+        or leaves the stroke by more than its length (TrajectoryError naming the segment)."""
+        c = np.array(self.coefficients[:segments])
+        durations = np.diff(np.array(self.knots[: None if segments is None else segments + 1]))
+        durations = durations[:, None]
         t = durations * np.linspace(0.0, 1.0, SWING_SAMPLES)[None, :]
         with np.errstate(all="ignore"):
             x = c[:, 5:6]

@@ -14,7 +14,7 @@ from pfh_ros.drive.diagnostics import Counters
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.drive.path import Limits
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.servo import ServoController, ServoSettings
+from pfh_ros.servo import PreparedTrajectory, ServoController, ServoSettings
 from pfh_ros.trajectory import Reference, TrajectoryError, TrajectoryPoint, check_acceptance
 
 
@@ -94,18 +94,43 @@ class ServoSwitch:
         self.refusal = ""
         if self.controller is None:
             return self._count(Outcome.NOT_SERVO)
-        s = self.controller.settings
-        start = None if start_ns is None else self.seconds(start_ns)
         try:
-            if len(points) > s.max_trajectory_points:
-                raise TrajectoryError(
-                    f"points: {len(points)}, more than servo.max_trajectory_points "
-                    f"{s.max_trajectory_points}"
-                )
-            check_acceptance(
-                points, start_ns or 0, now_ns, s.allow_nonzero_velocity_at_trajectory_end
+            prepared = self.prepare(points, start_ns, now_ns)
+        except TrajectoryError as exc:
+            self.refusal = str(exc)
+            return self._count(Outcome.REFUSED)
+        return self.install(prepared, measured)
+
+    def prepare(
+        self, points: Sequence[TrajectoryPoint], start_ns: int | None, now_ns: int
+    ) -> PreparedTrajectory:
+        """The checks and the interpolation of a trajectory (see :meth:`trajectory`), for a
+        thread other than the loop's: it only reads the servo. TrajectoryError saying why it
+        is refused (not counted: :meth:`refuse` it)."""
+        controller = self.controller
+        if controller is None:
+            raise TrajectoryError("servo mode is off")
+        s = controller.settings
+        if len(points) > s.max_trajectory_points:
+            raise TrajectoryError(
+                f"points: {len(points)}, more than servo.max_trajectory_points "
+                f"{s.max_trajectory_points}"
             )
-            outcome = self.controller.set_trajectory(start, points, measured)
+        check_acceptance(points, start_ns or 0, now_ns, s.allow_nonzero_velocity_at_trajectory_end)
+        start = self.seconds(start_ns if start_ns is not None else now_ns)
+        prepared = controller.prepare(start, points, now=start_ns is None)
+        prepared.origin_ns = self.origin_ns
+        return prepared
+
+    def install(self, prepared: PreparedTrajectory, measured: Reference | None = None) -> Outcome:
+        """Follow a :meth:`prepare` d trajectory from the ``measured`` state; counted."""
+        self.refusal = ""
+        if self.controller is None:
+            return self._count(Outcome.NOT_SERVO)
+        try:
+            if prepared.origin_ns != self.origin_ns:
+                raise TrajectoryError("the servo started again while it was prepared")
+            outcome = self.controller.install(prepared, measured)
         except TrajectoryError as exc:
             self.refusal = str(exc)
             outcome = Outcome.REFUSED

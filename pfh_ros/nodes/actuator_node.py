@@ -74,7 +74,7 @@ from pfh_ros.nodes.common import (
 )
 from pfh_ros.nodes.simclock import SimClock
 from pfh_ros.servo import SECTION as SERVO_SECTION
-from pfh_ros.servo import SERVO_SPECS, ServoSettings
+from pfh_ros.servo import SERVO_SPECS, PreparedTrajectory, ServoSettings
 from pfh_ros.simtime import (
     CLOCK_SECTION,
     CLOCK_SPECS,
@@ -334,7 +334,7 @@ class ActuatorNode(Node):
             if drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now))):
                 topics.add(subscription.topic_name.rsplit("/", 1)[-1])
         while not self._trajectories.empty():
-            warnings.append(self._install(*self._trajectories.get_nowait(), now))
+            warnings.append(self._install(self._trajectories.get_nowait(), now))
             topics.add("joint_trajectory")
         refused = last.get(Outcome.REFUSED)
         clamped = last.get(Outcome.CLAMPED)
@@ -442,7 +442,8 @@ class ActuatorNode(Node):
     def _receive_trajectories(self) -> None:
         """The trajectory thread: takes each joint_trajectory raw, refuses it unread when the
         servo is off or it is larger than ``servo.max_trajectory_points`` could make it, else
-        deserialises and converts it (:meth:`_points`) and queues it for the loop."""
+        deserialises and converts it (:meth:`_points`), checks and interpolates it
+        (:meth:`~pfh_ros.device.Device.prepare_trajectory`) and queues it for the loop."""
         while self._running:
             try:
                 taken = drain(self._trajectory_subscription, self._take_trajectory)
@@ -463,7 +464,9 @@ class ActuatorNode(Node):
             )
         else:
             try:
-                self._trajectories.put(self._points(deserialize_message(data, JointTrajectory)))
+                points, stamp = self._points(deserialize_message(data, JointTrajectory))
+                now = self._clock.now().nanoseconds
+                self._trajectories.put(self._device.prepare_trajectory(points, stamp, now))
                 return
             except TrajectoryError as exc:
                 why = str(exc)
@@ -509,11 +512,11 @@ class ActuatorNode(Node):
         stamp = stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         return points, stamp or None
 
-    def _install(self, points: list[TrajectoryPoint], stamp: int | None, now: int) -> str | None:
-        """A converted trajectory (in the loop, under the lock): handed to the device; a
-        warning text saying why if it is not taken."""
-        outcome = self._device.trajectory(points, stamp, now)
-        what = f"joint_trajectory of {len(points)} points"
+    def _install(self, prepared: PreparedTrajectory, now: int) -> str | None:
+        """A trajectory the trajectory thread prepared (in the loop, under the lock): installed
+        from the present state; a warning text saying why if it is not taken."""
+        outcome = self._device.install_trajectory(prepared, now)
+        what = f"joint_trajectory of {len(prepared.trajectory.knots) - 1} points"
         if outcome is Outcome.REFUSED:
             return f"{what} refused: {self._device.servo.refusal}"
         return self._outcome_warning(outcome, what)
