@@ -256,3 +256,22 @@ def test_times_are_read_as_builtin_interfaces_defines_them():
         stamp_ns(1, 1_000_000_000)
     with pytest.raises(TrajectoryError, match="negative"):
         stamp_ns(-5, 0)
+
+
+def test_a_rebased_trajectory_is_the_one_built_from_its_new_start():
+    """Prepared with a placeholder start, then rebased onto the real start state 0.3 s later
+    (the loop's install): the samples are scipy's CubicHermiteSpline through the real start
+    and the points shifted by 0.3 s."""
+    points = [
+        TrajectoryPoint(t, p, v) for t, p, v in zip(POINTS_T, POINTS_P, POINTS_V, strict=True)
+    ]
+    traj = InterpolatedTrajectory(Reference(POINTS_P[0]), 0.0, 0.0, points, stroke=(-1.0, 1.0))
+    traj.rebase(START, 0.3, shift=0.3)
+    knots = np.concatenate([[0.3], np.asarray(POINTS_T) + 0.3])
+    spline = interpolate.CubicHermiteSpline(
+        knots,
+        np.concatenate([[START.position], POINTS_P]),
+        np.concatenate([[START.velocity], POINTS_V]),
+    )
+    t = np.linspace(0.3, knots[-1], 1601)
+    np.testing.assert_allclose(sample(traj, t)[:, 0], spline(t), atol=1e-14)
