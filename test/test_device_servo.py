@@ -20,7 +20,8 @@ from pfh_ros.trajectory import TrajectoryPoint
 MS = 1_000_000
 T0 = 1_700_000_000 * 10**9
 PAPER = load_params()
-REALISTIC = load_params(config_path("actuator_realistic.yaml"))
+REALISTIC_FILE = config_path("actuator_realistic.yaml")
+REALISTIC = load_params(REALISTIC_FILE)
 STROKE = PAPER.d33 * 150.0 * PAPER.stage_gains[2]
 
 
@@ -170,7 +171,8 @@ def test_a_boundary_velocity_of_1e5_is_refused_and_the_reference_stays_in_the_st
     """A 4 mm target reached at 1e5 m/s (the reference went to 147 m and the stage sat at
     full stroke for 16 s): refused; a target then is reached, and the reference never leaves
     the reachable stroke."""
-    device = Device(params, settings, load_servo_settings())
+    servo = load_servo_settings(*([] if params is PAPER else [REALISTIC_FILE]))
+    device = Device(params, settings, servo)
     ticks(device, 0, 10)
     device.set_servo(True)
     low, high = device.servo.controller.stroke
@@ -195,7 +197,7 @@ def test_changing_a_gain_keeps_the_running_trajectory_and_the_servo_mode(setting
     assert device.trajectory(move, None, T0 + 501 * MS) is Outcome.ACCEPTED
     before = ticks(device, 501, 1000)
     device.reconfigure(servo=servo.replace(kp=0.2))
-    assert device.servo_on
+    assert device.servo.on
     after = ticks(device, 1501, 4500)
     assert abs(after[0].voltage - before[-1].voltage) < 0.5  # V, a sample's worth of motion
     assert after[-1].position[2] == pytest.approx(8e-3, abs=0.01 * STROKE)

@@ -217,7 +217,7 @@ def test_the_anti_windup_does_not_integrate_against_a_feed_forward_saturation():
         servo.start(4e-3, 60.0)
         start = servo.integral
         for _ in range(200):
-            voltage = servo.update(4e-3, 5e-3, Reference(5e-3, -100.0, 0.0))
+            voltage = servo.update(4e-3, 5e-3, Reference(5e-3, -1e5, 0.0))
         integrals[anti_windup] = servo.integral - start
         assert voltage == 0.0  # saturated low throughout
     assert integrals["conditional"] == 0.0
