@@ -195,7 +195,7 @@ def live_endpoint(params: Sequence[Path] = ()) -> tuple[str, int]:
     config/foxglove.yaml, and what the files of ``params`` give the node over it (read as rcl
     reads them, :func:`~pfh_ros.config.node_parameters`); port 0: any free one."""
     settings = node_parameters("foxglove.yaml", params, FOXGLOVE_NODE).values
-    return settings.host, settings.port
+    return settings["host"], settings["port"]
 
 
 def free_port(host: str) -> int:
