@@ -85,9 +85,11 @@ def generate(
     v_max: float,
     joint_prefix: str,
     servo: ServoSettings,
-    namespace: str = "",
+    commands_topic: str = "/joint_commands",
+    states_topic: str = "/stage_displacements",
 ) -> str:
-    """The URDF text; topics under ``namespace`` (e.g. ``/pfh``; empty: the root).
+    """The URDF text, its ros2_control block on ``commands_topic`` and ``states_topic`` (the
+    names actuator_node subscribes and publishes, remappings and namespace applied).
 
     The links carry visuals from the model's dimensions along z: on ``base`` the stack
     (:data:`STACK_SECTION` square, length from its mass and :data:`PZT_DENSITY`) and over it
@@ -154,8 +156,8 @@ def generate(
         f'  <ros2_control name={quoteattr(NAME)} type="system">',
         "    <hardware>",
         "      <plugin>topic_based_ros2_control/TopicBasedSystem</plugin>",
-        f'      <param name="joint_commands_topic">{namespace}/joint_commands</param>',
-        f'      <param name="joint_states_topic">{namespace}/stage_displacements</param>',
+        f'      <param name="joint_commands_topic">{commands_topic}</param>',
+        f'      <param name="joint_states_topic">{states_topic}</param>',
         f'      <param name="trigger_joint_command_threshold">{threshold:.6g}</param>',
         "    </hardware>",
     ]

@@ -368,3 +368,16 @@ def test_a_node_whose_loop_died_exits_non_zero(ros):
     status, _, err = rosutil.wait_exit(process, 60.0)
     assert status == 1, err
     assert "loop stopped by an error" in err and "injected fault" in err
+
+
+def test_topic_based_ros2_controls_message_for_the_installed_urdf_moves_the_stage(probe):
+    """The message TopicBasedSystem::write builds from urdf/pfh_actuator.urdf (three names,
+    one position: test_ros2_control.write_message, after src/topic_based_system.cpp 279-305)
+    moves the servoed stage; it was refused while the node wanted one position per name."""
+    from test_ros2_control import URDF, write_message
+
+    probe.switch(True)
+    message = write_message(URDF.read_text(), {"pha": 4e-3})
+    assert message["name"] == ["psa", "apa", "pha"] and message["position"] == [4e-3]
+    probe.joint_commands.publish(JointState(name=message["name"], position=message["position"]))
+    probe.settle(4e-3, 0.01 * 4e-3, "TopicBasedSystem's command to 4 mm")

@@ -3,13 +3,15 @@
 A thin adapter of :class:`pfh_ros.device.Device` to ROS: parameters (the model's ``model.*``
 keys, the servo's ``servo.*`` and the node's settings, one schema each, defaults from
 ``config/actuator.yaml``), the ``voltage_cmd`` subscription, the ``stage_displacements`` /
-``applied_voltage`` / ``drive_current`` / ``/diagnostics`` publishers and the ``~/reset`` /
-``~/enable`` services.
+``applied_voltage`` / ``drive_current`` / ``/diagnostics`` publishers, the model's URDF on
+``robot_description`` (transient local, as robot_state_publisher offers it) and the ``~/reset``
+/ ``~/enable`` services.
 
 Servo mode (``~/servo``, std_srvs/SetBool, or the parameter ``servo.enabled``): the servo of
 :mod:`pfh_ros.servo` drives the stage ``servo.stage`` toward targets from ``position_cmd``
 (std_msgs/Float64, m), ``joint_commands`` (sensor_msgs/JointState as topic_based_ros2_control
-sends it: the servoed joint's name with joint_prefix, position field) or ``joint_trajectory``
+sends it: every joint's name, a position for those with a position command interface; see
+:mod:`pfh_ros.ros2_control`) or ``joint_trajectory``
 (trajectory_msgs/JointTrajectory, interpolated as joint_trajectory_controller does; a zero
 stamp starts now). ``servo_reference`` (sensor_msgs/JointState) carries the reference position
 and velocity of every sample. voltage_cmd is refused (and counted) while the servo is on.
@@ -47,14 +49,15 @@ from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from pfh_ros import urdf
 from pfh_ros.cdr import JointStateBytes, float64_bytes
 from pfh_ros.config import ACTUATOR_NODE, ConfigError
 from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parameters
@@ -73,6 +76,7 @@ from pfh_ros.nodes.common import (
     undeclared_overrides,
 )
 from pfh_ros.nodes.simclock import SimClock
+from pfh_ros.ros2_control import servo_target
 from pfh_ros.servo import SECTION as SERVO_SECTION
 from pfh_ros.servo import SERVO_SPECS, PreparedTrajectory, ServoSettings
 from pfh_ros.simtime import (
@@ -96,6 +100,10 @@ CLOCK_PUBLISH_DEPTH = 10000
 #: Depth of the command queue. Commands beyond it are overwritten oldest first: the latest wins.
 COMMAND_DEPTH = 10
 DIAGNOSTICS_DEPTH = 10
+#: robot_description as robot_state_publisher offers it: reliable, kept for late subscribers.
+DESCRIPTION_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 #: How often the diagnostics are published (s).
 DIAGNOSTICS_PERIOD = 1.0
 #: The interpreter's GIL switch interval while the node runs (s; Python's default is 5 ms): how
@@ -229,6 +237,9 @@ class ActuatorNode(Node):
 
         self._joint_bytes = JointStateBytes(settings.joint_names)
         self._reference_bytes = reference_bytes(self._servoed_joint())
+        # As robot_state_publisher offers it: one message, kept for late subscribers.
+        self._description = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
+        self._publish_description()
         self._running = True
         self._wake = threading.Event()
         self._jump = self._clock.create_jump_callback(
@@ -425,18 +436,15 @@ class ActuatorNode(Node):
         return self._outcome_warning(outcome, f"position_cmd {msg.data!r} m")
 
     def _joint_commands(self, msg: JointState, now: int) -> str | None:
-        """topic_based_ros2_control's commands (under the lock): the servoed joint's position;
-        the other published joints are ignored (they follow it), other names are refused."""
+        """topic_based_ros2_control's commands (under the lock): the servoed joint's position,
+        read as :func:`pfh_ros.ros2_control.servo_target` reads TopicBasedSystem's message;
+        the other joints are ignored (they follow it)."""
         joint = self._servoed_joint()
-        known = set(self._device.settings.joint_names)
-        unknown = [n for n in msg.name if n not in known]
-        if unknown or joint not in msg.name or len(msg.position) != len(msg.name):
+        target = servo_target(msg.name, msg.position, joint, self._device.settings.joint_names)
+        if isinstance(target, str):
             self._device.refuse_target()
-            return (
-                f"joint_commands refused: it must give the position of {joint!r} and name only "
-                f"joints of {', '.join(sorted(known))}"
-            )
-        outcome = self._device.position_command(msg.position[list(msg.name).index(joint)], now)
+            return f"joint_commands refused: {target}"
+        outcome = self._device.position_command(target, now)
         return self._outcome_warning(outcome, f"joint_commands for {joint}")
 
     def _receive_trajectories(self) -> None:
@@ -621,6 +629,25 @@ class ActuatorNode(Node):
                 self._device.set_servo(servo.enabled)
             self._joint_bytes = JointStateBytes(self._device.settings.joint_names)
             self._reference_bytes = reference_bytes(self._servoed_joint())
+        self._publish_description()
+
+    def _publish_description(self) -> None:
+        """The URDF of the model as it is now on ``robot_description``, its ros2_control
+        topics the names this node uses (remappings and namespace applied)."""
+        device = self._device
+        self._description.publish(
+            String(
+                data=urdf.generate(
+                    device.params,
+                    device.settings.v_min,
+                    device.settings.v_max,
+                    device.settings.joint_prefix,
+                    device.servo_settings,
+                    commands_topic=self.resolve_topic_name("joint_commands"),
+                    states_topic=self.resolve_topic_name("stage_displacements"),
+                )
+            )
+        )
 
     def destroy_node(self) -> None:
         """Stop the loop thread, then the node."""
