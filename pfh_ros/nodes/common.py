@@ -6,7 +6,8 @@ core also validates against (list parameters included); their default values com
 node's installed YAML in ``config/``, and ``--ros-args --params-file`` overrides them as usual.
 Beside them: :class:`NotSpun`, the callback group of subscriptions a node's own thread takes
 from, and :func:`drain`, which takes their messages (the one place that touches rclpy's
-subscription handles) in a :class:`Receiver`, a node's receive thread;
+subscription handles) in a :class:`Receiver`, a node's receive thread, or after a
+:class:`Waiter`'s wait for them;
 :func:`undeclared_overrides`, the parameters given to a node that it does not declare;
 :func:`message_class`, a message type's Python class from its name; and :func:`adapted_qos`,
 rosbag2's rule for a QoS that matches every publisher of a topic.
@@ -14,6 +15,7 @@ rosbag2's rule for a QoS that matches every publisher of a topic.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import importlib
 import sys
@@ -25,6 +27,7 @@ from typing import Any, TypeVar
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
+from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
@@ -178,6 +181,44 @@ def trigger(guard: GuardCondition) -> bool:
     except (InvalidHandle, _rclpy.RCLError):
         return False
     return True
+
+
+class Waiter:
+    """A node thread's wait for messages on ``subscriptions`` (of a :class:`NotSpun` group)
+    or for :meth:`wake` from another thread: an rcl wait set over them and a guard condition
+    of its own, which the executor never sees (actuator_node's simulated clock waits in one
+    for the controller's answer)."""
+
+    def __init__(self, context: Context, subscriptions: Sequence[Subscription]):
+        self._subscriptions = list(subscriptions)
+        self._guard = _rclpy.GuardCondition(context.handle)
+        self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, context.handle)
+
+    def wait(self, timeout_ns: int, messages: bool = True) -> None:
+        """Until a message is queued on a subscription (if ``messages``), :meth:`wake` is
+        called, or ``timeout_ns`` has passed. Raises :class:`SubscriptionClosed` once a
+        subscription or the context is gone."""
+        subscriptions = self._subscriptions if messages else []
+        try:
+            with contextlib.ExitStack() as stack:
+                for subscription in subscriptions:
+                    stack.enter_context(subscription.handle)
+                stack.enter_context(self._guard)
+                self._wait_set.clear_entities()
+                for subscription in subscriptions:
+                    self._wait_set.add_subscription(subscription.handle)
+                self._wait_set.add_guard_condition(self._guard)
+                self._wait_set.wait(timeout_ns)
+        except (InvalidHandle, _rclpy.RCLError) as exc:
+            raise SubscriptionClosed(str(exc)) from None
+
+    def wake(self) -> bool:
+        """End a :meth:`wait` (from any thread); False if the guard or its context is gone."""
+        try:
+            self._guard.trigger_guard_condition()
+        except (InvalidHandle, _rclpy.RCLError):
+            return False
+        return True
 
 
 #: The settings of a receive thread (:func:`receive`), for a node's specs.

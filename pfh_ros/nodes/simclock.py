@@ -21,11 +21,11 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from rclpy.duration import Duration
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
+from pfh_ros.nodes.common import SubscriptionClosed, Waiter
 from pfh_ros.simtime import ClockSettings, Pacer, State
 
 if TYPE_CHECKING:
@@ -88,9 +88,7 @@ class SimClock:
         self._last_clock_ns: int | None = None
         self._held_clock_wall = 0.0
         self._running = True
-        context = node.context.handle
-        self._guard = _rclpy.GuardCondition(context)
-        self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, context)
+        self._waiter = Waiter(node.context, self._subscriptions)
         self._window = (time.time_ns(), self._start_ns)  # for the achieved real-time factor
         node.create_service(SetBool, "~/pause", self._on_pause)
         node.create_service(Trigger, "~/step", self._on_step)
@@ -180,25 +178,18 @@ class SimClock:
             self._send_clock(self.now_ns())
 
     def _wait(self, timeout_ns: int | None, commands: bool = True) -> None:
-        """Until a command comes (if ``commands``), the guard is triggered, or ``timeout_ns``
-        (at most the held clock's period) has passed."""
+        """Until a command comes (if ``commands``), :meth:`wake`, or ``timeout_ns`` (at most
+        the held clock's period) has passed."""
         limit = round(HELD_CLOCK_PERIOD * 1e9)
         timeout_ns = limit if timeout_ns is None else max(0, min(timeout_ns, limit))
-        subscriptions = self._subscriptions if commands else []
-        with contextlib.ExitStack() as stack:
-            for subscription in subscriptions:
-                stack.enter_context(subscription.handle)
-            stack.enter_context(self._guard)
-            self._wait_set.clear_entities()
-            for subscription in subscriptions:
-                self._wait_set.add_subscription(subscription.handle)
-            self._wait_set.add_guard_condition(self._guard)
-            self._wait_set.wait(timeout_ns)
+        try:
+            self._waiter.wait(timeout_ns, commands)
+        except SubscriptionClosed:  # shutting down
+            self._running = False
 
     def wake(self) -> None:
         """Make the loop look again (from another thread)."""
-        with contextlib.suppress(_rclpy.InvalidHandle, _rclpy.RCLError):
-            self._guard.trigger_guard_condition()
+        self._waiter.wake()
 
     def stop(self) -> None:
         self._running = False
