@@ -2,10 +2,11 @@
 servo designed from the model (pfh-tune) with the friction feed-forward.
 
 Tracking (the servo core offline, one step per sample at actuator_node's 1 kHz, as the device
-runs it): sines on the output stage at 5 Hz and 1 Hz, of two sizes: 8 mm pp about mid-stroke
-(issue 18's goals), and 6 mm pp about 5.6 mm, inside the stroke the output can still move
-through against the seal's 0.2 N with 0..150 V (the 8 mm sine asks for more: the table's
-last lines show the voltage it needs). On
+runs it): sines on the output stage at 5 Hz and 1 Hz: 8 mm pp about mid-stroke (issue 18's
+goals; its bottom is below what (b) reaches with 0..150 V, the voltage it asks is printed
+after each table), 6 mm pp about 5.6 mm, and 8 mm pp about the centre of the range (b)
+reaches within 0..150 V (:func:`reachable`: a slow triangle over the full range, as
+``pfh-sim --waveform triangle --amplitude-pp 150 --offset 75 --frequency 0.2`` runs it). On
 
 - plant (a): hysteresis (Bouc-Wen), creep and the output piston's mass of
   ``config/actuator_realistic.yaml``, seal friction off (and fluid, leakage, drive off);
@@ -21,7 +22,8 @@ it was before issue 18 (:data:`BEFORE`). RMS and largest error as % of the
 sine's range, over the last ``--measure`` seconds (the start-up transient left out).
 
 Robustness: today's default and ``new``, configured for (b), driving (b) with the Coulomb
-friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz. Step: 4 mm (3 to 7 mm) on (b)
+friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz, with the range each plant
+reaches within 0..150 V (:func:`reachable`). Step: 4 mm (3 to 7 mm) on (b)
 after a hold, overshoot and the time to stay within 1 % of the step.
 
 CPU: actuator_node at 1 kHz as a process, open loop (the baseline) and in servo mode, on the
@@ -30,6 +32,7 @@ baseline of the same run.
 
     .venv/bin/python bench/bench_servo.py                  # 3 s per tracking run, 10 s of CPU each
     .venv/bin/python bench/bench_servo.py --cpu-seconds 0  # tracking only
+    .venv/bin/python bench/bench_servo.py --cpu-seconds 0 --sine centred  # one of the sines
 """
 
 from __future__ import annotations
@@ -48,6 +51,8 @@ sys.path.insert(0, str(ROOT / "test"))
 import rosutil  # noqa: E402
 from timing import cpu_seconds, ratio  # noqa: E402
 
+from pfh_ros.analysis.simulation import simulate as simulate_drive  # noqa: E402
+from pfh_ros.analysis.summary import offset, peak_to_peak  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.factory import make_model  # noqa: E402
@@ -55,11 +60,40 @@ from pfh_ros.model.params import load_params  # noqa: E402
 from pfh_ros.servo import Servo, ServoRun, ServoSettings, load_servo_settings, simulate  # noqa: E402
 from pfh_ros.trajectory import MotionProfile  # noqa: E402
 from pfh_ros.tune import design, load_tune_settings  # noqa: E402
+from pfh_ros.waveform.shapes import load_drive  # noqa: E402
 
 DT = 1e-3
 V_MIN, V_MAX = 0.0, 150.0
-SINES = {"8 mm pp": (8e-3, 5.05e-3), "6 mm pp": (6e-3, 5.6e-3)}
 REALISTIC = load_params(config_path("actuator_realistic.yaml"))
+DEFAULTS = load_servo_settings(config_path("actuator_realistic.yaml"))
+
+
+def reachable(params, frequency: float = 0.2, cycles: int = 3) -> tuple[float, float]:
+    """The servoed stage's peak to peak and centre (m) on ``params`` under a triangle over the
+    whole drive range (``V_MIN`` .. ``V_MAX``) from rest at mid-range, slow enough to be
+    quasi-static, over its last cycle: the range the output reaches within the drive's limits
+    (the seal's friction and the hysteresis included)."""
+    drive = load_drive()[0].replace(
+        waveform="triangle",
+        amplitude_pp=V_MAX - V_MIN,
+        offset=0.5 * (V_MIN + V_MAX),
+        frequency=frequency,
+        phase_deg=0.0,
+    )
+    run = simulate_drive(params, drive, cycles / frequency, 1.0 / DT)
+    last = run.time >= run.time[-1] - 1.0 / frequency
+    position = run.stages.position[last, DEFAULTS.stage_index]
+    return peak_to_peak(position), offset(position)
+
+
+REACHED_PP, CENTRE = reachable(REALISTIC)
+SINES = {
+    "8 mm pp": (8e-3, 5.05e-3),
+    "6 mm pp": (6e-3, 5.6e-3),
+    f"8 mm @{CENTRE * 1e3:.2f}": (8e-3, CENTRE),
+}
+#: --sine's names for the sizes.
+SINE_NAMES = dict(zip(("8mm", "6mm", "centred"), SINES, strict=True))
 PLANTS = {
     "(a) hysteresis+creep+load": REALISTIC.replace(
         seal_coulomb_friction=0.0,
@@ -92,7 +126,6 @@ BEFORE = load_servo_settings().replace(
     friction="none",
     mode_filter_damping=0.0,
 )
-DEFAULTS = load_servo_settings(config_path("actuator_realistic.yaml"))
 TODAY = {
     "open loop, inverse static gain": dict(
         kp=0.0, ki=0.0, kd=0.0, feedforward="static", inverse_dynamics=False
@@ -224,7 +257,14 @@ def main() -> None:
     parser.add_argument("--measure", type=float, default=2.0, help="last seconds measured")
     parser.add_argument("--cpu-seconds", type=float, default=10.0, help="0: skip the CPU part")
     parser.add_argument("--json", type=Path, help="also write the results there")
+    parser.add_argument(
+        "--sine",
+        action="append",
+        choices=SINE_NAMES,
+        help="run only this sine (repeatable; default: all)",
+    )
     args = parser.parse_args()
+    sizes = [SINE_NAMES[name] for name in args.sine or SINE_NAMES]
     new = DEFAULTS
     filtered = designed(0.7)
     observer = (DEFAULTS.replace(friction="none"), 60.0)
@@ -242,8 +282,19 @@ def main() -> None:
             f"{name}: kp {s.kp:g}, ki {s.ki:g}, kd {s.kd:g}, friction {s.friction}, "
             f"mode filter {s.mode_filter_damping:g}"
         )
-    results: dict = {"tracking": {}, "robustness": {}, "step": {}, "cpu": {}}
-    for size in SINES:
+    low, high = CENTRE - 0.5 * REACHED_PP, CENTRE + 0.5 * REACHED_PP
+    print(
+        f"(b) reaches {low * 1e3:.3f} .. {high * 1e3:.3f} mm within {V_MIN:g} .. {V_MAX:g} V "
+        f"(a {REACHED_PP * 1e3:.3f} mm pp triangle's last cycle): centre {CENTRE * 1e3:.3f} mm"
+    )
+    results: dict = {
+        "reachable_m": [low, high],
+        "tracking": {},
+        "robustness": {},
+        "step": {},
+        "cpu": {},
+    }
+    for size in sizes:
         print(f"\ntracking of {size} sines on the output stage, % of the range")
         print(f"{'plant':<30}{'strategy':<32}{'5 Hz RMS':>9}{'max':>8}{'1 Hz RMS':>10}{'max':>8}")
         for plant, params in PLANTS.items():
@@ -269,18 +320,21 @@ def main() -> None:
         )
         results["tracking"][f"{size} / voltage asked unlimited"] = [float(low), float(high)]
     print("\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range")
-    print(f"{'mismatch':<16}{'size':<10}{'today':>9}{'new':>9}{'observer':>10}")
+    print(f"{'mismatch':<16}{'size':<15}{'today':>9}{'new':>9}{'observer':>10}   reaches")
     for mismatch, params in MISMATCHES.items():
-        for size in SINES:
+        pp, centre = reachable(params)
+        reach = f"{(centre - pp / 2) * 1e3:.2f} .. {(centre + pp / 2) * 1e3:.2f} mm"
+        results["robustness"][f"{mismatch} / reachable_m"] = [centre - pp / 2, centre + pp / 2]
+        for size in sizes:
             row = {
                 name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
                 for name, strategy in (("today", BEFORE), ("new", new), ("observer", observer))
             }
             results["robustness"][f"{mismatch} / {size}"] = row
             print(
-                f"{mismatch:<16}{size:<10}{row['today']['rms_error_percent']:>9.3f}"
+                f"{mismatch:<16}{size:<15}{row['today']['rms_error_percent']:>9.3f}"
                 f"{row['new']['rms_error_percent']:>9.3f}"
-                f"{row['observer']['rms_error_percent']:>10.3f}"
+                f"{row['observer']['rms_error_percent']:>10.3f}   {reach}"
             )
     print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
     profiles = {
