@@ -17,7 +17,7 @@ the file every half ``flush_period``, so that a SIGKILL or power cut loses at mo
 A full disk: the writer holds, beside the bag, a file of the space that finishing needs
 (:data:`RESERVE_NAME`: a chunk, its indexes, the summary and ``metadata.yaml``), allocated
 before it is needed and grown as the bag's metadata grows. What the disk refuses is kept in
-memory, in order (:class:`_SpillStream`), the message that met the full disk is the last one
+memory, in order (:mod:`pfh_ros.bag.spill`), the message that met the full disk is the last one
 taken (the next :meth:`BagWriter.write` raises), and :meth:`BagWriter.close` releases the
 reserve, writes what was kept and finishes the bag: a clean stop, summary and metadata.yaml
 included. :attr:`BagWriter.message_count` counts only what reached the file.
@@ -31,13 +31,14 @@ import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
 from pfh_ros.bag import metadata as md
 from pfh_ros.bag.errors import BagError
 from pfh_ros.bag.msgdef import message_definition, type_hash
+from pfh_ros.bag.spill import FULL_DISK, SpillStream
 
 PROFILE = "ros2"
 MESSAGE_ENCODING = "cdr"
@@ -50,7 +51,6 @@ RESERVE_MARGIN = 64 * 1024
 RESERVE_PER_CHUNK = 256
 RESERVE_PER_TOPIC = 1024
 #: The errors of a disk without space for the write.
-FULL_DISK = (errno.ENOSPC, errno.EDQUOT)
 COMPRESSIONS = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
@@ -107,52 +107,6 @@ class _Topic:
     channel_id: int = 0
 
 
-class _SpillStream:
-    """The file under the MCAP writer: bytes written at once where the disk takes them; once
-    it refuses them for want of space (``full``), these and all later ones are kept in memory,
-    in order, until :meth:`drain` writes them. ``tell`` counts both, as the writer expects."""
-
-    def __init__(self, raw: IO[bytes]):
-        self.raw = raw
-        self.pending = bytearray()
-        self.position = 0
-        self.full: OSError | None = None
-
-    def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        done = 0
-        if not self.pending:
-            try:
-                while done < len(view):
-                    done += self.raw.write(view[done:])
-            except OSError as error:
-                if error.errno not in FULL_DISK:
-                    raise
-                self.full = error
-        self.pending += view[done:]
-        self.position += len(view)
-        return len(view)
-
-    def drain(self) -> None:
-        """Write what was kept; OSError if the disk still refuses (what it took is gone from
-        memory, the rest stays)."""
-        while self.pending:
-            written = self.raw.write(self.pending)
-            del self.pending[:written]
-
-    def tell(self) -> int:
-        return self.position
-
-    def flush(self) -> None:
-        """Nothing is buffered here but what the disk refused."""
-
-    def fileno(self) -> int:
-        return self.raw.fileno()
-
-    def close(self) -> None:
-        self.raw.close()
-
-
 def _os_error(action: str, path: str | Path, error: OSError) -> BagError:
     """The error for an ``action`` on ``path`` that the operating system refused."""
     return BagError(f"cannot {action} {path}: {error.strerror or error}")
@@ -185,7 +139,7 @@ class BagWriter:
         self._metadata_records: list[tuple[str, dict[str, str]]] = []
         self._files: list[md.FileInfo] = []
         self._lock = threading.Lock()
-        self._stream: _SpillStream | None = None
+        self._stream: SpillStream | None = None
         self._mcap: Writer | None = None
         self._schema_ids: dict[str, int] = {}
         self._unflushed = False
@@ -462,7 +416,7 @@ class BagWriter:
         """Start the next ``.mcap`` file with every topic and metadata record."""
         relative = f"{self.name}_{len(self._files)}.mcap"
         try:
-            self._stream = _SpillStream(open(self.path / relative, "xb", buffering=0))
+            self._stream = SpillStream(open(self.path / relative, "xb", buffering=0))
         except OSError as error:
             raise _os_error("create", self.path / relative, error) from None
         self._files.append(md.FileInfo(path=relative))
