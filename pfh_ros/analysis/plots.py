@@ -47,6 +47,17 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
+def _finish_stack(fig: Any, axes: Any, path: str | Path, xlabel: str, title: str) -> Path:
+    """A stack of panels sharing the x axis: each gridded, ``xlabel`` under the last and
+    ``title`` over the first, then written by :func:`_save`."""
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel(xlabel)
+    if title:
+        axes[0].set_title(title)
+    return _save(fig, path)
+
+
 def plot_fig2(
     time: np.ndarray, voltage: np.ndarray, positions: np.ndarray, path: str | Path, title: str = ""
 ) -> Path:
@@ -60,12 +71,7 @@ def plot_fig2(
         label, unit, scale = DISPLAY_UNITS[name]
         ax.plot(time, column / scale, lw=1.2)
         ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')})")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("time (s)")
-    if title:
-        axes[0].set_title(title)
-    return _save(fig, path)
+    return _finish_stack(fig, axes, path, "time (s)", title)
 
 
 def plot_loop(
@@ -138,11 +144,7 @@ def plot_fig3(sweep: dict, path: str | Path, title: str = "") -> Path:
         )
         ax.set_ylabel(f"{label} ({unit.replace('um', 'µm')} pp)")
         ax.legend(loc="upper left")
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("drive voltage (V pp)")
-    if title:
-        axes[0].set_title(title)
-    return _save(fig, path)
+    return _finish_stack(fig, axes, path, "drive voltage (V pp)", title)
 
 
 def plot_tracking(
@@ -162,12 +164,7 @@ def plot_tracking(
     axes[0].legend(loc="upper right")
     axes[1].plot(time, (np.asarray(reference) - np.asarray(position)) * 1e6, lw=1.0)
     axes[1].set_ylabel("error (µm)")
-    axes[1].set_xlabel("time (s)")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    if title:
-        axes[0].set_title(title)
-    return _save(fig, path)
+    return _finish_stack(fig, axes, path, "time (s)", title)
 
 
 def plot_fit(
@@ -194,12 +191,7 @@ def plot_fit(
         top.legend(loc="upper right", fontsize=8)
         bottom.plot(time, (predicted[:, k] - measured[:, k]) / scale, color="tab:blue", lw=0.8)
         bottom.set_ylabel(f"residual ({unit})")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("time (s)")
-    if title:
-        axes[0].set_title(title)
-    return _save(fig, path)
+    return _finish_stack(fig, axes, path, "time (s)", title)
 
 
 def plot_servo_loop(
