@@ -273,7 +273,7 @@ def test_the_identification_preset_stays_within_the_device(tmp_path):
     limits), sweeps through the load mode and holds long enough for --creep."""
     import yaml
 
-    from pfh_ros.cli.experiment import write_identify_preset
+    from pfh_ros.waveform.identification import write_identify_preset
     from pfh_ros.waveform.shapes import load_drive, read_waveform_csv
 
     preset, length = write_identify_preset(tmp_path)

@@ -1,5 +1,10 @@
 """``pfh-experiment``: the paper's experiment, logged, in one command.
 
+(Over 500 lines: one sequence, start, wait, record, stop, analyse, for three experiments, the
+paper's, --servo and --identify, on two clocks, wall and --fast. Its node processes are in
+:mod:`pfh_ros.cli.processes`, the identification preset in
+:mod:`pfh_ros.waveform.identification`.)
+
 It does what ``launch/experiment.launch.py`` does on a full ROS 2 install, and then analyses
 the bag: start recorder_node, actuator_node and waveform_node (the generator waiting), wait
 until the recorder subscribes to every topic of the experiment and the actuator publishes,
@@ -25,18 +30,17 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import signal
 import socket
-import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
 from pfh_ros.cli.output import closed_stdout_ok
+from pfh_ros.cli.processes import Interrupted, Nodes, node_command
 from pfh_ros.config import (
     FOXGLOVE_NODE,
     ConfigError,
@@ -45,6 +49,7 @@ from pfh_ros.config import (
 )
 from pfh_ros.nodes import stopping
 from pfh_ros.settings import Settings, param
+from pfh_ros.waveform.identification import write_identify_preset
 
 if TYPE_CHECKING:
     from rclpy.executors import SingleThreadedExecutor
@@ -224,116 +229,11 @@ def check_bag_name(name: str, output: Path) -> None:
         raise ConfigError("--name", f"{output / name} exists already: choose another name")
 
 
-IDENTIFY_CSV = "identify_drive.csv"
-IDENTIFY_WAVEFORM = "identify_waveform.yaml"
-
-
-def write_identify_preset(folder: Path) -> tuple[Path, float]:
-    """The identification drive as a waveform_node parameter file (a ``file`` waveform, one
-    cycle, then 0 V) and its CSV in ``folder``; returns the file and the drive's length (s)."""
-    import yaml
-
-    from pfh_ros.waveform.identification import (
-        IdentifySettings,
-        identification_drive,
-        write_drive_csv,
-    )
-    from pfh_ros.waveform.shapes import load_drive
-
-    settings = IdentifySettings.load()
-    _, gain = load_drive()
-    drive = identification_drive(settings)
-    folder.mkdir(parents=True, exist_ok=True)
-    csv = write_drive_csv(folder / IDENTIFY_CSV, drive, settings.rate, gain)
-    preset = folder / IDENTIFY_WAVEFORM
-    parameters = {
-        "waveform": "file",
-        "file_path": str(csv.resolve()),
-        "cycles": 1,
-        "after": "zero",
-        "rate_hz": settings.rate,
-    }
-    preset.write_text(
-        "# pfh-experiment --identify: the identification drive of config/identify.yaml for "
-        "waveform_node\n" + yaml.safe_dump({"/**": {"ros__parameters": parameters}})
-    )
-    return preset, (drive.size - 1) / settings.rate
-
-
-def _node_command(
-    module: str, params: list[Path], *overrides: str, remaps: Sequence[str] = ()
-) -> list[str]:
-    command = [sys.executable, "-m", "pfh_ros.cli.supervised", str(os.getpid()), module]
-    command.append("--ros-args")
-    for path in params:
-        command += ["--params-file", str(path)]
-    for override in overrides:
-        command += ["-p", override]
-    for remap in remaps:
-        command += ["-r", remap]
-    return command
-
-
-class Interrupted(Exception):
-    """A signal asked pfh-experiment to stop (its name: ``reason``)."""
-
-    def __init__(self, reason: str):
-        super().__init__(reason)
-        self.reason = reason
-
-
-def _check_interrupted() -> None:
-    if stopping.reason() is not None:
-        raise Interrupted(stopping.reason())
-
-
-class _Nodes:
-    """The experiment's node processes, in one process group of their own, stopped with SIGINT
-    in reverse order of start; whatever is left in the group then is killed."""
-
-    def __init__(self, stop_timeout: float):
-        self.processes: list[tuple[str, subprocess.Popen]] = []
-        self.stop_timeout = stop_timeout
-        self.group = 0
-
-    def start(self, name: str, command: list[str]) -> None:
-        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, process_group=self.group)
-        self.group = self.group or process.pid
-        self.processes.append((name, process))
-
-    def failed(self) -> str | None:
-        for name, process in self.processes:
-            if process.poll() is not None:
-                return f"{name} exited with status {process.returncode}"
-        return None
-
-    def stop(self, first: Sequence[str] = ()) -> dict[str, int]:
-        """SIGINT to the nodes named in ``first``, then to the rest; each one's exit status."""
-        order = [p for p in self.processes if p[0] in first] + [
-            p for p in reversed(self.processes) if p[0] not in first
-        ]
-        status = {}
-        for name, process in order:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-            try:
-                status[name] = process.wait(timeout=self.stop_timeout)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                status[name] = process.wait()
-        if self.group:
-            try:
-                os.killpg(self.group, signal.SIGKILL)
-            except ProcessLookupError:  # the group is empty: every node has exited
-                pass
-        return status
-
-
 def _wait_until_ready(
     node: Node,
     executor: SingleThreadedExecutor,
     deadline: float,
-    nodes: _Nodes,
+    nodes: Nodes,
     topics: Sequence[str] = EXPERIMENT_TOPICS,
 ) -> None:
     """Until the recorder subscribes to every experiment topic, the actuator publishes and the
@@ -351,47 +251,38 @@ def _wait_until_ready(
             else ["actuator_node's stage_displacements"]
         )
 
-    while True:
-        _check_interrupted()
-        failure = nodes.failed()
-        if failure:
-            raise RuntimeError(failure)
-        absent = missing()
-        if not absent:
-            return
-        if time.monotonic() > deadline:
-            raise RuntimeError("not ready: " + ", ".join(absent))
-        executor.spin_once(timeout_sec=0.05)
+    if not nodes.spin_until(executor, lambda: not missing(), deadline):
+        raise RuntimeError("not ready: " + ", ".join(missing()))
 
 
 def _run_live(
     probe: Node,
     executor: SingleThreadedExecutor,
     deadline: float,
-    nodes: _Nodes,
+    nodes: Nodes,
     settings: ExperimentSettings,
 ) -> None:
     """Start the waveform (~/start) and record for ``duration`` of wall-clock time."""
     from std_srvs.srv import Trigger
 
     client = probe.create_client(Trigger, "/waveform_node/start")
-    if not _spin_until(executor, client.service_is_ready, deadline, nodes):
+    if not nodes.spin_until(executor, client.service_is_ready, deadline):
         raise RuntimeError("waveform_node's ~/start service did not appear")
     future = client.call_async(Trigger.Request())
-    _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
+    nodes.spin_until(executor, future.done, time.monotonic() + settings.startup_timeout)
     if future.result() is None or not future.result().success:
         raise RuntimeError(
             f"waveform_node did not start: {future.result() and future.result().message}"
         )
     print(f"pfh-experiment: recording {settings.duration:g} s", file=sys.stderr)
-    _spin_until(executor, lambda: False, time.monotonic() + settings.duration, nodes)
+    nodes.spin_until(executor, lambda: False, time.monotonic() + settings.duration)
 
 
 def _run_fast(
     probe: Node,
     executor: SingleThreadedExecutor,
     deadline: float,
-    nodes: _Nodes,
+    nodes: Nodes,
     settings: ExperimentSettings,
 ) -> None:
     """--fast: run actuator_node's clock to the end (~/run_to) and wait until it stands there
@@ -409,27 +300,25 @@ def _run_fast(
 
     probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     client = probe.create_client(Trigger, "/actuator_node/run_to")
-    if not _spin_until(executor, client.service_is_ready, deadline, nodes):
+    if not nodes.spin_until(executor, client.service_is_ready, deadline):
         raise RuntimeError("actuator_node's ~/run_to service did not appear")
     future = client.call_async(Trigger.Request())
-    _spin_until(executor, future.done, time.monotonic() + settings.startup_timeout, nodes)
+    nodes.spin_until(executor, future.done, time.monotonic() + settings.startup_timeout)
     if future.result() is None or not future.result().success:
         raise RuntimeError(f"actuator_node did not run: {future.result()}")
     print(
         f"pfh-experiment: running {settings.duration:g} s of simulated time as fast as it can",
         file=sys.stderr,
     )
-    _spin_until(
+    nodes.spin_until(
         executor,
         lambda: state.get("clock_state") == "paused" and state.get("simulated_time_s") == end,
         math.inf,
-        nodes,
     )
-    if not _spin_until(
+    if not nodes.spin_until(
         executor,
         lambda: state.get("lockstep_answered") == "true",
         time.monotonic() + settings.startup_timeout,
-        nodes,
     ):
         raise RuntimeError("waveform_node did not answer the last sample")
     print(
@@ -437,21 +326,6 @@ def _run_fast(
         "(the last second)",
         file=sys.stderr,
     )
-
-
-def _spin_until(
-    executor: SingleThreadedExecutor, done: Callable[[], bool], deadline: float, nodes: _Nodes
-) -> bool:
-    """Spin until ``done()`` or the deadline (then False); a node's exit or a signal raises."""
-    while not done():
-        _check_interrupted()
-        failure = nodes.failed()
-        if failure:
-            raise RuntimeError(failure)
-        if time.monotonic() > deadline:
-            return False
-        executor.spin_once(timeout_sec=0.05)
-    return True
 
 
 def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | None]:
@@ -465,7 +339,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
     output = Path(settings.output_folder).expanduser().resolve()
     output.mkdir(parents=True, exist_ok=True)
     before = {p for p in output.iterdir()}
-    nodes = _Nodes(settings.stop_timeout)
+    nodes = Nodes(settings.stop_timeout)
     recorder_overrides = [f"output_folder:={output}"] + (
         [f"bag_name:={args.name}"] if args.name else []
     )
@@ -521,15 +395,15 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
     executor.add_node(probe)
     try:
         nodes.start(
-            RECORDER, _node_command("recorder_node", args.recorder_params, *recorder_overrides)
+            RECORDER, node_command("recorder_node", args.recorder_params, *recorder_overrides)
         )
         nodes.start(
             "actuator_node",
-            _node_command("actuator_node", args.actuator_params, *actuator_overrides),
+            node_command("actuator_node", args.actuator_params, *actuator_overrides),
         )
         nodes.start(
             "waveform_node",
-            _node_command(
+            node_command(
                 "waveform_node", args.waveform_params, *waveform_overrides, remaps=remaps
             ),
         )
@@ -538,7 +412,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             port = port or free_port(host)
             nodes.start(
                 "foxglove_node",
-                _node_command("foxglove_node", args.foxglove_params, f"port:={port}"),
+                node_command("foxglove_node", args.foxglove_params, f"port:={port}"),
             )
             print(f"pfh-experiment: {live_address(host, port)}", file=sys.stderr)
         deadline = time.monotonic() + settings.startup_timeout
@@ -555,7 +429,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
     return _finish(nodes, executor, probe, output, before, interrupted)
 
 
-def _stop(nodes: _Nodes, executor: SingleThreadedExecutor, probe: Node) -> dict[str, int]:
+def _stop(nodes: Nodes, executor: SingleThreadedExecutor, probe: Node) -> dict[str, int]:
     """Stop the nodes (the recorder last, so that its bag has everything) and the probe."""
     import rclpy
 
@@ -567,7 +441,7 @@ def _stop(nodes: _Nodes, executor: SingleThreadedExecutor, probe: Node) -> dict[
 
 
 def _finish(
-    nodes: _Nodes,
+    nodes: Nodes,
     executor: SingleThreadedExecutor,
     probe: Node,
     output: Path,

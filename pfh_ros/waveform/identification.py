@@ -14,9 +14,11 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+import yaml
 
 from pfh_ros.config import ConfigError
 from pfh_ros.settings import Settings, param
+from pfh_ros.waveform.shapes import load_drive
 
 _POSITIVE = {"minimum": 0.0, "exclusive_minimum": True}
 _VOLTS = {"minimum": 0.0, "maximum": 150.0}
@@ -99,3 +101,30 @@ def write_drive_csv(path: str | Path, drive: np.ndarray, rate: float, gain: floa
         fmt="%.9g",
     )
     return path
+
+
+IDENTIFY_CSV = "identify_drive.csv"
+IDENTIFY_WAVEFORM = "identify_waveform.yaml"
+
+
+def write_identify_preset(folder: Path) -> tuple[Path, float]:
+    """The identification drive as a waveform_node parameter file (a ``file`` waveform, one
+    cycle, then 0 V) and its CSV in ``folder``; returns the file and the drive's length (s)."""
+    settings = IdentifySettings.load()
+    _, gain = load_drive()
+    drive = identification_drive(settings)
+    folder.mkdir(parents=True, exist_ok=True)
+    csv = write_drive_csv(folder / IDENTIFY_CSV, drive, settings.rate, gain)
+    preset = folder / IDENTIFY_WAVEFORM
+    parameters = {
+        "waveform": "file",
+        "file_path": str(csv.resolve()),
+        "cycles": 1,
+        "after": "zero",
+        "rate_hz": settings.rate,
+    }
+    preset.write_text(
+        "# pfh-experiment --identify: the identification drive of config/identify.yaml for "
+        "waveform_node\n" + yaml.safe_dump({"/**": {"ros__parameters": parameters}})
+    )
+    return preset, (drive.size - 1) / settings.rate
