@@ -166,3 +166,20 @@ def test_tracking_of_a_servo_recording(tmp_path, write_recording):
     assert (tmp_path / "servo_tracking.png").read_bytes()[:4] == b"\x89PNG"
     text = pfh_analyze(tmp_path / "servo")
     assert "tracking (servo on pha): RMS 7.07" in text.stdout
+
+
+def test_tracking_begins_where_the_reference_first_moves(tmp_path, write_recording):
+    """A recording that begins 300 samples before the first target, the reference holding the
+    stage's rest (0 m) until a 6 mm pp sine about 5 mm: the range is the sine's 6 mm, the
+    samples those of the sine, and the step to it counts (the stage stays at 0 m)."""
+    n, hold = 2000, 300
+    t = np.arange(n) / RATE
+    reference = np.where(np.arange(n) < hold, 0.0, 5e-3 + 3e-3 * np.sin(2 * np.pi * t))
+    reference[hold] = 5e-3 + 3e-3 * np.sin(2 * np.pi * t[hold])
+    positions = np.zeros((n, 3))
+    write_recording(tmp_path / "late", np.zeros(n), positions, reference=reference)
+    report = json.loads(pfh_analyze(tmp_path / "late", "--json").stdout)["tracking"]
+    sine = reference[hold:]
+    assert report["samples"] == n - hold
+    assert report["range_m"] == pytest.approx(np.ptp(sine), rel=1e-9)
+    assert report["max_error_m"] == pytest.approx(np.abs(sine).max(), rel=1e-9)

@@ -66,7 +66,9 @@ class Tracked:
 def read_tracking(
     path: str | Path, reference_topic: str, displacements_topic: str
 ) -> Tracked | None:
-    """The tracking signals of the bag at ``path``; None when it has no ``reference_topic``.
+    """The tracking signals of the bag at ``path``, from the reference's first move on where
+    it began held (a recording that began before the first target: two or more samples of the
+    start position); None when it has no ``reference_topic``.
 
     :raises BagError: for a reference of another type or joint, or no shared stamps."""
     with BagReader(path) as reader:
@@ -101,10 +103,16 @@ def read_tracking(
     if name not in names:
         raise BagError(f"{path}: {displacements_topic} has no joint {joint!r}")
     i = names.index(name)
+    wanted = np.array([reference[s] for s in shared])
+    # The recording may begin before the first target: the reference then holds the position
+    # the servo started from, for two samples or more. The tracking begins with its first move.
+    moved = np.flatnonzero(wanted != wanted[0])
+    first = int(moved[0]) if moved.size and moved[0] > 1 else 0
+    shared = shared[first:]
     stamps = np.asarray(shared, dtype=np.int64)
     return Tracked(
         (stamps - stamps[0]) * 1e-9,
-        np.array([reference[s] for s in shared]),
+        wanted[first:],
         np.array([position[s][1][i] for s in shared]),
         joint,
     )
