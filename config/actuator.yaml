@@ -19,6 +19,7 @@
     noise_apa: 0.0                  # m
     noise_pha: 0.0                  # m
     noise_seed: 0                   #           the same seed gives the same noise
+    autostart: true                 #           configure and activate at start; false: unconfigured, for ros2 lifecycle set
     clock:                          #           the node as the clock (docs/simtime.md)
       publish: false                #           true: publish /clock from the simulated time (not with use_sim_time)
       real_time_factor: 1.0         #           1 = real time, N = N times faster, 0 = as fast as it can

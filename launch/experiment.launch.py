@@ -2,6 +2,7 @@
 
     ros2 launch pfh_ros experiment.launch.py [output_folder:=DIR] [autostart:=true]
         [joint_states_topic:=/joint_states] [fast:=true [real_time_factor:=N]]
+        [managed:=false]
 
 recorder_node records into ``output_folder``. waveform_node starts by itself unless
 ``autostart:=false`` (then ``ros2 service call /waveform_node/start std_srvs/srv/Trigger``),
@@ -12,6 +13,9 @@ the bag holds the experiment from its first sample and the stage before it; the 
 waits up to its ``parameters_timeout`` for the parameters of the nodes that start after it.
 ``joint_states_topic:=/joint_states`` remaps ``stage_displacements`` in actuator_node, the
 recorder and waveform_node, for a robot_state_publisher that reads ``/joint_states``.
+``managed:=true`` starts actuator_node as a launch_ros LifecycleNode left unconfigured
+(its ``autostart`` false): ``ros2 lifecycle set /actuator_node configure``, then ``activate``
+(it refuses commands until then; with ``autostart:=false`` too, start the waveform after).
 Afterwards: ``pfh-analyze DIR/<bag> --plot fig2.png``. Without a ROS install,
 ``pfh-experiment`` does the same and analyses the bag.
 
@@ -26,8 +30,9 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
 
 from launch import LaunchDescription
 
@@ -50,6 +55,24 @@ def generate_launch_description() -> LaunchDescription:
     autostart = LaunchConfiguration("autostart")
     joint_states = [("stage_displacements", LaunchConfiguration("joint_states_topic"))]
     fast = LaunchConfiguration("fast")
+    managed = LaunchConfiguration("managed")
+    actuator = {
+        "package": "pfh_ros",
+        "executable": "actuator_node",
+        "name": "actuator_node",
+        "output": "screen",
+        "remappings": joint_states,
+    }
+    actuator_parameters = [
+        os.path.join(config, "actuator.yaml"),
+        {
+            "clock.publish": fast,
+            "clock.real_time_factor": LaunchConfiguration("real_time_factor"),
+            "clock.start_subscribers": CLOCK_START_SUBSCRIBERS,
+            "lockstep.enabled": fast,
+            "lockstep.topics": ["voltage_cmd"],
+        },
+    ]
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -61,6 +84,12 @@ def generate_launch_description() -> LaunchDescription:
                 "autostart",
                 default_value="true",
                 description="start the waveform by itself (false: wait for ~/start)",
+            ),
+            DeclareLaunchArgument(
+                "managed",
+                default_value="false",
+                description="actuator_node as a lifecycle node, unconfigured until "
+                "ros2 lifecycle set (false: it configures and activates itself)",
             ),
             DeclareLaunchArgument(
                 "joint_states_topic",
@@ -91,22 +120,12 @@ def generate_launch_description() -> LaunchDescription:
                 ],
                 remappings=joint_states,
             ),
-            Node(
-                package="pfh_ros",
-                executable="actuator_node",
-                name="actuator_node",
-                output="screen",
-                parameters=[
-                    os.path.join(config, "actuator.yaml"),
-                    {
-                        "clock.publish": fast,
-                        "clock.real_time_factor": LaunchConfiguration("real_time_factor"),
-                        "clock.start_subscribers": CLOCK_START_SUBSCRIBERS,
-                        "lockstep.enabled": fast,
-                        "lockstep.topics": ["voltage_cmd"],
-                    },
-                ],
-                remappings=joint_states,
+            Node(**actuator, parameters=actuator_parameters, condition=UnlessCondition(managed)),
+            LifecycleNode(
+                **actuator,
+                namespace="",
+                parameters=[*actuator_parameters, {"autostart": False}],
+                condition=IfCondition(managed),
             ),
             Node(
                 package="pfh_ros",

@@ -125,6 +125,10 @@ class DeviceSettings(Settings):
         minimum=0,
         maximum=2**31 - 1,
     )
+    autostart: bool = param(
+        "configure and activate at start (as an unmanaged node); false: stay unconfigured "
+        "until ros2 lifecycle set configure"
+    )
 
     def check(self, prefix: str = "") -> None:
         """v_max above v_min."""

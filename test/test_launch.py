@@ -109,12 +109,13 @@ def check_whole_experiment(bag, stage_topic="/stage_displacements"):
     assert generator[0][1] == FIRST_GENERATOR_VALUE
     run = next(i for i, (_, value) in enumerate(generator) if value != FIRST_GENERATOR_VALUE)
     assert generator[run][1] > FIRST_GENERATOR_VALUE
-    assert (generator[run][0] - generator[0][0]) / 1e9 == pytest.approx(START_DELAY, abs=0.05)
+    # counted in samples (1 kHz): log times are receive times, bunched on a loaded machine
+    assert run / 1000 == pytest.approx(START_DELAY, abs=0.1)
     assert len(generator) - run >= 0.8 * (RECORDED - START_DELAY) * 1000  # 1 kHz
     # The stage before the run: waveform_node waits until the graph shows the recorder's
     # subscription (start_topics), and start_delay covers its match to actuator_node's writer.
     assert stage[0] < generator[run][0]
-    assert len(voltage) == len(generator)
+    assert abs(len(voltage) - len(generator)) <= 1  # the stop may fall between the two
     assert stage[-1] >= voltage[-1] - 50_000_000
 
 
@@ -186,3 +187,29 @@ def test_fast_runs_the_experiment_on_simulated_time(colcon_install, tmp_path):
     default = parameters({})
     assert default["actuator_node"]["clock.publish"] is False
     assert default["recorder_node"]["use_sim_time"] is False
+
+
+def test_managed_starts_actuator_node_as_a_lifecycle_node_left_unconfigured(colcon_install):
+    prefix = colcon_install / "pfh_ros"
+    description = load(LAUNCH, prefix)
+    plain = {n.name: n for n in commands(description, prefix)}
+    managed = {n.name: n for n in commands(description, prefix, {"managed": "true"})}
+    assert list(managed) == list(plain) == ["recorder_node", "actuator_node", "waveform_node"]
+    command = managed["actuator_node"].command
+    file = managed["actuator_node"].files[-1]
+    assert command[-4:] == [
+        "--params-file",
+        str(file),
+        "-r",
+        "stage_displacements:=stage_displacements",
+    ]
+    assert yaml.safe_load(file.read_text()) == {
+        "/actuator_node": {"ros__parameters": {"autostart": False}}
+    }
+    # without it, the installed actuator.yaml's autostart (true) holds
+    assert len(plain["actuator_node"].files) == len(managed["actuator_node"].files) - 1
+    for written in plain["actuator_node"].files:
+        assert "autostart" not in written.read_text()
+    for node in [*plain.values(), *managed.values()]:
+        for written in node.files:
+            os.unlink(written)

@@ -5,7 +5,8 @@ keys, the servo's ``servo.*`` and the node's settings, one schema each, defaults
 ``config/actuator.yaml``), the ``voltage_cmd`` subscription, the ``stage_displacements`` /
 ``applied_voltage`` / ``drive_current`` / ``/diagnostics`` publishers, the model's URDF on
 ``robot_description`` (transient local, as robot_state_publisher offers it) and the ``~/reset``
-/ ``~/enable`` services.
+/ ``~/enable`` services. A managed (lifecycle) node: see :class:`ActuatorNode`; ``autostart``
+(the default) configures and activates it at start.
 
 Servo mode (``~/servo``, std_srvs/SetBool, or the parameter ``servo.enabled``): the servo of
 :mod:`pfh_ros.servo` drives the stage ``servo.stage`` toward targets from ``position_cmd``
@@ -47,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -125,27 +126,151 @@ def reference_bytes(joint: str) -> JointStateBytes:
     return JointStateBytes([joint], ("position", "velocity"))
 
 
-class ActuatorNode(Node):
-    """The actuator device; see the module docstring. ``start_loop=False`` leaves the loop to
-    the caller (e.g. a benchmark that drives :meth:`cycle` from another timer)."""
+class ActuatorNode(LifecycleNode):
+    """The actuator device, a managed node; see the module docstring. ``start_loop=False``
+    leaves the loop to the caller (e.g. a benchmark that drives :meth:`cycle` from another
+    timer).
+
+    The lifecycle's transitions: configure reads and checks the parameters, builds the model
+    and creates the topics, services and threads (the loop steps, publishing nothing);
+    activate publishes and takes commands; deactivate switches the drive off (0 V applied, as
+    ``~/enable false``), holds the outputs and refuses commands with a warning; cleanup takes
+    all of that down again; shutdown does it from any state. With ``autostart`` (the default)
+    the node configures and activates itself at start, as an unmanaged node; a bad parameter
+    then ends it with the error, as it always did.
+    """
 
     def __init__(self, node_name: str = NODE_NAME, start_loop: bool = True, **kwargs: Any):
         # The overrides declared as given, so that undeclared_overrides reads them.
         kwargs.setdefault("automatically_declare_parameters_from_overrides", True)
         super().__init__(node_name, **kwargs)
         defaults = config_defaults(self, "actuator.yaml")
-        model = declare_from_specs(self, MODEL_SPECS, defaults, MODEL_PREFIX)
-        device = declare_from_specs(self, DEVICE_SPECS, defaults)
+        for specs, prefix in self._sections():
+            declare_from_specs(self, specs, defaults, prefix)
+        self._start_loop = start_loop
+        self._device: Device | None = None
+        self._active = False
+        self._enabled_before = True  # the drive's state when deactivated
+        self._failure: ConfigError | None = None
+        self._built: dict[str, set[Any]] = {}
+        self._clock = self.get_clock()
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._autostarting = self.get_parameter("autostart").value
+        if self._autostarting:
+            self.trigger_configure()
+            if self._device is None:
+                raise self._failure or ConfigError("autostart", "configure failed")
+            self.trigger_activate()
+            self._autostarting = False
+        else:
+            name = self.get_fully_qualified_name()
+            self.get_logger().info(
+                f"unconfigured (autostart false): ros2 lifecycle set {name} configure, then "
+                "activate"
+            )
+
+    @staticmethod
+    def _sections() -> list[tuple[dict[str, Any], str]]:
+        """Every parameter schema of the node with its prefix."""
+        return [
+            (MODEL_SPECS, MODEL_PREFIX),
+            (DEVICE_SPECS, ""),
+            (SERVO_SPECS, SERVO_PREFIX),
+            (CLOCK_SPECS, f"{CLOCK_SECTION}."),
+            (LOCKSTEP_SPECS, f"{LOCKSTEP_SECTION}."),
+        ]
+
+    def _entities(self) -> dict[str, set[Any]]:
+        """The node's publishers, subscriptions, services and timers."""
+        return {
+            kind: set(getattr(self, kind))
+            for kind in ("publishers", "subscriptions", "services", "timers")
+        }
+
+    # -- the lifecycle ------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and check the parameters, build the model, create the topics, services and
+        threads (the loop steps the model; it publishes once active)."""
+        before = self._entities()
+        try:
+            self._build()
+        except ConfigError as exc:
+            self._failure = exc
+            if not self._autostarting:  # else the start ends with it, as one line
+                self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        after = self._entities()
+        self._built = {kind: after[kind] - before[kind] for kind in after}
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Publish and take commands; the drive as it was before the deactivation."""
+        with self._lock:
+            self._device.set_enabled(self._enabled_before)
+            self._active = True
+        self.get_logger().info("active: publishing, taking commands")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """The drive off (0 V applied), nothing published, commands refused."""
+        with self._lock:
+            self._active = False
+            self._enabled_before = self._device.drive.enabled
+            self._device.set_enabled(False)
+        self.get_logger().info("inactive: drive off (0 V), outputs held, commands refused")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the threads, take the topics and services down, drop the model."""
+        self._take_down()
+        self.get_logger().info("unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From any state: as cleanup."""
+        self._take_down()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _take_down(self) -> None:
+        """Undo :meth:`_build`: the threads stopped, what it created destroyed."""
+        if self._device is None:
+            return
+        self._active = False
+        self._stop()
+        destroy = {
+            "publishers": self.destroy_publisher,
+            "subscriptions": self.destroy_subscription,
+            "services": self.destroy_service,
+            "timers": self.destroy_timer,
+        }
+        for kind, entities in self._built.items():
+            for entity in entities:
+                destroy[kind](entity)
+        self._built = {}
+        self._device = None
+
+    def _build(self) -> None:
+        """What configure makes (a ConfigError, before anything is created, for a bad
+        parameter)."""
+        values = {
+            prefix + k: self.get_parameter(prefix + k).value
+            for specs, prefix in self._sections()
+            for k in specs
+        }
+        model = {k: values[MODEL_PREFIX + k] for k in MODEL_SPECS}
+        device = {k: values[k] for k in DEVICE_SPECS}
         servo = ServoSettings.from_mapping(
-            declare_from_specs(self, SERVO_SPECS, defaults, SERVO_PREFIX), SERVO_PREFIX
+            {k: values[SERVO_PREFIX + k] for k in SERVO_SPECS}, SERVO_PREFIX
         )
         clock_values = {
-            f"{section}.{k}": v
+            f"{section}.{k}": values[f"{section}.{k}"]
             for section, specs in (
                 (CLOCK_SECTION, CLOCK_SPECS),
                 (LOCKSTEP_SECTION, LOCKSTEP_SPECS),
             )
-            for k, v in declare_from_specs(self, specs, defaults, f"{section}.").items()
+            for k in specs
         }
         clock = self._clock_settings(clock_values)
         # A parameter given to this node that it does not declare is a typo that rclpy would
@@ -164,7 +289,6 @@ class ActuatorNode(Node):
         if servo.enabled:
             self._device.set_servo(True)
         self._lock = threading.Lock()
-        self._clock = self.get_clock()
 
         reliable = QoSProfile(
             depth=CLOCK_PUBLISH_DEPTH if clock.clock.publish else PUBLISH_DEPTH,
@@ -230,8 +354,6 @@ class ActuatorNode(Node):
             if clock.clock.publish
             else None
         )
-        self.add_on_set_parameters_callback(self._check_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
         self._last_status: Status | None = None
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
@@ -252,13 +374,13 @@ class ActuatorNode(Node):
         self._receiver = threading.Thread(
             target=self._receive_trajectories, name="actuator_trajectories", daemon=True
         )
-        if start_loop:
+        if self._start_loop:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL)
             self._thread.start()
         self._receiver.start()
         effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
-            f"running at {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
+            f"configured: {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
             + ("flexure-loaded stack" if params.flexure_loading else "bond graph of Fig. 1a")
             + effects
         )
@@ -335,6 +457,8 @@ class ActuatorNode(Node):
         last: dict[Outcome, float] = {}
         warnings: list[str | None] = []
         topics = set()
+        if not self._active:
+            return self._refuse_all()
 
         def command(msg: Float64, info: Any) -> None:
             last[self._device.command(msg.data, now)] = msg.data
@@ -372,7 +496,28 @@ class ActuatorNode(Node):
             )
         return topics
 
+    def _refuse_all(self) -> set[str]:
+        """Inactive: every queued command taken and refused, with a warning."""
+        topics = set()
+        if drain(self._commands, lambda msg, info: None):
+            topics.add("voltage_cmd")
+        for subscription, _ in self._targets:
+            if drain(subscription, lambda msg, info: None):
+                topics.add(subscription.topic_name.rsplit("/", 1)[-1])
+        while not self._trajectories.empty():
+            self._trajectories.get_nowait()
+            topics.add("joint_trajectory")
+        if topics:
+            self.get_logger().warning(
+                f"{', '.join(sorted(topics))} refused: the node is inactive (ros2 lifecycle set "
+                f"{self.get_fully_qualified_name()} activate)",
+                throttle_duration_sec=WARNING_THROTTLE,
+            )
+        return topics
+
     def _publish_samples(self, samples: Sequence[Sample]) -> None:
+        if not self._active:  # outputs held
+            return
         for sample in samples:
             self._joints.publish(
                 self._joint_bytes.pack(
@@ -397,6 +542,10 @@ class ActuatorNode(Node):
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         with self._lock:
+            if not self._active:
+                response.success = False
+                response.message = "the node is inactive: the drive stays off until activate"
+                return response
             self._device.set_enabled(request.data)
         response.success = True
         response.message = "drive enabled" if request.data else "drive disabled: 0 V applied"
@@ -607,6 +756,8 @@ class ActuatorNode(Node):
         return self._clock_settings({**current.as_flat(), **changes})
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        if self._device is None:  # unconfigured: configure checks them
+            return SetParametersResult(successful=True)
         try:
             self._proposed(parameters)
             self._proposed_clock(parameters)
@@ -615,6 +766,8 @@ class ActuatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        if self._device is None:  # unconfigured: configure reads them
+            return
         params, settings, servo = self._proposed(parameters)
         clock = self._proposed_clock(parameters)
         if self._sim is not None and (clock is not None or settings is not None):
@@ -650,7 +803,12 @@ class ActuatorNode(Node):
         )
 
     def destroy_node(self) -> None:
-        """Stop the loop thread, then the node."""
+        """Stop the threads, then the node (a SIGINT in any state ends here)."""
+        self._take_down()
+        super().destroy_node()
+
+    def _stop(self) -> None:
+        """Stop the loop and trajectory threads (and the simulated clock)."""
         self._running = False
         self._wake.set()
         if self._sim is not None:
@@ -661,7 +819,6 @@ class ActuatorNode(Node):
         if self._sim is not None and self.context.ok():
             self._sim.flush()
         self._jump.unregister()
-        super().destroy_node()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
