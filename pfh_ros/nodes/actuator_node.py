@@ -48,6 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -158,10 +159,17 @@ class ActuatorNode(LifecycleNode):
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._autostarting = self.get_parameter("autostart").value
         if self._autostarting:
-            self.trigger_configure()
-            if self._device is None:
-                raise self._failure or ConfigError("autostart", "configure failed")
-            self.trigger_activate()
+            # A loop that dies at its first step shuts the context down, and the transition
+            # then fails in rcl: the node ends with the loop's status 1, not activated.
+            try:
+                self.trigger_configure()
+                if self._device is None:
+                    raise self._failure or ConfigError("autostart", "configure failed")
+                if self.context.ok():
+                    self.trigger_activate()
+            except _rclpy.RCLError:
+                if self.context.ok():
+                    raise
             self._autostarting = False
         else:
             name = self.get_fully_qualified_name()
