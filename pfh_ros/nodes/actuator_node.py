@@ -200,7 +200,8 @@ class ActuatorNode(LifecycleNode):
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Read and check the parameters, build the model, create the topics, services and
-        threads (the loop steps the model; it publishes once active)."""
+        threads (started by the first activation; deactivated, the loop steps the model and
+        publishes nothing)."""
         before = self._entities()
         try:
             self._build()
@@ -214,10 +215,21 @@ class ActuatorNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Publish and take commands; the drive as it was before the deactivation."""
+        """Publish and take commands; the drive as it was before the deactivation. The first
+        activation starts the threads (commands queued before it refused), so that a
+        simulated clock's first sample goes out active."""
+        first = not self._receiver.is_alive()
+        if first:
+            with self._lock:
+                self._refuse_all()
         with self._lock:
             self._device.set_enabled(self._enabled_before)
             self._active = True
+        if first:
+            if self._start_loop:
+                sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+                self._thread.start()
+            self._receiver.start()
         self.get_logger().info("active: publishing, taking commands")
         return TransitionCallbackReturn.SUCCESS
 
@@ -382,10 +394,6 @@ class ActuatorNode(LifecycleNode):
         self._receiver = threading.Thread(
             target=self._receive_trajectories, name="actuator_trajectories", daemon=True
         )
-        if self._start_loop:
-            sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-            self._thread.start()
-        self._receiver.start()
         effects = f", non-ideal: {', '.join(params.effects)}" if params.effects else ""
         self.get_logger().info(
             f"configured: {settings.rate_hz:g} Hz, {settings.v_min:g} ... {settings.v_max:g} V, "
