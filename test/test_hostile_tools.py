@@ -124,8 +124,9 @@ def test_an_output_that_cannot_be_written_exits_2(tmp_path, capsys, option, targ
 
 
 def node_verdict(path):
-    """What actuator_node makes of a parameter file: True if it starts (it logs "running
-    at"), False if it exits with an error (no traceback)."""
+    """What actuator_node makes of a parameter file: True if it starts (it logs "active:",
+    the lifecycle's activation that autostart reaches), False if it exits with an error (no
+    traceback)."""
     import rosutil
 
     process = rosutil.start(
@@ -134,7 +135,7 @@ def node_verdict(path):
     lines = []
     for line in process.stderr:  # ends when the process exits
         lines.append(line)
-        if "running at" in line:
+        if "active: publishing" in line:
             status, _, err = rosutil.stop(process)
             assert status == 0, err
             return True
