@@ -37,7 +37,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.cli.processes import Interrupted, Nodes, node_command
@@ -255,6 +255,27 @@ def _wait_until_ready(
         raise RuntimeError("not ready: " + ", ".join(missing()))
 
 
+def _trigger(
+    probe: Node,
+    executor: SingleThreadedExecutor,
+    deadline: float,
+    nodes: Nodes,
+    settings: ExperimentSettings,
+    service: str,
+) -> Any:
+    """Call the std_srvs/Trigger ``service`` once it appears (RuntimeError naming it if not by
+    the deadline); its response, None if none came within ``startup_timeout``."""
+    from std_srvs.srv import Trigger
+
+    client = probe.create_client(Trigger, service)
+    if not nodes.spin_until(executor, client.service_is_ready, deadline):
+        node, name = service.strip("/").split("/", 1)
+        raise RuntimeError(f"{node}'s ~/{name} service did not appear")
+    future = client.call_async(Trigger.Request())
+    nodes.spin_until(executor, future.done, time.monotonic() + settings.startup_timeout)
+    return future.result()
+
+
 def _run_live(
     probe: Node,
     executor: SingleThreadedExecutor,
@@ -263,17 +284,9 @@ def _run_live(
     settings: ExperimentSettings,
 ) -> None:
     """Start the waveform (~/start) and record for ``duration`` of wall-clock time."""
-    from std_srvs.srv import Trigger
-
-    client = probe.create_client(Trigger, "/waveform_node/start")
-    if not nodes.spin_until(executor, client.service_is_ready, deadline):
-        raise RuntimeError("waveform_node's ~/start service did not appear")
-    future = client.call_async(Trigger.Request())
-    nodes.spin_until(executor, future.done, time.monotonic() + settings.startup_timeout)
-    if future.result() is None or not future.result().success:
-        raise RuntimeError(
-            f"waveform_node did not start: {future.result() and future.result().message}"
-        )
+    result = _trigger(probe, executor, deadline, nodes, settings, "/waveform_node/start")
+    if result is None or not result.success:
+        raise RuntimeError(f"waveform_node did not start: {result and result.message}")
     print(f"pfh-experiment: recording {settings.duration:g} s", file=sys.stderr)
     nodes.spin_until(executor, lambda: False, time.monotonic() + settings.duration)
 
@@ -288,7 +301,6 @@ def _run_fast(
     """--fast: run actuator_node's clock to the end (~/run_to) and wait until it stands there
     with the last sample answered (its diagnostics say so)."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from std_srvs.srv import Trigger
 
     end = f"{FAST_START + settings.duration:.6f}"
     state: dict[str, str] = {}
@@ -299,13 +311,9 @@ def _run_fast(
                 state.update({kv.key: kv.value for kv in status.values})
 
     probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    client = probe.create_client(Trigger, "/actuator_node/run_to")
-    if not nodes.spin_until(executor, client.service_is_ready, deadline):
-        raise RuntimeError("actuator_node's ~/run_to service did not appear")
-    future = client.call_async(Trigger.Request())
-    nodes.spin_until(executor, future.done, time.monotonic() + settings.startup_timeout)
-    if future.result() is None or not future.result().success:
-        raise RuntimeError(f"actuator_node did not run: {future.result()}")
+    result = _trigger(probe, executor, deadline, nodes, settings, "/actuator_node/run_to")
+    if result is None or not result.success:
+        raise RuntimeError(f"actuator_node did not run: {result}")
     print(
         f"pfh-experiment: running {settings.duration:g} s of simulated time as fast as it can",
         file=sys.stderr,
