@@ -35,7 +35,7 @@
       answer_every: 1               #           samples per answer (a controller on a timer)
       timeout: 1.0                  # s         wall time without an answer before the controller counts as lost
     servo:
-      # Servo mode (pfh_ros/servo.py, ServoSettings): a position loop on one stage. The gains act
+      # Servo mode (pfh_ros/servo/settings.py, ServoSettings): a position loop on one stage. The gains act
       # in metres of that stage (the output goes through the inverse model to volts), so they
       # hold for every stage. Designed by pfh-tune on this file (the paper's model) at 1 kHz:
       # pfh-tune config/actuator.yaml; actuator_realistic.yaml carries its own (docs/servo.md).
