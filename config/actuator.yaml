@@ -45,7 +45,7 @@
       ki: 701.9                     # 1/s
       kd: 1.644e-7                  # s         on the measurement
       derivative_filter: 1.0e-3     # s         first-order filter of the derivative
-      anti_windup: conditional      #           conditional, or none (a plain integrator)
+      anti_windup: reach            #           reach (conditional, and holds the reach the drive found), conditional, or none
       feedforward: hysteresis       #           none, static (inverse static gain), hysteresis (and inverse hysteresis)
       inverse_dynamics: true        #           the feed-forward also inverts the lowest mode
       max_velocity: 0.0             # m/s       motion profile toward position_cmd; 0 = none

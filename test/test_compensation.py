@@ -1,8 +1,9 @@
 """The servo's compensations against cases worked out by hand and against scipy: a Coulomb
 plant with the exact friction feed-forward tracks a ramp without steady error (and misses by
 c*F_c without it, c worked out from the stiffness and the gains), the adaptive feed-forward
-learns a friction unlike the configured one, the mode filter against scipy's bilinear
-transform and lfilter."""
+learns a friction unlike the configured one, the anti-windup ``reach`` holds the stage where
+the drive's limit leaves it against the friction (worked out by hand) and tracks again when the
+reference returns, the mode filter against scipy's bilinear transform and lfilter."""
 
 import math
 
@@ -19,7 +20,7 @@ from pfh_ros.compensation import (
 )
 from pfh_ros.config import config_path
 from pfh_ros.model.params import load_params
-from pfh_ros.servo import Servo, load_servo_settings, simulate
+from pfh_ros.servo import Servo, load_servo_settings, simulate, static_gain
 
 PAPER = load_params()
 #: One body on the stack: the paper's model with a 2 g output piston, its seal's Coulomb and
@@ -88,6 +89,37 @@ def test_the_adaptive_feedforward_learns_another_friction(scale):
     missed = abs(scale - 1.0) * by_hand_shift(COULOMB_PLANT)
     assert np.max(np.abs(fixed.error[-100:])) == pytest.approx(missed, rel=1e-4)
     assert np.max(np.abs(run.error[-100:])) < 1e-6 * missed
+
+
+def test_beyond_the_reach_the_loop_holds_it_and_tracks_again_when_the_reference_returns():
+    # The one-body Coulomb plant driven up to v_max comes to rest at K*v_max - c*F_c (the
+    # lower edge of the friction band: the stage slides up against F_c and sticks). A 1 Hz
+    # sine whose top is 0.2 mm beyond that: the stage can only stand there while the
+    # reference is above, and track the reference again once it has come back.
+    settings = load_servo_settings(config_path("actuator_realistic.yaml")).replace(
+        feedforward="static", friction_adaptation=0.0
+    )
+    shift = by_hand_shift(COULOMB_PLANT)
+    top = static_gain(COULOMB_PLANT, "pha") * 150.0 - shift
+    t = np.arange(3000) * DT
+    bottom, peak = 3e-3, top + 0.2e-3
+    reference = bottom + 0.5 * (peak - bottom) * (1.0 - np.cos(2 * np.pi * t))
+    beyond = np.nonzero(reference > top)[0]
+    beyond = beyond[beyond > 1000]  # the second top
+    back = slice(beyond[-1] + 20, None)  # from 20 ms after the reference came back
+    error = {}
+    for anti_windup in ("reach", "conditional"):
+        run = simulate(
+            COULOMB_PLANT, settings.replace(anti_windup=anti_windup), reference, DT, 0.0, 150.0
+        )
+        assert run.voltage.max() == 150.0
+        # standing at the edge of the band while the reference is beyond it
+        assert np.max(np.abs(run.position[beyond] - top)) < 0.02 * shift
+        error[anti_windup] = np.max(np.abs(run.error[back]))
+    assert error["reach"] < 0.05 * shift
+    # conditional: the integrator winds up against the friction feed-forward's reversal while
+    # the reference, turned back, is still beyond the reach; the stage sticks, then lags
+    assert error["conditional"] > 0.2 * shift
 
 
 def test_the_adaptation_stays_within_its_limit():

@@ -98,13 +98,14 @@ def test_anti_windup_bounds_the_overshoot():
     r = np.concatenate([np.full(500, 12e-3), np.full(500, 5e-3)])
     r[0] = 5e-3
     errors = {}
-    for mode in ("conditional", "none"):
+    for mode in ("reach", "conditional", "none"):
         # An integrator slow enough (20/s) that what it winds up takes longer than 200 ms to
         # unwind; the default's 700/s unwinds it in less.
         settings = pid(anti_windup=mode, kp=0.1, ki=20.0, kd=5e-4)
         run = simulate(PAPER, settings, r, DT, 0.0, 150.0)
         errors[mode] = np.max(np.abs(run.error[700:])) / 5e-3
         assert run.voltage.max() == 150.0
+    assert errors["reach"] < 0.05
     assert errors["conditional"] < 0.05
     assert errors["none"] > 0.3
 
@@ -212,7 +213,7 @@ def test_the_anti_windup_does_not_integrate_against_a_feed_forward_saturation():
     params = load_params()
     settings = load_servo_settings()
     integrals = {}
-    for anti_windup in ("conditional", "none"):
+    for anti_windup in ("reach", "conditional", "none"):
         servo = Servo(settings.replace(anti_windup=anti_windup), params, 1e-3, 0.0, 150.0)
         servo.start(4e-3, 60.0)
         start = servo.integral
@@ -220,5 +221,5 @@ def test_the_anti_windup_does_not_integrate_against_a_feed_forward_saturation():
             voltage = servo.update(4e-3, 5e-3, Reference(5e-3, -1e5, 0.0))
         integrals[anti_windup] = servo.integral - start
         assert voltage == 0.0  # saturated low throughout
-    assert integrals["conditional"] == 0.0
+    assert integrals["reach"] == integrals["conditional"] == 0.0
     assert integrals["none"] == pytest.approx(200 * settings.ki * 1e-3 * 1e-3)

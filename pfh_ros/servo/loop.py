@@ -25,7 +25,15 @@ inverts the model's lowest mode (natural frequency ``w_n``, damping ratio ``zeta
 it, a drive of the realistic preset rings at its 50 Hz output mode. Anti-windup ``conditional``
 stops the integrator while the output is limited and the error drives it further into the
 limit, or while the rest of the output (feed-forward, P, D) is beyond the limit by itself (a
-fast reference's feed-forward: integrating the error then only winds up). With
+fast reference's feed-forward: integrating the error then only winds up). Anti-windup
+``reach`` (the default) does that, stops the friction feed-forward's learning while the output
+is limited, and keeps the reach the drive found (:class:`Reach`: where the stage stood while
+the output sat at ``v_max`` short of the reference, or at ``v_min``): once a reference beyond
+it turns back, the loop holds that position, integrator and learning stopped, until the
+reference is within it again. Without it, on the realistic preset, the friction
+feed-forward's reversal at the reference's turn takes the output off the limit while the
+reference is still beyond the stage's reach, the integrator winds up against the reversal, and
+the stage sticks at the top, then lags. With
 ``friction: coulomb`` the seal's Coulomb friction ``F_c`` is fed forward, ``c``
 the stage's compliance to a force on the output piston, ``v_b`` the small-velocity band, ``l``
 (``friction_error_gain``) the error's share that pushes a stage stuck at rest toward its
@@ -107,6 +115,7 @@ class Servo:
                 settings.mode_filter_damping,
                 self.dt,
             )
+        self.reach = Reach() if settings.anti_windup == "reach" else None
         self.saturated = False
         self.integral = 0.0
         self.derivative = 0.0
@@ -126,6 +135,8 @@ class Servo:
         self.voltage = float(voltage)
         self._previous = float(position)
         self.derivative = 0.0
+        if self.reach is not None:
+            self.reach = Reach()
         asked = self.gain * self.compensator.reset(self.voltage)
         feedforward = self._feedforward(reference) if s.feedforward != "none" else 0.0
         error = reference.position - position
@@ -149,6 +160,10 @@ class Servo:
         the ``reference`` position of this sample (m) and the reference of the next sample,
         ``ahead`` (position, velocity, acceleration)."""
         s = self.settings
+        asked = reference
+        held = None if self.reach is None else self.reach.hold(position, ahead, self.saturated)
+        if held is not None:
+            reference, ahead = held, Reference(held)
         error = reference - position
         dt = self.dt
         if s.kd > 0.0:
@@ -158,6 +173,7 @@ class Servo:
         self._previous = position
         integral = self.integral + s.ki * dt * error
         feedforward = 0.0
+        shift = self.friction.shift if self.friction is not None else 0.0
         if s.feedforward != "none":
             v = ahead.velocity
             feedforward = self._feedforward(ahead)
@@ -172,7 +188,7 @@ class Servo:
         high = min(self.v_max, self.voltage + self.slew)
         voltage = min(max(wanted, low), high)
         self.saturated = voltage != wanted
-        if self.saturated and s.anti_windup == "conditional":
+        if self.saturated and s.anti_windup != "none":
             deeper = (wanted > voltage) == (error > 0.0) and error != 0.0
             # the rest of the output (feed-forward, P, D) beyond the limit by itself: the
             # integrator must not wind up against it (through the static gain, V)
@@ -180,10 +196,52 @@ class Servo:
             against = rest <= low if wanted < voltage else rest >= high
             if deeper or against:
                 integral = self.integral
+        if self.reach is not None and (self.saturated or held is not None):
+            if held is not None:
+                integral = self.integral
+            if self.friction is not None:
+                self.friction.shift = shift
+            beyond = asked - position
+            if voltage >= self.v_max and wanted > voltage and beyond > 0.0:
+                self.reach.found(position, high=True)
+            elif voltage <= self.v_min and wanted < voltage and beyond < 0.0:
+                self.reach.found(position, high=False)
         self.integral = integral
         self.compensator.commit(voltage)
         self.voltage = voltage
         return voltage
+
+
+class Reach:
+    """Where the drive's limits left the stage, for ``anti_windup: reach``: :attr:`top` the
+    highest position measured while the output sat at ``v_max`` with the reference above
+    (``inf``: none), :attr:`bottom` the lowest at ``v_min`` with the reference below."""
+
+    def __init__(self) -> None:
+        self.top, self.bottom = math.inf, -math.inf
+
+    def found(self, position: float, high: bool) -> None:
+        """The output sat at a limit with the stage at ``position`` (m), short of the reference
+        (``high``: at ``v_max``, below it)."""
+        if high:
+            self.top = position if self.top == math.inf else max(self.top, position)
+        else:
+            self.bottom = position if self.bottom == -math.inf else min(self.bottom, position)
+
+    def hold(self, position: float, ahead: Reference, limited: bool) -> float | None:
+        """The position (m) the loop holds instead of the reference, None for none: a reach
+        once the reference ``ahead`` turns back toward it from beyond, until the reference is
+        within it again. A reach is forgotten when the reference is within it, or when the
+        stage, the output not ``limited``, has gone past it."""
+        if ahead.position <= self.top or (not limited and position > self.top):
+            self.top = math.inf
+        if ahead.position >= self.bottom or (not limited and position < self.bottom):
+            self.bottom = -math.inf
+        if ahead.velocity < 0.0 and self.top < math.inf:
+            return self.top
+        if ahead.velocity > 0.0 and self.bottom > -math.inf:
+            return self.bottom
+        return None
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from pfh_ros.settings import Settings, param
 SECTION = "servo"
 PREFIX = SECTION + "."
 FEEDFORWARDS: tuple[str, ...] = ("none", "static", "hysteresis")
-ANTI_WINDUPS: tuple[str, ...] = ("conditional", "none")
+ANTI_WINDUPS: tuple[str, ...] = ("reach", "conditional", "none")
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,9 @@ class ServoSettings(Settings):
     )
     anti_windup: str = param(
         "conditional: the integrator stops while the output is limited and the error "
-        "drives it further; none: a plain integrator",
+        "drives it further; reach: and the friction feed-forward stops learning, and once the "
+        "reference turns back from beyond where the limited drive left the stage the loop "
+        "holds that position until the reference returns to it; none: a plain integrator",
         choices=ANTI_WINDUPS,
     )
     feedforward: str = param(
