@@ -1,30 +1,38 @@
 """The servo's tracking and its cost, side by side in one run: today's strategies and the
 servo designed from the model (pfh-tune) with the friction feed-forward.
 
+Reach: in 0..150 V the seal's friction leaves each plant less than its static stroke.
+:func:`reachable` measures the range a plant's servoed stage reaches (a slow triangle over the
+full drive range, as ``pfh-sim --waveform triangle --amplitude-pp 150 --offset 75
+--frequency 0.2`` runs it, its last cycle); the goals are stated for sines inside it.
+
 Tracking (the servo core offline, one step per sample at actuator_node's 1 kHz, as the device
-runs it): sines on the output stage at 5 Hz and 1 Hz: 8 mm pp about mid-stroke (issue 18's
-goals; its bottom is below what (b) reaches with 0..150 V, the voltage it asks is printed
-after each table), 6 mm pp about 5.6 mm, and 8 mm pp about the centre of the range (b)
-reaches within 0..150 V (:func:`reachable`: a slow triangle over the full range, as
-``pfh-sim --waveform triangle --amplitude-pp 150 --offset 75 --frequency 0.2`` runs it). On
+runs it): sines on the output stage at 5 Hz and 1 Hz, % of the sine's range, RMS and largest
+error over the last ``--measure`` seconds (the start-up transient left out):
 
-- plant (a): hysteresis (Bouc-Wen), creep and the output piston's mass of
-  ``config/actuator_realistic.yaml``, seal friction off (and fluid, leakage, drive off);
-- plant (b): the full realistic preset; (b) without Coulomb friction shows what the seal
-  friction costs;
+- ``90 % reach``: 90 % of what (b) reaches, about the middle of it: the goals;
+- ``8 mm pp``: issue 18's first sine, 8 mm pp about 5.05 mm, and ``8 mm @centre``: 8 mm pp
+  about the middle of (b)'s reach; both beyond the stroke of (b). Beside the plain error the
+  error against the reference clipped to the plant's reach (``clipped``: what the servo costs)
+  and the RMS of what the clipping takes off the reference (``stroke``: what the stroke
+  costs), both % of the sine's range.
 
-each under: open loop through the inverse static gain (no feedback); the PID alone (no
-feed-forward); the PID with the static-gain and inverse-dynamics feed-forward; the PID with
-the inverse hysteresis too (today's default); the design of :func:`pfh_ros.tune.design` on
-(b) with the Coulomb feed-forward (``new``: the servo section of actuator_realistic.yaml); the
-same designed with the mode filter (``new + mode filter``). Today's strategies are the servo as
-it was before issue 18 (:data:`BEFORE`). RMS and largest error as % of the
-sine's range, over the last ``--measure`` seconds (the start-up transient left out).
+On plant (a): hysteresis (Bouc-Wen), creep and the output piston's mass of
+``config/actuator_realistic.yaml``, seal friction off (and fluid, leakage, drive off); plant
+(b): the full realistic preset; (b) without Coulomb friction shows what the seal friction
+costs. Each under: open loop through the inverse static gain (no feedback); the PID alone (no
+feed-forward); the PID with the static-gain and inverse-dynamics feed-forward; the PID with the
+inverse hysteresis too (today's default); the design of :func:`pfh_ros.tune.design` on (b) with
+the Coulomb feed-forward (``new``: the servo section of actuator_realistic.yaml, anti-windup
+``reach``); the same with the anti-windup ``conditional`` it had before; the same designed with
+the mode filter; the new gains with a disturbance observer instead of the feed-forward.
+Today's strategies are the servo as it was before issue 18 (:data:`BEFORE`).
 
-Robustness: today's default and ``new``, configured for (b), driving (b) with the Coulomb
-friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz, with the range each plant
-reaches within 0..150 V (:func:`reachable`). Step: 4 mm (3 to 7 mm) on (b)
-after a hold, overshoot and the time to stay within 1 % of the step.
+Robustness: today's default, ``new`` and the observer, configured for (b), driving (b) with
+the Coulomb friction at 50 % and 150 % and d33 at -10 % and +10 %, at 5 Hz, on one common sine:
+90 % of the range every one of those plants reaches, about its middle; and the 8 mm sines
+(beyond the stroke), plain and clipped to each plant's own reach. Step: 4 mm (3 to 7 mm) on
+(b) after a hold, overshoot and the time to stay within 1 % of the step.
 
 CPU: actuator_node at 1 kHz as a process, open loop (the baseline) and in servo mode, on the
 paper's model and on the realistic preset; printed as % of a core and as the ratio to the
@@ -32,7 +40,7 @@ baseline of the same run.
 
     .venv/bin/python bench/bench_servo.py                  # 3 s per tracking run, 10 s of CPU each
     .venv/bin/python bench/bench_servo.py --cpu-seconds 0  # tracking only
-    .venv/bin/python bench/bench_servo.py --cpu-seconds 0 --sine centred  # one of the sines
+    .venv/bin/python bench/bench_servo.py --cpu-seconds 0 --sine reach  # one of the sines
 """
 
 from __future__ import annotations
@@ -52,7 +60,6 @@ import rosutil  # noqa: E402
 from timing import cpu_seconds, ratio  # noqa: E402
 
 from pfh_ros.analysis.simulation import simulate as simulate_drive  # noqa: E402
-from pfh_ros.analysis.summary import offset, peak_to_peak  # noqa: E402
 from pfh_ros.analysis.tracking import tracking  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
 from pfh_ros.model.factory import make_model  # noqa: E402
@@ -69,10 +76,10 @@ DEFAULTS = load_servo_settings(config_path("actuator_realistic.yaml"))
 
 
 def reachable(params, frequency: float = 0.2, cycles: int = 3) -> tuple[float, float]:
-    """The servoed stage's peak to peak and centre (m) on ``params`` under a triangle over the
-    whole drive range (``V_MIN`` .. ``V_MAX``) from rest at mid-range, slow enough to be
-    quasi-static, over its last cycle: the range the output reaches within the drive's limits
-    (the seal's friction and the hysteresis included)."""
+    """The lowest and highest position (m) of the servoed stage on ``params`` under a triangle
+    over the whole drive range (``V_MIN`` .. ``V_MAX``) from rest at mid-range, slow enough to
+    be quasi-static, over its last cycle: the range the output reaches within the drive's
+    limits (the seal's friction and the hysteresis included)."""
     drive = load_drive()[0].replace(
         waveform="triangle",
         amplitude_pp=V_MAX - V_MIN,
@@ -83,17 +90,30 @@ def reachable(params, frequency: float = 0.2, cycles: int = 3) -> tuple[float, f
     run = simulate_drive(params, drive, cycles / frequency, 1.0 / DT)
     last = run.time >= run.time[-1] - 1.0 / frequency
     position = run.stages.position[last, DEFAULTS.stage_index]
-    return peak_to_peak(position), offset(position)
+    return float(position.min()), float(position.max())
 
 
-REACHED_PP, CENTRE = reachable(REALISTIC)
-SINES = {
-    "8 mm pp": (8e-3, 5.05e-3),
-    "6 mm pp": (6e-3, 5.6e-3),
-    f"8 mm @{CENTRE * 1e3:.2f}": (8e-3, CENTRE),
-}
-#: --sine's names for the sizes.
-SINE_NAMES = dict(zip(("8mm", "6mm", "centred"), SINES, strict=True))
+#: Share of a plant's reach the goals' sines span.
+REACH_SHARE = 0.9
+#: --sine's names of the sines of :func:`sines`; those beyond the stroke of (b).
+SINE_NAMES = {"reach": "90 % reach", "8mm": "8 mm pp", "centred": "8 mm @centre"}
+BEYOND = ("8 mm pp", "8 mm @centre")
+
+
+def within(low: float, high: float, share: float = REACH_SHARE) -> tuple[float, float]:
+    """A sine's peak to peak and centre (m): ``share`` of ``low .. high`` about its middle."""
+    return share * (high - low), 0.5 * (low + high)
+
+
+def sines(reach: tuple[float, float]) -> dict[str, tuple[float, float]]:
+    """The tracking sines (pp, centre; m) for (b) reaching ``reach`` (low, high; m)."""
+    return {
+        "90 % reach": within(*reach),
+        "8 mm pp": (8e-3, 5.05e-3),
+        "8 mm @centre": (8e-3, 0.5 * (reach[0] + reach[1])),
+    }
+
+
 PLANTS = {
     "(a) hysteresis+creep+load": REALISTIC.replace(
         seal_coulomb_friction=0.0,
@@ -199,21 +219,47 @@ def run_observed(plant, configured, settings, hz: float, reference: np.ndarray) 
     return simulate(configured, settings, reference, DT, V_MIN, V_MAX, plant=plant, servo=servo)
 
 
-def sine(size: str, frequency: float, seconds: float) -> np.ndarray:
-    pp, offset = SINES[size]
+def sine(size: tuple[float, float], frequency: float, seconds: float) -> np.ndarray:
+    """``size`` (pp, centre; m) from its bottom at ``frequency`` over ``seconds``."""
+    pp, offset = size
     t = np.arange(int(round(seconds / DT))) * DT
     return offset - 0.5 * pp * np.cos(2 * np.pi * frequency * t)
 
 
 def track(
-    plant, strategy, size: str, frequency: float, seconds: float, measure: float, configured=None
+    plant,
+    strategy,
+    size: tuple[float, float],
+    frequency: float,
+    seconds: float,
+    measure: float,
+    configured=None,
+    reach: tuple[float, float] | None = None,
 ) -> dict:
+    """The tracking of a sine; with the plant's ``reach`` (low, high; m) also the error
+    against the reference clipped to it and what the clipping takes off (``clipped``), and the
+    same for the reference clipped to where the stage stood while the drive sat at its limits
+    in this run (``limit``), % of the range."""
     reference = sine(size, frequency, seconds)
     result = run(plant, strategy, reference, configured=configured)
     kept = np.arange(reference.size) * DT >= seconds - measure
     report = tracking(result.reference[kept], result.position[kept])
     report["voltage_range_v"] = [float(result.voltage.min()), float(result.voltage.max())]
+    if reach is not None:
+        r, y, v = result.reference[kept], result.position[kept], result.voltage[kept]
+        span = report["range_m"]
+        top, bottom = y[v >= V_MAX], y[v <= V_MIN]
+        limit = (bottom.min() if bottom.size else -np.inf, top.max() if top.size else np.inf)
+        for name, ends in (("clipped", reach), ("limit", limit)):
+            clipped = np.clip(r, *ends)
+            report[f"{name}_rms_percent"] = 100 * rms(clipped - y) / span
+            report[f"{name}_stroke_rms_percent"] = 100 * rms(r - clipped) / span
+        report["limit_m"] = [float(e) for e in limit]
     return report
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
 
 
 def step(strategy, profile: tuple[float, float]) -> dict:
@@ -251,6 +297,10 @@ def node_cpu(servo: bool, realistic: bool, seconds: float) -> float:
         rosutil.stop(proc)
 
 
+def mm(reach: tuple[float, float]) -> str:
+    return f"{reach[0] * 1e3:.3f} .. {reach[1] * 1e3:.3f} mm"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="simulated time per run")
@@ -264,13 +314,13 @@ def main() -> None:
         help="run only this sine (repeatable; default: all)",
     )
     args = parser.parse_args()
-    sizes = [SINE_NAMES[name] for name in args.sine or SINE_NAMES]
     new = DEFAULTS
     filtered = designed(0.7)
     observer = (DEFAULTS.replace(friction="none"), 60.0)
     strategies = {
         **TODAY,
         "new": new,
+        "new, anti-windup conditional": new.replace(anti_windup="conditional"),
         "new + mode filter": filtered,
         "new gains + observer, no FF": observer,
     }
@@ -280,62 +330,108 @@ def main() -> None:
     ):
         print(
             f"{name}: kp {s.kp:g}, ki {s.ki:g}, kd {s.kd:g}, friction {s.friction}, "
-            f"mode filter {s.mode_filter_damping:g}"
+            f"mode filter {s.mode_filter_damping:g}, anti-windup {s.anti_windup}"
         )
-    low, high = CENTRE - 0.5 * REACHED_PP, CENTRE + 0.5 * REACHED_PP
-    print(
-        f"(b) reaches {low * 1e3:.3f} .. {high * 1e3:.3f} mm within {V_MIN:g} .. {V_MAX:g} V "
-        f"(a {REACHED_PP * 1e3:.3f} mm pp triangle's last cycle): centre {CENTRE * 1e3:.3f} mm"
-    )
+    reach = {name: reachable(params) for name, params in {**PLANTS, **MISMATCHES}.items()}
+    print(f"\nreach of the output stage within {V_MIN:g} .. {V_MAX:g} V (slow triangle)")
+    for name, r in reach.items():
+        print(f"  {name:<30}{mm(r)}  ({(r[1] - r[0]) * 1e3:.3f} mm pp)")
+    b = reach["(b) realistic preset"]
+    common = (max(reach[m][0] for m in MISMATCHES), min(reach[m][1] for m in MISMATCHES))
+    sizes = sines(b)
+    chosen = [SINE_NAMES[name] for name in args.sine or SINE_NAMES]
     results: dict = {
-        "reachable_m": [low, high],
+        "reach_m": reach,
+        "common_reach_m": common,
+        "sines_m": {name: sizes[name] for name in chosen},
         "tracking": {},
         "robustness": {},
         "step": {},
         "cpu": {},
     }
-    for size in sizes:
-        print(f"\ntracking of {size} sines on the output stage, % of the range")
-        print(f"{'plant':<30}{'strategy':<32}{'5 Hz RMS':>9}{'max':>8}{'1 Hz RMS':>10}{'max':>8}")
+    for size in chosen:
+        pp, centre = sizes[size]
+        beyond = size in BEYOND
+        label = "beyond the stroke of (b)" if beyond else "the goals"
+        print(
+            f"\ntracking of {size} ({pp * 1e3:.3f} mm pp about {centre * 1e3:.3f} mm, {label}) "
+            "on the output stage, % of the range"
+        )
+        if beyond:
+            print(
+                "  clipped: against the reference clipped to the plant's reach; limit: clipped\n"
+                "  to where the stage stood while the drive sat at its limits in the run;\n"
+                "  stroke: what the clipping takes off the reference (RMS), to the reach and to\n"
+                "  new's limit"
+            )
+        extra = f"{'clipped':>9}{'limit':>8}" if beyond else ""
+        print(
+            f"{'plant':<30}{'strategy':<32}{'5 Hz RMS':>9}{'max':>8}{extra}"
+            f"{'1 Hz RMS':>10}{'max':>8}{extra}"
+        )
         for plant, params in PLANTS.items():
             for name, strategy in strategies.items():
                 row = {
-                    f: track(params, strategy, size, f, args.seconds, args.measure)
+                    f: track(
+                        params,
+                        strategy,
+                        sizes[size],
+                        f,
+                        args.seconds,
+                        args.measure,
+                        reach=reach[plant] if beyond else None,
+                    )
                     for f in (5.0, 1.0)
                 }
                 results["tracking"][f"{size} / {plant} / {name}"] = row
-                five, one = row[5.0], row[1.0]
-                print(
-                    f"{plant:<30}{name:<32}{five['rms_error_percent']:>9.3f}"
-                    f"{five['max_error_percent']:>8.3f}{one['rms_error_percent']:>10.3f}"
-                    f"{one['max_error_percent']:>8.3f}"
-                )
-        wide = track(REALISTIC, new, size, 5.0, args.seconds, args.measure)
-        wide_run = run(REALISTIC, new, sine(size, 5.0, args.seconds), (-100.0, 250.0))
-        low, high = wide_run.voltage.min(), wide_run.voltage.max()
-        print(
-            f"(b), new, 5 Hz: the drive used {wide['voltage_range_v'][0]:.1f} .. "
-            f"{wide['voltage_range_v'][1]:.1f} V; unlimited, the servo asks {low:.1f} .. "
-            f"{high:.1f} V"
-        )
-        results["tracking"][f"{size} / voltage asked unlimited"] = [float(low), float(high)]
-    print("\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range")
-    print(f"{'mismatch':<16}{'size':<15}{'today':>9}{'new':>9}{'observer':>10}   reaches")
+                cells = ""
+                for f in (5.0, 1.0):
+                    r = row[f]
+                    width = 9 if f == 5.0 else 10
+                    cells += f"{r['rms_error_percent']:>{width}.3f}{r['max_error_percent']:>8.3f}"
+                    if beyond:
+                        cells += f"{r['clipped_rms_percent']:>9.3f}{r['limit_rms_percent']:>8.3f}"
+                print(f"{plant:<30}{name:<32}{cells}")
+            if beyond:
+                ours = results["tracking"][f"{size} / {plant} / new"]
+                cells = ""
+                for f in (5.0, 1.0):
+                    width = 26 if f == 5.0 else 27
+                    cells += f"{ours[f]['clipped_stroke_rms_percent']:>{width}.3f}"
+                    cells += f"{ours[f]['limit_stroke_rms_percent']:>8.3f}"
+                print(f"{plant:<30}{'stroke':<32}{cells}")
+        if beyond:
+            wide_run = run(REALISTIC, new, sine(sizes[size], 5.0, args.seconds), (-100.0, 250.0))
+            low, high = wide_run.voltage.min(), wide_run.voltage.max()
+            print(f"(b), new, 5 Hz: unlimited, the servo asks {low:.1f} .. {high:.1f} V")
+            results["tracking"][f"{size} / voltage asked unlimited"] = [float(low), float(high)]
+    common_size = within(*common)
+    print(
+        "\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range; the "
+        f"common sine: {common_size[0] * 1e3:.3f} mm pp about {common_size[1] * 1e3:.3f} mm "
+        f"({REACH_SHARE:.0%} of {mm(common)}, what every plant here reaches); the 8 mm sines "
+        "beyond the stroke, plain / clipped to the plant's reach"
+    )
+    rows = {"common": common_size} | {name: sizes[name] for name in chosen if name in BEYOND}
+    print(f"{'mismatch':<16}{'sine':<15}{'today':>17}{'new':>17}{'observer':>17}   reaches")
     for mismatch, params in MISMATCHES.items():
-        pp, centre = reachable(params)
-        reach = f"{(centre - pp / 2) * 1e3:.2f} .. {(centre + pp / 2) * 1e3:.2f} mm"
-        results["robustness"][f"{mismatch} / reachable_m"] = [centre - pp / 2, centre + pp / 2]
-        for size in sizes:
+        for size, dims in rows.items():
+            clip = reach[mismatch] if size in BEYOND else None
             row = {
-                name: track(params, strategy, size, 5.0, args.seconds, args.measure, REALISTIC)
+                name: track(
+                    params, strategy, dims, 5.0, args.seconds, args.measure, REALISTIC, clip
+                )
                 for name, strategy in (("today", BEFORE), ("new", new), ("observer", observer))
             }
             results["robustness"][f"{mismatch} / {size}"] = row
-            print(
-                f"{mismatch:<16}{size:<15}{row['today']['rms_error_percent']:>9.3f}"
-                f"{row['new']['rms_error_percent']:>9.3f}"
-                f"{row['observer']['rms_error_percent']:>10.3f}   {reach}"
-            )
+            cells = ""
+            for name in ("today", "new", "observer"):
+                r = row[name]
+                cell = f"{r['rms_error_percent']:.3f}"
+                if clip is not None:
+                    cell += f" / {r['clipped_rms_percent']:.3f}"
+                cells += f"{cell:>17}"
+            print(f"{mismatch:<16}{size:<15}{cells}   {mm(reach[mismatch])}")
     print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
     profiles = {
         "today (a step)": ({}, (BEFORE.max_velocity, BEFORE.max_acceleration)),
