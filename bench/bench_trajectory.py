@@ -12,7 +12,8 @@ import argparse
 from timing import best_of, ratio
 
 from pfh_ros.config import ACTUATOR_NODE, package_parameters
-from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings
+from pfh_ros.device import Device
+from pfh_ros.device_settings import DEVICE_SPECS, DeviceSettings
 from pfh_ros.model.params import load_params
 from pfh_ros.servo import load_servo_settings
 from pfh_ros.trajectory import TrajectoryPoint

@@ -72,7 +72,7 @@ def tables() -> list[Table]:
     from pfh_ros.analysis.recording import ANALYZE_SPECS
     from pfh_ros.analysis.simulation import SIM_SPECS
     from pfh_ros.cli.experiment import EXPERIMENT_SPECS
-    from pfh_ros.device import DEVICE_SPECS
+    from pfh_ros.device_settings import DEVICE_SPECS
     from pfh_ros.model.params import MODEL_SPECS, NONIDEAL_SPECS, SECTION
     from pfh_ros.nodes.foxglove_node import FOXGLOVE_SPECS, SCALE_PREFIX, SCALE_SPECS
     from pfh_ros.nodes.recorder_node import RECORDER_SPECS, STORAGE_SPECS

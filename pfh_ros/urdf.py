@@ -177,7 +177,7 @@ def generate(
 
 def default_urdf() -> str:
     """The URDF of the defaults in ``config/actuator.yaml``."""
-    from pfh_ros.device import load_actuator_file
+    from pfh_ros.device_settings import load_actuator_file
     from pfh_ros.servo import load_servo_settings
 
     params, device = load_actuator_file()

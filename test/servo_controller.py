@@ -20,7 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from pfh_ros.device import actuator_parameters
+from pfh_ros.device_settings import actuator_parameters
 from pfh_ros.servo import ServoController, load_servo_settings
 
 

@@ -13,7 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pfh_ros.config import ACTUATOR_NODE, ConfigError, package_parameters
-from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings
+from pfh_ros.device import Device
+from pfh_ros.device_settings import DEVICE_SPECS, DeviceSettings
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN, diagnose
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.linear import ActuatorModel

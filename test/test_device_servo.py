@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from pfh_ros.config import ACTUATOR_NODE, config_path, package_parameters
-from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings
+from pfh_ros.device import Device
+from pfh_ros.device_settings import DEVICE_SPECS, DeviceSettings
 from pfh_ros.drive.diagnostics import WARN, diagnose
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.model.params import load_params

@@ -19,7 +19,8 @@ from pfh_ros.bag import BagError, BagWriter, WriterOptions, repair
 from pfh_ros.cli import bag as bag_cli
 from pfh_ros.cli import sim as sim_cli
 from pfh_ros.config import ConfigError, config_path
-from pfh_ros.device import Device, load_actuator_file
+from pfh_ros.device import Device
+from pfh_ros.device_settings import load_actuator_file
 from pfh_ros.drive.diagnostics import ERROR, diagnose
 from pfh_ros.model.params import load_params
 

@@ -156,6 +156,7 @@ def test_the_core_imports_no_rclpy():
         "pfh_ros.model.linear",
         "pfh_ros.model.nonideal",
         "pfh_ros.device",
+        "pfh_ros.device_settings",
         "pfh_ros.cdr",
         "pfh_ros.bag.recorder",
         "pfh_ros.waveform.shapes",

@@ -322,7 +322,7 @@ def held_against(node: dict, params, device, servo) -> None:
 def test_the_actuator_loaders_read_what_actuator_node_runs_with(
     actuator_files, actuator_node_parameters
 ):
-    from pfh_ros.device import load_actuator_file
+    from pfh_ros.device_settings import load_actuator_file
     from pfh_ros.model.params import load_params
     from pfh_ros.servo import load_servo_settings
 

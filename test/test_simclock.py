@@ -20,7 +20,8 @@ from std_srvs.srv import SetBool, Trigger
 from support import REPO
 from test_actuator_node import T_EM, actuator, probe, ros  # noqa: F401 - the fixtures
 
-from pfh_ros.device import Device, actuator_parameters
+from pfh_ros.device import Device
+from pfh_ros.device_settings import actuator_parameters
 
 pytestmark = pytest.mark.ros
 

@@ -9,7 +9,8 @@ import random
 import pytest
 
 from pfh_ros.config import ConfigError
-from pfh_ros.device import Device, actuator_parameters
+from pfh_ros.device import Device
+from pfh_ros.device_settings import actuator_parameters
 from pfh_ros.simtime import (
     COMMAND_TOPICS,
     ClockSettings,

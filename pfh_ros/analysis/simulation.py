@@ -27,7 +27,7 @@ import numpy as np
 from pfh_ros.analysis.summary import hysteresis_width, table3
 from pfh_ros.analysis.tracking import tracking
 from pfh_ros.config import ConfigError
-from pfh_ros.device import DeviceSettings, check_discretisation
+from pfh_ros.device_settings import DeviceSettings, check_discretisation
 from pfh_ros.model.factory import make_model
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.names import HOLDS, STAGES
@@ -136,8 +136,8 @@ def simulate(
     ``hold`` through the model of ``params``; see the module docstring.
 
     Raises :class:`~pfh_ros.config.ConfigError` naming the model when it cannot be stepped at
-    that rate (:func:`~pfh_ros.device.check_discretisation`), and naming ``duration`` when the
-    run has fewer than two samples or more than :data:`MAX_SAMPLES`.
+    that rate (:func:`~pfh_ros.device_settings.check_discretisation`), and naming ``duration``
+    when the run has fewer than two samples or more than :data:`MAX_SAMPLES`.
     """
     model = make_model(params)
     discrete = model.discretise(1.0 / rate, hold)

@@ -18,7 +18,7 @@ from pfh_ros.analysis.recording import AnalyzeSettings
 from pfh_ros.bag import BagError
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError
-from pfh_ros.device import load_actuator_file
+from pfh_ros.device_settings import load_actuator_file
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
 

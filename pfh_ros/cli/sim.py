@@ -29,7 +29,7 @@ from pfh_ros.analysis.summary import format_table3
 from pfh_ros.analysis.tracking import format_tracking
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError
-from pfh_ros.device import DeviceSettings, load_actuator_file
+from pfh_ros.device_settings import DeviceSettings, load_actuator_file
 from pfh_ros.model.names import HOLDS, STAGES
 from pfh_ros.model.params import HYSTERESIS_MODELS, ActuatorParams
 from pfh_ros.servo import load_servo_settings

@@ -17,7 +17,7 @@ from typing import Any
 from pfh_ros.cli.fit import _number
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.config import ConfigError
-from pfh_ros.device import load_actuator_file
+from pfh_ros.device_settings import load_actuator_file
 from pfh_ros.servo import SERVO_SPECS, load_servo_settings
 from pfh_ros.tune import Design, design, load_tune_settings
 

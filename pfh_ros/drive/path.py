@@ -17,7 +17,8 @@ from pfh_ros.model.protocol import Stepper
 
 
 class Limits(Protocol):
-    """What the path reads of the device's settings (:class:`pfh_ros.device.DeviceSettings`)."""
+    """What the path reads of the device's settings
+    (:class:`pfh_ros.device_settings.DeviceSettings`)."""
 
     rate_hz: float
     v_min: float

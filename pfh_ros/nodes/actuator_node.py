@@ -62,7 +62,8 @@ from trajectory_msgs.msg import JointTrajectory
 from pfh_ros import urdf
 from pfh_ros.cdr import JointStateBytes, float64_bytes
 from pfh_ros.config import ACTUATOR_NODE, ConfigError
-from pfh_ros.device import DEVICE_SPECS, Device, DeviceSettings, actuator_parameters
+from pfh_ros.device import Device
+from pfh_ros.device_settings import DEVICE_SPECS, DeviceSettings, actuator_parameters
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN, Status, diagnose
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.drive.output import Sample

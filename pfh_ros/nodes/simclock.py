@@ -33,7 +33,9 @@ if TYPE_CHECKING:
     from rclpy.publisher import Publisher
     from rclpy.subscription import Subscription
 
-    from pfh_ros.device import Device, DeviceSettings, Sample
+    from pfh_ros.device import Device
+    from pfh_ros.device_settings import DeviceSettings
+    from pfh_ros.drive.output import Sample
 
 #: While the clock stands, /clock is published again this often (wall s).
 HELD_CLOCK_PERIOD = 0.1
