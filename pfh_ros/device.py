@@ -69,6 +69,11 @@ class Device:
         """The servo's settings (None: no servo available)."""
         return self.servo.settings
 
+    @property
+    def servoed_joint(self) -> str:
+        """The name of the joint the servo drives (``joint_prefix`` + ``servo.stage``)."""
+        return self.settings.joint_prefix + self.servo.settings.stage
+
     # -- commands and modes -------------------------------------------------------------------
 
     def command(self, voltage: float, now_ns: int) -> Outcome:

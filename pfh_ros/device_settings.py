@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -215,3 +216,38 @@ def load_actuator_file(
         return actuator_parameters(given.values)
     except ConfigError as exc:
         raise given.located(exc) from None
+
+
+def proposed(
+    params: ActuatorParams,
+    settings: DeviceSettings,
+    servo: ServoSettings,
+    changes: Mapping[str, Any],
+) -> tuple[ActuatorParams | None, DeviceSettings | None, ServoSettings | None]:
+    """The model parameters and settings that the parameter ``changes`` (flat names as
+    actuator_node declares them) would make of the current ones, validated by
+    :func:`actuator_parameters` as a start would be (ConfigError naming the parameter if not,
+    or saying that the model could not be stepped); None for a part they leave alone. Names
+    of other sections (``clock.*``) are not looked at."""
+    model_prefix, servo_prefix = f"{SECTION}.", f"{SERVO_SECTION}."
+    current = {
+        **{model_prefix + k: v for k, v in params.as_dict().items()},
+        **dataclasses.asdict(settings),
+    }
+    servo_changes = {
+        name[len(servo_prefix) :]: value
+        for name, value in changes.items()
+        if name.startswith(servo_prefix) and name[len(servo_prefix) :] in SERVO_SPECS
+    }
+    new_servo = servo.replace(**servo_changes) if servo_changes else None
+    ours = {name: value for name, value in changes.items() if name in current}
+    if not ours:
+        return None, None, new_servo
+    new_params, new_settings = actuator_parameters({**current, **ours})
+    model_changed = any(name.startswith(model_prefix) for name in ours)
+    device_changed = any(not name.startswith(model_prefix) for name in ours)
+    return (
+        new_params if model_changed else None,
+        new_settings if device_changed else None,
+        new_servo,
+    )

@@ -11,9 +11,9 @@ given when the trajectory arrived, the last point is held after its time. Given 
 trajectory whose interpolation overflows or swings far beyond it is refused, and every sample
 is kept inside it.
 
-:func:`check_acceptance` holds a trajectory message to joint_trajectory_controller's acceptance
-rules (``validate_trajectory_msg``); :func:`stamp_ns` and :func:`duration_s` read its times as
-builtin_interfaces defines them.
+:func:`joint_points` reads one joint's points from a trajectory message, :func:`check_acceptance`
+holds them to joint_trajectory_controller's acceptance rules (``validate_trajectory_msg``);
+:func:`stamp_ns` and :func:`duration_s` read its times as builtin_interfaces defines them.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -309,6 +309,43 @@ def stamp_ns(sec: int, nanosec: int, what: str = "header.stamp") -> int:
     if sec < 0:
         raise TrajectoryError(f"{what}: {sec} s is negative")
     return sec * NANOSECONDS + nanosec
+
+
+def joint_points(
+    msg: Any, joint: str, known: Sequence[str], limit: int
+) -> tuple[list[TrajectoryPoint], int | None]:
+    """The points of ``joint`` and the stamp (ns; None for 0 = now) of a
+    trajectory_msgs/JointTrajectory ``msg`` (read by its fields); TrajectoryError if it names
+    joints not in ``known`` or not ``joint``, has more than ``limit`` points (named
+    ``servo.max_trajectory_points``) or times that builtin_interfaces does not allow."""
+    if any(n not in known for n in msg.joint_names) or joint not in msg.joint_names:
+        raise TrajectoryError(
+            f"it must name {joint!r} and only joints of {', '.join(sorted(known))}"
+        )
+    if len(msg.points) > limit:
+        raise TrajectoryError(
+            f"points: {len(msg.points)}, more than servo.max_trajectory_points {limit}"
+        )
+    i = list(msg.joint_names).index(joint)
+
+    def field(values: Sequence[float]) -> float | None:
+        return float(values[i]) if len(values) > i else None
+
+    points = [
+        TrajectoryPoint(
+            duration_s(
+                p.time_from_start.sec,
+                p.time_from_start.nanosec,
+                f"points[{k}].time_from_start",
+            ),
+            float(p.positions[i]) if len(p.positions) > i else math.nan,
+            field(p.velocities),
+            field(p.accelerations),
+        )
+        for k, p in enumerate(msg.points)
+    ]
+    stamp = stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    return points, stamp or None
 
 
 def check_acceptance(

@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pfh_ros.config import config_path
 from pfh_ros.model.params import load_params
-from pfh_ros.nodes.actuator_node import WARNING_THROTTLE
+from pfh_ros.nodes.actuator_commands import WARNING_THROTTLE
 
 pytestmark = pytest.mark.ros
 

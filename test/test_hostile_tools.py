@@ -289,10 +289,11 @@ def test_set_parameters_refuses_absurd_values_and_the_node_keeps_publishing():
     published = []
     try:
         node = ActuatorNode(start_loop=False, context=context)
-        node._joint_bytes = type("Keep", (JointStateBytes,), {"pack": lambda self, t, *a: a})(
+        outputs = node._outputs
+        outputs.joint_bytes = type("Keep", (JointStateBytes,), {"pack": lambda self, t, *a: a})(
             node._device.settings.joint_names
         )
-        node._joints = type("Sink", (), {"publish": staticmethod(published.append)})()
+        outputs.joints = type("Sink", (), {"publish": staticmethod(published.append)})()
         node.cycle()
         for name, value in (("model.psa_stiffness", 1e308), ("model.psa_mass", 5e-324)):
             result = node.set_parameters([Parameter(name, Parameter.Type.DOUBLE, value)])[0]

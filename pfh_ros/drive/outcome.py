@@ -19,3 +19,16 @@ class Outcome(StrEnum):
     REFUSED_IN_SERVO = "refused_in_servo"
     #: A position target or trajectory while servo mode is off: not taken.
     NOT_SERVO = "not_servo"
+
+    def target_warning(self, what: str) -> str | None:
+        """The warning for a position target or trajectory ``what`` (e.g. ``position_cmd 0.1
+        m``) that was not taken as given; None if it was."""
+        reason = _TARGET_REASONS.get(self)
+        return None if reason is None else f"{what}: {reason}"
+
+
+_TARGET_REASONS = {
+    Outcome.REFUSED: "not a finite number or not a followable trajectory",
+    Outcome.NOT_SERVO: "servo mode is off",
+    Outcome.CLAMPED: "beyond the reachable stroke, clamped",
+}
