@@ -410,10 +410,11 @@ def main() -> None:
         "\nrobustness on (b), designed on (b) as configured: 5 Hz RMS, % of the range; the "
         f"common sine: {common_size[0] * 1e3:.3f} mm pp about {common_size[1] * 1e3:.3f} mm "
         f"({REACH_SHARE:.0%} of {mm(common)}, what every plant here reaches); the 8 mm sines "
-        "beyond the stroke, plain / clipped to the plant's reach"
+        "beyond the stroke, plain / clipped to the plant's reach / clipped where the drive's "
+        "limits left the stage"
     )
     rows = {"common": common_size} | {name: sizes[name] for name in chosen if name in BEYOND}
-    print(f"{'mismatch':<16}{'sine':<15}{'today':>17}{'new':>17}{'observer':>17}   reaches")
+    print(f"{'mismatch':<16}{'sine':<15}{'today':>25}{'new':>25}{'observer':>25}   reaches")
     for mismatch, params in MISMATCHES.items():
         for size, dims in rows.items():
             clip = reach[mismatch] if size in BEYOND else None
@@ -429,8 +430,8 @@ def main() -> None:
                 r = row[name]
                 cell = f"{r['rms_error_percent']:.3f}"
                 if clip is not None:
-                    cell += f" / {r['clipped_rms_percent']:.3f}"
-                cells += f"{cell:>17}"
+                    cell += f" / {r['clipped_rms_percent']:.3f} / {r['limit_rms_percent']:.3f}"
+                cells += f"{cell:>25}"
             print(f"{mismatch:<16}{size:<15}{cells}   {mm(reach[mismatch])}")
     print("\n4 mm step on (b) (3 to 7 mm): overshoot, time to stay within 1 %")
     profiles = {
