@@ -74,7 +74,10 @@ def excitation(kind: str, seed: int) -> np.ndarray:
         phases = rng.uniform(0, 2 * np.pi, frequencies.size)
         x = np.sum(np.sin(2 * np.pi * frequencies[:, None] * t + phases[:, None]), axis=0)
         x *= np.sin(np.pi * t / t[-1]) ** 2
-        parts = [75.0 + 70.0 * x / np.max(np.abs(x)), _held(75.0, 1.5)]
+        # From rest: a half cosine up to the centre first (the fit takes a recording that
+        # starts at another voltage as held there before it, not as a step at its start).
+        rise = 37.5 * (1.0 - np.cos(np.pi * _time(0.5) / 0.5))
+        parts = [rise, 75.0 + 70.0 * x / np.max(np.abs(x)), _held(75.0, 1.5)]
     return np.clip(np.concatenate(parts), 0.0, 150.0)
 
 
