@@ -57,6 +57,34 @@ def test_the_noise_is_estimated_from_the_holds_under_a_drifting_signal():
         assert expected / 2 <= found.correlation[0] <= 1.5 * expected, phi
 
 
+def test_the_noise_correlation_is_seen_on_short_holds():
+    """Two holds of 1.5 s at 500 Hz (second halves of 375 samples, the drift removed), as the
+    matrix's recordings have, 40 seeded draws: the correlation factor of AR(1) noise within a
+    factor of 2.2 of (1 + phi) / (1 - phi) in every draw (a false alarm needs the residual's
+    factor 3 times the noise's), the median within 35 %; the noise's sigma within 30 %, its
+    median within 5 %. The longest hold's own factor alone comes out about half the truth."""
+    rate = 500.0
+    voltage = np.concatenate([np.linspace(0, 100, 1000), np.full(750, 100.0),
+                              np.linspace(100, 20, 1000), np.full(750, 20.0)])  # fmt: skip
+    t = np.arange(voltage.size) / rate
+    signal = 1e-5 * voltage * (1 + 0.02 * np.log10(1 + t))
+    rng = np.random.default_rng(6)
+    for phi in (0.0, 0.9):
+        expected = (1 + phi) / (1 - phi)
+        factors, sigmas = [], []
+        for _ in range(40):
+            measured = (signal + ar1(voltage.size, phi, rng) * 3e-8)[:, None]
+            found = diagnosis.estimate_noise(
+                voltage, np.arange(voltage.size), measured, 1.0 / rate, 1e-3, 0.5
+            )
+            factors.append(found.correlation[0] / expected)
+            sigmas.append(found.sigma[0] / 3e-8)
+        assert 1 / 2.2 <= min(factors) and max(factors) <= 2.2, phi
+        assert 0.65 <= np.median(factors) <= 1.35, phi
+        assert 0.7 <= min(sigmas) and max(sigmas) <= 1.3, phi
+        assert np.median(sigmas) == pytest.approx(1.0, abs=0.05), phi
+
+
 def test_block_intervals_cover_the_truth_when_the_noise_is_correlated():
     """A straight line fitted through AR(1) noise, 300 times: the classical interval
     (s^2 (J^T J)^-1) covers the true slope far less than 95 % of the time, the blocks' about

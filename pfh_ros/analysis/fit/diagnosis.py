@@ -4,12 +4,16 @@ content where a parameter acts.
 
 - The noise of each stage is estimated from the holds (the voltage constant for
   ``noise_min_hold`` s or more): the second half of each hold, a quadratic in time removed (the
-  creep and leakage drift of a hold), pooled. Without holds, from the high-frequency part: the
-  second differences' median absolute deviation, which sees white noise only.
+  creep and leakage drift of a hold), pooled, the degrees of freedom the quadratic takes
+  counted in correlation times. Without holds, from the high-frequency part: the second
+  differences' median absolute deviation, which sees white noise only.
 - The residual's *correlation factor* is the ratio of its long-run variance (Bartlett weights
   up to the lag where its autocorrelation dies out) to its variance: 1 for white noise, the
-  number of samples over which it stays correlated otherwise. The holds' noise has its own;
-  a residual correlated well beyond the noise is a structure the model lacks.
+  number of samples over which it stays correlated otherwise. The holds' noise has its own:
+  the larger of the factor of the longest hold and of first-order noise with the holds' pooled
+  lag-one autocorrelation (on a hold of a few hundred samples, its drift removed, the first
+  comes out about half the true factor, the second within a fifth of it); a residual
+  correlated well beyond the noise is a structure the model lacks.
 - Intervals: the sandwich ``H^-1 S H^-1`` with ``S`` summed over blocks of consecutive samples
   several correlation times long (batch means), which stays honest when the residual is
   correlated, with Student's t on the blocks' degrees of freedom.
@@ -61,13 +65,27 @@ def correlation_factor(r: np.ndarray) -> float:
     size = 1 << (2 * n - 1).bit_length()
     spectrum = np.fft.rfft(r, size)
     acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[:n]
-    acf /= acf[0]
+    return _bartlett(acf / acf[0], n)
+
+
+def _bartlett(acf: np.ndarray, n: int) -> float:
+    """1 + twice the Bartlett-weighted sum of the autocorrelation ``acf`` (lag 0 first) of a
+    series of ``n`` samples, up to four times the lag where it falls below 0.05."""
     limit = max(1, min(n // 4, 2000))
     below = np.nonzero(acf[1 : limit + 1] < 0.05)[0]
     lags = int(below[0]) + 1 if below.size else limit
-    width = min(4 * lags, n - 1)
+    width = min(4 * lags, n - 1, acf.size - 1)
     k = np.arange(1, width + 1)
     return float(max(1.0, 1.0 + 2.0 * np.sum((1.0 - k / (width + 1)) * acf[1 : width + 1])))
+
+
+def first_order_factor(pieces: list[np.ndarray], n: int) -> float:
+    """The correlation factor (as :func:`correlation_factor` of a series of ``n`` samples) of
+    first-order noise with the lag-one autocorrelation pooled over ``pieces`` (columns)."""
+    top = sum(float(np.sum(p[1:] * p[:-1])) for p in pieces)
+    bottom = sum(float(np.sum(p * p)) for p in pieces)
+    rho = min(max(top / bottom, 0.0), 0.999) if bottom > 0 else 0.0
+    return _bartlett(rho ** np.arange(min(n, 4 * 2000 + 1)), n)
 
 
 def estimate_noise(
@@ -92,10 +110,24 @@ def estimate_noise(
             design = np.column_stack([np.ones_like(t), t, t * t])
             coef, *_ = np.linalg.lstsq(design, measured[lo:hi], rcond=None)
             resid.append(measured[lo:hi] - design @ coef)
-        dof = sum(max(hi - lo - 3, 1) for lo, hi in pieces)
-        sigma = np.sqrt(sum(np.sum(r**2, axis=0) for r in resid) / dof)
         longest = max(resid, key=len)
-        correlation = np.array([correlation_factor(longest[:, j]) for j in range(stages)])
+        correlation = np.array(
+            [
+                max(
+                    correlation_factor(longest[:, j]),
+                    first_order_factor([r[:, j] for r in resid], measured.shape[0]),
+                )
+                for j in range(stages)
+            ]
+        )
+        # The quadratic removed takes about three correlation times' worth of the variance.
+        dof = np.array(
+            [
+                sum(max(hi - lo - 3.0 * c, 0.25 * (hi - lo)) for lo, hi in pieces)
+                for c in correlation
+            ]
+        )
+        sigma = np.sqrt(sum(np.sum(r**2, axis=0) for r in resid) / dof)
         return Noise(sigma, "holds", correlation)
     second = np.diff(measured, n=2, axis=0)
     mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
