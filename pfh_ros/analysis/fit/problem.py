@@ -8,11 +8,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft
 
 from pfh_ros.analysis.fit.samples import Samples
 from pfh_ros.analysis.fit.settings import MODELS, FitSettings
 from pfh_ros.model.nonideal import NonidealModel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, plays
+from pfh_ros.model.nonideal.model import NonidealDiscrete, NonidealState
 from pfh_ros.model.params import MODEL_SPECS, ActuatorParams
 
 
@@ -61,8 +63,34 @@ def predict(
         stepper = discrete.stepper(model.rest_state(0.0), 0.0)
         stepper.step(first, steps)
         state = stepper.state
-    trajectory = discrete.simulate(samples.voltage, state)
-    return trajectory.stages.position[samples.index][:, samples.columns]
+    return _positions(model, discrete, samples, state)
+
+
+#: Steps simulated at a time by :func:`predict`: the model's full record (eight outputs) is
+#: kept for one chunk only, the measured stages' positions at the samples for the whole.
+CHUNK = 1 << 16
+
+
+def _positions(
+    model: NonidealModel, discrete: NonidealDiscrete, samples: Samples, state: NonidealState
+) -> np.ndarray:
+    """The measured stages' positions at the samples, the model run from ``state`` through the
+    recorded voltage chunk by chunk (row k of the record is the state at step k)."""
+    u = np.ascontiguousarray(samples.voltage, dtype=float)
+    out = np.empty((samples.index.size, len(samples.stages)))
+    columns = samples.columns
+    first = discrete.record_now(state)[None, :]
+    at = np.searchsorted(samples.index, 0, side="right")
+    out[:at] = model.stage_signals(first).position[:, columns]
+    for a in range(0, u.size - 1, CHUNK):
+        b = min(a + CHUNK, u.size - 1)
+        record = np.empty((b - a, first.shape[1]))
+        discrete.run(u[a : b + 1], state, record)
+        stop = np.searchsorted(samples.index, b, side="right")
+        rows = samples.index[at:stop] - (a + 1)
+        out[at:stop] = model.stage_signals(record[rows]).position[:, columns]
+        at = stop
+    return out
 
 
 class Problem:
@@ -127,6 +155,14 @@ class Problem:
             self.free.append(Free(name, scale, min(max(start, low), high), low, high))
         self.offsets = len(samples.stages)
         self.weight = 1.0 / np.where(samples.stroke > 0, samples.stroke, 1.0)
+        rows, stages = samples.measured.shape
+        columns = len(self.free) + self.offsets
+        fits = int(settings.jacobian_budget * 1e6 // (8 * stages * columns))
+        #: The residual's rows: every sample's, or the lowest ``band`` coefficients of its
+        #: orthonormal cosine transform when the Jacobian of every sample would exceed the
+        #: budget (a long recording fitted on its low-frequency band).
+        self.band = fits if fits < rows else None
+        self.rows = self.band or rows
         self._cache: tuple[bytes, np.ndarray] | None = None
         self.evaluations = 0
 
@@ -176,12 +212,28 @@ class Problem:
         self.evaluations += 1
         return self.predict(self.params(x)) + self.offset_values(x)
 
+    @property
+    def top_frequency(self) -> float:
+        """The highest frequency the residual holds (Hz): the Nyquist frequency, or the top of
+        the band a long recording is fitted in."""
+        nyquist = 0.5 / self.samples.dt
+        if self.band is None:
+            return nyquist
+        return nyquist * self.band / self.samples.measured.shape[0]
+
+    def _rows(self, weighted: np.ndarray) -> np.ndarray:
+        """The residual's rows of a weighted difference ``(N, S)``, flattened."""
+        if self.band is not None:
+            weighted = fft.dct(weighted, type=2, norm="ortho", axis=0)[: self.band]
+        return weighted.ravel()
+
     def residual(self, x: np.ndarray) -> np.ndarray:
-        """(model - measured) / stroke, stage by stage, flattened."""
+        """(model - measured) / stroke, stage by stage, flattened (its low band, see
+        :attr:`band`)."""
         key = x.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        r = ((self.prediction(x) - self.samples.measured) * self.weight).ravel()
+        r = self._rows((self.prediction(x) - self.samples.measured) * self.weight)
         self._cache = (key, r)
         return r
 
@@ -198,12 +250,15 @@ class Problem:
                 h = -h
             step = x.copy()
             step[i] += h
-            r = ((self.prediction(step) - self.samples.measured) * self.weight).ravel()
+            r = self._rows((self.prediction(step) - self.samples.measured) * self.weight)
             jac[:, i] = (r - r0) / h
         rows = self.samples.measured.shape[0]
         for j in range(stages):
-            column = np.zeros((rows, stages))
+            column = np.zeros((self.rows, stages))
+            # A constant's cosine transform is its first coefficient alone.
             column[:, j] = self.samples.stroke[j] * self.weight[j]
+            if self.band is not None:
+                column[1:, j], column[0, j] = 0.0, column[0, j] * math.sqrt(rows)
             jac[:, n + j] = column.ravel()
         return jac
 

@@ -30,7 +30,7 @@ def _unit(name: str) -> str:
 
 def _weighted(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, np.ndarray]:
     """The Jacobian and the residual ``(N, S)`` with each stage divided by its own scatter."""
-    rows, stages = problem.samples.measured.shape
+    rows, stages = problem.rows, problem.offsets
     residual = result.fun.reshape(rows, stages)
     scatter = np.sqrt(np.mean(residual**2, axis=0))
     scatter = np.where(scatter > 0, scatter, 1.0)
@@ -71,9 +71,10 @@ def _mode_unseen(
     if not any(n in problem.names for n in names):
         return None
     frequency, _ = _load_mode(problem.params(x))
-    nyquist = 0.5 / problem.samples.dt
+    nyquist = problem.top_frequency
     if not math.isfinite(frequency) or frequency >= 0.8 * nyquist:
-        return names, f"the load mode lies near or above the Nyquist frequency {nyquist:g} Hz"
+        what = "Nyquist frequency" if problem.band is None else "top of the band fitted"
+        return names, f"the load mode lies near or above the {what} {nyquist:.4g} Hz"
     content = diagnosis.band_fraction(
         problem.samples.voltage, problem.samples.dt, frequency / 3.0, min(3.0 * frequency, nyquist)
     )

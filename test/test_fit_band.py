@@ -1,0 +1,73 @@
+"""pfh-fit's memory: the prediction simulated chunk by chunk is the model's own simulation, and a
+recording whose Jacobian would exceed ``jacobian_budget`` is fitted on the low band of its
+residual, within the budget, and still finds the truth (or reports what the band cannot show)."""
+
+import numpy as np
+import pytest
+from recordings import RATE
+from test_fit import STAGES, identification_drive, truth
+
+from pfh_ros.analysis import fit as fitting
+from pfh_ros.analysis.fit import problem
+from pfh_ros.model.nonideal import NonidealModel
+
+
+def test_the_prediction_in_chunks_is_the_simulation(monkeypatch):
+    """Chunks of 777 steps, samples missing, two of the three stages: the positions at the
+    samples are those of NonidealModel.simulate over the whole drive."""
+    true = truth(hysteresis_model="bouc_wen", seal_coulomb_friction=0.1, creep_per_decade=0.01)
+    voltage = identification_drive()
+    index = np.sort(np.random.default_rng(1).choice(voltage.size, 4000, replace=False))
+    index[0] = 0
+    samples = fitting.Samples(
+        voltage, index, np.zeros((index.size, 2)), ("psa", "pha"), 1.0 / RATE, "chunks"
+    )
+    monkeypatch.setattr(problem, "CHUNK", 777)
+    model = NonidealModel(true)
+    whole = model.discretise(1.0 / RATE).simulate(voltage, model.rest_state(0.0))
+    expected = whole.stages.position[index][:, [0, 2]]
+    np.testing.assert_array_equal(fitting.predict(true, samples, "zoh"), expected)
+
+
+def noisy(true, voltage, fraction, seed):
+    model = NonidealModel(true)
+    positions = model.discretise(1.0 / RATE).simulate(voltage, model.rest_state(0.0))
+    positions = positions.stages.position
+    noise = np.random.default_rng(seed).normal(size=positions.shape)
+    return fitting.Samples(
+        voltage,
+        np.arange(voltage.size),
+        positions + noise * fraction * np.ptp(positions, axis=0),
+        STAGES,
+        1.0 / RATE,
+        "band",
+    )
+
+
+@pytest.mark.parametrize("budget", [0.5, 0.15])
+def test_a_recording_over_the_budget_is_fitted_on_its_low_band(budget):
+    """7 s at 1 kHz of three stages, the linear model: 1.3 MB of Jacobian for every sample.
+    Within 0.5 MB the band kept reaches about 190 Hz, above the chirp (82 Hz) and the load
+    mode (about 47 Hz): every parameter determined, the truth inside its interval. Within
+    0.15 MB it reaches about 57 Hz: the load mode (within 0.8 of the top) is not determined,
+    it says so and keeps the configured values, and the static chain is still found."""
+    true = truth(hysteresis_model="none")
+    samples = noisy(true, identification_drive(), 2e-4, 3)
+    settings = fitting.FitSettings.load().replace(starts=1, workers=1, jacobian_budget=budget)
+    p = problem.Problem(samples, true, "linear", False, False, settings)
+    assert p.band is not None and p.band < samples.index.size
+    assert 8 * p.rows * len(STAGES) * (len(p.free) + p.offsets) <= budget * 1e6
+    base = true.replace(d33=0.9 * true.d33, flexure_gain=1.1 * true.flexure_gain)
+    result = fitting.fit(samples, base, "linear", settings)
+    found = {e.name: e for e in result.estimates}
+    names = ["d33", "flexure_gain", "hydraulic_gain"]
+    if budget == 0.5:
+        names += ["output_piston_mass", "seal_viscous_friction"]
+    else:
+        for name in ("output_piston_mass", "seal_viscous_friction"):
+            assert "top of the band fitted" in found[name].note, found[name].note
+            assert found[name].value == getattr(base, name)
+    for name in names:
+        e = found[name]
+        assert e.determined, name
+        assert e.low <= getattr(true, name) <= e.high, (name, e.value, e.low, e.high)
