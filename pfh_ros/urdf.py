@@ -19,9 +19,7 @@ from __future__ import annotations
 
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
-from pfh_ros.model.linear import ActuatorModel
+from pfh_ros.model.factory import make_model
 from pfh_ros.model.names import STAGES
 from pfh_ros.model.params import ActuatorParams
 from pfh_ros.servo import ServoSettings, reachable_stroke
@@ -45,20 +43,11 @@ MATERIALS = {
 
 def peak_velocity(params: ActuatorParams, stage: str, v_min: float, v_max: float) -> float:
     """The fastest the model moves ``stage`` (m/s) under any drive between v_min and v_max:
-    (v_max - v_min) / 2 times the integral of |h_v|, h_v the stage velocity's impulse
-    response (the bound a bang-bang drive reaches; a full step gives less, a drive at the
-    resonance more)."""
-    model = ActuatorModel(params)
-    eigen = np.linalg.eigvals(model.A)
-    slowest, fastest = np.min(np.abs(eigen.real)), np.max(np.abs(eigen))
-    t = np.linspace(0.0, 40.0 / slowest, int(min(2e6, 400 * fastest / slowest)) + 1)
-    values, vectors = np.linalg.eig(model.A)
-    weights = np.linalg.solve(vectors, model.B[:, 0])
-    row = model.C[1] @ vectors  # the stack's velocity
-    h = np.real((row * weights) @ np.exp(np.outer(values, t)))
-    area = float(np.sum(np.abs(h[1:]) + np.abs(h[:-1])) * (t[1] - t[0]) / 2)
-    gain = params.stage_gains[STAGES.index(stage)]
-    return (v_max - v_min) / 2 * area * gain
+    (v_max - v_min) / 2 times the model's :meth:`~pfh_ros.model.protocol.Model.peak_velocity`
+    (the bound a bang-bang drive reaches; a full step gives less, a drive at the resonance
+    more)."""
+    peak = make_model(params).peak_velocity()[STAGES.index(stage)]
+    return (v_max - v_min) / 2 * float(peak)
 
 
 def blocked_force(params: ActuatorParams, stage: str, v_min: float, v_max: float) -> float:

@@ -22,7 +22,7 @@
     <child link="psa_link"/>
     <origin xyz="0 0 0.019487179487179488"/>
     <axis xyz="0 0 1"/>
-    <limit lower="0.0" upper="2.001e-05" effort="1000.5" velocity="4.25694"/>
+    <limit lower="0.0" upper="2.001e-05" effort="1000.5" velocity="4.25758"/>
   </joint>
   <link name="apa_link">
     <visual>
@@ -36,7 +36,7 @@
     <child link="apa_link"/>
     <origin xyz="0 0 0.0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="0.0" upper="0.0001278639" effort="156.573" velocity="27.2018"/>
+    <limit lower="0.0" upper="0.0001278639" effort="156.573" velocity="27.2059"/>
   </joint>
   <link name="pha_link">
     <visual>
@@ -50,7 +50,7 @@
     <child link="pha_link"/>
     <origin xyz="0 0 0.002"/>
     <axis xyz="0 0 1"/>
-    <limit lower="0.0" upper="0.010103805377999996" effort="1.98143" velocity="2149.49"/>
+    <limit lower="0.0" upper="0.010103805377999996" effort="1.98143" velocity="2149.81"/>
   </joint>
   <ros2_control name="pfh_actuator" type="system">
     <hardware>

@@ -21,7 +21,14 @@ from scipy import linalg, signal
 
 from pfh_ros.model.names import HOLDS
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import Mode, StageSignals, Trajectory, Triple, oscillating_modes
+from pfh_ros.model.protocol import (
+    Mode,
+    StageSignals,
+    Trajectory,
+    Triple,
+    impulse_l1,
+    oscillating_modes,
+)
 
 Hold = Literal["zoh", "foh"]
 
@@ -100,6 +107,11 @@ class ActuatorModel:
         resolvent = s[:, None, None] * np.eye(2) - self.A
         h = (self.C[0] @ np.linalg.solve(resolvent, np.broadcast_to(self.B, (s.size, 2, 1))))[:, 0]
         return h[:, None] * self.gains
+
+    def peak_velocity(self) -> np.ndarray:
+        """The fastest each stage moves per volt of drive amplitude (m/s per V): the L1 norm of
+        the stack velocity's impulse response through each stage's gain."""
+        return impulse_l1(self.A, self.B[:, 0], self.C[1:2])[0] * self.gains
 
     def discretise(self, dt: float, hold: Hold = "zoh") -> DiscreteModel:
         """The exact discretisation for a step of ``dt`` seconds (see :class:`DiscreteModel`)."""

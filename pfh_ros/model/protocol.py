@@ -57,6 +57,31 @@ def oscillating_modes(a: np.ndarray) -> tuple[Mode, ...]:
     return tuple(Mode(abs(e) / (2.0 * math.pi), -e.real / abs(e)) for e in upper)
 
 
+#: Points of the logarithmic time grid on which :func:`impulse_l1` integrates.
+IMPULSE_POINTS = 20_001
+
+
+def impulse_l1(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The integral over t >= 0 of ``|c[i] @ expm(a t) @ b|`` for each row ``c[i]``: the L1
+    norm of a stable system's impulse response, the largest output a drive bounded by 1 can
+    make (a bang-bang drive, the time-reversed sign of the response, reaches it).
+
+    The modes the outputs see (through the eigenvectors) set the grid: logarithmic from a
+    thousandth of the fastest one's time constant to 40 times the slowest one's, so that a
+    stiff system (a stack mode at tens of kHz beside creep over seconds) is resolved at every
+    scale. Infinite where the outputs see a mode that does not decay."""
+    values, vectors = np.linalg.eig(a)
+    modal = (c @ vectors) * np.linalg.solve(vectors, b)  # each row's residue of each mode
+    seen = np.max(np.abs(modal), axis=0) > 1e-12 * np.max(np.abs(modal))
+    values, modal = values[seen], modal[:, seen]
+    if np.any(values.real >= 0.0):
+        return np.full(c.shape[0], np.inf)
+    slowest, fastest = np.min(-values.real), np.max(np.abs(values))
+    t = np.concatenate([[0.0], np.geomspace(1e-3 / fastest, 40.0 / slowest, IMPULSE_POINTS)])
+    h = np.abs(np.real(modal @ np.exp(np.outer(values, t))))
+    return np.sum((h[:, 1:] + h[:, :-1]) * np.diff(t), axis=1) / 2
+
+
 @dataclass(frozen=True)
 class StageSignals:
     """Per-stage signals, each of shape ``(..., 3)`` in the order of
@@ -100,6 +125,13 @@ class Model(Protocol):
     def frequency_response(self, frequency_hz: np.ndarray) -> np.ndarray:
         """Small-signal displacement of each stage per command volt at ``frequency_hz`` (Hz),
         complex, shape ``(len(f), 3)`` (m/V)."""
+        ...
+
+    def peak_velocity(self) -> np.ndarray:
+        """The fastest each stage moves per volt of drive amplitude, shape ``(3,)`` (m/s per
+        V): the integral of ``|h_v|``, ``h_v`` the stage velocity's small-signal impulse
+        response (:func:`impulse_l1`), which a bang-bang drive of +-1 V about a hold reaches; a
+        step gives less, a drive at the resonance more."""
         ...
 
     def discretise(self, dt: float, hold: str = "zoh") -> Discrete:

@@ -41,7 +41,14 @@ from pfh_ros.model.names import HOLDS
 from pfh_ros.model.nonideal import kernel
 from pfh_ros.model.nonideal.hysteresis import PrandtlIshlinskii, bouc_wen_scale
 from pfh_ros.model.params import ActuatorParams
-from pfh_ros.model.protocol import Mode, StageSignals, Trajectory, Triple, oscillating_modes
+from pfh_ros.model.protocol import (
+    Mode,
+    StageSignals,
+    Trajectory,
+    Triple,
+    impulse_l1,
+    oscillating_modes,
+)
 
 #: Binary fractions of a substep at which a stopping slide is cut: 2**-(LEVELS-1).
 LEVELS = 7
@@ -306,6 +313,22 @@ class NonidealModel:
         return np.stack(
             [h[:, 0], gains[1] * h[:, 0], gains[2] * h[:, self.position_index]], axis=-1
         )
+
+    def peak_velocity(self) -> np.ndarray:
+        """The fastest each stage moves per volt of drive amplitude (m/s per V), small-signal
+        as :meth:`frequency_response`: the drive's RC in series with the linear part, the
+        hysteresis at its initial slope; Coulomb friction and the current limit left out."""
+        n = self.A.shape[0]
+        rc = self.params.drive_resistance * self.params.psa_capacitance
+        b = self.B[:, 0] * self.small_signal_gain()
+        a = self.A
+        if rc > 0.0:  # the stack's voltage a state: dV_s/dt = (V - V_s) / RC
+            a = np.block([[a, b[:, None]], [np.zeros((1, n)), -1.0 / rc]])
+            b = np.concatenate([np.zeros(n), [1.0 / rc]])
+        gains = self.params.stage_gains
+        c = np.zeros((3, a.shape[0]))
+        c[0, 1], c[1, 1], c[2, self.velocity_index] = gains[0], gains[1], gains[2]
+        return impulse_l1(a, b, c)
 
     def substep_limit(self) -> float:
         """The longest substep for the seal friction (s; infinite without Coulomb friction)."""
