@@ -27,6 +27,8 @@
       start_time: 1.0               # s         simulated instant of the first sample (> 0)
       start_paused: false           #           hold at start_time, no sample yet, until ~/pause false, ~/step or ~/run_to
       start_subscribers: 0          #           start once /clock and the sample topics have this many matched subscriptions in all
+      followers: [""]               #           Clock topics of nodes the clock must not outrun (a recorder's ~/recorded_until); [""] = none
+      max_lead: 0.1                 # s         how far the clock may run ahead of its slowest follower
       step_count: 1                 #           samples per ~/step
       run_until: 0.0                # s         the instant ~/run_to runs to
     lockstep:

@@ -71,6 +71,8 @@ def generate_launch_description() -> LaunchDescription:
             "clock.start_subscribers": CLOCK_START_SUBSCRIBERS,
             "lockstep.enabled": fast,
             "lockstep.topics": ["voltage_cmd"],
+            # the clock never runs far ahead of the recorder (only with fast:=true is it one)
+            "clock.followers": ["/recorder_node/recorded_until"],
         },
     ]
     return LaunchDescription(

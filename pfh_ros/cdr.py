@@ -2,7 +2,8 @@
 
 CDR little endian after a 4-byte encapsulation header, alignment counted from the end of that
 header, as rmw_fastrtps serializes: :class:`JointStateBytes` (sensor_msgs/JointState for fixed
-joint names) and :func:`float64_bytes` (std_msgs/Float64). A layout is built once; each
+joint names), :func:`float64_bytes` (std_msgs/Float64) and :func:`clock_bytes`
+(rosgraph_msgs/Clock, read back by :func:`clock_ns`). A layout is built once; each
 message packs its stamp and its doubles into it. Converting a Python message costs several
 times more per publish than this (bench/bench_actuator.py).
 """
@@ -69,3 +70,14 @@ class JointStateBytes:
 def float64_bytes(value: float) -> bytes:
     """std_msgs/Float64, serialized."""
     return CDR_LE + _DOUBLE.pack(value)
+
+
+def clock_bytes(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/Clock at ``stamp_ns``, serialized."""
+    return CDR_LE + _STAMP.pack(*divmod(stamp_ns, 1_000_000_000))
+
+
+def clock_ns(data: bytes) -> int:
+    """The instant (ns) of a serialized rosgraph_msgs/Clock."""
+    sec, nanosec = _STAMP.unpack_from(data, len(CDR_LE))
+    return sec * 1_000_000_000 + nanosec

@@ -13,7 +13,11 @@ next step is taken is this module's business (:class:`Pacer`):
   message on a command topic) before it steps to k+1, so a slow controller stretches wall
   time instead of changing the result; past ``lockstep.timeout`` without an answer the
   controller counts as lost (the node says which in a WARN) and the device runs on without
-  waiting until an answer comes again.
+  waiting until an answer comes again;
+- followers: nodes that only listen (a recorder) but must miss nothing say how far they
+  have got; the clock runs at most ``clock.max_lead`` ahead of the slowest, so a follower
+  that falls behind (a busy machine) holds it back before any history overflows. A follower
+  is never given up: losing nothing is its point.
 
 :class:`SimStamper` gives the recorder its log times under a simulated clock: the simulated
 time at which each message was sent, from the sender's source timestamp and those of the
@@ -86,6 +90,19 @@ class ClockPart(Settings):
         minimum=0,
         maximum=1000,
     )
+    followers: tuple[str, ...] = param(
+        "rosgraph_msgs/Clock topics on which nodes that must keep up (a recorder's "
+        "~/recorded_until) say the simulated instant they have taken; the clock runs at most "
+        "max_lead ahead of the slowest ([''] = none; set at start only)"
+    )
+    max_lead: float = param(
+        "how far the clock may run ahead of its slowest follower (below the samples' history, "
+        "10000 samples, over rate_hz)",
+        "s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=3600.0,
+    )
     step_count: int = param("samples that ~/step advances", minimum=1, maximum=2**31 - 1)
     run_until: float = param(
         "simulated instant that ~/run_to runs to (then the clock pauses)",
@@ -154,13 +171,15 @@ class ClockSettings:
                 "lockstep.enabled", "lockstep needs clock.publish: the device must be the clock"
             )
         topics = tuple(dict.fromkeys(t for t in lockstep.topics if t))
-        return cls(clock, lockstep.replace(topics=topics))
+        followers = tuple(dict.fromkeys(t for t in clock.followers if t))
+        return cls(clock.replace(followers=followers), lockstep.replace(topics=topics))
 
     def as_flat(self) -> dict[str, Any]:
         """The flat parameter names and values (the inverse of :meth:`from_mapping`)."""
         lockstep = {**self.lockstep.as_dict(), "topics": list(self.lockstep.topics) or [""]}
+        clock = {**self.clock.as_dict(), "followers": list(self.clock.followers) or [""]}
         return {
-            **{f"{CLOCK_SECTION}.{k}": v for k, v in self.clock.as_dict().items()},
+            **{f"{CLOCK_SECTION}.{k}": v for k, v in clock.items()},
             **{f"{LOCKSTEP_SECTION}.{k}": v for k, v in lockstep.items()},
         }
 
@@ -184,6 +203,7 @@ class State(enum.Enum):
     STEPPING = "stepping"  # paused, with steps of ~/step or ~/run_to left
     WAITING = "waiting"  # lockstep: for the controller's answer
     LOST = "lost"  # lockstep: the controller did not answer in time; running without it
+    HELD = "held"  # a follower (clock.followers) is max_lead behind: waiting for it
 
 
 @dataclass(frozen=True)
@@ -229,6 +249,8 @@ class Pacer:
         self._answered: set[str] = set()
         self._waiting_since: int | None = None
         self._pace_ns: float | None = None  # wall instant of the next paced step
+        self._followed: dict[str, int] = {}  # follower topic: the step it has reached
+        self.held = False  # the last decision waited for a follower
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -272,6 +294,27 @@ class Pacer:
         self.period_ns = 1e9 / rate_hz
         self._pace_ns = None
 
+    def follow(self, topic: str, step: int) -> None:
+        """Follower ``topic`` has reached the sample of step ``step`` (0: start_time)."""
+        if topic in self.settings.clock.followers:
+            self._followed[topic] = max(step, self._followed.get(topic, 0))
+
+    @property
+    def follower_lag(self) -> int:
+        """How many steps the slowest follower is behind (0 without followers); a follower
+        not heard from yet is at the start."""
+        followers = self.settings.clock.followers
+        if not followers:
+            return 0
+        return max(0, self.steps - min(self._followed.get(t, 0) for t in followers))
+
+    def _room(self) -> int:
+        """Steps the followers allow before the clock is max_lead ahead of the slowest."""
+        if not self.settings.clock.followers:
+            return MAX_BATCH
+        lead = math.floor(self.settings.clock.max_lead * 1e9 / self.period_ns + 1e-9)
+        return max(lead, 1) - self.follower_lag
+
     def answer(self, topic: str) -> None:
         """A message came on ``topic`` (a command topic the loop took from)."""
         if topic in self.settings.answer_topics:
@@ -287,6 +330,8 @@ class Pacer:
             return State.STEPPING if self.steps_left else State.PAUSED
         if self._waiting_since is not None:
             return State.WAITING
+        if self.held:
+            return State.HELD
         return State.LOST if self.lost else State.RUNNING
 
     def _may_step(self) -> bool:
@@ -312,6 +357,7 @@ class Pacer:
 
     def decide(self, wall_ns: int) -> Decision:
         """Whether to step now, or until when to wait."""
+        self.held = False
         if not self._may_step():
             self._waiting_since = None
             return Decision(0)
@@ -331,13 +377,17 @@ class Pacer:
                 self.timeouts += 1
                 self._waiting_since = None
                 return Decision(*self._paced(wall_ns), lost=missing)
+        if self._room() <= 0:
+            self.held = True
+            self._pace_ns = None  # the pace starts again when the follower has caught up
+            return Decision(0, regained=regained)
         count, until = self._paced(wall_ns)
         return Decision(count, until, regained=regained)
 
     def _limit(self) -> int:
         """The most steps allowed before something must be looked at again: the next sample
-        that needs an answer, the end of a ~/step, :data:`MAX_BATCH`."""
-        limit = MAX_BATCH
+        that needs an answer, the end of a ~/step, the followers' lead, :data:`MAX_BATCH`."""
+        limit = min(MAX_BATCH, self._room())
         if self.settings.lockstep.enabled and not self.lost:
             every = self.settings.lockstep.answer_every
             limit = min(limit, every - self.steps % every)

@@ -48,11 +48,6 @@ def run_fast(folder, name: str, busy: bool) -> tuple[list[tuple[int, str, bytes]
     return messages, json.loads(out.stdout[out.stdout.index("{") : out.stdout.rindex("}") + 1])
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 19 (open): in a fresh-clone suite the quiet run's bag held 2756 of the 4004 "
-    "messages (the recorder is not in the lockstep and fell behind); passes alone",
-)
 def test_two_fast_runs_one_on_a_loaded_machine_give_the_same_messages(tmp_path):
     quiet, table = run_fast(tmp_path, "quiet", busy=False)
     loaded, loaded_table = run_fast(tmp_path, "loaded", busy=True)

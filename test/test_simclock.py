@@ -13,6 +13,7 @@ import sys
 
 import pytest
 import rosutil
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -22,6 +23,7 @@ from test_actuator_node import T_EM, actuator, probe, ros  # noqa: F401 - the fi
 
 from pfh_ros.device import Device
 from pfh_ros.device_settings import actuator_parameters
+from pfh_ros.nodes.common import PROGRESS_QOS
 
 pytestmark = pytest.mark.ros
 
@@ -207,3 +209,26 @@ def test_a_lost_controller_is_named_in_a_warning_and_the_clock_runs_on(actuator,
     )
     assert "voltage_cmd" in warning and f"/{probe.node.get_name()}" in warning, warning
     assert int(d["samples_published"]) > 21  # it ran on
+
+
+def test_the_clock_runs_at_most_max_lead_ahead_of_its_follower(actuator, probe):
+    """clock.followers: as fast as it can, the clock stands max_lead (10 samples) after the
+    follower's report, and each report (transient local, as recorder_node's) lets it on to
+    exactly that far; the diagnostics name the follower and its lag."""
+    report = probe.node.create_publisher(Clock, "/probe_progress", PROGRESS_QOS)
+    actuator(*clock_args(real_time_factor=0.0, followers=["/probe_progress"], max_lead=0.0105))
+    probe.connect(samples=False)
+    held = probe.next_diagnostics(lambda d: d.get("clock_state") == "held", 30.0)
+    assert (held["samples_published"], held["follower_lag_samples"]) == ("11", "10")
+    assert held["followers"] == "/probe_progress"
+    for reached in (5, 20):
+        report.publish(Clock(clock=Time(sec=1, nanosec=reached * 10**6)))
+        d = probe.next_diagnostics(
+            lambda d, n=reached: (
+                d.get("clock_state") == "held" and d["samples_published"] == str(n + 11)
+            ),
+            30.0,
+        )
+        assert d["simulated_time_s"] == f"{1 + (reached + 10) / 1000:.6f}"
+    probe.wait(lambda: len(probe.samples) == 31, what="every sample up to the lead")
+    assert [s.stamp_ns for s in probe.samples] == [START_NS + k * 10**6 for k in range(31)]

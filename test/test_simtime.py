@@ -31,6 +31,8 @@ def settings(**changes) -> ClockSettings:
         "clock.start_time": 1.0,
         "clock.start_paused": False,
         "clock.start_subscribers": 0,
+        "clock.followers": [""],
+        "clock.max_lead": 0.1,
         "clock.step_count": 1,
         "clock.run_until": 0.0,
         "lockstep.enabled": False,
@@ -202,6 +204,41 @@ def test_a_lost_controller_is_named_once_the_clock_runs_on_and_an_answer_regains
     pacer.stepped()
     assert not pacer.decide(300_000_000).step  # in lockstep again
     assert pacer.state is State.WAITING
+
+
+@pytest.mark.parametrize("lead_s, expected", [(0.1, 100), (0.0105, 10), (0.0001, 1)])
+def test_the_clock_runs_at_most_max_lead_ahead_of_its_slowest_follower(lead_s, expected):
+    """max_lead of simulated time (whole samples, at least one) ahead of the slowest report;
+    a follower not heard from yet is at the start; a report lets the clock on by as much."""
+    pacer = started(clock__followers=["/a", "/b", "/a", ""], clock__max_lead=lead_s)
+    assert pacer.settings.clock.followers == ("/a", "/b")
+    assert run(pacer, 0, 10_000_000) == expected
+    assert pacer.decide(0).count == 0 and pacer.state is State.HELD
+    assert pacer.follower_lag == expected
+    pacer.follow("/a", 50)
+    assert pacer.decide(0).count == 0  # /b is still at the start
+    pacer.follow("/b", 30)
+    pacer.follow("/other", 10_000)  # not a follower: ignored
+    assert run(pacer, 0, 10_000_000) == 30
+    assert pacer.follower_lag == expected
+    pacer.follow("/b", 20)  # an older report changes nothing
+    assert pacer.decide(0).count == 0
+    pacer.follow("/a", 10_000)
+    pacer.follow("/b", 10_000)
+    assert pacer.decide(0).count > 0 and pacer.state is State.RUNNING
+
+
+def test_followers_hold_a_lockstep_clock_after_its_answer():
+    """In lockstep the answer comes first; a follower behind still holds the next step."""
+    pacer = started(lockstep__enabled=True, clock__followers=["/rec"], clock__max_lead=0.002)
+    for _ in range(2):
+        pacer.answer("voltage_cmd")
+        assert pacer.decide(0).count == 1
+        pacer.stepped(1)
+    pacer.answer("voltage_cmd")
+    assert pacer.decide(0).count == 0 and pacer.state is State.HELD
+    pacer.follow("/rec", 1)
+    assert pacer.decide(0).count == 1
 
 
 def test_the_device_stepped_n_times_advances_exactly_n_over_rate():

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from pfh_ros.cli.output import closed_stdout_ok
 from pfh_ros.cli.processes import Interrupted, Nodes, node_command
 from pfh_ros.config import (
+    ACTUATOR_NODE,
     FOXGLOVE_NODE,
     ConfigError,
     config_path,
@@ -297,18 +298,23 @@ def _run_fast(
     deadline: float,
     nodes: Nodes,
     settings: ExperimentSettings,
+    expected: int,
 ) -> None:
-    """--fast: run actuator_node's clock to the end (~/run_to) and wait until it stands there
-    with the last sample answered (its diagnostics say so)."""
+    """--fast: run actuator_node's clock to the end (~/run_to), wait until it stands there
+    with the last sample answered (its diagnostics say so), then until the recorder has the
+    ``expected`` messages (its diagnostics)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     end = f"{FAST_START + settings.duration:.6f}"
     state: dict[str, str] = {}
+    recorder: dict[str, str] = {}
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.name.endswith("actuator_node: actuator"):
                 state.update({kv.key: kv.value for kv in status.values})
+            elif status.name.endswith(f"{RECORDER}: recorder"):
+                recorder.update({kv.key: kv.value for kv in status.values})
 
     probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     result = _trigger(probe, executor, deadline, nodes, settings, "/actuator_node/run_to")
@@ -329,6 +335,16 @@ def _run_fast(
         time.monotonic() + settings.startup_timeout,
     ):
         raise RuntimeError("waveform_node did not answer the last sample")
+    # The clock never ran more than clock.max_lead ahead of the recorder; the last samples
+    # may still be on their way to it: every one in the bag before the nodes stop.
+    if not nodes.spin_until(
+        executor,
+        lambda: recorder.get("messages") == str(expected),
+        time.monotonic() + settings.startup_timeout,
+    ):
+        raise RuntimeError(
+            f"the recorder recorded {recorder.get('messages', 'no')} of the {expected} messages"
+        )
     print(
         f"pfh-experiment: done at {state['achieved_real_time_factor']} times real time "
         "(the last second)",
@@ -378,6 +394,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             "use_sim_time:=true",
             "topics:=[" + ", ".join(f'"{t}"' for t in topics) + "]",  # no /diagnostics
             "queue_depth:=10000",
+            "diagnostics_period:=0.1",  # the end is seen sooner
         ]
         actuator_overrides += [
             "clock.publish:=true",
@@ -390,6 +407,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             "lockstep.enabled:=true",
             f"lockstep.topics:=[{'position_cmd' if args.servo else 'voltage_cmd'}]",
             "lockstep.answer_every:=1",
+            f"clock.followers:=[/{RECORDER}/recorded_until]",  # never far ahead of the bag
         ]
         waveform_overrides = [
             "autostart:=true",
@@ -426,7 +444,9 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         deadline = time.monotonic() + settings.startup_timeout
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         if args.fast:
-            _run_fast(probe, executor, deadline, nodes, settings)
+            rate = node_parameters("actuator.yaml", args.actuator_params, ACTUATOR_NODE)
+            samples = round(settings.duration * rate.values["rate_hz"]) + 1
+            _run_fast(probe, executor, deadline, nodes, settings, len(topics) * samples)
         else:
             _run_live(probe, executor, deadline, nodes, settings)
     except Interrupted as exc:

@@ -135,6 +135,14 @@ def declare_settings(
     )
 
 
+#: A report of progress in simulated time (recorder_node's ~/recorded_until, which
+#: actuator_node's clock.followers take): only the latest matters, and it reaches a late
+#: subscriber too.
+PROGRESS_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
 class NotSpun(CallbackGroup):
     """A callback group that the executor never runs, so it leaves its subscriptions out of
     its wait set: the node's own thread takes their messages, all that are queued at once,

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import struct
 import sys
 import threading
 import time
@@ -30,6 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
@@ -41,10 +42,12 @@ from std_srvs.srv import Trigger
 
 from pfh_ros.bag import WriterOptions, qos_profiles_yaml
 from pfh_ros.bag.recorder import ParameterCollection, Recorder, Selection, Topic, next_bag_path
+from pfh_ros.cdr import clock_bytes, clock_ns
 from pfh_ros.config import RECORDER_NODE
 from pfh_ros.drive.diagnostics import ERROR, OK, WARN
 from pfh_ros.nodes.common import (
     POLL_SPECS,
+    PROGRESS_QOS,
     Receiver,
     SubscriptionClosed,
     adapted_qos,
@@ -57,8 +60,6 @@ from pfh_ros.nodes.common import (
 from pfh_ros.settings import Settings, param, shared
 
 CONFIG = "recorder.yaml"
-#: rosgraph_msgs/Clock's stamp in its CDR bytes, after the encapsulation header.
-_CLOCK_STAMP = struct.Struct("<iI")
 
 
 @dataclass(frozen=True)
@@ -197,6 +198,13 @@ class RecorderNode(Node):
             if simulated
             else None
         )
+        # ... and says on ~/recorded_until how far it has got, for a clock that must not
+        # outrun it (actuator_node's clock.followers).
+        self._recorded_until = (
+            self.create_publisher(Clock, "~/recorded_until", PROGRESS_QOS) if simulated else None
+        )
+        self._clock_ns = 0  # the latest simulated instant taken on /clock
+        self._reported_ns = 0  # the latest on ~/recorded_until
         self._parameter_clients: dict[str, AsyncParameterClient] = {}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for name, action in (
@@ -212,9 +220,12 @@ class RecorderNode(Node):
                 self.get_logger().error(message)
         self._receiver.start()
         self._discover()
-        self.create_timer(self.settings.discovery_period, self._discover)
-        self.create_timer(self.settings.diagnostics_period, self._report)
-        self.create_timer(_PARAMETER_POLL, self._collect_parameters)
+        # On wall time, also under use_sim_time: a simulated clock that stands (paused, at the
+        # end of a run) or runs 1000 times faster must not stop or flood them.
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.settings.discovery_period, self._discover, clock=wall)
+        self.create_timer(self.settings.diagnostics_period, self._report, clock=wall)
+        self.create_timer(_PARAMETER_POLL, self._collect_parameters, clock=wall)
 
     # Control
 
@@ -348,11 +359,15 @@ class RecorderNode(Node):
             error = self._recorder.release()
             if error:
                 self.get_logger().error(f"recording stopped: {error}")
+            if self._clock_ns > self._reported_ns:
+                self._reported_ns = self._clock_ns
+                self._recorded_until.publish(clock_bytes(self._clock_ns))
             return taken
 
     def _on_clock_locked(self, data: bytes, info: dict[str, Any]) -> None:
-        sec, nanosec = _CLOCK_STAMP.unpack_from(data, 4)
-        self._recorder.clock(info["source_timestamp"], sec * 10**9 + nanosec)
+        stamp = clock_ns(data)
+        self._clock_ns = max(self._clock_ns, stamp)
+        self._recorder.clock(info["source_timestamp"], stamp)
 
     def _drain_locked(self, topic: Topic) -> int:
         def store(data: bytes, info: dict[str, Any]) -> None:

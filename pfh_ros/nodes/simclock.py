@@ -9,13 +9,15 @@ subscriptions and a guard condition (a service call, a parameter change, the shu
 until an answer comes or the pace allows the next step. The ``/clock`` of an instant goes out
 before that instant's samples, and again every :data:`HELD_CLOCK_PERIOD` while the clock
 stands (paused, or waiting long for an answer), so that a node that joins late, or lost a
-best-effort ``/clock``, still learns the time.
+best-effort ``/clock``, still learns the time. The followers' reports (``clock.followers``,
+rosgraph_msgs/Clock) are taken in the same wait set; a follower that holds the clock for
+longer than ``lockstep.timeout`` is named in a WARN (the clock still waits for it).
 """
 
 from __future__ import annotations
 
 import contextlib
-import struct
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -25,7 +27,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
-from pfh_ros.nodes.common import SubscriptionClosed, Waiter
+from pfh_ros.cdr import clock_bytes, clock_ns
+from pfh_ros.nodes.common import PROGRESS_QOS, NotSpun, SubscriptionClosed, Waiter, drain
 from pfh_ros.simtime import ClockSettings, Pacer, State
 
 if TYPE_CHECKING:
@@ -43,14 +46,6 @@ HELD_CLOCK_PERIOD = 0.1
 CLOCK_DEPTH = 1000
 #: At the end, how long the node waits for its reliable subscribers to acknowledge (s).
 ACK_TIMEOUT = 1.0
-
-
-def clock_bytes(stamp_ns: int) -> bytes:
-    """rosgraph_msgs/Clock at ``stamp_ns``, serialized (CDR little endian, as the samples)."""
-    return b"\x00\x01\x00\x00" + _STAMP.pack(*divmod(stamp_ns, 1_000_000_000))
-
-
-_STAMP = struct.Struct("<iI")
 
 
 class SimClock:
@@ -90,7 +85,11 @@ class SimClock:
         self._last_clock_ns: int | None = None
         self._held_clock_wall = 0.0
         self._running = True
+        self._followers: dict[str, Subscription] = {}
+        self._group = NotSpun()
+        self._held_since: float | None = None  # wall (monotonic) start of a hold by a follower
         self._waiter = Waiter(node.context, self._subscriptions)
+        self._follow(settings.clock.followers)
         self._window = (time.time_ns(), self._start_ns)  # for the achieved real-time factor
         node.create_service(SetBool, "~/pause", self._on_pause)
         node.create_service(Trigger, "~/step", self._on_step)
@@ -102,6 +101,54 @@ class SimClock:
         """The simulated instant (ns); start_time before the clock starts."""
         simulated = self._device.simulated_ns
         return self._start_ns if simulated is None else simulated
+
+    def _follow(self, topics: Sequence[str]) -> None:
+        """Subscribe to the followers' topics (and leave the others); the wait set over them
+        and the commands (from the loop thread, or before it starts)."""
+        if set(topics) == set(self._followers):
+            return
+        for topic in set(self._followers) - set(topics):
+            self._node.destroy_subscription(self._followers.pop(topic))
+        for topic in topics:
+            if topic not in self._followers:
+                self._followers[topic] = self._node.create_subscription(
+                    Clock,
+                    topic,
+                    lambda _: None,
+                    PROGRESS_QOS,
+                    callback_group=self._group,
+                    raw=True,
+                )
+        self._waiter = Waiter(
+            self._node.context, [*self._subscriptions, *self._followers.values()]
+        )
+
+    def _take_followers(self) -> None:
+        """The followers' reports, as steps from the start (under the node's lock)."""
+        for topic, subscription in self._followers.items():
+
+            def take(data: bytes, _: object, topic: str = topic) -> None:
+                reached = clock_ns(data) - self._start_ns
+                self.pacer.follow(topic, round(reached / self.pacer.period_ns))
+
+            drain(subscription, take)
+
+    def _check_held(self) -> None:
+        """A WARN once a follower has held the clock for lockstep.timeout of wall time."""
+        if not self.pacer.held:
+            self._held_since = None
+            return
+        now = time.monotonic()
+        if self._held_since is None:
+            self._held_since = now
+        elif now - self._held_since > self.settings.lockstep.timeout:
+            self._held_since = math.inf  # warned
+            self._node.get_logger().warning(
+                f"clock held at t = {self.now_ns() / 1e9:.6f} s: a follower on "
+                f"{', '.join(self.settings.clock.followers)} is "
+                f"{self.pacer.follower_lag} samples behind (clock.max_lead "
+                f"{self.settings.clock.max_lead:g} s); waiting for it"
+            )
 
     def run(self) -> None:
         """The loop thread's body, until :meth:`stop`."""
@@ -117,9 +164,11 @@ class SimClock:
         self._window = (time.time_ns(), self._start_ns)
         self._send(samples)
         while self._running:
+            self._follow(self.settings.clock.followers)
             with self._lock:
                 for topic in self._take(self.now_ns()):
                     self.pacer.answer(topic)
+                self._take_followers()
                 decision = self.pacer.decide(time.time_ns())
                 samples = []
                 if decision.count:
@@ -135,6 +184,7 @@ class SimClock:
             if decision.step:
                 self._send(samples)
                 continue
+            self._check_held()
             self._hold_clock()
             timeout = None if decision.until_ns is None else decision.until_ns - time.time_ns()
             self._wait(timeout)
@@ -307,6 +357,11 @@ class SimClock:
                 ("lockstep_answers", str(pacer.answers)),
                 ("lockstep_answered", str(pacer.answered).lower()),
                 ("lockstep_timeouts", str(pacer.timeouts)),
+            ]
+        if s.clock.followers:
+            values += [
+                ("followers", " ".join(s.clock.followers)),
+                ("follower_lag_samples", str(pacer.follower_lag)),
             ]
         return values
 

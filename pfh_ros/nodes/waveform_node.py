@@ -86,6 +86,9 @@ NODE_SPECS = WaveformNodeSettings.specs()
 #: Every parameter of the node.
 PARAMETER_SPECS: dict[str, ParamSpec] = {**WAVEFORM_SPECS, **GENERATOR_SPECS, **NODE_SPECS}
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Under use_sim_time (at start) a clock as fast as the machine allows may run far ahead of a
+#: lagging recorder: as deep a history as actuator_node's samples have as the clock.
+SIM_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 #: How far behind its deadlines the publishing thread may fall and still catch up (publishing
 #: the missed ticks at once, each with the value at its clock time); beyond it, it skips them.
 MAX_LAG_NS = 100_000_000
@@ -114,8 +117,9 @@ class WaveformNode(Node):
         self._last_tick_ns: int | None = None  # under use_sim_time, the last instant published
         self._start_topics = [self.resolve_topic_name(t) for t in values["start_topics"] if t]
         self._holding = values["start_subscribers"] > 0 or bool(self._start_topics)
-        self._voltage_pub = self.create_publisher(Float64, "voltage_cmd", QOS)
-        self._generator_pub = self.create_publisher(Float64, "generator_output", QOS)
+        qos = SIM_QOS if self.get_parameter("use_sim_time").value else QOS
+        self._voltage_pub = self.create_publisher(Float64, "voltage_cmd", qos)
+        self._generator_pub = self.create_publisher(Float64, "generator_output", qos)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.add_on_set_parameters_callback(self._check_parameters)
