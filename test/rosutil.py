@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import queue
 import shutil
 import signal
 import subprocess
@@ -102,6 +103,50 @@ def wait_for(
         else:
             time.sleep(0.01)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class Lines:
+    """A text stream (a process's stderr) read line by line in a thread, so that a wait for a
+    line has a time-out even when the process neither writes nor exits."""
+
+    def __init__(self, stream):
+        self.lines: list[str] = []
+        self._queue: queue.Queue[str | None] = queue.Queue()
+        self._ended = False
+        threading.Thread(target=self._read, args=(stream,), daemon=True).start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            self._queue.put(line)
+        self._queue.put(None)
+
+    def wait(self, predicate: Callable[[str], bool], timeout: float, what: str) -> str | None:
+        """The first line to come that ``predicate`` accepts; None if the stream ends first;
+        AssertionError naming ``what`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not self._ended:
+            try:
+                line = self._queue.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(
+                    f"timed out after {timeout} s waiting for {what}:\n{self.text}"
+                ) from None
+            if line is None:
+                self._ended = True
+                break
+            self.lines.append(line)
+            if predicate(line):
+                return line
+        return None
+
+    def rest(self, timeout: float) -> str:
+        """Everything, once the stream has ended (within ``timeout`` s)."""
+        self.wait(lambda _: False, timeout, "the end of the output")
+        return self.text
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
 
 
 @contextlib.contextmanager

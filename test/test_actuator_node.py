@@ -305,10 +305,12 @@ def test_stamps_follow_the_clock_on_the_sample_grid(actuator, probe):
     stamps = np.array([s.stamp_ns for s in window])
     assert np.all(np.diff(stamps) % 10**6 == 0) and np.all(np.diff(stamps) > 0)
     # after N seconds of clock time the model has advanced N seconds: the delay from a
-    # sample's instant to its arrival here does not grow (least delay of the first and last 100)
+    # sample's instant to its arrival here does not grow. The least delay of the first and of
+    # the last 300 samples (0.3 s each, 0.9 s apart at least): a busy machine delays some
+    # samples, not every one of 300 in a row, and a drift of 2.2 % or more still fails.
     delay = np.array([s.received_ns - s.stamp_ns for s in window]) / 1e9
     assert delay.min() >= 0
-    assert abs(delay[-100:].min() - delay[:100].min()) < 0.02
+    assert abs(delay[-300:].min() - delay[:300].min()) < 0.02
 
 
 # -- bad commands -------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ import errno
 import json
 import math
 import os
+import signal
 import subprocess
 
 import numpy as np
@@ -133,16 +134,21 @@ def node_verdict(path):
     process = rosutil.start(
         [rosutil.executable("actuator_node"), "--ros-args", "--params-file", str(path)]
     )
-    lines = []
-    for line in process.stderr:  # ends when the process exits
-        lines.append(line)
-        if "active: publishing" in line:
-            status, _, err = rosutil.stop(process)
-            assert status == 0, err
-            return True
-    process.wait(timeout=60)
-    err = "".join(lines)
-    assert process.returncode == 2 and "Traceback" not in err, err
+    err = rosutil.Lines(process.stderr)
+    try:
+        started = err.wait(lambda line: "active: publishing" in line, 60, "the start or exit")
+        if started:
+            process.send_signal(signal.SIGINT)
+        status = process.wait(timeout=60)
+        text = err.rest(10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    if started:
+        assert status == 0, text
+        return True
+    assert status == 2 and "Traceback" not in text, text
     return False
 
 

@@ -53,6 +53,20 @@ def call(node, service, timeout=20.0):
         node.destroy_client(client)
 
 
+def received(reports, count: int, timeout=30.0) -> None:
+    """Until a /diagnostics report of the recorder (in ``reports``) says it has taken
+    ``count`` messages (recorded or, paused, discarded)."""
+
+    def seen() -> bool:
+        return any(
+            v.key == "received" and v.value == str(count)
+            for r in list(reports)
+            for v in r.status[0].values
+        )
+
+    wait_for(seen, timeout, what=f"the recorder to take {count} messages")
+
+
 def matched(*publishers, timeout=30.0):
     wait_for(
         lambda: all(p.get_subscription_count() > 0 for p in publishers),
@@ -133,17 +147,26 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sigint_and_sigterm_finish_the_bag(ros, tmp_path, make_cdr, sig):
-    process = recorder(tmp_path, "parameters_from:=['/nobody']", "parameters_timeout:=0.0")
+    process = recorder(
+        tmp_path,
+        "parameters_from:=['/nobody']",
+        "parameters_timeout:=0.0",
+        "diagnostics_period:=0.1",
+        "topics:=['voltage_cmd']",  # not its own /diagnostics: the count is of voltage_cmd
+    )
     volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    reports = []
+    diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
     try:
         matched(volts)
         for i in range(200):
             volts.publish(make_cdr("float", i)[0])
-            time.sleep(0.001)
-        time.sleep(0.5)
+            time.sleep(0.001)  # within the depth of 10 of this publisher
+        received(reports, 200)
     finally:
         status, _, err = stop(process, sig)
         ros.destroy_publisher(volts)
+        ros.destroy_subscription(diagnostics)
     assert status == 0, err
     assert "finished" in err
     with BagReader(tmp_path / "bag") as reader:
@@ -201,14 +224,20 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
 
 
 def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
+    """Each service is called once the recorder has taken the message before it (its own
+    count in /diagnostics), so what each bag holds does not depend on timing."""
     process = recorder(
         tmp_path,
         "autostart:=false",
         "bag_name:=''",
         "parameters_from:=['/nobody']",
         "parameters_timeout:=0.0",
+        "diagnostics_period:=0.1",
+        "topics:=['voltage_cmd']",  # not its own /diagnostics: the count is of voltage_cmd
     )
     volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    reports = []
+    diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
     try:
         assert not call(ros, "/recorder_node/stop").success
         first = call(ros, "/recorder_node/start")
@@ -216,22 +245,23 @@ def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
         matched(volts)
         assert not call(ros, "/recorder_node/start").success
         volts.publish(make_cdr("float", 1)[0])
-        time.sleep(0.3)
+        received(reports, 1)
         assert call(ros, "/recorder_node/pause").success
         volts.publish(make_cdr("float", 2)[0])
-        time.sleep(0.3)
+        received(reports, 2)
         assert call(ros, "/recorder_node/resume").success
         volts.publish(make_cdr("float", 3)[0])
-        time.sleep(0.3)
+        received(reports, 3)
         assert call(ros, "/recorder_node/stop").success
         second = call(ros, "/recorder_node/start")
         assert second.success and second.message != first.message
         volts.publish(make_cdr("float", 4)[0])
-        time.sleep(0.3)
+        received(reports, 4)
         assert call(ros, "/recorder_node/stop").success
     finally:
         status, _, err = stop(process)
         ros.destroy_publisher(volts)
+        ros.destroy_subscription(diagnostics)
     assert status == 0, err
     bags = sorted(p for p in tmp_path.iterdir() if p.name.startswith("pfh_"))
     assert len(bags) == 2

@@ -77,10 +77,12 @@ class Topic:
     single_publisher: bool = True
     last_sequence: int | None = None
     drops: int = 0
+    received: int = 0  # messages taken, recorded or not (paused, no bag)
 
     def count(self, sequence: int | None) -> None:
         """A message with the publisher's ``sequence`` number (None: unknown): a gap is that
         many drops, attributed only while the topic has one publisher."""
+        self.received += 1
         if sequence is None:
             return
         last = self.last_sequence
@@ -371,6 +373,7 @@ class Recorder:
             "state": self.state,
             "bag": str(bag.writer.path) if bag else self.last_bag,
             "messages": str(written),
+            "received": str(sum(t.received for t in self.topics)),
             "dropped": str(drops),
             "messages_per_s": f"{written / elapsed:.1f}" if elapsed > 0 else "0.0",
             "topics": " ".join(t.name for t in self.topics),
