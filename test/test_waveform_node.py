@@ -418,6 +418,11 @@ class Drain:
         return sum(1 for n, _ in self.received if n == name)
 
 
+def _span(drain: Drain, name: str) -> float:
+    values = [m.data for n, m in drain.received if n == name]
+    return float(np.ptp(values)) if values else 0.0
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, sig):
     probe = rclpy.create_node("drive_probe", context=context)
@@ -430,8 +435,20 @@ def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, si
             what="voltage_cmd from waveform_node",
         )
         drain.received.clear()
-        stamp = probe.get_clock().now()
-        wait_for(lambda: drain() or (probe.get_clock().now() - stamp).nanoseconds > 1.2e9, 10.0)
+        # A full period has been heard once both signals span their range; on a busy machine
+        # that takes longer than the period, so wait on what arrived, not on the wall clock
+        # (a drive of the wrong amplitude times out here or fails the range check below).
+        wait_for(
+            lambda: (
+                drain()
+                or (
+                    _span(drain, "voltage_cmd") >= 148.5
+                    and _span(drain, "generator_output") >= 14.85
+                )
+            ),
+            30.0,
+            what="a full period of voltage_cmd and generator_output",
+        )
     finally:
         status, _, err = stop(process, sig)
         probe.destroy_node()
