@@ -423,6 +423,14 @@ def _span(drain: Drain, name: str) -> float:
     return float(np.ptp(values)) if values else 0.0
 
 
+def _stamped_span(drain: Drain, name: str) -> float:
+    stamps = [m.header.stamp for n, m in drain.received if n == name]
+    if not stamps:
+        return 0.0
+    first, last = stamps[0], stamps[-1]
+    return (last.sec - first.sec) + 1e-9 * (last.nanosec - first.nanosec)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, sig):
     probe = rclpy.create_node("drive_probe", context=context)
@@ -487,8 +495,13 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
             what="voltage_cmd and stage_displacements",
         )
         drain.received.clear()
-        stamp = probe.get_clock().now()
-        wait_for(lambda: drain() or (probe.get_clock().now() - stamp).nanoseconds > 2.2e9, 10.0)
+        # Two periods and a bit of the device's own time (its stamps), however long the wall
+        # clock takes to bring them on a busy machine.
+        wait_for(
+            lambda: drain() or _stamped_span(drain, "stage_displacements") > 2.2,
+            30.0,
+            what="2.2 s of stage_displacements",
+        )
     finally:
         results = [stop(p) for p in (waveform, actuator)]
         probe.destroy_node()
