@@ -4,7 +4,7 @@
 # unknown, missing, mistyped, non-finite or out-of-range values with a message naming the key.
 /**:
   ros__parameters:
-    # actuator_node: the drive around the model (pfh_ros/device.py, DEVICE_SPECS)
+    # actuator_node: the drive around the model (pfh_ros/device.py; its schema: device_settings.py)
     rate_hz: 1000.0                 # Hz        loop and publishing rate; the model step is 1/rate_hz
     realtime_priority: 50           #           SCHED_FIFO priority of the loop thread if granted; 0 = normal
     v_min: 0.0                      # V         commands below are clamped
