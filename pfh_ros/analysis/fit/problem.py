@@ -264,13 +264,17 @@ class Problem:
 
     # -- the start ---------------------------------------------------------------------------
 
+    def configured(self) -> np.ndarray:
+        """The scaled vector of the configured starting values, the offsets zero."""
+        return np.array([f.start / f.scale for f in self.free] + [0.0] * self.offsets)
+
     def start(self) -> np.ndarray:
         """The starting vector: the configured values, the static chain scaled onto the data
         by linear least squares (and the Prandtl-Ishlinskii weights, its thresholds fixed),
         the offsets from the mean residual."""
         s = self.samples
         v = s.voltage[s.index]
-        x = np.array([f.start / f.scale for f in self.free] + [0.0] * self.offsets)
+        x = self.configured()
         names = [f.name for f in self.free]
         if "pi_hysteretic_fraction" in names:
             b = self.base

@@ -65,7 +65,7 @@ def seeded_starts(problem: Problem, count: int, seed: int) -> list[np.ndarray]:
     """``count`` starting vectors (before :meth:`Problem.rescaled`) of the Latin hypercube."""
     names = [f.name for f in problem.free]
     drawn = [n for n in names if n in SPREAD]
-    base = np.array([f.start / f.scale for f in problem.free] + [0.0] * problem.offsets)
+    base = problem.configured()
     if count < 1 or not drawn:
         return []
     cube = qmc.LatinHypercube(d=len(drawn), seed=seed).random(count)

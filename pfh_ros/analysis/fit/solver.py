@@ -153,6 +153,13 @@ def fit(
             )
     reasons = _lacking(samples, friction)
     fixed = list(reasons)
+    # A drive without content about the configured start's load mode: fixed before the search
+    # rather than found so after it (each pass costs a polish); checked again at the end.
+    configured = Problem(samples, base, model, creep, friction, settings, fixed)
+    unseen = _mode_unseen(configured, configured.configured(), settings)
+    if unseen:
+        reasons.update(dict.fromkeys(unseen[0], unseen[1]))
+        fixed += [n for n in unseen[0] if n in configured.names]
     evaluations = 0
     tried: dict[str, Any] = {}
     start = base
