@@ -190,9 +190,10 @@ def fit(
             break
         fixed += loose
         fitted = problem.params(result.x)
-        start = fitted.replace(**{n: getattr(base, n) for n in fixed})
-        if "hydraulic_gain" in fixed:
-            start = start.replace(output_piston_diameter=base.output_piston_diameter)
+        back = {n: getattr(base, n) for n in fixed}
+        if "hydraulic_gain" in fixed:  # at once: the two are checked against each other
+            back["output_piston_diameter"] = base.output_piston_diameter
+        start = fitted.replace(**back)
     params = problem.params(result.x)
     estimates = _estimates(problem, result.x, cov, t, fixed, reasons)
     derived = _derived(problem, result.x, cov, t)
