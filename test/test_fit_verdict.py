@@ -110,6 +110,25 @@ def test_block_intervals_cover_the_truth_when_the_noise_is_correlated():
     assert 0.9 <= hits["blocks"] / trials <= 0.99
 
 
+def test_the_covariance_keeps_small_sensitivities_and_marks_what_the_data_do_not_show():
+    """White noise, a constant and a slope whose columns differ by 1e12 in scale: the variances
+    are the analytic sigma^2 / sum(c^2) (an unscaled pseudo-inverse dropped the small one as if
+    known exactly); a column of zeros, or one that repeats another, has a NaN variance."""
+    rng = np.random.default_rng(8)
+    n = 2000
+    x = np.linspace(-1, 1, n)
+    residual = rng.normal(size=(n, 1))
+    sigma2 = residual[:, 0] @ residual[:, 0] / (n - 2)
+    jac = np.column_stack([np.full(n, 1e6), 1e-6 * x])
+    cov, _ = diagnosis.block_covariance(jac, residual, 1)
+    expected = sigma2 / np.array([n * 1e12, (x @ x) * 1e-12])
+    np.testing.assert_allclose(np.diag(cov), expected, rtol=0.2)
+    for extra in (np.zeros(n), 2.0 * x):
+        cov, _ = diagnosis.block_covariance(np.column_stack([np.ones(n), x, extra]), residual, 5)
+        variance = np.diag(cov)
+        assert np.isfinite(variance[0]) and np.isnan(variance[2])
+
+
 def test_reversals_and_band_content_are_read_from_the_drive():
     t = np.arange(7000) / RATE
     sine = 75 + 75 * np.sin(2 * np.pi * t)

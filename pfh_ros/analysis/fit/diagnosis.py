@@ -148,18 +148,39 @@ def block_covariance(jac: np.ndarray, residual: np.ndarray, block: int) -> tuple
     flattened); the blocks' degrees of freedom beside it."""
     rows, stages = residual.shape
     p = jac.shape[1]
-    hessian = jac.T @ jac
-    bread = np.linalg.pinv(hessian, rcond=1e-15)
+    bread, unseen = _inverse(jac.T @ jac)
     score = (jac * residual.reshape(-1, 1)).reshape(rows, stages, p).sum(axis=1)
     count = rows // block
     if count < 2:
         dof = max(residual.size - p, 1)
-        return bread * float(np.sum(residual**2)) / dof, dof
+        return _unseen(bread * float(np.sum(residual**2)) / dof, unseen), dof
     sums = score[: count * block].reshape(count, block, p).sum(axis=1)
     tail = score[count * block :].sum(axis=0)
     meat = sums.T @ sums + np.outer(tail, tail)
     meat *= count / max(count - 1, 1) * residual.size / max(residual.size - p, 1)
-    return bread @ meat @ bread, max(count - 1, 1)
+    return _unseen(bread @ meat @ bread, unseen), max(count - 1, 1)
+
+
+def _inverse(hessian: np.ndarray) -> np.ndarray:
+    """The inverse of ``J^T J``, its rows and columns scaled to a unit diagonal first (the
+    quantities' sensitivities span orders of magnitude, and an unscaled pseudo-inverse drops
+    the directions it finds small, as if they were known exactly); a direction the recording
+    does not show at all (an eigenvalue below 1e-12 of the largest, scaled) is returned as a
+    mask of the quantities in it, whose variance :func:`block_covariance` makes NaN: not
+    determined, rather than determined exactly."""
+    d = np.sqrt(np.diag(hessian))
+    d = np.where(d > 0, d, 1.0)
+    w, v = np.linalg.eigh(hessian / np.outer(d, d))
+    kept = w > 1e-12 * max(float(w.max()), 0.0)
+    inverse = (v[:, kept] / w[kept]) @ v[:, kept].T / np.outer(d, d)
+    unseen = np.any(v[:, ~kept] ** 2 > 1e-6, axis=1) | (np.diag(hessian) == 0)
+    return inverse, unseen
+
+
+def _unseen(covariance: np.ndarray, unseen: np.ndarray) -> np.ndarray:
+    covariance[unseen, :] = np.nan
+    covariance[:, unseen] = np.nan
+    return covariance
 
 
 def band_fraction(voltage: np.ndarray, dt: float, low: float, high: float) -> float:
