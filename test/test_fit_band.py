@@ -60,6 +60,7 @@ def test_a_recording_over_the_budget_is_fitted_on_its_low_band(budget):
     base = true.replace(d33=0.9 * true.d33, flexure_gain=1.1 * true.flexure_gain)
     result = fitting.fit(samples, base, "linear", settings)
     found = {e.name: e for e in result.estimates}
+    assert any("of 7000 coefficients of the residual" in n for n in result.notes), result.notes
     names = ["d33", "flexure_gain", "hydraulic_gain"]
     if budget == 0.5:
         names += ["output_piston_mass", "seal_viscous_friction"]

@@ -200,6 +200,12 @@ def fit(
     prediction = problem.prediction(result.x)
     offsets = dict(zip(samples.stages, problem.offset_values(result.x).tolist(), strict=True))
     notes = []
+    if problem.band is not None:
+        notes.append(
+            f"fitted on the lowest {problem.band} of {samples.index.size} coefficients of the "
+            f"residual's cosine transform, up to {problem.top_frequency:.4g} Hz: the Jacobian "
+            f"of every sample would exceed jacobian_budget ({settings.jacobian_budget:g} MB)"
+        )
     if not friction:
         notes.append(
             f"seal Coulomb friction not fitted (kept at {params.seal_coulomb_friction:g} N): "
