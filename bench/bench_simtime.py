@@ -4,8 +4,9 @@ Each run is actuator_node at 1 kHz as the clock (clock.publish) with recorder_no
 use_sim_time recording stage_displacements and applied_voltage, both processes, for
 ``--seconds`` of simulated time (started paused, then ~/run_to): the wall time from the
 call until /clock reaches the end, and the bag's message count against every sample
-(nothing lost). Printed: simulated seconds per wall second, and the ratio to the real-time
-run (real_time_factor 1) of the same invocation.
+(nothing lost: the clock follows the recorder's ~/recorded_until). Printed: simulated
+seconds per wall second, and the ratio to the real-time run (real_time_factor 1) of the same
+invocation.
 
 - real time: real_time_factor 1 (the baseline);
 - free-running: real_time_factor 0, the paper's model, then the realistic preset;
@@ -128,6 +129,8 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: bool = Fa
         f"clock.start_subscribers:={SUBSCRIPTIONS + (2 if lockstep else 0)}",
         "-p",
         "realtime_priority:=0",
+        "-p",  # never more than 0.1 s ahead of the recorder: nothing lost at any load
+        "clock.followers:=[/recorder_node/recorded_until]",
     ]
     if preset:
         args = ["--params-file", str(config_path("actuator_realistic.yaml")), *args]

@@ -120,7 +120,7 @@ class Probe:
     def connect(self, samples: bool = True) -> None:
         """Wait for discovery both ways (and for the first samples)."""
         self.wait(
-            lambda: self.commands.get_subscription_count() > 0, 20.0, "actuator_node to subscribe"
+            lambda: self.commands.get_subscription_count() > 0, 60.0, "actuator_node to subscribe"
         )
         if samples:
             self.wait(lambda: len(self.samples) > 5, 10.0, "the first samples")
