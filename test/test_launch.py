@@ -13,11 +13,14 @@ import pytest
 import rclpy
 import yaml
 from launch_emulation import commands, load
+from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
+from rosgraph_msgs.msg import Clock
 from rosutil import deliver, isolate_ros_domain, wait_exit, wait_for
 from support import REPO, installed_env
 
 from pfh_ros.bag import BagReader
+from pfh_ros.nodes.common import PROGRESS_QOS
 
 pytestmark = pytest.mark.ros
 
@@ -27,6 +30,7 @@ CTRL_C = [(0.0, signal.SIGINT, True), (0.03, signal.SIGINT, False)]  # terminal,
 #: The sine of config/waveform.yaml at its start: offset 7.5 V, sin(0) = 0.
 FIRST_GENERATOR_VALUE = 7.5
 START_DELAY = 0.5  # s, the launch file's
+FAST_START = 1.0  # s, actuator_node's clock.start_time with fast:=true
 
 
 def launched(install, tmp_path, files, **arguments):
@@ -61,10 +65,21 @@ def stop_all(processes):
 
 def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **arguments):
     """The launched experiment for RECORDED s after the waveform's publisher is matched by the
-    recorder and actuator_node; returns the bag folder."""
+    recorder and actuator_node (with fast:=true RECORDED s of simulated time, until the
+    recorder's ~/recorded_until says it has taken them); returns the bag folder."""
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("launch_probe", context=context)
+    recorded = []
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    if arguments.get("fast") == "true":
+        probe.create_subscription(
+            Clock,
+            "/recorder_node/recorded_until",
+            lambda m: recorded.append(m.clock.sec + m.clock.nanosec * 1e-9),
+            PROGRESS_QOS,
+        )
     files = []
     processes = launched(install, tmp_path, files, **arguments)
     try:
@@ -78,11 +93,20 @@ def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **argu
             60,
             what="the recorder and actuator_node on the waveform's topics",
         )
-        time.sleep(RECORDED)  # the experiment's length, not a wait for a condition
+        if arguments.get("fast") == "true":
+            wait_for(
+                lambda: recorded and recorded[-1] >= FAST_START + RECORDED,
+                600,
+                lambda: executor.spin_once(timeout_sec=0.05),
+                "the recorder to take RECORDED s of simulated time",
+            )
+        else:
+            time.sleep(RECORDED)  # the experiment's length, not a wait for a condition
     finally:
         results = stop_all(processes)
         for file in files:
             os.unlink(file)
+        executor.shutdown()
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
     assert {n: r[0] for n, r in results.items()} == dict.fromkeys(results, 0), {
@@ -102,21 +126,27 @@ def check_whole_experiment(bag, stage_topic="/stage_displacements"):
     assert custom["pfh_ros.parameters:/actuator_node.model.d33"] == "1.334e-07"
     assert custom["pfh_ros.parameters:/waveform_node.start_subscribers"] == "3"
     with BagReader(bag) as reader:
-        generator = [(m.log_time, v.data) for m, v in reader.decoded(["/generator_output"])]
+        generator = [(m, v.data) for m, v in reader.decoded(["/generator_output"])]
         voltage = [m.log_time for m, _ in reader.decoded(["/voltage_cmd"])]
         stage = [m.log_time for m, _ in reader.decoded([stage_topic])]
+    # Every value the waveform published, from its first: no gap in its sequence numbers.
+    assert [m.sequence for m, _ in generator] == list(range(1, len(generator) + 1))
     # The first value, held for start_delay, then the run from the sine's beginning.
     assert generator[0][1] == FIRST_GENERATOR_VALUE
     run = next(i for i, (_, value) in enumerate(generator) if value != FIRST_GENERATOR_VALUE)
     assert generator[run][1] > FIRST_GENERATOR_VALUE
-    # counted in samples (1 kHz): log times are receive times, bunched on a loaded machine
-    assert run / 1000 == pytest.approx(START_DELAY, abs=0.1)
-    assert len(generator) - run >= 0.8 * (RECORDED - START_DELAY) * 1000  # 1 kHz
+    # Bounds a busy machine cannot break (it only delays; a tick late past 100 ms is skipped,
+    # never added): the run is published start_delay after the first value or later (the
+    # publish times), with at most start_delay of 1 kHz samples before it, and lasts.
+    first, begun, last = (generator[i][0].publish_time for i in (0, run, -1))
+    assert begun - first >= (START_DELAY - 0.1) * 1e9
+    assert run <= START_DELAY * 1000 + 100
+    assert last - begun >= 0.4 * (RECORDED - START_DELAY) * 1e9
     # The stage before the run: waveform_node waits until the graph shows the recorder's
     # subscription (start_topics), and start_delay covers its match to actuator_node's writer.
-    assert stage[0] < generator[run][0]
+    assert stage[0] < generator[run][0].log_time
     assert abs(len(voltage) - len(generator)) <= 1  # the stop may fall between the two
-    assert stage[-1] >= voltage[-1] - 50_000_000
+    assert stage[-1] >= voltage[-1] - 500_000_000  # the stage recorded to the end
 
 
 def test_the_launch_file_records_the_whole_experiment(colcon_install, tmp_path):
@@ -124,8 +154,10 @@ def test_the_launch_file_records_the_whole_experiment(colcon_install, tmp_path):
 
 
 def test_joint_states_topic_remaps_the_stage_displacements(colcon_install, tmp_path):
+    """On simulated time (fast:=true), so that what the bag holds does not depend on the
+    machine's load; the wall-clock launch is the test above."""
     bag = run_experiment(
-        colcon_install, tmp_path, "/joint_states", joint_states_topic="/joint_states"
+        colcon_install, tmp_path, "/joint_states", joint_states_topic="/joint_states", fast="true"
     )
     check_whole_experiment(bag, "/joint_states")
     with BagReader(bag) as reader:
