@@ -296,12 +296,25 @@ class BagWriter:
             self._check_space()
 
     def flush(self) -> None:
-        """Close the open chunk and push the file to the OS (and the disk, with ``fsync``)."""
+        """Close the open chunk and push the file to the OS (and the disk, with ``fsync``):
+        the sync outside the lock, on a duplicate descriptor, so that writes go on meanwhile."""
         with self._lock:
-            if self._unflushed and self._error is None and not self._closed and not self._full:
-                self._guard(self._flush_file)
-                self._check_space()
-                self._grow_reserve()
+            if not self._unflushed or self._error or self._closed or self._full:
+                return
+            self._guard(self._flush_file, False)
+            self._check_space()
+            self._grow_reserve()
+            if not self.options.fsync or self._stream.full is not None:
+                return
+            path, descriptor = self.files[-1], os.dup(self._stream.fileno())
+        try:
+            os.fsync(descriptor)
+        except OSError as error:
+            with self._lock:
+                self._error = self._error or _os_error("write", path, error)
+            raise self._error from None
+        finally:
+            os.close(descriptor)
 
     def close(self) -> None:
         """Finish the last file (summary, indexes, ``rosbag2`` record) and write
@@ -451,11 +464,12 @@ class BagWriter:
             },
         )
 
-    def _flush_file(self) -> None:
-        """Close the open chunk and push it to the OS (and the disk, with ``fsync``)."""
+    def _flush_file(self, sync: bool = True) -> None:
+        """Close the open chunk and push it to the OS (and, ``sync`` with ``fsync``, to the
+        disk)."""
         self._mcap.flush()
         self._chunks += 1
-        if self.options.fsync and self._stream.full is None:
+        if sync and self.options.fsync and self._stream.full is None:
             os.fsync(self._stream.fileno())
         self._unflushed = False
 
