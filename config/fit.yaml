@@ -20,6 +20,7 @@ sampling_tolerance: 0.25            # fraction of the step by which a sample may
 tolerance: 1.0e-8                   # its xtol, ftol and gtol
 max_evaluations: 60                 # function evaluations per pass
 diff_step: 1.0e-6                   # relative step of the finite-difference Jacobian
+interval_step: 1.0e-3               # relative step of the central differences the intervals take (across the friction's stick-slip switches)
 # MB: the Jacobian (8 bytes x samples x stages x quantities fitted) is held within this; a
 # recording whose Jacobian would be larger is fitted on the lowest frequencies of its residual
 # that fit (docs/fit.md, section 4): 60 s at 1 kHz of three stages needs 19 MB.

@@ -237,21 +237,29 @@ class Problem:
         self._cache = (key, r)
         return r
 
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
+    def _moved(self, x: np.ndarray, i: int, h: float) -> np.ndarray:
+        step = x.copy()
+        step[i] += h
+        return self._rows((self.prediction(step) - self.samples.measured) * self.weight)
+
+    def jacobian(self, x: np.ndarray, central: float | None = None) -> np.ndarray:
         """Forward differences for the model's quantities (one simulation each, stepped away
-        from a bound), exact columns for the offsets (one per stage)."""
+        from a bound), or with ``central`` central differences of that relative step (two
+        each, within the bounds); exact columns for the offsets (one per stage)."""
         r0 = self.residual(x)
         low, high = self.bounds
         n, stages = len(self.free), self.offsets
         jac = np.zeros((r0.size, n + stages))
         for i in range(n):
+            if central is not None:
+                h = central * max(abs(x[i]), 1.0)
+                down, up = max(x[i] - h, low[i]) - x[i], min(x[i] + h, high[i]) - x[i]
+                jac[:, i] = (self._moved(x, i, up) - self._moved(x, i, down)) / (up - down)
+                continue
             h = self.settings.diff_step * max(abs(x[i]), 1.0)
             if x[i] + h > high[i]:
                 h = -h
-            step = x.copy()
-            step[i] += h
-            r = self._rows((self.prediction(step) - self.samples.measured) * self.weight)
-            jac[:, i] = (r - r0) / h
+            jac[:, i] = (self._moved(x, i, h) - r0) / h
         rows = self.samples.measured.shape[0]
         for j in range(stages):
             column = np.zeros((self.rows, stages))

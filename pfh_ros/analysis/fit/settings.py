@@ -37,6 +37,7 @@ class FitSettings(Settings):
     tolerance: float = param("least_squares xtol, ftol and gtol", **_POSITIVE)
     max_evaluations: int = param("function evaluations per pass", minimum=2)
     diff_step: float = param("relative finite-difference step", **_POSITIVE)
+    interval_step: float = param("relative central-difference step of the intervals", **_POSITIVE)
     jacobian_budget: float = param(
         "largest Jacobian; a longer recording is fitted on its low band", "MB", **_POSITIVE
     )

@@ -28,23 +28,25 @@ def _unit(name: str) -> str:
     return spec.unit if spec else ""
 
 
-def _weighted(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, np.ndarray]:
+def _weighted(problem: Problem, fun: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The Jacobian and the residual ``(N, S)`` with each stage divided by its own scatter."""
     rows, stages = problem.rows, problem.offsets
-    residual = result.fun.reshape(rows, stages)
+    residual = fun.reshape(rows, stages)
     scatter = np.sqrt(np.mean(residual**2, axis=0))
     scatter = np.where(scatter > 0, scatter, 1.0)
-    jac = (result.jac.reshape(rows, stages, -1) / scatter[None, :, None]).reshape(
-        rows * stages, -1
-    )
+    jac = (jac.reshape(rows, stages, -1) / scatter[None, :, None]).reshape(rows * stages, -1)
     return jac, residual / scatter
 
 
 def _covariance(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, int]:
     """Covariance of the scaled vector, each stage weighted by its own scatter, summed over
     blocks of the residual's correlation (:func:`~.diagnosis.block_covariance`), and its
-    degrees of freedom."""
-    jac, residual = _weighted(problem, result)
+    degrees of freedom. The Jacobian is taken afresh by central differences of
+    ``interval_step``: the solver's forward differences of ``diff_step`` can cross one of the
+    friction's stick-slip switches, a jump that reads as a steep slope (an interval a hundred
+    times too narrow)."""
+    jac = problem.jacobian(result.x, problem.settings.interval_step)
+    jac, residual = _weighted(problem, result.fun, jac)
     return diagnosis.block_covariance(jac, residual, diagnosis.block_length(residual))
 
 
