@@ -29,8 +29,10 @@ seal friction. Printed:
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
+import multiprocessing
 import os
 import resource
 import subprocess
@@ -82,34 +84,85 @@ def cpu_seconds() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
+def _matrix_case(seed: int) -> dict:
+    import fit_matrix
+
+    wall, cpu = time.perf_counter(), time.process_time()
+    r = fit_matrix.run(fit_matrix.case(seed), fitting.FitSettings.load().replace(workers=1))
+    r["wall_s"], r["cpu_s"] = time.perf_counter() - wall, time.process_time() - cpu
+    return r
+
+
 def matrix(count: int) -> dict:
-    """The first ``count`` cases of test/fit_matrix.py, each fitted as pfh-fit does (the
-    search on its workers): hits, flagged misses, coverage and the time per recording."""
+    """The first ``count`` cases of test/fit_matrix.py, each fitted from the default start as
+    pfh-fit does, two at a time (each on one process, as test_fit_matrix.py runs them): hits,
+    flagged misses, false alarms, coverage and the time per recording."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
     import fit_matrix
 
-    settings = fitting.FitSettings.load()
-    results = []
-    for seed in range(count):
-        wall = time.perf_counter()
-        r = fit_matrix.run(fit_matrix.case(seed), settings)
-        r["wall_s"] = time.perf_counter() - wall
-        results.append(r)
-        print(
-            f"case {seed:2d} {r['excitation']:<15} {'coloured' if r['coloured'] else 'white':<9}"
-            f"friction {'on ' if r['friction'] else 'off'}  verdict {r['verdict']:<11}"
-            f"misses {','.join(r['misses']) or '-':<30} {r['wall_s']:.1f} s",
-            flush=True,
-        )
+    context = multiprocessing.get_context("fork")
+    wall = time.perf_counter()
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=context) as pool:
+        results = []
+        for r in pool.map(_matrix_case, range(count)):
+            results.append(r)
+            print(
+                f"case {r['case']:2d} {r['excitation']:<15} "
+                f"{'coloured' if r['coloured'] else 'white':<9}"
+                f"friction {'on ' if r['friction'] else 'off'}  verdict {r['verdict']:<11}"
+                f"misses {','.join(r['misses']) or '-':<30} {r['wall_s']:.1f} s wall, "
+                f"{r['cpu_s']:.1f} s CPU",
+                flush=True,
+            )
+    wall = time.perf_counter() - wall
     pairs = [ok for r in results for _, ok, _ in r["covered"]]
     return {
         "cases": count,
         "hits": sum(not r["misses"] for r in results),
+        "misses": {r["case"]: r["misses"] for r in results if r["misses"]},
         "unflagged_misses": sum(bool(r["misses"]) and r["verdict"] == "ok" for r in results),
+        "false_alarms": sum(not r["misses"] and r["verdict"] != "ok" for r in results),
         "coverage": sum(pairs) / max(len(pairs), 1),
+        "pairs": len(pairs),
+        "wall_s": wall,
         "wall_s_per_recording": sum(r["wall_s"] for r in results) / max(count, 1),
-        "seconds_per_recording": fit_matrix.excitation("identification", 0).size / RATE,
+        "cpu_s_per_recording": sum(r["cpu_s"] for r in results) / max(count, 1),
+        "seconds_per_recording": fit_matrix.excitation("identification", 0).size / fit_matrix.RATE,
     }
+
+
+def rss_child(samples: int, budget: float) -> None:
+    """In a fresh process: fit ``samples`` samples of the identification drive repeated
+    (the realistic preset without the seal's friction, the linear model, one start, a few
+    evaluations: the peak comes with the first Jacobian) and print, as JSON, the samples' own
+    size, the RSS before the fit and the peak RSS."""
+    true = load_params(config_path("actuator_realistic.yaml")).replace(seal_coulomb_friction=0.0)
+    voltage = np.resize(identification_drive(IdentifySettings.load()), samples)
+    s = fitting.Samples(
+        voltage, np.arange(samples), np.zeros((samples, 3)), ("psa", "apa", "pha"), 1e-3, "rss"
+    )
+    s.measured = fitting.predict(true, s, "zoh")
+    s.measured += np.random.default_rng(0).normal(size=s.measured.shape) * NOISE
+    with open("/proc/self/statm") as f:  # the resident set now (pages), not its peak so far
+        before = int(f.read().split()[1]) * resource.getpagesize()
+    settings = fitting.FitSettings.load().replace(
+        starts=1, workers=1, max_evaluations=3, jacobian_budget=budget
+    )
+    fitting.fit(s, true.replace(d33=0.9 * true.d33), "linear", settings)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    size = voltage.nbytes + s.index.nbytes + s.measured.nbytes
+    print(json.dumps({"samples_bytes": size, "before_bytes": before, "peak_bytes": peak}))
+
+
+def rss(samples: int, budget: float) -> dict:
+    """:func:`rss_child` in a subprocess."""
+    out = subprocess.run(
+        [sys.executable, __file__, "--rss-child", str(samples), str(budget)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def python_simulation_seconds(seconds: float) -> float:
@@ -141,7 +194,14 @@ def main() -> None:
     parser.add_argument(
         "--matrix", type=int, default=24, metavar="N", help="matrix cases to fit (0: none)"
     )
+    parser.add_argument(
+        "--rss", type=int, default=10**6, metavar="N", help="samples of the memory fit (0: none)"
+    )
+    parser.add_argument("--rss-child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.rss_child:
+        rss_child(int(args.rss_child[0]), float(args.rss_child[1]))
+        return
     settings = fitting.FitSettings.load()
     true = load_params(config_path("actuator_realistic.yaml"))
     drive = identification_drive(IdentifySettings.load())[: int(60 * RATE)]
@@ -201,14 +261,29 @@ def main() -> None:
         f"workers 1: {single_wall:.1f} s wall, {single_cpu:.1f} s CPU): "
         f"{wall / single_wall:.2f} (wall), {cpu / single_cpu:.2f} (CPU)"
     )
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min)")
+    memory = {}
+    if args.rss:
+        for name, budget in (("budget", settings.jacobian_budget), ("every sample", 1e9)):
+            m = rss(args.rss, budget)
+            memory[name] = m
+            grew = m["peak_bytes"] - m["before_bytes"]
+            print(
+                f"memory, {args.rss} samples ({m['samples_bytes'] / 1e6:.0f} MB of samples), "
+                f"Jacobian of {name}: peak RSS {m['peak_bytes'] / 1e6:.0f} MB, the fit's "
+                f"{grew / 1e6:.0f} MB = {grew / m['samples_bytes']:.1f} times the samples"
+            )
     figures = matrix(args.matrix) if args.matrix else None
     if figures:
         print(
-            f"matrix: {figures['hits']} of {figures['cases']} within the tolerances, "
-            f"{figures['unflagged_misses']} misses with verdict ok, coverage of the 95 % "
-            f"intervals {100 * figures['coverage']:.1f} %, "
-            f"{figures['wall_s_per_recording']:.1f} s wall per recording of "
-            f"{figures['seconds_per_recording']:g} s"
+            f"matrix: {figures['hits']} of {figures['cases']} within the tolerances "
+            f"(misses {figures['misses'] or 'none'}), {figures['unflagged_misses']} misses "
+            f"with verdict ok, {figures['false_alarms']} false alarms; coverage of the 95 % "
+            f"intervals {100 * figures['coverage']:.1f} % of {figures['pairs']} pairs; "
+            f"{figures['wall_s']:.0f} s wall on two processes, per recording of "
+            f"{figures['seconds_per_recording']:g} s {figures['wall_s_per_recording']:.1f} s "
+            f"wall, {figures['cpu_s_per_recording']:.1f} s CPU; load average "
+            f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}"
         )
     if args.json:
         print(
@@ -217,6 +292,7 @@ def main() -> None:
                     "single_start_wall_s": single_wall,
                     "single_start_cpu_s": single_cpu,
                     "matrix": figures,
+                    "memory": memory,
                     "within_2_percent": {k: bool(v) for k, v in within.items()},
                     "holdout_percent_of_stroke": {
                         m: {s: r[3][s]["percent_of_stroke"] for s in samples.stages}
