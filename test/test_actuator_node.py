@@ -31,8 +31,10 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from support import installed_env
 
+from pfh_ros.cdr import clock_ns
 from pfh_ros.model.linear import ActuatorModel
 from pfh_ros.model.params import load_params
+from pfh_ros.nodes.common import NotSpun, drain
 
 pytestmark = pytest.mark.ros
 
@@ -299,16 +301,36 @@ def test_with_a_non_ideal_effect_the_step_response_is_the_non_ideal_core(actuato
 
 
 def test_stamps_follow_the_clock_on_the_sample_grid(actuator, probe):
+    """The stamps on the 1 ms grid, and the model's time keeps up with the clock: measured on
+    the node's own publish times (the source timestamps, not when this test got round to a
+    sample, which a busy machine delays)."""
+    # (header stamp, source timestamp) of each sample; the stamp is its first field, as the
+    # time of a rosgraph_msgs/Clock is
+    published: list[tuple[int, int]] = []
+    raw = probe.node.create_subscription(
+        JointState,
+        "stage_displacements",
+        lambda _: None,
+        RELIABLE,
+        callback_group=NotSpun(),
+        raw=True,
+    )
     actuator()
     probe.connect()
-    window = probe.more(1500)
-    stamps = np.array([s.stamp_ns for s in window])
+
+    def take() -> bool:
+        drain(raw, lambda data, info: published.append((clock_ns(data), info["source_timestamp"])))
+        return len(published) >= 1500
+
+    probe.wait(take, what="1500 samples")
+    window = published[:1500]
+    stamps = np.array([stamp for stamp, _ in window])
     assert np.all(np.diff(stamps) % 10**6 == 0) and np.all(np.diff(stamps) > 0)
     # after N seconds of clock time the model has advanced N seconds: the delay from a
-    # sample's instant to its arrival here does not grow. The least delay of the first and of
+    # sample's instant to its publication does not grow. The least delay of the first and of
     # the last 300 samples (0.3 s each, 0.9 s apart at least): a busy machine delays some
     # samples, not every one of 300 in a row, and a drift of 2.2 % or more still fails.
-    delay = np.array([s.received_ns - s.stamp_ns for s in window]) / 1e9
+    delay = np.array([source - stamp for stamp, source in window]) / 1e9
     assert delay.min() >= 0
     assert abs(delay[-300:].min() - delay[:300].min()) < 0.02
 
