@@ -8,6 +8,7 @@ import random
 
 import pytest
 
+from pfh_ros.cli.experiment import FAST_START, fast_samples
 from pfh_ros.config import ConfigError
 from pfh_ros.device import Device
 from pfh_ros.device_settings import actuator_parameters
@@ -311,3 +312,21 @@ def test_a_message_is_held_until_a_later_clock_and_the_first_clock_times_the_ear
     assert stamper.release() == [(1000, "a")]
     assert stamper.flush() == [(2000, "b")]
     assert SimStamper().flush() == []
+
+
+@pytest.mark.parametrize(
+    ("duration", "rate"),
+    [(2.0, 1000.0), (0.5005, 1000.0), (0.3, 1000.0), (1.0, 7.0), (0.1, 3000.0)],
+)
+def test_a_fast_experiment_expects_the_samples_run_to_gives(duration, rate):
+    # pfh-experiment --fast waits for that many messages per topic: the first sample and the
+    # steps that ~/run_to takes from the start to the end (0.5005 s at 1 kHz once hung it).
+    pacer = Pacer(settings(clock__start_paused=True), rate)
+    pacer.start()
+    start_ns = round(FAST_START * 1e9)
+
+    def stamp(i: int) -> int:
+        return start_ns + round(i * 1e9 / rate)
+
+    steps = pacer.run_to(round((FAST_START + duration) * 1e9), stamp)
+    assert fast_samples(duration, rate) == steps + 1

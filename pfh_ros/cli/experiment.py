@@ -292,6 +292,12 @@ def _run_live(
     nodes.spin_until(executor, lambda: False, time.monotonic() + settings.duration)
 
 
+def fast_samples(duration: float, rate_hz: float) -> int:
+    """The samples a --fast run of ``duration`` publishes on each topic: the first at the
+    start, then one a period up to the first at or after the end (where ~/run_to stops)."""
+    return math.ceil(duration * rate_hz - 1e-6) + 1
+
+
 def _run_fast(
     probe: Node,
     executor: SingleThreadedExecutor,
@@ -300,12 +306,12 @@ def _run_fast(
     settings: ExperimentSettings,
     expected: int,
 ) -> None:
-    """--fast: run actuator_node's clock to the end (~/run_to), wait until it stands there
-    with the last sample answered (its diagnostics say so), then until the recorder has the
-    ``expected`` messages (its diagnostics)."""
+    """--fast: run actuator_node's clock to the end (~/run_to), wait until it stands there (at
+    the first sample at or after it) with the last sample answered (its diagnostics say so),
+    then until the recorder has the ``expected`` messages (its diagnostics)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    end = f"{FAST_START + settings.duration:.6f}"
+    end = FAST_START + settings.duration
     state: dict[str, str] = {}
     recorder: dict[str, str] = {}
 
@@ -326,7 +332,10 @@ def _run_fast(
     )
     nodes.spin_until(
         executor,
-        lambda: state.get("clock_state") == "paused" and state.get("simulated_time_s") == end,
+        lambda: (
+            state.get("clock_state") == "paused"
+            and float(state.get("simulated_time_s", "-inf")) >= end - 1e-6
+        ),
         math.inf,
     )
     if not nodes.spin_until(
@@ -445,7 +454,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         if args.fast:
             rate = node_parameters("actuator.yaml", args.actuator_params, ACTUATOR_NODE)
-            samples = round(settings.duration * rate.values["rate_hz"]) + 1
+            samples = fast_samples(settings.duration, rate.values["rate_hz"])
             _run_fast(probe, executor, deadline, nodes, settings, len(topics) * samples)
         else:
             _run_live(probe, executor, deadline, nodes, settings)
