@@ -183,3 +183,20 @@ def test_tracking_begins_where_the_reference_first_moves(tmp_path, write_recordi
     assert report["samples"] == n - hold
     assert report["range_m"] == pytest.approx(np.ptp(sine), rel=1e-9)
     assert report["max_error_m"] == pytest.approx(np.abs(sine).max(), rel=1e-9)
+
+
+@pytest.mark.parametrize("hold", [1, 2])
+def test_one_held_sample_before_the_step_to_the_first_target_is_not_tracked(
+    tmp_path, write_recording, hold
+):
+    """The recorder caught one sample (or two) of the servo's hold at rest before the step to
+    an 8 mm pp sine about 5.05 mm: the range is the sine's 8 mm, not the 9.05 mm from 0 m
+    (pfh-experiment --servo under load)."""
+    n = 2000
+    t = np.arange(n) / RATE
+    reference = 5.05e-3 + 4e-3 * np.sin(2 * np.pi * t)
+    reference[:hold] = 0.0
+    write_recording(tmp_path / "late", np.zeros(n), np.zeros((n, 3)), reference=reference)
+    report = json.loads(pfh_analyze(tmp_path / "late", "--json").stdout)["tracking"]
+    assert report["samples"] == n - hold
+    assert report["range_m"] == pytest.approx(np.ptp(reference[hold:]), rel=1e-9)

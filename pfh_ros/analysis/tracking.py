@@ -63,12 +63,27 @@ class Tracked:
         return self.reference - self.position
 
 
+def _first_target(wanted: np.ndarray) -> int:
+    """Where the tracking begins: the recording may begin before the first target, the
+    reference then holding the position the servo started from, for two samples or more, or
+    for one sample left by a step (a jump of ten times the next change or more) to the first
+    target. The tracking begins with the first move; else with the first sample."""
+    moved = np.flatnonzero(wanted != wanted[0])
+    if not moved.size:
+        return 0
+    first = int(moved[0])
+    if first > 1:
+        return first
+    steps = np.abs(np.diff(wanted[:3]))
+    return 1 if steps.size == 2 and steps[0] > 10 * steps[1] else 0
+
+
 def read_tracking(
     path: str | Path, reference_topic: str, displacements_topic: str
 ) -> Tracked | None:
     """The tracking signals of the bag at ``path``, from the reference's first move on where
-    it began held (a recording that began before the first target: two or more samples of the
-    start position); None when it has no ``reference_topic``.
+    it began held (a recording that began before the first target); None when it has no
+    ``reference_topic``.
 
     :raises BagError: for a reference of another type or joint, or no shared stamps."""
     with BagReader(path) as reader:
@@ -104,10 +119,7 @@ def read_tracking(
         raise BagError(f"{path}: {displacements_topic} has no joint {joint!r}")
     i = names.index(name)
     wanted = np.array([reference[s] for s in shared])
-    # The recording may begin before the first target: the reference then holds the position
-    # the servo started from, for two samples or more. The tracking begins with its first move.
-    moved = np.flatnonzero(wanted != wanted[0])
-    first = int(moved[0]) if moved.size and moved[0] > 1 else 0
+    first = _first_target(wanted)
     shared = shared[first:]
     stamps = np.asarray(shared, dtype=np.int64)
     return Tracked(
