@@ -173,8 +173,8 @@ def fit(
             result, tried = search.search(
                 problem, settings.starts, settings.workers, settings.seed
             )
-        evaluations += problem.evaluations
         cov, dof = _covariance(problem, result)
+        evaluations += problem.evaluations  # the intervals' central differences included
         t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, dof))
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         loose = []
