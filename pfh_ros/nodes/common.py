@@ -263,7 +263,9 @@ class Receiver:
     takes some, else sleeps ``poll_period``, doubling up to ``idle_poll_period`` while nothing
     arrives. An executor hands over one message per wake-up and falls behind at 10 kHz; this
     takes every queue empty per pass. With ``last_take``, :meth:`stop` lets the thread take
-    once more what arrived while it slept. A :class:`SubscriptionClosed` ends the thread."""
+    once more what arrived while it slept. A :class:`SubscriptionClosed` ends the thread; any
+    other error is logged to ``logger`` and asks for the node's shutdown (a node that no longer
+    receives must not look as if it did; a recorder then finishes its bag)."""
 
     def __init__(
         self,
@@ -271,9 +273,12 @@ class Receiver:
         take_all: Callable[[], int],
         poll_period: float,
         idle_poll_period: float,
+        logger: Any,
         last_take: bool = False,
     ):
         self.group = NotSpun()
+        self._name = name
+        self._logger = logger
         self._take_all = take_all
         self._periods = poll_period, max(poll_period, idle_poll_period)
         self._last_take = last_take
@@ -303,6 +308,10 @@ class Receiver:
                 self._take_all()
         except SubscriptionClosed:  # shutting down: nothing more to take
             self._stop.set()
+        except Exception as error:  # any failure ends receiving, said once
+            self._stop.set()
+            self._logger.error(f"{self._name}: receiving failed ({error!r}); shutting down")
+            stopping.request(f"{self._name} failed")
 
 
 def message_class(type_name: str) -> type:

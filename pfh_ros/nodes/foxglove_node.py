@@ -228,6 +228,7 @@ class FoxgloveNode(Node):
             self._take_all,
             self.settings.poll_period,
             self.settings.idle_poll_period,
+            self.get_logger(),
         )
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
         self._wake = self.create_guard_condition(self._run_calls)

@@ -180,6 +180,7 @@ class RecorderNode(Node):
             self._take_all,
             self.settings.poll_period,
             self.settings.idle_poll_period,
+            self.get_logger(),
             last_take=True,
         )
         # Under use_sim_time the log times are simulated: the recorder takes /clock itself
