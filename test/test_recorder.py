@@ -139,6 +139,27 @@ def test_a_bag_holds_what_came_while_recording_and_not_paused(recorder, tmp_path
     assert {c.topic for _, c, _ in messages} == {"/voltage_cmd"}
 
 
+def test_parameters_not_answered_when_the_bag_finishes_are_recorded_as_unavailable(
+    recorder, tmp_path
+):
+    """A bag finished before a node answered says so in its custom_data (nothing silently
+    missing), and the diagnostics name the nodes awaited until then."""
+    path = next_bag_path(tmp_path, "bag")
+    recorder.start(path, T0, 100.0, ["/actuator_node", "/waveform_node"], 30.0)
+    assert recorder.report(100.5)[2]["parameters_pending"] == "/actuator_node /waveform_node"
+    recorder.store_parameters("/actuator_node", {"rate_hz": 1000.0})
+    assert recorder.report(101.0)[2]["parameters_pending"] == "/waveform_node"
+    assert recorder.stop()[0]
+    assert recorder.report(102.0)[2]["parameters_pending"] == ""
+    check_bag(path)
+    _, custom = custom_data(path)
+    assert custom[f"{PARAMETERS_RECORD}/actuator_node.rate_hz"] == "1000.0"
+    assert custom[f"{PARAMETERS_RECORD}/waveform_node.unavailable"] == (
+        "the bag was finished before it answered"
+    )
+    assert f"{PARAMETERS_RECORD}/actuator_node.unavailable" not in custom
+
+
 def test_a_write_error_stops_the_bag_with_an_error_and_counting_goes_on(
     recorder, tmp_path, monkeypatch
 ):

@@ -125,15 +125,23 @@ class ParameterCollection:
                 expired.append(request.node)
         return ask, expired
 
-    def answer(self, node: str, values: Mapping[str, Any] | None) -> dict[str, str] | None:
-        """The record to store for ``node``'s answer (``values`` by name; None: no answer),
-        each value as JSON; None if it was stored already."""
+    @property
+    def pending(self) -> list[str]:
+        """The nodes whose parameters are not stored yet."""
+        return [r.node for r in self.requests if not r.done]
+
+    def answer(
+        self, node: str, values: Mapping[str, Any] | None, why: str = ""
+    ) -> dict[str, str] | None:
+        """The record to store for ``node``'s answer (``values`` by name; None: no answer,
+        for the reason ``why``, by default the timeout), each value as JSON; None if it was
+        stored already."""
         request = next(r for r in self.requests if r.node == node)
         if request.done:
             return None
         request.done = True
         if values is None:
-            return {"unavailable": f"no answer within {self.timeout} s"}
+            return {"unavailable": why or f"no answer within {self.timeout} s"}
         return {name: json.dumps(value, default=list) for name, value in values.items()}
 
 
@@ -255,9 +263,15 @@ class Recorder:
         if bag is None:
             return False, "not recording"
         writer = bag.writer
+        unanswered = {
+            node: bag.parameters.answer(node, None, "the bag was finished before it answered")
+            for node in bag.parameters.pending
+        }
         drops = {t.name: t.drops for t in self.topics if t.single_publisher}
         unknown = [t.name for t in self.topics if not t.single_publisher]
         try:
+            for node, record in unanswered.items():
+                writer.add_metadata(PARAMETERS_RECORD + node, record)
             writer.add_metadata(
                 DROPS_RECORD,
                 {
@@ -376,6 +390,7 @@ class Recorder:
             "received": str(sum(t.received for t in self.topics)),
             "dropped": str(drops),
             "messages_per_s": f"{written / elapsed:.1f}" if elapsed > 0 else "0.0",
+            "parameters_pending": " ".join(bag.parameters.pending) if bag else "",
             "topics": " ".join(t.name for t in self.topics),
         }
         values.update({f"dropped {t.name}": str(t.drops) for t in self.topics if t.drops})
