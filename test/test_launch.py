@@ -12,6 +12,7 @@ import time
 import pytest
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from launch_emulation import commands, load
 from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
@@ -66,13 +67,27 @@ def stop_all(processes):
 def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **arguments):
     """The launched experiment for RECORDED s after the waveform's publisher is matched by the
     recorder and actuator_node (with fast:=true RECORDED s of simulated time, until the
-    recorder's ~/recorded_until says it has taken them); returns the bag folder."""
+    recorder's ~/recorded_until says it has taken them), then until the recorder's diagnostics
+    say it has every node's parameters; returns the bag folder."""
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("launch_probe", context=context)
     recorded = []
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(probe)
+    pending = []  # the recorder's diagnostics: the nodes whose parameters it still awaits
+    probe.create_subscription(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda m: pending.extend(
+            kv.value
+            for s in m.status
+            if s.name.endswith("recorder_node: recorder")
+            for kv in s.values
+            if kv.key == "parameters_pending"
+        ),
+        10,
+    )
     if arguments.get("fast") == "true":
         probe.create_subscription(
             Clock,
@@ -102,6 +117,15 @@ def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **argu
             )
         else:
             time.sleep(RECORDED)  # the experiment's length, not a wait for a condition
+        # A run shorter than the parameter requests' round trips (fast:=true above all) ends
+        # before the recorder has stored the nodes' parameters: as a user of the bag would,
+        # stop only once the recorder says it has them.
+        wait_for(
+            lambda: pending and pending[-1] == "",
+            60,
+            lambda: executor.spin_once(timeout_sec=0.05),
+            "the recorder to store the nodes' parameters",
+        )
     finally:
         results = stop_all(processes)
         for file in files:

@@ -8,8 +8,9 @@ paper's, --servo and --identify, on two clocks, wall and --fast. Its node proces
 It does what ``launch/experiment.launch.py`` does on a full ROS 2 install, and then analyses
 the bag: start recorder_node, actuator_node and waveform_node (the generator waiting), wait
 until the recorder subscribes to every topic of the experiment and the actuator publishes,
-start the waveform, record for ``duration``, stop the nodes with SIGINT (the recorder last, so
-that it finishes the bag with everything), then print Table 3 of the recording and write its
+start the waveform, record for ``duration``, wait until the recorder has the other nodes'
+parameters, stop the nodes with SIGINT (the recorder last, so that it finishes the bag with
+everything), then print Table 3 of the recording and write its
 Fig. 2 beside the bag. With ``--identify`` the waveform is the identification drive of
 :mod:`pfh_ros.waveform.identification`, recorded for its length, and the bag is for ``pfh-fit``.
 With ``--live``, foxglove_node runs beside the nodes and the address to open in the Foxglove
@@ -277,6 +278,44 @@ def _trigger(
     return future.result()
 
 
+class Reports:
+    """The latest /diagnostics values of actuator_node and the recorder, as the probe hears
+    them."""
+
+    def __init__(self, probe: Node):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.actuator: dict[str, str] = {}
+        self.recorder: dict[str, str] = {}
+        probe.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            if status.name.endswith("actuator_node: actuator"):
+                self.actuator.update({kv.key: kv.value for kv in status.values})
+            elif status.name.endswith(f"{RECORDER}: recorder"):
+                self.recorder.update({kv.key: kv.value for kv in status.values})
+
+
+def _wait_for_parameters(
+    executor: SingleThreadedExecutor, nodes: Nodes, settings: ExperimentSettings, reports: Reports
+) -> None:
+    """Until the recorder has stored the other nodes' parameters (its diagnostics'
+    ``parameters_pending`` empty): a short run, --fast above all, can end before they
+    answered. Past ``startup_timeout`` the bag records them as unavailable, and a line says so."""
+    pending = reports.recorder.get
+    if not nodes.spin_until(
+        executor,
+        lambda: pending("parameters_pending") == "",
+        time.monotonic() + settings.startup_timeout,
+    ):
+        print(
+            "pfh-experiment: the recorder has no parameters of "
+            f"{pending('parameters_pending', 'the nodes (no diagnostics)')}; the bag says so",
+            file=sys.stderr,
+        )
+
+
 def _run_live(
     probe: Node,
     executor: SingleThreadedExecutor,
@@ -304,25 +343,14 @@ def _run_fast(
     deadline: float,
     nodes: Nodes,
     settings: ExperimentSettings,
+    reports: Reports,
     expected: int,
 ) -> None:
     """--fast: run actuator_node's clock to the end (~/run_to), wait until it stands there (at
     the first sample at or after it) with the last sample answered (its diagnostics say so),
     then until the recorder has the ``expected`` messages (its diagnostics)."""
-    from diagnostic_msgs.msg import DiagnosticArray
-
     end = FAST_START + settings.duration
-    state: dict[str, str] = {}
-    recorder: dict[str, str] = {}
-
-    def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.endswith("actuator_node: actuator"):
-                state.update({kv.key: kv.value for kv in status.values})
-            elif status.name.endswith(f"{RECORDER}: recorder"):
-                recorder.update({kv.key: kv.value for kv in status.values})
-
-    probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    state, recorder = reports.actuator, reports.recorder
     result = _trigger(probe, executor, deadline, nodes, settings, "/actuator_node/run_to")
     if result is None or not result.success:
         raise RuntimeError(f"actuator_node did not run: {result}")
@@ -450,14 +478,16 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
                 node_command("foxglove_node", args.foxglove_params, f"port:={port}"),
             )
             print(f"pfh-experiment: {live_address(host, port)}", file=sys.stderr)
+        reports = Reports(probe)
         deadline = time.monotonic() + settings.startup_timeout
         _wait_until_ready(probe, executor, deadline, nodes, topics)
         if args.fast:
             rate = node_parameters("actuator.yaml", args.actuator_params, ACTUATOR_NODE)
             samples = fast_samples(settings.duration, rate.values["rate_hz"])
-            _run_fast(probe, executor, deadline, nodes, settings, len(topics) * samples)
+            _run_fast(probe, executor, deadline, nodes, settings, reports, len(topics) * samples)
         else:
             _run_live(probe, executor, deadline, nodes, settings)
+        _wait_for_parameters(executor, nodes, settings, reports)
     except Interrupted as exc:
         interrupted = exc.reason
     except BaseException:
