@@ -127,11 +127,13 @@ def test_recorded_fig2_experiment_gives_table3_within_one_percent(tmp_path):
 def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     """pfh-experiment --servo: the position sine of experiment.yaml (8 mm pp at 1 Hz) through
     the servo on the paper's model, recorded; the output stage follows it within 1 % RMS of
-    the range (the switch-on step from rest included)."""
+    the range (the switch-on step from rest included). On simulated time (--fast), so that
+    the samples do not depend on the machine's load: 2 s at 1 kHz, every one recorded."""
     out = subprocess.run(
         [
             str(VENV_BIN / "pfh-experiment"),
             "--servo",
+            "--fast",
             "--duration",
             "2",
             "--output",
@@ -144,13 +146,15 @@ def test_closed_loop_experiment_reports_the_tracking(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)["tracking"]
-    assert report["joint"] == "pha" and report["samples"] > 1500
+    # Samples at 1.000, 1.001, ..., 3.000 s: 2001 on each of the four topics; the tracking
+    # from the first target on, after the sample at rest.
+    assert report["joint"] == "pha" and report["samples"] == 2000
     assert report["range_m"] == pytest.approx(8e-3, rel=0.01)
     assert report["rms_error_percent"] < 1.0
     bags = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (bags[0] / "fig2_tracking.png").exists()
     decoded = check_bag(bags[0])
-    assert decoded.message_count > 1500
+    assert decoded.message_count == 4 * 2001
     # Every recorded node's parameters, though actuator_node answers seconds after the bag
     # began (it reported "no answer within 2.0 s" with the old parameters_timeout).
     assert decoded.custom_data["pfh_ros.parameters:/actuator_node.servo.enabled"] == "true"

@@ -401,9 +401,9 @@ class Drain:
     """Takes every queued message from subscriptions, without an executor (as actuator_node's
     loop does)."""
 
-    def __init__(self, node, topics: dict[str, type]):
+    def __init__(self, node, topics: dict[str, type], depth: int = 1000):
         self.subscriptions = {
-            name: node.create_subscription(kind, name, lambda m: None, 1000)
+            name: node.create_subscription(kind, name, lambda m: None, depth)
             for name, kind in topics.items()
         }
         self.received: list[tuple[str, object]] = []
@@ -471,40 +471,68 @@ def test_the_executable_publishes_the_papers_drive_and_exits_cleanly(context, si
 # --- the paper's Fig. 2, live: waveform_node drives actuator_node -----------------------------
 
 
-def _actuator_node() -> str | None:
-    try:
-        return executable("actuator_node")
-    except FileNotFoundError:
-        return None
+#: The live Fig. 2 on simulated time: actuator_node's clock from FIG2_START to FIG2_END, in
+#: lockstep with waveform_node (one voltage_cmd a sample), as ``pfh-experiment --fast`` runs it
+#: (docs/simtime.md); two periods and a bit, the same on a quiet machine as on a busy one.
+FIG2_START, FIG2_END, FIG2_SAMPLES = 1.0, 3.2, 2201
 
 
-@pytest.mark.skipif(
-    _actuator_node() is None,
-    reason="the actuator_node executable is not installed "
-    "(actuator_node not merged into this branch yet)",
-)
 def test_fig2_live_with_actuator_node_gives_table3(context):
     probe = rclpy.create_node("fig2_probe", context=context)
-    drain = Drain(probe, {"voltage_cmd": Float64, "stage_displacements": JointState})
-    actuator = start([_actuator_node()])
-    waveform = start([executable("waveform_node")])
+    # deep enough for the whole run: the clock does not wait for this probe
+    drain = Drain(
+        probe, {"voltage_cmd": Float64, "stage_displacements": JointState}, FIG2_SAMPLES + 100
+    )
+    run_to = probe.create_client(Trigger, "/actuator_node/run_to")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    actuator = start(
+        [
+            executable("actuator_node"),
+            "--ros-args",
+            *(
+                arg
+                for value in (
+                    "realtime_priority:=0",
+                    "clock.publish:=true",
+                    "clock.real_time_factor:=0.0",
+                    f"clock.start_time:={FIG2_START!r}",
+                    "clock.start_paused:=true",
+                    # the probe's stage_displacements and waveform_node's (rclpy's) /clock
+                    "clock.start_subscribers:=2",
+                    f"clock.run_until:={FIG2_END!r}",
+                    "lockstep.enabled:=true",
+                    "lockstep.topics:=[voltage_cmd]",
+                )
+                for arg in ("-p", value)
+            ),
+        ]
+    )
+    # its first message waits for actuator_node's and the probe's voltage_cmd subscriptions
+    waveform = start(
+        [
+            executable("waveform_node"),
+            "--ros-args",
+            *("-p", "use_sim_time:=true", "-p", "start_subscribers:=2"),
+        ]
+    )
     try:
+        wait_for(run_to.service_is_ready, 60.0, lambda: executor.spin_once(timeout_sec=0.05))
+        future = run_to.call_async(Trigger.Request())
+        wait_for(future.done, 60.0, lambda: executor.spin_once(timeout_sec=0.05))
+        assert future.result().success, future.result().message
         wait_for(
-            lambda: drain() or (drain.count("voltage_cmd") and drain.count("stage_displacements")),
-            30.0,
-            what="voltage_cmd and stage_displacements",
-        )
-        drain.received.clear()
-        # Two periods and a bit of the device's own time (its stamps), however long the wall
-        # clock takes to bring them on a busy machine.
-        wait_for(
-            lambda: drain() or _stamped_span(drain, "stage_displacements") > 2.2,
-            30.0,
-            what="2.2 s of stage_displacements",
+            lambda: drain() or drain.count("stage_displacements") >= FIG2_SAMPLES,
+            120.0,
+            what=f"{FIG2_SAMPLES} samples of stage_displacements",
         )
     finally:
         results = [stop(p) for p in (waveform, actuator)]
+        executor.shutdown()
         probe.destroy_node()
+    stamps = [m.header.stamp for n, m in drain.received if n == "stage_displacements"]
+    assert (stamps[0].sec, stamps[0].nanosec) == (int(FIG2_START), 0)
+    assert _stamped_span(drain, "stage_displacements") == pytest.approx(FIG2_END - FIG2_START)
     # Pair each displacement sample with the latest command received before it.
     voltage, positions, latest = [], [], None
     for name, message in drain.received:
