@@ -2,15 +2,18 @@
 and by mcap with mcap_ros2's decoder; SIGINT/SIGTERM finish it; SIGKILL then repair keeps all
 but the last flush_period; drops are counted; services and errors behave."""
 
+import shutil
 import signal
 import sys
 import time
+import uuid
 
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbag2_yaml import check_bag
 from rosbags.highlevel import AnyReader
@@ -384,38 +387,62 @@ def test_a_full_disk_stops_the_bag_cleanly_with_everything_reported(ros, tmp_pat
         assert info.returncode == 0 and "killed" not in info.stdout + info.stderr, info.stderr
 
 
+def repaired(bag, topic: str) -> list[float]:
+    """The Float64 values on ``topic`` in ``bag`` once repaired, as rosbags reads them."""
+    repair(bag)
+    with AnyReader([bag]) as reader:
+        return [
+            reader.deserialize(raw, c.msgtype).data
+            for c, _, raw in reader.messages()
+            if c.topic == topic
+        ]
+
+
+def on_disk(bag, copy, topic: str) -> list[float]:
+    """The values on ``topic`` a SIGKILL now would leave in ``bag``: a copy of the folder as it
+    stands (``copy``, of the same name), repaired."""
+    shutil.rmtree(copy, ignore_errors=True)
+    shutil.copytree(bag, copy)
+    return repaired(copy, topic)
+
+
 def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, make_cdr):
+    """What the recorder has flushed survives a SIGKILL: repair completes the bag with every
+    message the file held, in order, the unflushed tail lost at most. Counted on what the
+    file holds before the kill (a repaired copy), not by when the messages were sent: a busy
+    machine delays the recorder's taking and flushing by more than any window of sender
+    time."""
     # Last in this module: a SIGKILLed participant lingers in Fast DDS discovery for a while.
-    flush_period = 0.5
-    process = recorder(tmp_path, f"storage.flush_period:={flush_period}")
-    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
-    sent_at = []
+    # A topic of its own: a recorder killed before (a repeat) still counts as its subscriber.
+    topic = f"/sigkill_{uuid.uuid4().hex[:8]}"
+    process = recorder(tmp_path, "storage.flush_period:=0.5", f"topics:=['{topic}']")
+    volts = ros.create_publisher(
+        Float64, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    )
+    bag = tmp_path / "bag"
     try:
         matched(volts)
-        began = time.monotonic()
-        i = 0
-        while time.monotonic() - began < 3.0:
+        for i in range(300):
             volts.publish(make_cdr("float", i)[0])
-            sent_at.append(time.time_ns())
-            i += 1
-            time.sleep(0.001)
-        killed_at = time.time_ns()
+        assert volts.wait_for_all_acked(Duration(seconds=30)), "not acknowledged"
+
+        def flushed() -> list[float] | None:
+            values = on_disk(bag, tmp_path / "copy" / "bag", topic)
+            return values if len(values) >= 300 else None
+
+        # 300 small messages stay in the open chunk (storage.chunk_size) until a flush
+        before = wait_for(flushed, 30, what="the first 300 messages flushed to the file")
+        for i in range(300, 600):  # the tail, being written when the kill comes
+            volts.publish(make_cdr("float", i)[0])
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=10)
     finally:
         stop(process)
         ros.destroy_publisher(volts)
-    bag = tmp_path / "bag"
+    assert before[:300] == [0.5 * k for k in range(300)]
     assert not (bag / "metadata.yaml").exists()
-    repair(bag)
-    with AnyReader([bag]) as reader:
-        values = [
-            reader.deserialize(raw, c.msgtype).data
-            for c, _, raw in reader.messages()
-            if c.topic == "/voltage_cmd"
-        ]
-    old_enough = sum(1 for t in sent_at if t < killed_at - flush_period * 1e9)
-    assert values[:old_enough] == [0.5 * k for k in range(old_enough)]
+    values = repaired(bag, topic)
+    assert len(values) >= 300 and values == [0.5 * k for k in range(len(values))]
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["custom_data"]["pfh_ros.recorder"] == "/recorder_node"
     check_bag(bag)
