@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
@@ -36,11 +37,25 @@ def _installed(name):
 
 def record(folder, nodes, topics, seconds):
     """Start recorder_node and the nodes (waveform_node waiting for ~/start); once the recorder
-    subscribes to every topic, start the waveform, record ``seconds``, stop the nodes, then the
-    recorder (SIGINT each); return the bag folder."""
+    subscribes to every topic, start the waveform, record ``seconds``, and once the recorder's
+    diagnostics say it has the nodes' parameters, stop the nodes, then the recorder (SIGINT
+    each); return the bag folder."""
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("experiment_probe", context=context)
+    pending = []  # the recorder's diagnostics: the nodes whose parameters it still awaits
+    probe.create_subscription(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda m: pending.extend(
+            kv.value
+            for s in m.status
+            if s.name.endswith("recorder_node: recorder")
+            for kv in s.values
+            if kv.key == "parameters_pending"
+        ),
+        10,
+    )
     recorder = start(
         [
             executable("recorder_node"),
@@ -70,9 +85,15 @@ def record(folder, nodes, topics, seconds):
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(probe)
         executor.spin_until_future_complete(future, timeout_sec=30)
-        executor.remove_node(probe)
         assert future.result().success, future.result().message
-        time.sleep(seconds)
+        time.sleep(seconds)  # the experiment's length, not a wait for a condition
+        wait_for(
+            lambda: pending and pending[-1] == "",
+            60,
+            lambda: executor.spin_once(timeout_sec=0.05),
+            "the recorder to store the nodes' parameters",
+        )
+        executor.remove_node(probe)
     finally:
         results = [stop(p) for p in processes] + [stop(recorder)]
         probe.destroy_node()
