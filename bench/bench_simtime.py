@@ -11,11 +11,15 @@ invocation.
 - real time: real_time_factor 1 (the baseline);
 - free-running: real_time_factor 0, the paper's model, then the realistic preset;
 - lockstep: real_time_factor 0 in servo mode, a PID in another process (this file with
-  ``--controller``) answering every stage_displacements sample with a position_cmd; every
-  sample answered (the node's lockstep_answers), none timed out.
+  ``--controller``) answering every stage_displacements sample with a position_cmd, spun by
+  rclpy's SingleThreadedExecutor, then by its EventsExecutor; every sample answered (the
+  node's lockstep_answers), none timed out.
+
+Each process's CPU time over the run is printed too, per sample: the load of other work
+changes it less than the wall time.
 
     .venv/bin/python bench/bench_simtime.py               # 20 s of simulated time per run
-    .venv/bin/python bench/bench_simtime.py --seconds 5
+    .venv/bin/python bench/bench_simtime.py --seconds 5 --lockstep-only
 """
 
 from __future__ import annotations
@@ -42,13 +46,20 @@ START = 1.0  # s, clock.start_time
 SUBSCRIPTIONS = 5
 #: The PID's target for the output stage (m) and its gains (per m of error, per m s, m/s).
 TARGET, KP, KI, KD = 5.0e-3, 0.2, 20.0, 0.0
+#: The lockstep controller's executors (see :func:`controller`).
+CONTROLLERS = ("single", "events")
 
 
-def controller() -> int:
+def controller(executor_name: str) -> int:
     """The lockstep bench's controller: a PID on the output stage's position, its output a
-    position_cmd, one per stage_displacements sample (the README's way, under use_sim_time)."""
+    position_cmd, one per stage_displacements sample (the README's way, under use_sim_time),
+    spun by ``executor_name``: ``single``, rclpy's SingleThreadedExecutor (what ``rclpy.spin``
+    uses), or ``events``, rclpy's EventsExecutor (rclpy.experimental, its loop in C++), by
+    ``spin_once`` in a loop: its ``spin()`` stopped calling back after about 50 samples
+    under use_sim_time here (rclpy 7.1, busy in its C++ loop), ``spin_once`` never did."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
@@ -73,11 +84,14 @@ def controller() -> int:
         command.publish(Float64(data=u))
 
     node.create_subscription(JointState, "stage_displacements", on_sample, reliable)
+    executor = EventsExecutor() if executor_name == "events" else SingleThreadedExecutor()
+    executor.add_node(node)
     try:
         while command.get_subscription_count() == 0:
-            rclpy.spin_once(node, timeout_sec=0.01)
+            executor.spin_once(timeout_sec=0.01)
         print("ready", flush=True)
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -85,8 +99,9 @@ def controller() -> int:
     return 0
 
 
-def run(seconds: float, factor: float, preset: bool = False, lockstep: bool = False) -> dict:
-    """One run; wall seconds, messages recorded against expected, lockstep counts."""
+def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "") -> dict:
+    """One run, in lockstep with the controller on executor ``lockstep`` (``single``,
+    ``events``) if given; wall seconds, messages recorded against expected, lockstep counts."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -137,7 +152,7 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: bool = Fa
     if lockstep:
         args += ["-p", "servo.enabled:=true", "-p", "lockstep.enabled:=true"]
         args += ["-p", "lockstep.topics:=[position_cmd]", "-p", "lockstep.timeout:=5.0"]
-        pid = rosutil.start([sys.executable, __file__, "--controller"])
+        pid = rosutil.start([sys.executable, __file__, "--controller", lockstep])
     actuator = rosutil.start([rosutil.executable("actuator_node"), "--ros-args", *args])
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -214,35 +229,43 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: bool = Fa
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated s per run")
-    parser.add_argument("--controller", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--lockstep-only", action="store_true", help="only the real-time and lockstep runs"
+    )
+    parser.add_argument("--controller", choices=CONTROLLERS, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.controller:
-        return controller()
+        return controller(args.controller)
     rosutil.isolate_ros_domain()
     seconds, load = args.seconds, os.getloadavg()[0]
     baseline = run(min(seconds, 5.0), 1.0)
-    rows = [
-        ("real time (real_time_factor 1)", baseline, ""),
-        ("free-running, paper's model", run(seconds, 0.0), ">= 10"),
-        ("free-running, realistic preset", run(seconds, 0.0, preset=True), ">= 3"),
-        ("lockstep, PID on position_cmd", run(seconds, 0.0, lockstep=True), ">= 2"),
+    rows = [("real time (real_time_factor 1)", baseline, "")]
+    if not args.lockstep_only:
+        rows += [
+            ("free-running, paper's model", run(seconds, 0.0), ">= 10"),
+            ("free-running, realistic preset", run(seconds, 0.0, preset=True), ">= 3"),
+        ]
+    rows += [
+        ("lockstep, PID, SingleThreaded", run(seconds, 0.0, lockstep="single"), ">= 2"),
+        ("lockstep, PID, EventsExecutor", run(seconds, 0.0, lockstep="events"), ">= 2"),
     ]
     print(
         f"{seconds:g} s of simulated time at {RATE:g} Hz per run (the real-time run: "
-        f"{min(seconds, 5.0):g} s); load average {load:.1f} at the start"
+        f"{min(seconds, 5.0):g} s); load average {load:.1f} at the start, "
+        f"{os.getloadavg()[0]:.1f} at the end"
     )
     print(
         f"{'run':32} {'wall s':>7} {'sim s/wall s':>12} {'vs real time':>12} {'goal':>6} "
-        f"{'CPU s: actuator, recorder, controller':>38}  recorded/expected  answers"
+        f"{'CPU ms/sample: actuator, recorder, controller':>46}  recorded/expected  answers"
     )
     for name, r, goal in rows:
         answered = "" if r["answers"] is None else f"{r['answers']}/{r['samples'] - 1}"
         if r["timeouts"] not in (None, "0"):
             answered += f" ({r['timeouts']} time-outs)"
-        cpu = ", ".join(f"{c:.2f}" for c in r["cpu"])
+        cpu = ", ".join(f"{c / r['samples'] * 1e3:.3f}" for c in r["cpu"])
         print(
             f"{name:32} {r['wall']:7.2f} {r['factor']:12.2f} "
-            f"{ratio(r['factor'], baseline['factor']):>12} {goal:>6} {cpu:>38}  "
+            f"{ratio(r['factor'], baseline['factor']):>12} {goal:>6} {cpu:>46}  "
             f"{r['recorded']}/{r['expected']:<10} {answered}"
         )
     return 0
