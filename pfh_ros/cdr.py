@@ -3,13 +3,15 @@
 CDR little endian after a 4-byte encapsulation header, alignment counted from the end of that
 header, as rmw_fastrtps serializes: :class:`JointStateBytes` (sensor_msgs/JointState for fixed
 joint names), :func:`float64_bytes` (std_msgs/Float64) and :func:`clock_bytes`
-(rosgraph_msgs/Clock, read back by :func:`clock_ns`). A layout is built once; each
-message packs its stamp and its doubles into it. Converting a Python message costs several
-times more per publish than this (bench/bench_actuator.py).
+(rosgraph_msgs/Clock, read back by :func:`clock_ns`); :func:`float64_value` reads a
+std_msgs/Float64 (a command taken raw and read so costs a third of one taken as a message).
+A layout is built once; each message packs its stamp and its doubles into it. Converting a
+Python message costs several times more per publish than this (bench/bench_actuator.py).
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Sequence
 
@@ -70,6 +72,14 @@ class JointStateBytes:
 def float64_bytes(value: float) -> bytes:
     """std_msgs/Float64, serialized."""
     return CDR_LE + _DOUBLE.pack(value)
+
+
+def float64_value(data: bytes) -> float:
+    """The value of a serialized std_msgs/Float64, in either byte order (the encapsulation
+    header's odd kinds are little endian); NaN if it is too short to hold one."""
+    if len(data) < len(CDR_LE) + _DOUBLE.size:
+        return math.nan
+    return struct.unpack_from("<d" if data[1] & 1 else ">d", data, len(CDR_LE))[0]
 
 
 def clock_bytes(stamp_ns: int) -> bytes:

@@ -345,6 +345,18 @@ class Pacer:
         )
 
     @property
+    def awaiting(self) -> bool:
+        """Whether the clock, free to step, waits for the answer to the sample published
+        last (lockstep, the controller not lost): until it comes (or times out), only a
+        message, a service call or a new setting lets it step."""
+        return (
+            self._may_step()
+            and self._answer_due()
+            and not self.lost
+            and not self._answer_complete()
+        )
+
+    @property
     def answered(self) -> bool:
         """Whether the sample published last has the answer it needs (True without one)."""
         return not self._answer_due() or self._answer_complete()

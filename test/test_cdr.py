@@ -3,14 +3,16 @@ typesupport): a seeded matrix of joint names, stamps and values."""
 
 from __future__ import annotations
 
+import math
 import random
+import struct
 
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from pfh_ros.cdr import JOINT_FIELDS, JointStateBytes, float64_bytes
+from pfh_ros.cdr import JOINT_FIELDS, JointStateBytes, float64_bytes, float64_value
 
 CASES = 200
 
@@ -61,6 +63,19 @@ def test_a_float64_is_what_rclpy_reads_and_writes():
     for value in (0.0, -0.0, 42.0, 1e-300, -1.5e300, float("inf")):
         assert deserialize_message(float64_bytes(value), Float64).data == value
         assert float64_bytes(value) == serialize_message(Float64(data=value))
+
+
+def test_a_float64_reads_back_what_rclpy_serialized_in_either_byte_order():
+    rng = random.Random(7)
+    values = [0.0, -0.0, 1e-300, -1.5e300, float("inf")]
+    values += [rng.uniform(-200.0, 200.0) for _ in range(50)]
+    for value in values:
+        data = serialize_message(Float64(data=value))
+        assert float64_value(data) == value
+        big_endian = b"\x00\x00\x00\x00" + struct.pack(">d", value)  # CDR_BE, as OMG CDR
+        assert float64_value(big_endian) == value
+    assert math.isnan(float64_value(serialize_message(Float64(data=float("nan")))))
+    assert math.isnan(float64_value(b"\x00\x01\x00\x00\x00"))  # too short: refused as NaN
 
 
 def test_an_unknown_field_is_refused():

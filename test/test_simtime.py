@@ -182,6 +182,38 @@ def test_answer_every_n_samples_waits_only_at_those():
     assert waits == [0, 10, 20, 30, 40]
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_awaiting_says_when_only_an_answer_lets_the_clock_step(seed):
+    """What the node's loop relies on to skip taking commands after a step: while
+    ``awaiting``, no decision within the time-out steps, whatever the wall time; the answer
+    then lets it step. Seeded sequences of steps, answers, pauses and time-outs."""
+    rng = random.Random(seed)
+    pacer = started(
+        lockstep__enabled=True,
+        lockstep__answer_every=rng.choice([1, 3]),
+        lockstep__timeout=0.5,
+    )
+    wall, awaited = 0, 0
+    for _ in range(300):
+        action = rng.random()
+        if action < 0.1:
+            pacer.pause() if rng.random() < 0.5 else pacer.resume()
+        elif action < 0.15:
+            wall += 600_000_000  # beyond the time-out: lost, the clock runs on
+        elif action < 0.5:
+            pacer.answer("voltage_cmd")
+        if pacer.awaiting:
+            awaited += 1
+            for later in (wall, wall + 499_000_000):
+                assert not pacer.decide(later).step
+            pacer.answer("position_cmd")
+            assert not pacer.awaiting and pacer.decide(wall).step
+        decision = pacer.decide(wall)
+        if decision.step:
+            pacer.stepped(decision.count)
+    assert awaited > 20
+
+
 def test_a_lost_controller_is_named_once_the_clock_runs_on_and_an_answer_regains_it():
     pacer = started(
         lockstep__enabled=True,

@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 
+from pfh_ros.cdr import float64_value
 from pfh_ros.drive.outcome import Outcome
 from pfh_ros.nodes.common import NotSpun, SubscriptionClosed, drain
 from pfh_ros.ros2_control import servo_target
@@ -67,10 +68,12 @@ class Commands:
                 msg_type, topic, lambda msg: None, qos, callback_group=NotSpun(), raw=raw
             )
 
-        self._voltage = subscribe(Float64, "voltage_cmd")
+        # The Float64 commands are taken raw and read with cdr.float64_value: in lockstep one
+        # comes every sample, and taken as a message it costs the loop 26 us against 8 raw.
+        self._voltage = subscribe(Float64, "voltage_cmd", raw=True)
         # The servo's inputs, taken by the loop thread as voltage_cmd is: (subscription, taker)
         self._targets = [
-            (subscribe(Float64, "position_cmd"), self._position),
+            (subscribe(Float64, "position_cmd", raw=True), self._position),
             (subscribe(JointState, "joint_commands"), self._joint_commands),
         ]
         # Trajectories are taken raw, sized, deserialised and converted by a thread of their
@@ -112,8 +115,9 @@ class Commands:
         warnings: list[str | None] = []
         topics = set()
 
-        def command(msg: Float64, info: Any) -> None:
-            last[self._device.command(msg.data, now)] = msg.data
+        def command(data: bytes, info: Any) -> None:
+            value = float64_value(data)
+            last[self._device.command(value, now)] = value
 
         if drain(self._voltage, command):
             topics.add("voltage_cmd")
@@ -167,10 +171,12 @@ class Commands:
             )
         return topics
 
-    def _position(self, msg: Float64, now: int) -> str | None:
-        """A position_cmd (under the lock): the target; a warning text if it is not taken."""
-        outcome = self._device.position_command(msg.data, now)
-        return outcome.target_warning(f"position_cmd {msg.data!r} m")
+    def _position(self, data: bytes, now: int) -> str | None:
+        """A position_cmd, serialized (under the lock): the target; a warning text if it is
+        not taken."""
+        position = float64_value(data)
+        outcome = self._device.position_command(position, now)
+        return outcome.target_warning(f"position_cmd {position!r} m")
 
     def _joint_commands(self, msg: JointState, now: int) -> str | None:
         """topic_based_ros2_control's commands (under the lock): the servoed joint's position,

@@ -15,7 +15,6 @@ rosbag2's rule for a QoS that matches every publisher of a topic.
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import importlib
 import sys
@@ -195,28 +194,41 @@ class Waiter:
     """A node thread's wait for messages on ``subscriptions`` (of a :class:`NotSpun` group)
     or for :meth:`wake` from another thread: an rcl wait set over them and a guard condition
     of its own, which the executor never sees (actuator_node's simulated clock waits in one
-    for the controller's answer)."""
+    for the controller's answer, once per sample in lockstep: the wait enters the handles
+    without contextlib, whose ExitStack cost as much as the wait itself)."""
 
     def __init__(self, context: Context, subscriptions: Sequence[Subscription]):
         self._subscriptions = list(subscriptions)
         self._guard = _rclpy.GuardCondition(context.handle)
         self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, context.handle)
 
-    def wait(self, timeout_ns: int, messages: bool = True) -> None:
+    def wait(self, timeout_ns: int, messages: bool = True) -> list[Subscription]:
         """Until a message is queued on a subscription (if ``messages``), :meth:`wake` is
-        called, or ``timeout_ns`` has passed. Raises :class:`SubscriptionClosed` once a
-        subscription or the context is gone."""
+        called, or ``timeout_ns`` has passed; returns the subscriptions with messages queued
+        (those a :func:`drain` may find something on; none if not ``messages``). Raises
+        :class:`SubscriptionClosed` once a subscription or the context is gone."""
         subscriptions = self._subscriptions if messages else []
+        wait_set = self._wait_set
+        entered = []
         try:
-            with contextlib.ExitStack() as stack:
+            try:
                 for subscription in subscriptions:
-                    stack.enter_context(subscription.handle)
-                stack.enter_context(self._guard)
-                self._wait_set.clear_entities()
-                for subscription in subscriptions:
-                    self._wait_set.add_subscription(subscription.handle)
-                self._wait_set.add_guard_condition(self._guard)
-                self._wait_set.wait(timeout_ns)
+                    handle = subscription.handle
+                    handle.__enter__()
+                    entered.append(handle)
+                self._guard.__enter__()
+                entered.append(self._guard)
+                wait_set.clear_entities()
+                for handle in entered[:-1]:
+                    wait_set.add_subscription(handle)
+                wait_set.add_guard_condition(self._guard)
+                wait_set.wait(timeout_ns)
+                return [
+                    s for i, s in enumerate(subscriptions) if wait_set.is_ready("subscription", i)
+                ]
+            finally:
+                for handle in reversed(entered):
+                    handle.__exit__(None, None, None)
         except (InvalidHandle, _rclpy.RCLError) as exc:
             raise SubscriptionClosed(str(exc)) from None
 

@@ -123,9 +123,12 @@ class SimClock:
             self._node.context, [*self._subscriptions, *self._followers.values()]
         )
 
-    def _take_followers(self) -> None:
-        """The followers' reports, as steps from the start (under the node's lock)."""
+    def _take_followers(self, ready: Sequence[Subscription] | None) -> None:
+        """The followers' reports, as steps from the start (under the node's lock), from
+        those in ``ready`` (None: all)."""
         for topic, subscription in self._followers.items():
+            if ready is not None and subscription not in ready:
+                continue
 
             def take(data: bytes, _: object, topic: str = topic) -> None:
                 reached = clock_ns(data) - self._start_ns
@@ -163,12 +166,16 @@ class SimClock:
         self._last_clock_ns = None  # /clock again with the first sample
         self._window = (time.time_ns(), self._start_ns)
         self._send(samples)
+        # The subscriptions to take from: all (None), or after a wait those it found messages
+        # on, and none after a step that waits for its answer (the wait finds it).
+        ready: Sequence[Subscription] | None = None
         while self._running:
             self._follow(self.settings.clock.followers)
             with self._lock:
-                for topic in self._take(self.now_ns()):
-                    self.pacer.answer(topic)
-                self._take_followers()
+                if ready is None or any(s in ready for s in self._subscriptions):
+                    for topic in self._take(self.now_ns()):
+                        self.pacer.answer(topic)
+                self._take_followers(ready)
                 decision = self.pacer.decide(time.time_ns())
                 samples = []
                 if decision.count:
@@ -183,11 +190,13 @@ class SimClock:
                 self._node.get_logger().info("lockstep: the controller answers again")
             if decision.step:
                 self._send(samples)
+                with self._lock:
+                    ready = [] if self.pacer.awaiting else None
                 continue
             self._check_held()
             self._hold_clock()
             timeout = None if decision.until_ns is None else decision.until_ns - time.time_ns()
-            self._wait(timeout)
+            ready = self._wait(timeout)
 
     def _wait_for_start(self) -> None:
         """Until the outputs have clock.start_subscribers matched subscriptions in all and the
@@ -229,15 +238,17 @@ class SimClock:
         if time.monotonic() - self._held_clock_wall > HELD_CLOCK_PERIOD:
             self._send_clock(self.now_ns())
 
-    def _wait(self, timeout_ns: int | None, commands: bool = True) -> None:
-        """Until a command comes (if ``commands``), :meth:`wake`, or ``timeout_ns`` (at most
-        the held clock's period) has passed."""
+    def _wait(self, timeout_ns: int | None, commands: bool = True) -> list[Subscription]:
+        """Until a command or a follower's report comes (if ``commands``), :meth:`wake`, or
+        ``timeout_ns`` (at most the held clock's period) has passed; returns the
+        subscriptions with messages."""
         limit = round(HELD_CLOCK_PERIOD * 1e9)
         timeout_ns = limit if timeout_ns is None else max(0, min(timeout_ns, limit))
         try:
-            self._waiter.wait(timeout_ns, commands)
+            return self._waiter.wait(timeout_ns, commands)
         except SubscriptionClosed:  # shutting down
             self._running = False
+            return []
 
     def wake(self) -> None:
         """Make the loop look again (from another thread)."""
