@@ -346,15 +346,9 @@ class Pacer:
 
     @property
     def awaiting(self) -> bool:
-        """Whether the clock, free to step, waits for the answer to the sample published
-        last (lockstep, the controller not lost): until it comes (or times out), only a
-        message, a service call or a new setting lets it step."""
-        return (
-            self._may_step()
-            and self._answer_due()
-            and not self.lost
-            and not self._answer_complete()
-        )
+        """Free to step, the clock waits for the answer to the sample published last (in
+        lockstep, not lost): only a message, a service call or a time-out lets it step."""
+        return self._may_step() and not self.lost and not self.answered
 
     @property
     def answered(self) -> bool:
