@@ -45,6 +45,27 @@ DT = 1e-3  # the default rate_hz is 1000
 #: response that 1 kHz samples resolve.
 SLOW_MODEL = {"psa_mass": 500.0, "psa_damping": 1.5e5}
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+START_NS = 10**9  # clock.start_time 1.0 s
+#: The probe's subscriptions to the node's three sample topics: the clock waits for them
+#: (clock.start_subscribers counts /clock's too).
+PROBE_SUBSCRIPTIONS = 3
+
+
+def clock_args(**settings) -> list[str]:
+    """The node as the clock (docs/simtime.md), holding its first sample until the probe has
+    subscribed: ``clock_args(start_paused=True, lockstep_enabled=True, ...)``."""
+    values = {"publish": True, "start_subscribers": PROBE_SUBSCRIPTIONS, **settings}
+    args = []
+    for key, value in values.items():
+        section = "lockstep" if key.startswith("lockstep_") else "clock"
+        name = key.removeprefix("lockstep_")
+        text = str(value).lower() if isinstance(value, bool) else repr(value)
+        args += ["-p", f"{section}.{name}:={text}"]
+    return args + ["-p", "realtime_priority:=0"]
+
+
+#: A clock that stands until the probe steps it (Probe.step), each step as fast as it goes.
+STEPPED = clock_args(start_paused=True, real_time_factor=0.0)
 
 
 @dataclass(frozen=True)
@@ -87,6 +108,7 @@ class Probe:
         self.clock = self.node.create_publisher(Clock, "/clock", 10)
         self.reset_client = self.node.create_client(Trigger, f"/{node_name}/reset")
         self.enable_client = self.node.create_client(SetBool, f"/{node_name}/enable")
+        self.step_client = self.node.create_client(Trigger, f"/{node_name}/step")
         self.parameters = AsyncParameterClient(self.node, node_name)
 
     def _on_joints(self, msg: JointState) -> None:
@@ -174,6 +196,35 @@ class Probe:
             "diagnostics",
         )
 
+    def paused_with(self, published: int) -> dict:
+        """The first diagnostics that say the clock is paused with ``published`` samples out."""
+        return self.next_diagnostics(
+            lambda d: (
+                d.get("clock_state") == "paused" and int(d["samples_published"]) == published
+            ),
+            30.0,
+        )
+
+    def taken(self, commands: int) -> dict:
+        """The first diagnostics that count ``commands`` commands taken (on a paused clock
+        they act from the next step)."""
+        return self.next_diagnostics(lambda d: d["commands"] == str(commands), 30.0)
+
+    def step(self, count: int) -> list[Received]:
+        """``count`` steps of a node started with :data:`STEPPED` (the first ``~/step`` also
+        publishes the sample at rest at start_time before them); returns every sample they
+        published, the stream being complete from the first (clock.start_subscribers)."""
+        start = len(self.samples)
+        (result,) = self.set_parameters(**{"clock.step_count": count})
+        assert result.successful, result.reason
+        answer = self.call(self.step_client, Trigger.Request())
+        assert answer.success, answer.message
+        expected = start + count + (start == 0)
+        self.wait(lambda: len(self.samples) >= expected, 30.0, f"{count} stepped samples")
+        self.paused_with(expected)
+        assert len(self.samples) == expected
+        return self.samples[start:]
+
     def close(self) -> None:
         self.executor.remove_node(self.node)
         self.node.destroy_node()
@@ -242,61 +293,43 @@ def test_steady_state_of_every_stage_matches_the_core(actuator, probe):
 
 
 def test_the_sampled_step_response_matches_the_core_at_the_same_rate(actuator, probe):
-    actuator(model=SLOW_MODEL)
-    probe.connect()
-    start = len(probe.samples)
-    probe.send(150.0)
-    probe.wait(
-        lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 300,
-        what="300 samples of the step",
-    )
-    by_stamp = {s.stamp_ns: s for s in probe.samples}
-    first = next(s for s in probe.samples[start:] if s.voltage > 0)
-    before = by_stamp[first.stamp_ns - round(DT * 1e9)]
+    """On a stepped clock: every sample of the step, none missed however busy the machine."""
+    actuator(*STEPPED, model=SLOW_MODEL)
+    probe.connect(samples=False)
+    before = probe.step(1)[-1]
     assert before.voltage == 0.0 and before.position[0] == 0.0  # at rest until the step
+    probe.send(150.0)
+    probe.taken(1)
+    step = probe.step(300)
     core = (
         ActuatorModel(PARAMS.replace(**SLOW_MODEL))
         .discretise(DT)
         .simulate(np.full(301, 150.0))
         .record[1:, 1]
     )
-    got = [
-        (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position[0])
-        for s in probe.samples
-        if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 300 * 10**6
-    ]
-    assert len(got) > 250
-    k, x = np.array(got).T
-    np.testing.assert_allclose(x, core[k.astype(int)], rtol=0, atol=1e-6 * PARAMS.d33 * 150.0)
+    assert [s.stamp_ns for s in step] == [before.stamp_ns + k * 10**6 for k in range(1, 301)]
+    assert all(s.voltage == pytest.approx(150.0) for s in step)
+    x = np.array([s.position[0] for s in step])
+    np.testing.assert_allclose(x, core[:300], rtol=0, atol=1e-6 * PARAMS.d33 * 150.0)
     assert x.max() > 1.15 * PARAMS.d33 * 150.0  # the overshoot of zeta ~ 0.47
 
 
 def test_with_a_non_ideal_effect_the_step_response_is_the_non_ideal_core(actuator, probe):
     loaded = {"output_piston_mass": 2e-3}  # reflected to ~50 Hz at the stack (docs/nonideal.md)
-    actuator(model=loaded)
-    probe.connect()
-    start = len(probe.samples)
+    actuator(*STEPPED, model=loaded)
+    probe.connect(samples=False)
+    probe.step(1)
     probe.send(100.0)
-    probe.wait(
-        lambda: sum(s.voltage > 0 for s in probe.samples[start:]) > 150,
-        what="150 samples of the step",
-    )
-    first = next(s for s in probe.samples[start:] if s.voltage > 0)
+    probe.taken(1)
+    step = probe.step(150)
     from pfh_ros.model.nonideal import NonidealModel
 
     core = NonidealModel(PARAMS.replace(**loaded)).discretise(DT).simulate(np.full(151, 100.0))
-    got = [
-        (round((s.stamp_ns - first.stamp_ns) / 1e6), s.position)
-        for s in probe.samples
-        if first.stamp_ns <= s.stamp_ns < first.stamp_ns + 150 * 10**6
-    ]
-    k = np.array([i for i, _ in got])
     scale = np.abs(core.stages.position).max(axis=0)  # each stage against its own stroke
-    np.testing.assert_allclose(
-        np.array([x for _, x in got]) / scale, core.stages.position[1:][k] / scale, atol=1e-6
-    )
+    got = np.array([s.position for s in step])
+    np.testing.assert_allclose(got / scale, core.stages.position[1:151] / scale, atol=1e-6)
     # the drive current of the step's first sample: charging C by 100 V in one step, and motion
-    probe.wait(lambda: len(probe.currents) >= len(probe.samples) - 5, what="drive_current samples")
+    probe.wait(lambda: len(probe.currents) == len(probe.samples), what="drive_current samples")
     np.testing.assert_allclose(max(probe.currents), core.current.max(), rtol=1e-6)
 
 
@@ -363,20 +396,15 @@ def test_out_of_range_commands_are_clamped_and_counted(actuator, probe):
 
 
 def test_the_slew_limit_ramps_the_applied_voltage_at_the_limit(actuator, probe):
-    actuator(settings={"slew_rate_limit": 1000.0})
-    probe.connect()
-    start = len(probe.samples)
+    actuator(*STEPPED, settings={"slew_rate_limit": 1000.0})
+    probe.connect(samples=False)
+    probe.step(1)
     probe.send(100.0)
-    probe.wait(
-        lambda: any(s.voltage == pytest.approx(100.0) for s in probe.samples[start:]), what="100 V"
-    )
-    probe.more(20)
-    ramp = [s for s in probe.samples[start:] if s.voltage > 0]
-    first = ramp[0].stamp_ns
-    t = np.array([(s.stamp_ns - first) / 1e9 for s in ramp])
+    probe.taken(1)
+    ramp = probe.step(120)
     # 1000 V/s at 1 kHz: 1 V per step, from the first step the command acts in, up to 100 V
     np.testing.assert_allclose(
-        [s.voltage for s in ramp], np.minimum(100.0, 1.0 + 1000.0 * t), atol=1e-6
+        [s.voltage for s in ramp], np.minimum(100.0, 1.0 + np.arange(120)), atol=1e-6
     )
 
 
@@ -414,28 +442,35 @@ def test_reset_brings_the_model_to_rest(actuator, probe):
 
 
 def test_watchdog_hold_keeps_the_last_command_and_reports_an_error(actuator, probe):
-    actuator(settings={"command_timeout": 0.3, "timeout_action": "hold"})
-    probe.connect()
-    probe.drive(70.0)
-    diagnostics = probe.next_diagnostics(lambda d: d["watchdog"] == "tripped")
+    actuator(*STEPPED, settings={"command_timeout": 0.3, "timeout_action": "hold"})
+    probe.connect(samples=False)
+    probe.step(1)
+    probe.send(70.0)
+    probe.taken(1)
+    assert all(s.voltage == pytest.approx(70.0) for s in probe.step(300))
+    assert probe.paused_with(len(probe.samples))["watchdog"] == "ok"
+    assert all(s.voltage == pytest.approx(70.0) for s in probe.step(100))
+    diagnostics = probe.paused_with(len(probe.samples))
+    assert diagnostics["watchdog"] == "tripped"
     assert diagnostics["level"] == 2 and "watchdog" in diagnostics["message"]
-    assert all(s.voltage == pytest.approx(70.0) for s in probe.more(100))
 
 
 def test_watchdog_zero_drives_to_zero_after_the_timeout(actuator, probe):
-    actuator(settings={"command_timeout": 0.3, "timeout_action": "zero"})
-    probe.connect()
-    start = len(probe.samples)
-    sent = probe.send(70.0)
-    probe.wait(lambda: any(s.voltage > 69.0 for s in probe.samples[start:]), what="70 V")
-    probe.wait(lambda: probe.samples[-1].voltage == 0.0, what="the watchdog's 0 V")
-    on = [s for s in probe.samples[start:] if s.voltage > 69.0]
-    off = next(
-        s for s in probe.samples[start:] if s.stamp_ns > on[0].stamp_ns and s.voltage == 0.0
-    )
-    # no earlier than the timeout after the command was sent; within a few cycles of it
-    assert 0.3 - DT <= (off.stamp_ns - sent) / 1e9 < 0.3 + 0.25
-    probe.drive(40.0)  # a new command clears the watchdog
+    """On a stepped clock the watchdog's times are simulated: the command taken at the instant
+    the clock stands at, 0 V from the first sample more than the timeout after it."""
+    actuator(*STEPPED, settings={"command_timeout": 0.3, "timeout_action": "zero"})
+    probe.connect(samples=False)
+    taken_at = probe.step(1)[-1].stamp_ns
+    probe.send(70.0)
+    probe.taken(1)
+    after = probe.step(400)
+    on = [s.stamp_ns - taken_at for s in after if s.voltage == pytest.approx(70.0)]
+    off = [s.stamp_ns - taken_at for s in after if s.voltage == 0.0]
+    assert on == [k * 10**6 for k in range(1, 301)]  # up to the timeout, 0.3 s, included
+    assert off == [k * 10**6 for k in range(301, 401)]
+    probe.send(40.0)  # a new command clears the watchdog
+    probe.taken(2)
+    assert all(s.voltage == pytest.approx(40.0) for s in probe.step(10))
 
 
 # -- parameters ---------------------------------------------------------------------------------

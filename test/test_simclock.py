@@ -19,29 +19,21 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 from support import REPO
-from test_actuator_node import T_EM, actuator, probe, ros  # noqa: F401 - the fixtures
+from test_actuator_node import (  # noqa: F401 - the fixtures
+    PROBE_SUBSCRIPTIONS,
+    START_NS,
+    T_EM,
+    actuator,
+    clock_args,
+    probe,
+    ros,
+)
 
 from pfh_ros.device import Device
 from pfh_ros.device_settings import actuator_parameters
 from pfh_ros.nodes.common import PROGRESS_QOS
 
 pytestmark = pytest.mark.ros
-
-START_NS = 10**9  # clock.start_time 1.0 s
-#: The probe's subscriptions to the node's three sample topics: the clock waits for them
-#: (clock.start_subscribers counts /clock's too).
-PROBE_SUBSCRIPTIONS = 3
-
-
-def clock_args(**settings) -> list[str]:
-    values = {"publish": True, "start_subscribers": PROBE_SUBSCRIPTIONS, **settings}
-    args = []
-    for key, value in values.items():
-        section = "lockstep" if key.startswith("lockstep_") else "clock"
-        name = key.removeprefix("lockstep_")
-        text = str(value).lower() if isinstance(value, bool) else repr(value)
-        args += ["-p", f"{section}.{name}:={text}"]
-    return args + ["-p", "realtime_priority:=0"]
 
 
 def call(probe, service: str, request=None):
@@ -52,22 +44,14 @@ def call(probe, service: str, request=None):
     return answer
 
 
-def paused_with(probe, published: int) -> dict:
-    """The first diagnostics that say the clock is paused with ``published`` samples out."""
-    return probe.next_diagnostics(
-        lambda d: d.get("clock_state") == "paused" and int(d["samples_published"]) == published,
-        30.0,
-    )
-
-
 def test_n_steps_advance_exactly_n_over_rate_and_publish_exactly_n_samples(actuator, probe):
     rate, count = 3000.0, 7  # 1/3 ms steps: stamps rounded to the ns
     actuator(*clock_args(start_paused=True, step_count=count), "-p", f"rate_hz:={rate}")
     probe.connect(samples=False)
     assert "stepping 7 samples" in call(probe, "step").message  # the first sample, then 7
-    paused_with(probe, 1 + count)
+    probe.paused_with(1 + count)
     call(probe, "step")
-    diagnostics = paused_with(probe, 1 + 2 * count)
+    diagnostics = probe.paused_with(1 + 2 * count)
     expected = [START_NS + round(k * 1e9 / rate) for k in range(1 + 2 * count)]
     assert diagnostics["simulated_time_s"] == f"{expected[-1] / 1e9:.6f}"
     probe.wait(lambda: len(probe.samples) == len(expected), what="every sample")
@@ -79,13 +63,13 @@ def test_run_to_stops_at_that_instant(actuator, probe):
     actuator(*clock_args(start_paused=True, run_until=1.25))
     probe.connect(samples=False)
     assert "running 250 samples to t = 1.250000 s" in call(probe, "run_to").message
-    assert paused_with(probe, 251)["simulated_time_s"] == "1.250000"
+    assert probe.paused_with(251)["simulated_time_s"] == "1.250000"
     probe.wait(lambda: len(probe.samples) == 251, what="every sample")
     assert probe.samples[-1].stamp_ns == 1_250_000_000
     # between two samples: to the first one after it
     assert probe.set_parameters(**{"clock.run_until": 1.2505})[0].successful
     call(probe, "run_to")
-    assert paused_with(probe, 252)["simulated_time_s"] == "1.251000"
+    assert probe.paused_with(252)["simulated_time_s"] == "1.251000"
     probe.wait(lambda: len(probe.samples) == 252, what="the sample after 1.2505 s")
     assert probe.samples[-1].stamp_ns == 1_251_000_000
 
@@ -98,13 +82,20 @@ def test_pause_holds_every_output_and_resume_carries_on(actuator, probe):
     actuator(*clock_args(real_time_factor=1.0, start_subscribers=PROBE_SUBSCRIPTIONS + 1))
     probe.connect()
     answer = call(probe, "pause", SetBool.Request(data=True))
-    held = paused_with(probe, int(probe.next_diagnostics()["samples_published"]))
+    # (a report sent before the pause may still be on its way: the first that says paused)
+    held = probe.next_diagnostics(lambda d: d.get("clock_state") == "paused", 30.0)
     count, instant = int(held["samples_published"]), held["simulated_time_s"]
-    probe.wait(lambda: len(probe.samples) == count, what="the samples before the pause")
+    probe.wait(
+        lambda: len(probe.samples) == len(probe.voltages) == len(probe.currents) == count,
+        what="the samples before the pause",
+    )
     assert f"{probe.samples[-1].stamp_ns / 1e9:.6f}" == instant
     assert f"t = {instant} s" in answer.message
+    # /clock is reliable and in order: once the paused instant is heard, nothing older comes
+    probe.wait(lambda: clocks and f"{clocks[-1] / 1e9:.6f}" == instant, what="/clock at the pause")
     heard = len(clocks)
     probe.send(100.0)  # taken, but nothing moves while paused
+    probe.taken(1)
     for _ in range(2):
         d = probe.next_diagnostics()
         assert (d["clock_state"], d["samples_published"], d["simulated_time_s"]) == (
@@ -166,7 +157,7 @@ def test_lockstep_with_the_servo_core_in_another_process_equals_the_loop_compute
         ready, _, _ = select.select([controller.stdout], [], [], 60.0)
         assert ready and controller.stdout.readline().strip() == "ready"
         call(probe, "run_to")
-        d = paused_with(probe, steps + 1)
+        d = probe.paused_with(steps + 1)
         assert d["lockstep_timeouts"] == "0" and d["lockstep_answers"] == str(steps)
         probe.wait(lambda: len(probe.samples) == steps + 1, what="every sample")
     finally:
@@ -195,7 +186,8 @@ def test_a_lost_controller_is_named_in_a_warning_and_the_clock_runs_on(actuator,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         ),
     )
-    actuator(*clock_args(lockstep_enabled=True, lockstep_timeout=0.5, real_time_factor=0.0))
+    # a busy machine may keep the probe from answering for a good part of a second
+    actuator(*clock_args(lockstep_enabled=True, lockstep_timeout=3.0, real_time_factor=0.0))
     probe.connect(samples=False)
     for k in range(1, 21):  # the probe answers 20 samples, then falls silent
         probe.wait(lambda k=k: len(probe.samples) >= k, what=f"sample {k}")
