@@ -72,9 +72,10 @@ def start(command: list[str], **kwargs) -> subprocess.Popen:
 
 
 def stop(
-    process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0
+    process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 30.0
 ) -> tuple[int, str, str]:
-    """Send ``sig``, wait for the exit and return (status, stdout, stderr); kill on time-out."""
+    """Send ``sig``, wait for the exit and return (status, stdout, stderr); kill on time-out
+    (long enough for a loaded machine: the tests of launch's 5 s use :func:`wait_exit`)."""
     if process.poll() is None:
         process.send_signal(sig)
     try:

@@ -11,6 +11,8 @@ import pytest
 import rosutil
 from lifecycle_msgs.msg import State
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from rcl_interfaces.msg import Log
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosutil import deliver, wait_exit
 from sensor_msgs.msg import JointState
@@ -93,6 +95,19 @@ class Listener:
                 DESCRIPTION_QOS,
             ),
         ]
+        self.warnings: list[str] = []
+        self.subs.append(
+            node.create_subscription(
+                Log,
+                "/rosout",
+                lambda m: self.warnings.append(m.msg) if m.level == Log.WARN else None,
+                QoSProfile(
+                    depth=1000,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                ),
+            )
+        )
         self.voltage = node.create_publisher(Float64, "voltage_cmd", 10)
 
     def close(self):
@@ -120,13 +135,24 @@ def test_the_transitions_as_ros2_lifecycle_drives_them(ros):
         rosutil.wait_for(lambda: listen.descriptions, 20, what="the robot description")
         rosutil.wait_for(lambda: listen.voltage.get_subscription_count() > 0, 20, what="match")
         listen.voltage.publish(Float64(data=100.0))  # refused with a warning: inactive
+        # in the node's queue (acknowledged) before the activation, which refuses what it holds
+        assert listen.voltage.wait_for_all_acked(Duration(seconds=20))
         time.sleep(0.5)  # a window in which an inactive node publishes nothing
         assert listen.samples == []
 
         assert set_state(ros, "activate")
         assert get_state(ros) == "active"
-        rosutil.wait_for(lambda: len(listen.samples) > 20, 20, what="samples once active")
-        assert max(listen.applied) == 0.0  # the command sent while inactive was not taken
+        rosutil.wait_for(
+            lambda: any("voltage_cmd refused: the node is inactive" in w for w in listen.warnings),
+            20,
+            what="the refusal of the command sent while inactive",
+        )
+        rosutil.wait_for(
+            lambda: len(listen.samples) > 20 and len(listen.applied) > 20,
+            20,
+            what="samples once active",
+        )
+        assert max(listen.applied) == 0.0  # the command refused while inactive was not taken
         listen.voltage.publish(Float64(data=100.0))
         rosutil.wait_for(lambda: listen.applied[-1] == 100.0, 20, what="100 V applied")
 
