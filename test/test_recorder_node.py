@@ -27,6 +27,9 @@ from pfh_ros.bag import BagReader, repair
 
 pytestmark = pytest.mark.ros
 
+#: A history that holds every message a test sends: none is lost while the recorder lags.
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
 
 @pytest.fixture(scope="module")
 def ros():
@@ -70,6 +73,15 @@ def received(reports, count: int, timeout=30.0) -> None:
     wait_for(seen, timeout, what=f"the recorder to take {count} messages")
 
 
+def salvage(bag, copy):
+    """What a SIGKILL now would leave of ``bag`` once repaired: ``copy`` (a folder of the same
+    name), the bag as it stands on disk, copied while the recorder writes it, and repaired."""
+    shutil.rmtree(copy, ignore_errors=True)
+    shutil.copytree(bag, copy)
+    repair(copy)
+    return copy
+
+
 def matched(*publishers, timeout=30.0):
     wait_for(
         lambda: all(p.get_subscription_count() > 0 for p in publishers),
@@ -79,9 +91,26 @@ def matched(*publishers, timeout=30.0):
 
 
 def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
-    process = recorder(tmp_path)
-    joints = ros.create_publisher(JointState, "stage_displacements", 10)
-    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    # the recorder may wait long for our parameter services on a busy machine
+    process = recorder(tmp_path, "parameters_timeout:=60.0")
+    joints = ros.create_publisher(JointState, "stage_displacements", RELIABLE)
+    volts = ros.create_publisher(Float64, "voltage_cmd", RELIABLE)
+
+    def complete() -> bool:
+        """The bag on disk holds every message, two reports and our parameters."""
+        copy = salvage(tmp_path / "bag", tmp_path / "copy" / "bag")
+        meta = yaml.safe_load((copy / "metadata.yaml").read_text())
+        info = meta["rosbag2_bagfile_information"]
+        counts = {
+            t["topic_metadata"]["name"]: t["message_count"]
+            for t in info["topics_with_message_count"]
+        }
+        return (
+            counts.get("/stage_displacements") == counts.get("/voltage_cmd") == 300
+            and counts.get("/diagnostics", 0) >= 2
+            and "pfh_ros.parameters:/actuator_node.model.d33" in (info["custom_data"] or {})
+        )
+
     try:
         matched(joints, volts)
         sent = {"/stage_displacements": [], "/voltage_cmd": []}
@@ -93,8 +122,8 @@ def test_recorded_bag_is_read_by_rosbags_and_mcap(ros, tmp_path, make_cdr):
                 data = make_cdr(kind, i)[0]
                 publisher.publish(data)
                 sent[topic].append(data)
-            time.sleep(0.001)
-        time.sleep(2.5)  # the recorder asks for our parameters, and reports diagnostics
+        # the recorder asks for our parameters, and reports diagnostics; the flushes show it
+        wait_for(complete, 60, lambda: time.sleep(0.2), "the messages, reports and parameters")
         response = call(ros, "/recorder_node/stop")
         assert response.success, response.message
     finally:
@@ -157,14 +186,13 @@ def test_sigint_and_sigterm_finish_the_bag(ros, tmp_path, make_cdr, sig):
         "diagnostics_period:=0.1",
         "topics:=['voltage_cmd']",  # not its own /diagnostics: the count is of voltage_cmd
     )
-    volts = ros.create_publisher(Float64, "voltage_cmd", 10)
+    volts = ros.create_publisher(Float64, "voltage_cmd", RELIABLE)
     reports = []
     diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
     try:
         matched(volts)
         for i in range(200):
             volts.publish(make_cdr("float", i)[0])
-            time.sleep(0.001)  # within the depth of 10 of this publisher
         received(reports, 200)
     finally:
         status, _, err = stop(process, sig)
@@ -181,8 +209,16 @@ def test_sigint_and_sigterm_finish_the_bag(ros, tmp_path, make_cdr, sig):
 
 def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
     # A queue of 1 taken every 100 ms overflows under a burst: the gaps in the publisher's
-    # sequence numbers are the drops, and recorded + dropped = sent.
-    process = recorder(tmp_path, "queue_depth:=1", "poll_period:=0.1", "diagnostics_period:=0.2")
+    # sequence numbers are the drops, and from the first message recorded to the last, every
+    # one sent was recorded or counted as dropped (best effort: what comes before the first
+    # or after the last may never arrive, and is not counted).
+    process = recorder(
+        tmp_path,
+        "queue_depth:=1",
+        "poll_period:=0.1",
+        "diagnostics_period:=0.2",
+        "topics:=['generator_output']",  # not its own /diagnostics: the counts are of ours
+    )
     volts = ros.create_publisher(
         Float64,
         "generator_output",
@@ -190,19 +226,38 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
     )
     reports = []
     diagnostics = ros.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 50)
+    sent = 0
+
+    def value(key: str) -> int:
+        """The largest ``key`` the recorder has reported."""
+        return max(
+            (int(v.value) for r in list(reports) for v in r.status[0].values if v.key == key),
+            default=0,
+        )
+
+    def sending(condition):
+        """``condition``, and until it holds one more message at each poll (0.2 s: slower
+        than the recorder takes them)."""
+
+        def poll() -> bool:
+            nonlocal sent
+            if condition():
+                return True
+            volts.publish(make_cdr("float", sent)[0])
+            sent += 1
+            return False
+
+        return poll
+
     try:
         matched(volts)
-        volts.publish(make_cdr("float", 0)[0])
-        time.sleep(0.3)
-        for i in range(1, 501):
-            volts.publish(make_cdr("float", i)[0])
-        volts.publish(make_cdr("float", 501)[0])
-        time.sleep(0.5)
-        wait_for(
-            lambda: any(r.status[0].level == DiagnosticStatus.WARN for r in reports),
-            10,
-            what="a WARN in /diagnostics",
-        )
+        # best effort: the recorder's reader may match this writer later than it matched
+        # the reader; the burst goes once a message has been taken
+        wait_for(sending(lambda: value("received")), 30, lambda: time.sleep(0.2), "a message")
+        for _ in range(500):  # the burst
+            volts.publish(make_cdr("float", sent)[0])
+            sent += 1
+        wait_for(sending(lambda: value("dropped")), 30, lambda: time.sleep(0.2), "drops")
         response = call(ros, "/recorder_node/stop")
         assert response.success
     finally:
@@ -218,12 +273,12 @@ def test_drops_are_counted_and_reported(ros, tmp_path, make_cdr):
     )
     dropped = int(info["custom_data"]["pfh_ros.drops./generator_output"])
     with BagReader(tmp_path / "bag") as reader:
-        first = next(iter(reader.decoded(["/generator_output"])))[1].data
-    lost_before_first = int(first / 0.5)  # best effort: the first messages may never arrive
+        indices = [round(m.data / 0.5) for _, m in reader.decoded(["/generator_output"])]
+    assert len(indices) == recorded and indices == sorted(set(indices))
     assert dropped > 0
-    assert recorded + dropped == 502 - lost_before_first
+    assert recorded + dropped == indices[-1] - indices[0] + 1
     warn = next(r for r in reports if r.status[0].level == DiagnosticStatus.WARN).status[0]
-    assert "dropped" in warn.message
+    assert "messages dropped" in warn.message
 
 
 def test_services_pause_resume_and_a_new_bag_per_start(ros, tmp_path, make_cdr):
@@ -387,23 +442,14 @@ def test_a_full_disk_stops_the_bag_cleanly_with_everything_reported(ros, tmp_pat
         assert info.returncode == 0 and "killed" not in info.stdout + info.stderr, info.stderr
 
 
-def repaired(bag, topic: str) -> list[float]:
-    """The Float64 values on ``topic`` in ``bag`` once repaired, as rosbags reads them."""
-    repair(bag)
+def values(bag, topic: str) -> list[float]:
+    """The Float64 values on ``topic`` in ``bag``, as rosbags reads them."""
     with AnyReader([bag]) as reader:
         return [
             reader.deserialize(raw, c.msgtype).data
             for c, _, raw in reader.messages()
             if c.topic == topic
         ]
-
-
-def on_disk(bag, copy, topic: str) -> list[float]:
-    """The values on ``topic`` a SIGKILL now would leave in ``bag``: a copy of the folder as it
-    stands (``copy``, of the same name), repaired."""
-    shutil.rmtree(copy, ignore_errors=True)
-    shutil.copytree(bag, copy)
-    return repaired(copy, topic)
 
 
 def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, make_cdr):
@@ -416,9 +462,7 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
     # A topic of its own: a recorder killed before (a repeat) still counts as its subscriber.
     topic = f"/sigkill_{uuid.uuid4().hex[:8]}"
     process = recorder(tmp_path, "storage.flush_period:=0.5", f"topics:=['{topic}']")
-    volts = ros.create_publisher(
-        Float64, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    )
+    volts = ros.create_publisher(Float64, topic, RELIABLE)
     bag = tmp_path / "bag"
     try:
         matched(volts)
@@ -427,8 +471,8 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
         assert volts.wait_for_all_acked(Duration(seconds=30)), "not acknowledged"
 
         def flushed() -> list[float] | None:
-            values = on_disk(bag, tmp_path / "copy" / "bag", topic)
-            return values if len(values) >= 300 else None
+            held = values(salvage(bag, tmp_path / "copy" / "bag"), topic)
+            return held if len(held) >= 300 else None
 
         # 300 small messages stay in the open chunk (storage.chunk_size) until a flush
         before = wait_for(flushed, 30, what="the first 300 messages flushed to the file")
@@ -441,8 +485,9 @@ def test_sigkill_then_repair_keeps_all_but_the_last_flush_period(ros, tmp_path, 
         ros.destroy_publisher(volts)
     assert before[:300] == [0.5 * k for k in range(300)]
     assert not (bag / "metadata.yaml").exists()
-    values = repaired(bag, topic)
-    assert len(values) >= 300 and values == [0.5 * k for k in range(len(values))]
+    repair(bag)
+    kept = values(bag, topic)
+    assert len(kept) >= 300 and kept == [0.5 * k for k in range(len(kept))]
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["custom_data"]["pfh_ros.recorder"] == "/recorder_node"
     check_bag(bag)
