@@ -21,7 +21,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
+from test_actuator_node import STEPPED
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pfh_ros.config import config_path
@@ -66,6 +67,7 @@ class Probe:
         self.joint_commands = self.node.create_publisher(JointState, "joint_commands", depth)
         self.trajectory = self.node.create_publisher(JointTrajectory, "joint_trajectory", depth)
         self.servo = self.node.create_client(SetBool, "/actuator_node/servo")
+        self.step_client = self.node.create_client(Trigger, "/actuator_node/step")
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -77,10 +79,22 @@ class Probe:
     def wait(self, condition, timeout: float = 15.0, what: str = "condition"):
         return rosutil.wait_for(condition, timeout, self.spin, what)
 
-    def connect(self) -> None:
+    def connect(self, samples: bool = True) -> None:
         for pub in (self.position, self.joint_commands, self.trajectory, self.voltage):
-            self.wait(lambda pub=pub: pub.get_subscription_count() > 0, 20.0, f"{pub.topic_name}")
-        self.wait(lambda: len(self.joints) > 5, what="the first samples")
+            self.wait(lambda pub=pub: pub.get_subscription_count() > 0, 60.0, f"{pub.topic_name}")
+        if samples:
+            self.wait(lambda: len(self.joints) > 5, what="the first samples")
+
+    def step(self, count: int) -> None:
+        """``count`` steps of a node started with test_actuator_node's STEPPED (the first
+        ``~/step`` also publishes the sample at rest before them), every sample heard."""
+        expected = len(self.joints) + count + (not self.joints)
+        _set(self, "clock.step_count", count)
+        self.wait(self.step_client.service_is_ready, what="~/step")
+        future = self.step_client.call_async(Trigger.Request())
+        self.wait(future.done, what="~/step reply")
+        assert future.result().success, future.result().message
+        self.wait(lambda: len(self.joints) >= expected, 30.0, f"{count} stepped samples")
 
     def switch(self, on: bool) -> None:
         self.wait(self.servo.service_is_ready, what="~/servo")
@@ -118,13 +132,13 @@ def ros():
     rclpy.try_shutdown()
 
 
-def node_probe(*args: str):
+def node_probe(*args: str, samples: bool = True):
     proc = rosutil.start(
         [rosutil.executable("actuator_node"), "--ros-args", "-p", "realtime_priority:=0", *args]
     )
     p = Probe()
     try:
-        p.connect()
+        p.connect(samples)
         yield p
     finally:
         p.close()
@@ -135,6 +149,13 @@ def node_probe(*args: str):
 @pytest.fixture
 def probe(ros):
     yield from node_probe()
+
+
+@pytest.fixture
+def stepped(ros):
+    """actuator_node as a paused clock that the test steps (Probe.step); the clock waits
+    for the probe's subscription to stage_displacements."""
+    yield from node_probe(*STEPPED, "-p", "clock.start_subscribers:=1", samples=False)
 
 
 @pytest.fixture
@@ -193,10 +214,16 @@ def test_position_cmd_settles_within_one_percent(probe):
     probe.wait(lambda: probe.references and probe.references[-1][1] == target, what="reference")
 
 
-def test_a_trajectory_runs_at_its_times(probe):
+def test_a_trajectory_runs_at_its_times(stepped):
+    """On a stepped clock: the trajectory, taken while the clock stands, starts at that
+    instant, and every sample of it is published however busy the machine."""
+    probe = stepped
+    probe.step(1)
     probe.switch(True)
     probe.position.publish(Float64(data=1e-3))
-    probe.settle(1e-3, 1e-5, "the stage at 1 mm")
+    probe.counter("position_commands", 1)
+    probe.step(1000)
+    assert all(abs(x - 1e-3) < 1e-5 for _, x in probe.joints[-50:]), "the stage at 1 mm"
     msg = JointTrajectory(joint_names=["pha"])
     msg.points = [
         JointTrajectoryPoint(
@@ -206,17 +233,21 @@ def test_a_trajectory_runs_at_its_times(probe):
             positions=[6e-3], time_from_start=Duration(sec=0, nanosec=600_000_000)
         ),
     ]
+    t0 = probe.joints[-1][0]  # where the clock stands
+    # servo_reference, reliable, is complete from the first heard (the servo's, since ~/servo)
+    probe.wait(lambda: probe.references and probe.references[-1][0] == t0, what="a reference")
     start = len(probe.references)
     probe.trajectory.publish(msg)
-    probe.settle(6e-3, 0.01 * 6e-3, "the stage at 6 mm")
-    refs = probe.references[start:]
-    moving = next(i for i, r in enumerate(refs) if r[1] > 1e-3 + 1e-12)
-    t0 = refs[moving - 1][0]  # the trajectory's start: the last sample at 1 mm
-    at = {round((t - t0) / 1e6): x for t, x, _ in refs}
-    assert at[300] == pytest.approx(2e-3, abs=2e-3 / 300 * 1.5)
-    assert at[450] == pytest.approx(4e-3, abs=4e-3 / 300 * 1.5)
-    arrival = min(ms for ms, x in at.items() if x == 6e-3)
-    assert abs(arrival - 600) <= 1
+    probe.counter("position_commands", 2)
+    probe.step(700)
+    probe.wait(lambda: len(probe.references) == start + 700, what="every reference")
+    at = {round((t - t0) / 1e6): x for t, x, _ in probe.references[start:]}
+    assert sorted(at) == list(range(1, 701))
+    # to within 1 % of a sample's move (the start from the measured 1 mm: below 1 nm)
+    assert at[300] == pytest.approx(2e-3, abs=1e-8)
+    assert at[450] == pytest.approx(4e-3, abs=1e-8)
+    assert min(ms for ms, x in at.items() if x == 6e-3) == 600
+    assert all(abs(x - 6e-3) < 0.01 * 6e-3 for _, x in probe.joints[-50:]), "the stage at 6 mm"
 
 
 def test_refused_inputs_are_counted(probe):
