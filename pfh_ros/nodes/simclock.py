@@ -167,7 +167,9 @@ class SimClock:
         self._window = (time.time_ns(), self._start_ns)
         self._send(samples)
         # The subscriptions to take from: all (None), or after a wait those it found messages
-        # on, and none after a step that waits for its answer (the wait finds it).
+        # on, and none after a step that waits for its answer (the wait finds it). After a
+        # wait that found none (woken, timed out) all: a trajectory comes through the
+        # trajectory thread's queue, which no wait sees.
         ready: Sequence[Subscription] | None = None
         while self._running:
             self._follow(self.settings.clock.followers)
@@ -196,7 +198,7 @@ class SimClock:
             self._check_held()
             self._hold_clock()
             timeout = None if decision.until_ns is None else decision.until_ns - time.time_ns()
-            ready = self._wait(timeout)
+            ready = self._wait(timeout) or None
 
     def _wait_for_start(self) -> None:
         """Until the outputs have clock.start_subscribers matched subscriptions in all and the
