@@ -202,3 +202,20 @@ def wait_exit(process: subprocess.Popen, timeout: float) -> tuple[int, str, str]
             os.killpg(process.pid, signal.SIGKILL)
         out, err = process.communicate()
     return process.returncode, out, err
+
+
+def recorder_parameters_pending(node, recorder: str = "recorder_node") -> list[str]:
+    """A subscription of ``node`` to /diagnostics that collects the recorder's
+    ``parameters_pending`` values as they come (the nodes whose parameters it still awaits;
+    the last one empty: it has them all)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    values: list[str] = []
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(f"{recorder}: recorder"):
+                values.extend(kv.value for kv in status.values if kv.key == "parameters_pending")
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    return values

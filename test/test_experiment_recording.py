@@ -15,11 +15,10 @@ from pathlib import Path
 import pytest
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
 from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
-from rosutil import executable, start, stop, wait_for
+from rosutil import executable, recorder_parameters_pending, start, stop, wait_for
 from std_srvs.srv import Trigger
 from support import VENV_BIN
 
@@ -43,19 +42,7 @@ def record(folder, nodes, topics, seconds):
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("experiment_probe", context=context)
-    pending = []  # the recorder's diagnostics: the nodes whose parameters it still awaits
-    probe.create_subscription(
-        DiagnosticArray,
-        "/diagnostics",
-        lambda m: pending.extend(
-            kv.value
-            for s in m.status
-            if s.name.endswith("recorder_node: recorder")
-            for kv in s.values
-            if kv.key == "parameters_pending"
-        ),
-        10,
-    )
+    pending = recorder_parameters_pending(probe)
     recorder = start(
         [
             executable("recorder_node"),

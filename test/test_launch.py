@@ -12,12 +12,17 @@ import time
 import pytest
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
 from launch_emulation import commands, load
 from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
 from rosgraph_msgs.msg import Clock
-from rosutil import deliver, isolate_ros_domain, wait_exit, wait_for
+from rosutil import (
+    deliver,
+    isolate_ros_domain,
+    recorder_parameters_pending,
+    wait_exit,
+    wait_for,
+)
 from support import REPO, installed_env
 
 from pfh_ros.bag import BagReader
@@ -75,19 +80,7 @@ def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **argu
     recorded = []
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(probe)
-    pending = []  # the recorder's diagnostics: the nodes whose parameters it still awaits
-    probe.create_subscription(
-        DiagnosticArray,
-        "/diagnostics",
-        lambda m: pending.extend(
-            kv.value
-            for s in m.status
-            if s.name.endswith("recorder_node: recorder")
-            for kv in s.values
-            if kv.key == "parameters_pending"
-        ),
-        10,
-    )
+    pending = recorder_parameters_pending(probe)
     if arguments.get("fast") == "true":
         probe.create_subscription(
             Clock,

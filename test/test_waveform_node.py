@@ -483,9 +483,12 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
     drain = Drain(
         probe, {"voltage_cmd": Float64, "stage_displacements": JointState}, FIG2_SAMPLES + 100
     )
-    run_to = probe.create_client(Trigger, "/actuator_node/run_to")
+    # the service client on a node of its own: an executor spinning the probe would take the
+    # drain's messages (its callbacks discard them)
+    caller = rclpy.create_node("fig2_caller", context=context)
+    run_to = caller.create_client(Trigger, "/actuator_node/run_to")
     executor = SingleThreadedExecutor(context=context)
-    executor.add_node(probe)
+    executor.add_node(caller)
     actuator = start(
         [
             executable("actuator_node"),
@@ -529,6 +532,7 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
     finally:
         results = [stop(p) for p in (waveform, actuator)]
         executor.shutdown()
+        caller.destroy_node()
         probe.destroy_node()
     stamps = [m.header.stamp for n, m in drain.received if n == "stage_displacements"]
     assert (stamps[0].sec, stamps[0].nanosec) == (int(FIG2_START), 0)

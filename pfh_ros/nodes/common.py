@@ -141,6 +141,22 @@ PROGRESS_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 
+#: When a node stops: how long its reliable subscribers may take, in all, to acknowledge
+#: what it published last (well inside launch's 5 s between SIGINT and SIGTERM).
+ACK_TIMEOUT = 1.0
+
+
+def wait_for_acks(publishers: Iterable[Any], timeout: float = ACK_TIMEOUT) -> None:
+    """Until the reliable subscribers of ``publishers`` have acknowledged every message they
+    published (at most ``timeout`` s in all): a node that exits at once takes what is still
+    in flight with it, and a recorder stopped after it would miss the last messages."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for publisher in publishers:
+        left = max(0.0, deadline - time.monotonic())
+        publisher.wait_for_all_acked(Duration(nanoseconds=round(left * 1e9)))
+
 
 class NotSpun(CallbackGroup):
     """A callback group that the executor never runs, so it leaves its subscriptions out of

@@ -19,7 +19,6 @@ from typing import Any
 
 import yaml
 from builtin_interfaces.msg import Time
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -35,6 +34,7 @@ from pfh_ros.nodes.common import (
     declare_settings,
     message_class,
     run,
+    wait_for_acks,
 )
 from pfh_ros.settings import Settings, param
 
@@ -68,7 +68,6 @@ class ReplaySettings(Settings):
 REPLAY_SPECS = ReplaySettings.specs()
 
 _LONGEST_SLEEP = 0.05  # s: how long the player sleeps at most before looking at pause/stop
-_ACK_TIMEOUT = 1.0  # s: at the end, how long reliable subscribers may take to acknowledge
 
 
 def recorded_qos(offered_qos_profiles: str, depth: int) -> QoSProfile:
@@ -176,8 +175,7 @@ class ReplayNode(Node):
         except BagError as exc:
             self.get_logger().error(f"playback stopped: {exc}")
         if not self._stopping.is_set():
-            for publisher in self._outputs.values():
-                publisher.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT))
+            wait_for_acks(self._outputs.values())
             self.get_logger().info("playback finished")
             stopping.request("playback finished")
 

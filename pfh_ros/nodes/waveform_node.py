@@ -40,7 +40,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from pfh_ros.config import WAVEFORM_NODE, ConfigError, ParamSpec
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run
+from pfh_ros.nodes.common import config_defaults, declare_from_specs, run, wait_for_acks
 from pfh_ros.settings import Settings, param
 from pfh_ros.waveform.generator import (
     GENERATOR_SPECS,
@@ -143,9 +143,11 @@ class WaveformNode(Node):
         self._thread.start()
 
     def destroy_node(self) -> None:
-        """Stop the publishing thread, then destroy the node."""
+        """Stop the publishing thread, wait for the subscribers' acknowledgements of the last
+        messages, then destroy the node."""
         self._halt.set()
         self._thread.join()
+        wait_for_acks((self._generator_pub, self._voltage_pub))
         self._jump.unregister()
         super().destroy_node()
 
