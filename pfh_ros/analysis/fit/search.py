@@ -121,6 +121,7 @@ def _map(
 def search(problem: Problem, starts: int, workers: int, seed: int = 0) -> tuple[Any, dict]:
     """The best minimum of the configured start and the best of ``starts - 1`` seeded ones;
     beside it what was tried (the report's ``search``)."""
+    before = problem.evaluations
     first = problem.start()
     seeded = seeded_starts(problem, starts - 1, seed)
     pool = _pool(workers)
@@ -132,7 +133,9 @@ def search(problem: Problem, starts: int, workers: int, seed: int = 0) -> tuple[
     finally:
         if pool is not None:
             pool.shutdown()
-    problem.evaluations += 3 * len(seeded) + sum(m.evaluations for m in minima)
+    # Counted afresh: in this process the screens count one simulation of three, the polishes
+    # all of theirs; in workers none.
+    problem.evaluations = before + 2 + 3 * len(seeded) + sum(m.evaluations for m in minima)
     best = min(range(len(minima)), key=lambda k: minima[k].cost)
     values = [problem.values(m.x) for m in minima]
     spread = {
