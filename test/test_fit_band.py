@@ -72,3 +72,36 @@ def test_a_recording_over_the_budget_is_fitted_on_its_low_band(budget):
         e = found[name]
         assert e.determined, name
         assert e.low <= getattr(true, name) <= e.high, (name, e.value, e.low, e.high)
+
+
+@pytest.mark.parametrize("budget", [24.0, 0.5])
+def test_the_free_holds_residual_is_the_least_squares_over_their_levels(budget):
+    """With the holds' levels free (the search's problem when the friction is fitted), the
+    residual is what numpy's least squares leaves over an explicit level per hold and stage
+    (the indicator columns), on every sample or on the low band; its offsets' Jacobian columns
+    are those of the residual's own change with each offset (linear: exact)."""
+    true = truth(hysteresis_model="bouc_wen", seal_coulomb_friction=0.1, creep_per_decade=0.01)
+    samples = noisy(true, identification_drive(), 2e-4, 5)
+    settings = fitting.FitSettings.load().replace(jacobian_budget=budget)
+    held = problem.Problem(samples, true, "bouc_wen", True, True, settings, (), True)
+    plain = problem.Problem(samples, true, "bouc_wen", True, True, settings)
+    assert len(held.pieces) == 2 and plain.pieces == [] and plain.holds == held.pieces
+    assert (held.band is None) == (budget == 24.0)
+    x = plain.start()
+    weighted = (plain.prediction(x) - samples.measured) * plain.weight
+    rows = samples.index.size
+    for j in range(len(STAGES)):
+        design = np.zeros((rows, len(held.pieces)))
+        for k, (lo, hi) in enumerate(held.pieces):
+            design[lo:hi, k] = 1.0
+        levels, *_ = np.linalg.lstsq(design, weighted[:, j], rcond=None)
+        weighted[:, j] -= design @ levels
+    expected = plain._rows(weighted)
+    np.testing.assert_allclose(held.residual(x), expected, atol=1e-12 * np.abs(expected).max())
+    jac = held.jacobian(x)
+    n = len(held.free)
+    for j in range(len(STAGES)):
+        step = x.copy()
+        step[n + j] += 1e-3
+        change = (held.residual(step) - held.residual(x)) / 1e-3
+        np.testing.assert_allclose(jac[:, n + j], change, atol=1e-9)

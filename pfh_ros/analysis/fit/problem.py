@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft
 
+from pfh_ros.analysis.fit import diagnosis
 from pfh_ros.analysis.fit.samples import Samples
 from pfh_ros.analysis.fit.settings import MODELS, FitSettings
 from pfh_ros.model.nonideal import NonidealModel
@@ -106,6 +107,7 @@ class Problem:
         friction: bool,
         settings: FitSettings,
         fixed: Sequence[str] = (),
+        free_holds: bool = False,
     ):
         self.samples, self.settings, self.hold = samples, settings, settings.hold
         self.base = base.replace(hysteresis_model=MODELS[model])
@@ -154,6 +156,16 @@ class Problem:
             low, high = _within_spec(name, low, high)
             self.free.append(Free(name, scale, min(max(start, low), high), low, high))
         self.offsets = len(samples.stages)
+        #: The samples ``[lo, hi)`` of each hold (as the noise is estimated on) when the
+        #: friction is fitted: where the seal sticks in a hold depends on which stop of the
+        #: motion before it holds it, a jump in the parameters that leaves a local minimum
+        #: on either side of it.
+        self.holds = self._holds() if friction else []
+        #: The holds whose level is free (``free_holds``, the search's problem): each stage's
+        #: residual over each of them has its own mean taken out (the level fitted and
+        #: profiled out, exactly, as a linear parameter), so that the level a stuck hold
+        #: settles at is no part of the cost and its jumps are left to the transitions.
+        self.pieces = self.holds if free_holds else []
         self.weight = 1.0 / np.where(samples.stroke > 0, samples.stroke, 1.0)
         rows, stages = samples.measured.shape
         columns = len(self.free) + self.offsets
@@ -165,6 +177,16 @@ class Problem:
         self.rows = self.band or rows
         self._cache: tuple[bytes, np.ndarray] | None = None
         self.evaluations = 0
+
+    def _holds(self) -> list[tuple[int, int]]:
+        s, settings = self.samples, self.settings
+        steps = max(8, int(round(settings.noise_min_hold / s.dt)))
+        out = []
+        for start, stop in diagnosis.holds(s.voltage, settings.hold_tolerance, steps):
+            lo, hi = np.searchsorted(s.index, [start, stop])
+            if hi - lo > 1:
+                out.append((int(lo), int(hi)))
+        return out
 
     # -- the mapping ---------------------------------------------------------------------------
 
@@ -222,7 +244,12 @@ class Problem:
         return nyquist * self.band / self.samples.measured.shape[0]
 
     def _rows(self, weighted: np.ndarray) -> np.ndarray:
-        """The residual's rows of a weighted difference ``(N, S)``, flattened."""
+        """The residual's rows of a weighted difference ``(N, S)``, flattened (each free
+        hold's mean taken out)."""
+        if self.pieces:
+            weighted = weighted.copy()
+            for lo, hi in self.pieces:
+                weighted[lo:hi] -= weighted[lo:hi].mean(axis=0)
         if self.band is not None:
             weighted = fft.dct(weighted, type=2, norm="ortho", axis=0)[: self.band]
         return weighted.ravel()
@@ -262,6 +289,11 @@ class Problem:
             jac[:, i] = (self._moved(x, i, h) - r0) / h
         rows = self.samples.measured.shape[0]
         for j in range(stages):
+            if self.pieces:  # zero over the free holds
+                column = np.zeros((rows, stages))
+                column[:, j] = self.samples.stroke[j] * self.weight[j]
+                jac[:, n + j] = self._rows(column)
+                continue
             column = np.zeros((self.rows, stages))
             # A constant's cosine transform is its first coefficient alone.
             column[:, j] = self.samples.stroke[j] * self.weight[j]

@@ -167,12 +167,21 @@ def fit(
     start = base
     while True:
         problem = Problem(samples, start, model, creep, friction, settings, fixed)
+        # With friction, the search is made with each hold's level free (Problem.pieces), and
+        # its minimum polished with the levels given back to the model.
+        searched = problem
+        if problem.holds:
+            searched = Problem(samples, start, model, creep, friction, settings, fixed, True)
         if tried:
-            result = search.solve(problem, problem.start())
+            result = search.solve(searched, searched.start())
         else:
             result, tried = search.search(
-                problem, settings.starts, settings.workers, settings.seed
+                searched, settings.starts, settings.workers, settings.seed
             )
+        if searched is not problem:
+            evaluations += searched.evaluations
+            result = search.solve(problem, result.x)
+            tried["holds_freed"] = len(searched.pieces)
         cov, dof = _covariance(problem, result)
         evaluations += problem.evaluations  # the intervals' central differences included
         t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, dof))
