@@ -42,8 +42,11 @@ def test_identify_fit_and_reproduce_another_drive(tmp_path):
     document["/**"]["ros__parameters"].update(NOISE)
     params = tmp_path / "realistic_noisy.yaml"
     params.write_text(yaml.safe_dump(document))
-    identification = experiment(tmp_path / "identify", params, "--identify")
-    fig2 = experiment(tmp_path / "fig2", params, "--duration", "4.0")
+    # Both on simulated time, in lockstep: the same recordings whatever the load (on wall time
+    # a stall put a sample of the identification off the grid that pfh-fit requires, and a
+    # stall of waveform_node in Fig. 2's last cycle changes the stroke pfh-sim is held to).
+    identification = experiment(tmp_path / "identify", params, "--identify", "--fast")
+    fig2 = experiment(tmp_path / "fig2", params, "--duration", "4.0", "--fast")
     fitted = tmp_path / "fitted.yaml"
     out = run("pfh-fit", identification, "--params", REALISTIC, "--creep", "--friction",
               "--holdout", fig2, "--out", fitted, "--json")  # fmt: skip
