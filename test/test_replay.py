@@ -43,12 +43,13 @@ def bag(tmp_path, make_cdr, write_bag):
 @pytest.fixture
 def listen(ros):
     """``listen(topic, received)``: a raw Float64 subscription of the test's node appending
-    (bytes, receive time) to ``received``; destroyed after the test."""
+    (bytes, the player's publish time: the source timestamp, which neither this process's
+    load nor the delivery delays) to ``received``; destroyed after the test."""
     subscriptions = []
 
     def subscribe(topic, received):
         def on_message(data, info):
-            received.append((bytes(data), info["received_timestamp"]))
+            received.append((bytes(data), info["source_timestamp"]))
 
         subscriptions.append(ros.create_subscription(Float64, topic, on_message, 100, raw=True))
         return subscriptions[-1]
@@ -75,9 +76,9 @@ def play():
 
 
 def check_spacing(received, recorded_s, rate):
-    """Arrivals follow the recorded log_times / rate. The player keeps to absolute deadlines, so
-    a late message (a busy 2-core machine) does not shift the next ones: compare each arrival
-    with the schedule, allowing a rare scheduling hiccup."""
+    """Publish times follow the recorded log_times / rate. The player keeps to absolute
+    deadlines, so a late message (a busy 2-core machine) does not shift the next ones: compare
+    each publish time with the schedule, allowing a rare scheduling hiccup."""
     arrival = (np.array([t for _, t in received]) - received[0][1]) * 1e-9
     late = arrival - recorded_s / rate
     error = np.abs(late - np.median(late))
