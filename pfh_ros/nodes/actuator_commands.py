@@ -16,6 +16,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -108,9 +109,10 @@ class Commands:
 
     # -- the loop's side --------------------------------------------------------------------
 
-    def take(self, now: int) -> set[str]:
-        """Take every queued command (under the lock), warning about refused and clamped
-        ones; returns the command topics that had messages."""
+    def take(self, now: int, ready: Sequence[Subscription] | None = None) -> set[str]:
+        """Take every queued command (under the lock) from the subscriptions in ``ready``
+        (None: all; a simulated clock's wait says which have messages), warning about refused
+        and clamped ones; returns the command topics that had messages."""
         last: dict[Outcome, float] = {}
         warnings: list[str | None] = []
         topics = set()
@@ -119,9 +121,11 @@ class Commands:
             value = float64_value(data)
             last[self._device.command(value, now)] = value
 
-        if drain(self._voltage, command):
+        if (ready is None or self._voltage in ready) and drain(self._voltage, command):
             topics.add("voltage_cmd")
         for subscription, take in self._targets:
+            if ready is not None and subscription not in ready:
+                continue
             if drain(subscription, lambda msg, info, take=take: warnings.append(take(msg, now))):
                 topics.add(subscription.topic_name.rsplit("/", 1)[-1])
         while not self._trajectories.empty():

@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 
     from rclpy.node import Node
     from rclpy.publisher import Publisher
+    from rclpy.subscription import Subscription
 
     from pfh_ros.device import Device
     from pfh_ros.nodes.actuator_commands import Commands
@@ -225,12 +226,12 @@ class Loop:
             samples = self._device.tick(now, every=simulated, stalled=stalled)
         self.publish(samples)
 
-    def take(self, now: int) -> set[str]:
-        """Every queued command taken (under the lock), refused while inactive; returns the
-        command topics that had messages."""
+    def take(self, now: int, ready: Sequence[Subscription] | None = None) -> set[str]:
+        """Every queued command taken (under the lock), from the subscriptions in ``ready``
+        (None: all), refused while inactive; returns the command topics that had messages."""
         if not self.active:
             return self._commands.refuse_all()
-        return self._commands.take(now)
+        return self._commands.take(now, ready)
 
     def publish(self, samples: Sequence[Sample]) -> None:
         """The samples published; none while inactive (the outputs held)."""

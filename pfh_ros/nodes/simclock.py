@@ -51,10 +51,10 @@ ACK_TIMEOUT = 1.0
 class SimClock:
     """The clock of one actuator_node; see the module docstring.
 
-    ``take`` takes every queued command under the node's lock with the simulated instant and
-    returns the command topics that had messages; ``publish`` publishes samples;
-    ``subscriptions`` are the command subscriptions to wait on; ``outputs`` the publishers
-    whose subscribers ``clock.start_subscribers`` counts."""
+    ``take`` takes every queued command under the node's lock with the simulated instant (from
+    the subscriptions given, None: all) and returns the command topics that had messages;
+    ``publish`` publishes samples; ``subscriptions`` are the command subscriptions to wait on;
+    ``outputs`` the publishers whose subscribers ``clock.start_subscribers`` counts."""
 
     def __init__(
         self,
@@ -62,7 +62,7 @@ class SimClock:
         settings: ClockSettings,
         device: Device,
         lock: contextlib.AbstractContextManager,
-        take: Callable[[int], set[str]],
+        take: Callable[[int, Sequence[Subscription] | None], set[str]],
         publish: Callable[[Sequence[Sample]], None],
         subscriptions: Sequence[Subscription],
         outputs: Sequence[Publisher],
@@ -160,7 +160,7 @@ class SimClock:
             return
         with self._lock:
             self.pacer.start()
-            for topic in self._take(self._start_ns):  # answers to the held clock
+            for topic in self._take(self._start_ns, None):  # answers to the held clock
                 self.pacer.answer(topic)
             samples = self._device.tick(self._start_ns, every=True)
         self._last_clock_ns = None  # /clock again with the first sample
@@ -175,7 +175,7 @@ class SimClock:
             self._follow(self.settings.clock.followers)
             with self._lock:
                 if ready is None or any(s in ready for s in self._subscriptions):
-                    for topic in self._take(self.now_ns()):
+                    for topic in self._take(self.now_ns(), ready):
                         self.pacer.answer(topic)
                 self._take_followers(ready)
                 decision = self.pacer.decide(time.time_ns())
