@@ -646,10 +646,13 @@ def test_a_command_flood_does_not_stall_the_loop_and_the_latest_wins(actuator, p
     begin = next(i for i, s in enumerate(samples) if s.voltage >= 60.0)
     end = next(i for i, s in enumerate(samples) if s.voltage == pytest.approx(42.0))
     during = np.array([s.stamp_ns for s in samples[begin : end + 1]])
-    # samples kept coming while the commands poured in, and the commands did act
+    # samples kept coming while the commands poured in, and the commands did act: a loop the
+    # flood starves misses the samples of most of it; a busy machine's stalls (a 0.57 s one
+    # beside scripts/busyloop) leave gaps in less than half of it
     gaps = np.diff(during) / 1e9
-    assert gaps.max() < 0.5, (
-        f"longest gap {gaps.max():.3f} s in {len(during)} samples; flood: {out}"
+    missed = gaps[gaps > 0.05].sum()
+    assert missed < 0.5 * (during[-1] - during[0]) / 1e9, (
+        f"{missed:.3f} s without samples in {len(during)} samples; flood: {out}"
     )
     assert len({round(s.voltage) for s in samples[begin:end]}) > 10
 
