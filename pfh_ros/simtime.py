@@ -86,7 +86,7 @@ class ClockPart(Settings):
         "the clock starts once /clock, stage_displacements, applied_voltage and "
         "drive_current have this many matched subscriptions in all (a recorder of two of "
         "them under use_sim_time: 4, with its own /clock and rclpy's), so that they miss "
-        "nothing; 0 = at once",
+        "nothing, and in lockstep once the answer topics have a publisher matched; 0 = at once",
         minimum=0,
         maximum=1000,
     )

@@ -344,6 +344,7 @@ def _run_fast(
     nodes: Nodes,
     settings: ExperimentSettings,
     reports: Reports,
+    topics: Sequence[str],
     expected: int,
 ) -> None:
     """--fast: run actuator_node's clock to the end (~/run_to), wait until it stands there (at
@@ -351,6 +352,20 @@ def _run_fast(
     then until the recorder has the ``expected`` messages (its diagnostics)."""
     end = FAST_START + settings.duration
     state, recorder = reports.actuator, reports.recorder
+    # The recorder's readers matched from their own side too: a writer can count a reader
+    # that has not matched it yet, and the first samples would be lost to it.
+    if not nodes.spin_until(
+        executor,
+        lambda: (
+            recorder.get("unmatched") == ""
+            and set(recorder.get("topics", "").split()).issuperset(topics)
+        ),
+        deadline,
+    ):
+        raise RuntimeError(
+            "the recorder's subscriptions have not matched their publishers: "
+            f"{recorder.get('unmatched', 'no diagnostics')}"
+        )
     result = _trigger(probe, executor, deadline, nodes, settings, "/actuator_node/run_to")
     if result is None or not result.success:
         raise RuntimeError(f"actuator_node did not run: {result}")
@@ -484,7 +499,9 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         if args.fast:
             rate = node_parameters("actuator.yaml", args.actuator_params, ACTUATOR_NODE)
             samples = fast_samples(settings.duration, rate.values["rate_hz"])
-            _run_fast(probe, executor, deadline, nodes, settings, reports, len(topics) * samples)
+            _run_fast(
+                probe, executor, deadline, nodes, settings, reports, topics, len(topics) * samples
+            )
         else:
             _run_live(probe, executor, deadline, nodes, settings)
         _wait_for_parameters(executor, nodes, settings, reports)

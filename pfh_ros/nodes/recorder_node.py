@@ -436,6 +436,12 @@ class RecorderNode(Node):
     def _report(self) -> None:
         with self._lock:
             level, message, values = self._recorder.report(time.monotonic())
+            subscriptions = [(t.name, t.subscription) for t in self._recorder.topics]
+        if self._clock_subscription is not None:
+            subscriptions.append(("/clock", self._clock_subscription))
+        # a topic whose reader has not matched a publisher yet (the writer may count it
+        # already): what is sent on it now can be lost (docs/simtime.md)
+        values["unmatched"] = " ".join(n for n, s in subscriptions if not s.get_publisher_count())
         status = DiagnosticStatus(
             name=f"{self.get_name()}: recorder",
             hardware_id="",

@@ -201,16 +201,31 @@ class SimClock:
             ready = self._wait(timeout) or None
 
     def _wait_for_start(self) -> None:
-        """Until the outputs have clock.start_subscribers matched subscriptions in all and the
-        clock is not paused (or has steps to take)."""
+        """Until the outputs have clock.start_subscribers matched subscriptions in all (in
+        lockstep, and the answer topics their publishers: see :meth:`_answerers_matched`) and
+        the clock is not paused (or has steps to take)."""
         while self._running:
             with self._lock:
                 go = not self.pacer.paused or self.pacer.steps_left > 0
             count = sum(p.get_subscription_count() for p in (self._clock, *self._outputs))
-            if go and count >= self.settings.clock.start_subscribers:
+            if go and count >= self.settings.clock.start_subscribers and self._answerers_matched():
                 return
             self._hold_clock()
             self._wait(10_000_000, commands=False)  # they wait in their queues
+
+    def _answerers_matched(self) -> bool:
+        """In lockstep with clock.start_subscribers: whether the answer topics' subscriptions
+        have matched a publisher (each configured one, or any command topic). A controller's
+        writer that counts this node's reader as matched may still be unmatched here, and its
+        first answer would then be lost: the clock would wait lockstep.timeout for it."""
+        if not (self.settings.lockstep.enabled and self.settings.clock.start_subscribers):
+            return True
+        names = {s.topic_name.rsplit("/", 1)[-1]: s for s in self._subscriptions}
+        matched = {name for name, s in names.items() if s.get_publisher_count()}
+        # joint_trajectory comes through a thread of its own, not these subscriptions
+        if self.settings.lockstep.topics:
+            return matched.issuperset(t for t in self.settings.lockstep.topics if t in names)
+        return bool(matched)
 
     def _send(self, samples: Sequence[Sample]) -> None:
         """Each sample, after /clock at its instant where one is due (every sample, or at
