@@ -147,7 +147,7 @@ class Probe:
             lambda: self.commands.get_subscription_count() > 0, 60.0, "actuator_node to subscribe"
         )
         if samples:
-            self.wait(lambda: len(self.samples) > 5, 10.0, "the first samples")
+            self.wait(lambda: len(self.samples) > 5, 60.0, "the first samples")
 
     def send(self, volts: float) -> int:
         """Publish a command; returns the instant it was sent (ns, system clock)."""

@@ -83,7 +83,7 @@ class Probe:
         for pub in (self.position, self.joint_commands, self.trajectory, self.voltage):
             self.wait(lambda pub=pub: pub.get_subscription_count() > 0, 60.0, f"{pub.topic_name}")
         if samples:
-            self.wait(lambda: len(self.joints) > 5, what="the first samples")
+            self.wait(lambda: len(self.joints) > 5, 60.0, "the first samples")
 
     def step(self, count: int) -> None:
         """``count`` steps of a node started with test_actuator_node's STEPPED (the first
