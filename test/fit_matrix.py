@@ -148,11 +148,16 @@ def noise(rows: int, coloured: bool, rng: np.random.Generator) -> np.ndarray:
     return out * math.sqrt(1.0 - 0.81)
 
 
+def case_has_friction(seed: int) -> bool:
+    """Whether case ``seed`` has the seal's Coulomb friction (on and off by eights)."""
+    return (seed // (2 * len(EXCITATIONS))) % 2 == 0
+
+
 def case(seed: int) -> Case:
     """Case ``seed``: the excitation by seed, then noise colour and friction alternating."""
     kind = EXCITATIONS[seed % len(EXCITATIONS)]
     coloured = (seed // len(EXCITATIONS)) % 2 == 1
-    friction = (seed // (2 * len(EXCITATIONS))) % 2 == 0
+    friction = case_has_friction(seed)
     true = truth(seed, friction)
     voltage = excitation(kind, seed)
     model = NonidealModel(true)
