@@ -22,13 +22,20 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
-from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from pfh_ros.cdr import clock_bytes, clock_ns
-from pfh_ros.nodes.common import PROGRESS_QOS, NotSpun, SubscriptionClosed, Waiter, drain
+from pfh_ros.nodes.common import (
+    ACK_TIMEOUT,
+    PROGRESS_QOS,
+    NotSpun,
+    SubscriptionClosed,
+    Waiter,
+    drain,
+    wait_for_acks,
+)
 from pfh_ros.simtime import ClockSettings, Pacer, State
 
 if TYPE_CHECKING:
@@ -44,8 +51,6 @@ if TYPE_CHECKING:
 HELD_CLOCK_PERIOD = 0.1
 #: History of /clock: how far a reliable subscriber (a recorder) may fall behind.
 CLOCK_DEPTH = 1000
-#: At the end, how long the node waits for its reliable subscribers to acknowledge (s).
-ACK_TIMEOUT = 1.0
 
 
 class SimClock:
@@ -280,10 +285,7 @@ class SimClock:
         /clock published (at most ``timeout`` s in all, well inside launch's 5 s), so that a
         recorder that lags behind a fast clock still gets the last ones before the writers
         go."""
-        deadline = time.monotonic() + timeout
-        for publisher in (*self._outputs, self._clock):
-            left = max(0.0, deadline - time.monotonic())
-            publisher.wait_for_all_acked(Duration(nanoseconds=round(left * 1e9)))
+        wait_for_acks((*self._outputs, self._clock), timeout)
 
     def rebind(self, settings: ClockSettings, device: DeviceSettings | None = None) -> None:
         """New clock or lockstep settings, or the device's new ones (its rate; call under the
