@@ -207,7 +207,7 @@ def wait_exit(process: subprocess.Popen, timeout: float) -> tuple[int, str, str]
 def recorder_parameters_pending(node, recorder: str = "recorder_node") -> list[str]:
     """A subscription of ``node`` to /diagnostics that collects the recorder's
     ``parameters_pending`` values as they come (the nodes whose parameters it still awaits;
-    the last one empty: it has them all)."""
+    the last one empty: it has them all; see :func:`wait_for_recorder_parameters`)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     values: list[str] = []
@@ -219,3 +219,15 @@ def recorder_parameters_pending(node, recorder: str = "recorder_node") -> list[s
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     return values
+
+
+def wait_for_recorder_parameters(pending: list[str], spin: Callable[[], None]) -> None:
+    """Until the latest of ``pending`` (:func:`recorder_parameters_pending`) is empty, the
+    recorder having stored the nodes' parameters: a run shorter than the parameter requests'
+    round trips would stop the nodes before they answered."""
+    wait_for(
+        lambda: pending and pending[-1] == "",
+        60,
+        spin,
+        "the recorder to store the nodes' parameters",
+    )

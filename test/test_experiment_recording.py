@@ -18,7 +18,14 @@ import yaml
 from paper import assert_table3_row1
 from rclpy.executors import SingleThreadedExecutor
 from rosbag2_yaml import check_bag
-from rosutil import executable, recorder_parameters_pending, start, stop, wait_for
+from rosutil import (
+    executable,
+    recorder_parameters_pending,
+    start,
+    stop,
+    wait_for,
+    wait_for_recorder_parameters,
+)
 from std_srvs.srv import Trigger
 from support import VENV_BIN
 
@@ -74,12 +81,7 @@ def record(folder, nodes, topics, seconds):
         executor.spin_until_future_complete(future, timeout_sec=30)
         assert future.result().success, future.result().message
         time.sleep(seconds)  # the experiment's length, not a wait for a condition
-        wait_for(
-            lambda: pending and pending[-1] == "",
-            60,
-            lambda: executor.spin_once(timeout_sec=0.05),
-            "the recorder to store the nodes' parameters",
-        )
+        wait_for_recorder_parameters(pending, lambda: executor.spin_once(timeout_sec=0.05))
         executor.remove_node(probe)
     finally:
         results = [stop(p) for p in processes] + [stop(recorder)]

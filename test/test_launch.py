@@ -22,6 +22,7 @@ from rosutil import (
     recorder_parameters_pending,
     wait_exit,
     wait_for,
+    wait_for_recorder_parameters,
 )
 from support import REPO, installed_env
 
@@ -110,15 +111,7 @@ def run_experiment(install, tmp_path, stage_topic="/stage_displacements", **argu
             )
         else:
             time.sleep(RECORDED)  # the experiment's length, not a wait for a condition
-        # A run shorter than the parameter requests' round trips (fast:=true above all) ends
-        # before the recorder has stored the nodes' parameters: as a user of the bag would,
-        # stop only once the recorder says it has them.
-        wait_for(
-            lambda: pending and pending[-1] == "",
-            60,
-            lambda: executor.spin_once(timeout_sec=0.05),
-            "the recorder to store the nodes' parameters",
-        )
+        wait_for_recorder_parameters(pending, lambda: executor.spin_once(timeout_sec=0.05))
     finally:
         results = stop_all(processes)
         for file in files:
