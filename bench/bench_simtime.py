@@ -1,25 +1,26 @@
 """actuator_node as the clock: how much faster than real time, beside the real-time run.
 
-Each run is actuator_node at 1 kHz as the clock (clock.publish) with recorder_node under
-use_sim_time recording stage_displacements and applied_voltage, both processes, for
-``--seconds`` of simulated time (started paused, then ~/run_to): the wall time from the
-call until /clock reaches the end, and the bag's message count against every sample
-(nothing lost: the clock follows the recorder's ~/recorded_until). Printed: simulated
-seconds per wall second, and the ratio to the real-time run (real_time_factor 1) of the same
-invocation.
+Each run is actuator_node at 1 kHz as the clock (clock.publish) for ``--seconds`` of
+simulated time (started paused, then ~/run_to), most with recorder_node under use_sim_time
+recording stage_displacements and applied_voltage: the wall time from the call until /clock
+reaches the end, and the bag's message count against every sample (nothing lost: the clock
+follows the recorder's ~/recorded_until). Printed: simulated seconds per wall second, and the
+ratio to the real-time run (real_time_factor 1, with the recorder) of the same invocation.
 
 - real time: real_time_factor 1 (the baseline);
 - free-running: real_time_factor 0, the paper's model, then the realistic preset;
 - lockstep: real_time_factor 0 in servo mode, a PID in another process (this file with
   ``--controller``) answering every stage_displacements sample with a position_cmd, spun by
   rclpy's SingleThreadedExecutor, then by its EventsExecutor; every sample answered (the
-  node's lockstep_answers), none timed out.
+  node's lockstep_answers), none timed out. First the two processes alone (the issue's
+  lockstep goal: a controller in another process), then with the recorder as well (three
+  processes on the machine's cores).
 
 Each process's CPU time over the run is printed too, per sample: the load of other work
 changes it less than the wall time.
 
     .venv/bin/python bench/bench_simtime.py               # 20 s of simulated time per run
-    .venv/bin/python bench/bench_simtime.py --seconds 5 --lockstep-only
+    .venv/bin/python bench/bench_simtime.py --seconds 5 --lockstep-only --executor events
 """
 
 from __future__ import annotations
@@ -41,13 +42,13 @@ from pfh_ros.config import config_path  # noqa: E402
 
 RATE = 1000.0
 START = 1.0  # s, clock.start_time
-#: The subscriptions the clock waits for: the recorder's to two topics and to /clock twice, and
-#: this bench's to /clock.
-SUBSCRIPTIONS = 5
+#: The subscriptions the clock waits for: this bench's to /clock, the recorder's to two topics
+#: and to /clock twice, the PID's to stage_displacements and to /clock.
+BENCH_SUBSCRIPTIONS, RECORDER_SUBSCRIPTIONS, PID_SUBSCRIPTIONS = 1, 4, 2
 #: The PID's target for the output stage (m) and its gains (per m of error, per m s, m/s).
 TARGET, KP, KI, KD = 5.0e-3, 0.2, 20.0, 0.0
-#: The lockstep controller's executors (see :func:`controller`).
-CONTROLLERS = ("single", "events")
+#: The lockstep controller's executors (see :func:`controller`) and their names in the table.
+CONTROLLERS = {"single": "SingleThreaded", "events": "EventsExecutor"}
 
 
 def controller(executor_name: str) -> int:
@@ -99,9 +100,12 @@ def controller(executor_name: str) -> int:
     return 0
 
 
-def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "") -> dict:
+def run(
+    seconds: float, factor: float, preset: bool = False, lockstep: str = "", record: bool = True
+) -> dict:
     """One run, in lockstep with the controller on executor ``lockstep`` (``single``,
-    ``events``) if given; wall seconds, messages recorded against expected, lockstep counts."""
+    ``events``) if given, with the recorder if ``record``; wall seconds, messages recorded
+    against expected (None without the recorder), lockstep counts."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -110,25 +114,29 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "")
 
     end_ns = round((START + seconds) * 1e9)
     folder = Path(tempfile.mkdtemp(prefix="bench_simtime_"))
-    recorder = rosutil.start(
-        [
-            rosutil.executable("recorder_node"),
-            "--ros-args",
-            "-p",
-            "use_sim_time:=true",
-            "-p",
-            f"output_folder:={folder}",
-            "-p",
-            "bag_name:=run",
-            "-p",
-            'topics:=["stage_displacements", "applied_voltage"]',
-            "-p",
-            "queue_depth:=10000",
-            "-p",
-            'parameters_from:=[""]',
-        ]
-    )
+    recorder = None
+    if record:
+        recorder = rosutil.start(
+            [
+                rosutil.executable("recorder_node"),
+                "--ros-args",
+                "-p",
+                "use_sim_time:=true",
+                "-p",
+                f"output_folder:={folder}",
+                "-p",
+                "bag_name:=run",
+                "-p",
+                'topics:=["stage_displacements", "applied_voltage"]',
+                "-p",
+                "queue_depth:=10000",
+                "-p",
+                'parameters_from:=[""]',
+            ]
+        )
     pid = None
+    subscriptions = BENCH_SUBSCRIPTIONS + (RECORDER_SUBSCRIPTIONS if record else 0)
+    subscriptions += PID_SUBSCRIPTIONS if lockstep else 0
     args = [
         "-p",
         "clock.publish:=true",
@@ -141,12 +149,12 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "")
         "-p",
         f"clock.run_until:={START + seconds!r}",
         "-p",
-        f"clock.start_subscribers:={SUBSCRIPTIONS + (2 if lockstep else 0)}",
+        f"clock.start_subscribers:={subscriptions}",
         "-p",
         "realtime_priority:=0",
-        "-p",  # never more than 0.1 s ahead of the recorder: nothing lost at any load
-        "clock.followers:=[/recorder_node/recorded_until]",
     ]
+    if record:  # never more than 0.1 s ahead of the recorder: nothing lost at any load
+        args += ["-p", "clock.followers:=[/recorder_node/recorded_until]"]
     if preset:
         args = ["--params-file", str(config_path("actuator_realistic.yaml")), *args]
     if lockstep:
@@ -186,13 +194,13 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "")
         # the clock is held at its start until the recorder (and the controller) subscribe
         rosutil.wait_for(lambda: clock, 120.0, spin_once, "the held /clock")
         processes = [p for p in (actuator, recorder, pid) if p is not None]
-        cpu = [cpu_seconds(p.pid) for p in processes]
+        cpu = {p.pid: cpu_seconds(p.pid) for p in processes}
         future = client.call_async(Trigger.Request())
         started = time.perf_counter()
         rosutil.wait_for(future.done, 60.0, spin_once, "the answer of ~/run_to")
         rosutil.wait_for(lambda: clock[-1] >= end_ns, 3600.0, spin_once, "the end")
         wall = time.perf_counter() - started
-        cpu = [cpu_seconds(p.pid) - c for p, c in zip(processes, cpu, strict=True)]
+        cpu = {p.pid: cpu_seconds(p.pid) - cpu[p.pid] for p in processes}
         if lockstep:
             rosutil.wait_for(
                 lambda: (
@@ -207,16 +215,17 @@ def run(seconds: float, factor: float, preset: bool = False, lockstep: str = "")
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        for process in (actuator, pid):
+        for process in (actuator, pid, recorder):
             if process is not None:
                 rosutil.stop(process)
-        rosutil.stop(recorder)
     samples = round(seconds * RATE) + 1
-    with BagReader(folder / "run") as bag:
-        recorded = sum(1 for _ in bag.messages())
+    recorded = None
+    if record:
+        with BagReader(folder / "run") as bag:
+            recorded = sum(1 for _ in bag.messages())
     return {
         "wall": wall,
-        "cpu": cpu,
+        "cpu": [None if p is None else cpu[p.pid] for p in (actuator, recorder, pid)],
         "factor": seconds / wall,
         "recorded": recorded,
         "expected": 2 * samples,
@@ -232,6 +241,12 @@ def main() -> int:
     parser.add_argument(
         "--lockstep-only", action="store_true", help="only the real-time and lockstep runs"
     )
+    parser.add_argument(
+        "--executor",
+        choices=CONTROLLERS,
+        action="append",
+        help="the lockstep PID's executor (repeatable; default: each)",
+    )
     parser.add_argument("--controller", choices=CONTROLLERS, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.controller:
@@ -245,28 +260,35 @@ def main() -> int:
             ("free-running, paper's model", run(seconds, 0.0), ">= 10"),
             ("free-running, realistic preset", run(seconds, 0.0, preset=True), ">= 3"),
         ]
-    rows += [
-        ("lockstep, PID, SingleThreaded", run(seconds, 0.0, lockstep="single"), ">= 2"),
-        ("lockstep, PID, EventsExecutor", run(seconds, 0.0, lockstep="events"), ">= 2"),
-    ]
+    for record in (False, True):
+        rows += [
+            (
+                f"lockstep, PID, {name}{', recorder' if record else ''}",
+                run(seconds, 0.0, lockstep=executor, record=record),
+                ">= 2",
+            )
+            for executor, name in CONTROLLERS.items()
+            if executor in (args.executor or CONTROLLERS)
+        ]
     print(
         f"{seconds:g} s of simulated time at {RATE:g} Hz per run (the real-time run: "
         f"{min(seconds, 5.0):g} s); load average {load:.1f} at the start, "
         f"{os.getloadavg()[0]:.1f} at the end"
     )
     print(
-        f"{'run':32} {'wall s':>7} {'sim s/wall s':>12} {'vs real time':>12} {'goal':>6} "
+        f"{'run':42} {'wall s':>7} {'sim s/wall s':>12} {'vs real time':>12} {'goal':>6} "
         f"{'CPU ms/sample: actuator, recorder, controller':>46}  recorded/expected  answers"
     )
     for name, r, goal in rows:
         answered = "" if r["answers"] is None else f"{r['answers']}/{r['samples'] - 1}"
         if r["timeouts"] not in (None, "0"):
             answered += f" ({r['timeouts']} time-outs)"
-        cpu = ", ".join(f"{c / r['samples'] * 1e3:.3f}" for c in r["cpu"])
+        cpu = ", ".join("–" if c is None else f"{c / r['samples'] * 1e3:.3f}" for c in r["cpu"])
+        recorded = "–" if r["recorded"] is None else f"{r['recorded']}/{r['expected']}"
         print(
-            f"{name:32} {r['wall']:7.2f} {r['factor']:12.2f} "
+            f"{name:42} {r['wall']:7.2f} {r['factor']:12.2f} "
             f"{ratio(r['factor'], baseline['factor']):>12} {goal:>6} {cpu:>46}  "
-            f"{r['recorded']}/{r['expected']:<10} {answered}"
+            f"{recorded:17} {answered}"
         )
     return 0
 
