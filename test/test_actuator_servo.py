@@ -214,40 +214,85 @@ def test_position_cmd_settles_within_one_percent(probe):
     probe.wait(lambda: probe.references and probe.references[-1][1] == target, what="reference")
 
 
-def test_a_trajectory_runs_at_its_times(stepped):
-    """On a stepped clock: the trajectory, taken while the clock stands, starts at that
-    instant, and every sample of it is published however busy the machine."""
-    probe = stepped
+def _holding_1_mm(probe: Probe) -> int:
+    """Servo mode on, the stage stepped to 1 mm and the servo's reference heard up to where the
+    clock stands (servo_reference, reliable, is complete from the first heard); that instant
+    (ns)."""
     probe.step(1)
     probe.switch(True)
     probe.position.publish(Float64(data=1e-3))
     probe.counter("position_commands", 1)
     probe.step(1000)
     assert all(abs(x - 1e-3) < 1e-5 for _, x in probe.joints[-50:]), "the stage at 1 mm"
+    t0 = probe.joints[-1][0]
+    probe.wait(lambda: probe.references and probe.references[-1][0] == t0, what="a reference")
+    return t0
+
+
+def _two_to_six_mm() -> JointTrajectory:
+    """2 mm at 300 ms, 6 mm at 600 ms."""
     msg = JointTrajectory(joint_names=["pha"])
     msg.points = [
-        JointTrajectoryPoint(
-            positions=[2e-3], time_from_start=Duration(sec=0, nanosec=300_000_000)
-        ),
-        JointTrajectoryPoint(
-            positions=[6e-3], time_from_start=Duration(sec=0, nanosec=600_000_000)
-        ),
+        JointTrajectoryPoint(positions=[x], time_from_start=Duration(nanosec=ms * 1_000_000))
+        for x, ms in ((2e-3, 300), (6e-3, 600))
     ]
-    t0 = probe.joints[-1][0]  # where the clock stands
-    # servo_reference, reliable, is complete from the first heard (the servo's, since ~/servo)
-    probe.wait(lambda: probe.references and probe.references[-1][0] == t0, what="a reference")
-    start = len(probe.references)
-    probe.trajectory.publish(msg)
-    probe.counter("position_commands", 2)
-    probe.step(700)
-    probe.wait(lambda: len(probe.references) == start + 700, what="every reference")
+    return msg
+
+
+def _stepped_references(probe: Probe, count: int, start: int, t0: int) -> dict[int, float]:
+    """``count`` steps from ``t0`` (ns), the clock standing there: the reference positions
+    published from ``references[start]`` on, by ms after t0, every one of them heard."""
+    probe.step(count)
+    probe.wait(lambda: len(probe.references) == start + count, what="every reference")
     at = {round((t - t0) / 1e6): x for t, x, _ in probe.references[start:]}
-    assert sorted(at) == list(range(1, 701))
+    assert sorted(at) == list(range(1, count + 1))
+    return at
+
+
+def test_a_trajectory_runs_at_its_times(stepped):
+    """On a stepped clock: the trajectory, taken while the clock stands, starts at that
+    instant, and every sample of it is published however busy the machine."""
+    probe = stepped
+    t0 = _holding_1_mm(probe)
+    start = len(probe.references)
+    probe.trajectory.publish(_two_to_six_mm())
+    probe.counter("position_commands", 2)
+    at = _stepped_references(probe, 700, start, t0)
     # to within 1 % of a sample's move (the start from the measured 1 mm: below 1 nm)
     assert at[300] == pytest.approx(2e-3, abs=1e-8)
     assert at[450] == pytest.approx(4e-3, abs=1e-8)
     assert min(ms for ms, x in at.items() if x == 6e-3) == 600
     assert all(abs(x - 6e-3) < 0.01 * 6e-3 for _, x in probe.joints[-50:]), "the stage at 6 mm"
+
+
+def test_a_trajectory_stamped_on_the_simulated_clock_starts_at_its_stamp(stepped):
+    """With actuator_node as the clock, a controller under use_sim_time stamps its trajectory
+    with the simulated time the node publishes: 100 ms after where the clock stands, it is
+    taken (not "ends in the past" against the wall clock) and its points come at the stamp
+    plus their time_from_start, as joint_trajectory_controller times them."""
+    probe = stepped
+    t0 = _holding_1_mm(probe)
+    msg = _two_to_six_mm()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t0 + 100_000_000, 10**9)
+    start = len(probe.references)
+    probe.trajectory.publish(msg)
+    taken = probe.wait(
+        lambda: next(
+            (
+                d
+                for d in reversed(probe.diagnostics)
+                if int(d.get("position_commands", 0)) >= 2 or int(d.get("refused_targets", 0))
+            ),
+            None,
+        ),
+        what="the trajectory taken or refused",
+    )
+    assert taken["refused_targets"] == "0", taken
+    at = _stepped_references(probe, 800, start, t0)
+    # the points at 300 and 600 ms after the stamp, to 1 % of a sample's move (13 um)
+    assert at[400] == pytest.approx(2e-3, abs=1e-8)
+    assert at[700] == pytest.approx(6e-3, abs=1e-8)
+    assert at[699] < 6e-3 - 1e-5
 
 
 def test_refused_inputs_are_counted(probe):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -81,6 +81,11 @@ class Commands:
         # own; the loop only installs the result (self._trajectories).
         self._trajectory = subscribe(JointTrajectory, "joint_trajectory", raw=True)
         self._trajectories: queue.SimpleQueue = queue.SimpleQueue()
+        #: The instant a trajectory's stamp is checked against (ns): the node's clock, or, with
+        #: the node as the clock, its simulated time
+        #: (:meth:`pfh_ros.nodes.simclock.SimClock.now_ns`), which a controller under
+        #: use_sim_time stamps with.
+        self.now_ns: Callable[[], int] = lambda: node.get_clock().now().nanoseconds
         self._running = True
         self._thread = threading.Thread(
             target=self._receive_trajectories, name="actuator_trajectories", daemon=True
@@ -234,8 +239,7 @@ class Commands:
                     device.settings.joint_names,
                     limit,
                 )
-                now = self._node.get_clock().now().nanoseconds
-                self._trajectories.put(device.prepare_trajectory(points, stamp, now))
+                self._trajectories.put(device.prepare_trajectory(points, stamp, self.now_ns()))
                 return
             except TrajectoryError as exc:
                 why = str(exc)

@@ -262,6 +262,8 @@ class ActuatorNode(LifecycleNode):
         self._commands = Commands(self, self._device, self._lock)
         self._loop = Loop(self, self._device, self._lock, self._commands, clock, self._failed)
         self._sim = self._loop.sim
+        if self._sim is not None:  # a trajectory's stamp is on the simulated clock
+            self._commands.now_ns = self._sim.now_ns
         self._outputs = self._loop.outputs
         Services(self, self._device, self._lock, self._loop)
         # As robot_state_publisher offers it: one message, kept for late subscribers.
