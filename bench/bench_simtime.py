@@ -38,7 +38,9 @@ import rosutil  # noqa: E402
 from timing import cpu_seconds, ratio  # noqa: E402
 
 from pfh_ros.bag import BagReader  # noqa: E402
+from pfh_ros.cdr import clock_ns  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
+from pfh_ros.nodes.common import NotSpun, Waiter, drain  # noqa: E402
 
 RATE = 1000.0
 START = 1.0  # s, clock.start_time
@@ -101,7 +103,12 @@ def controller(executor_name: str) -> int:
 
 
 def run(
-    seconds: float, factor: float, preset: bool = False, lockstep: str = "", record: bool = True
+    seconds: float,
+    factor: float,
+    preset: bool = False,
+    lockstep: str = "",
+    record: bool = True,
+    clock_period: float = 0.01,
 ) -> dict:
     """One run, in lockstep with the controller on executor ``lockstep`` (``single``,
     ``events``) if given, with the recorder if ``record``; wall seconds, messages recorded
@@ -143,7 +150,7 @@ def run(
         "-p",
         f"clock.real_time_factor:={factor!r}",
         "-p",
-        "clock.period:=0.01",
+        f"clock.period:={clock_period!r}",
         "-p",
         "clock.start_paused:=true",
         "-p",
@@ -165,10 +172,19 @@ def run(
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench_simtime", context=context)
+    # /clock taken raw by this thread in a wait set of its own, not by the executor: spinning
+    # an executor for each /clock (and every millisecond) took this process as much CPU as
+    # the controller's, on the same cores as the nodes measured.
     clock: list[int] = []
-    node.create_subscription(
-        Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 10
+    clock_subscription = node.create_subscription(
+        Clock, "/clock", lambda _: None, 10, callback_group=NotSpun(), raw=True
     )
+    clock_waiter = Waiter(context, [clock_subscription])
+
+    def take_clock() -> None:
+        clock_waiter.wait(100_000_000)
+        drain(clock_subscription, lambda data, _: clock.append(clock_ns(data)))
+
     diagnostics: dict[str, str] = {}
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
@@ -192,13 +208,13 @@ def run(
         client = node.create_client(Trigger, "/actuator_node/run_to")
         rosutil.wait_for(client.service_is_ready, 120.0, spin_once, "actuator_node's ~/run_to")
         # the clock is held at its start until the recorder (and the controller) subscribe
-        rosutil.wait_for(lambda: clock, 120.0, spin_once, "the held /clock")
+        rosutil.wait_for(lambda: clock, 120.0, take_clock, "the held /clock")
         processes = [p for p in (actuator, recorder, pid) if p is not None]
         cpu = {p.pid: cpu_seconds(p.pid) for p in processes}
         future = client.call_async(Trigger.Request())
         started = time.perf_counter()
         rosutil.wait_for(future.done, 60.0, spin_once, "the answer of ~/run_to")
-        rosutil.wait_for(lambda: clock[-1] >= end_ns, 3600.0, spin_once, "the end")
+        rosutil.wait_for(lambda: clock[-1] >= end_ns, 3600.0, take_clock, "the end")
         wall = time.perf_counter() - started
         cpu = {p.pid: cpu_seconds(p.pid) - cpu[p.pid] for p in processes}
         if lockstep:
@@ -247,24 +263,34 @@ def main() -> int:
         action="append",
         help="the lockstep PID's executor (repeatable; default: each)",
     )
+    parser.add_argument(
+        "--clock-period",
+        type=float,
+        default=0.01,
+        help="clock.period of every run (s; 0 = /clock at every sample)",
+    )
     parser.add_argument("--controller", choices=CONTROLLERS, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.controller:
         return controller(args.controller)
     rosutil.isolate_ros_domain()
-    seconds, load = args.seconds, os.getloadavg()[0]
-    baseline = run(min(seconds, 5.0), 1.0)
+    seconds, load, period = args.seconds, os.getloadavg()[0], args.clock_period
+    baseline = run(min(seconds, 5.0), 1.0, clock_period=period)
     rows = [("real time (real_time_factor 1)", baseline, "")]
     if not args.lockstep_only:
         rows += [
-            ("free-running, paper's model", run(seconds, 0.0), ">= 10"),
-            ("free-running, realistic preset", run(seconds, 0.0, preset=True), ">= 3"),
+            ("free-running, paper's model", run(seconds, 0.0, clock_period=period), ">= 10"),
+            (
+                "free-running, realistic preset",
+                run(seconds, 0.0, preset=True, clock_period=period),
+                ">= 3",
+            ),
         ]
     for record in (False, True):
         rows += [
             (
                 f"lockstep, PID, {name}{', recorder' if record else ''}",
-                run(seconds, 0.0, lockstep=executor, record=record),
+                run(seconds, 0.0, lockstep=executor, record=record, clock_period=period),
                 ">= 2",
             )
             for executor, name in CONTROLLERS.items()
@@ -272,8 +298,8 @@ def main() -> int:
         ]
     print(
         f"{seconds:g} s of simulated time at {RATE:g} Hz per run (the real-time run: "
-        f"{min(seconds, 5.0):g} s); load average {load:.1f} at the start, "
-        f"{os.getloadavg()[0]:.1f} at the end"
+        f"{min(seconds, 5.0):g} s), /clock every {period:g} s; load average {load:.1f} at "
+        f"the start, {os.getloadavg()[0]:.1f} at the end"
     )
     print(
         f"{'run':42} {'wall s':>7} {'sim s/wall s':>12} {'vs real time':>12} {'goal':>6} "
