@@ -531,6 +531,35 @@ def test_realistic_preset_1khz_agrees_with_1mhz(frequency, cycles):
     assert np.max(np.abs(z1 - np.interp(t1, t2, z2))) < 0.01 * stroke
 
 
+@pytest.mark.parametrize(
+    "params, dt",
+    [
+        (REALISTIC, 1e-3),
+        (REALISTIC, 1e-5),
+        (PAPER.replace(seal_coulomb_friction=0.1, output_piston_mass=1e-3), 2e-3),
+    ],
+)
+def test_each_substep_levels_matrices_are_scipys_expm_of_its_own_step(params, dt):
+    """The levels are squared from the finest one; each against one scipy expm of the
+    augmented system (Van Loan: held inputs, input 0 ramping from 0 to 1) over its own step."""
+    model = NonidealModel(params)
+    d = model.discretise(dt)
+    sub = dt / d.n_sub
+    for mode, (a, b) in enumerate([(model.A, model.B), model.stuck_matrices()]):
+        n, m = b.shape
+        for level in range(d.phi.shape[0]):
+            h = sub / 2**level
+            aug = np.zeros((n + m + 1, n + m + 1))
+            aug[:n, :n], aug[:n, n : n + m], aug[n, n + m] = a * h, b * h, 1.0
+            e = linalg.expm(aug)
+            for got, want in (
+                (d.phi[level, mode], e[:n, :n]),
+                (d.gam[level, mode], e[:n, n : n + m]),
+                (d.ramp[level, mode], e[:n, n + m]),
+            ):
+                np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-11 * np.abs(want).max())
+
+
 def test_stepper_matches_the_batch_simulator_and_reports_current():
     model = NonidealModel(REALISTIC)
     d = model.discretise(1e-3, "foh")

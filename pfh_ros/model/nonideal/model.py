@@ -338,7 +338,9 @@ class NonidealModel:
         # The body's velocity after an impulse of its own force, summed over the modes.
         eigenvalues, vectors = np.linalg.eig(self.A)
         weights = vectors[self.velocity_index] * np.linalg.solve(vectors, self.B[:, 2])
-        response = (np.exp(np.outer(times, eigenvalues)) @ weights).real
+        # Summed, not multiplied by the matrix-vector product: a threaded BLAS call on a
+        # loaded machine costs several times the sum.
+        response = (np.exp(np.outer(times, eigenvalues)) * weights).sum(axis=1).real
         below = np.nonzero(response < 0.5 * self.B[self.velocity_index, 2])[0]
         return SUBSTEP_FRACTION * (times[below[0]] if below.size else times[-1])
 
@@ -363,19 +365,30 @@ class NonidealState:
         )
 
 
-def _expm_blocks(
-    a: np.ndarray, b: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, Gamma (held inputs) and the ramp column of input 0, from one matrix exponential of
-    the augmented system, balanced first (the states span many orders of magnitude)."""
+def _expm_levels(
+    a: np.ndarray, b: np.ndarray, dt: float, levels: int
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Phi, Gamma (held inputs) and the ramp column of input 0 over ``dt / 2**level`` for each
+    level below ``levels``: one matrix exponential of the augmented system over the finest
+    step, balanced first (the states span many orders of magnitude), squared for each coarser
+    one (exp(2M) = exp(M)**2, the squaring that expm itself ends with). The augmented input
+    ramps from 0 to 1 over the finest step, so to 2**k over k squarings: its column is scaled
+    back."""
     n, m = b.shape
+    step = dt / 2 ** (levels - 1)
     aug = np.zeros((n + m + 1, n + m + 1))
-    aug[:n, :n] = a * dt
-    aug[:n, n : n + m] = b * dt
+    aug[:n, :n] = a * step
+    aug[:n, n : n + m] = b * step
     aug[n, n + m] = 1.0
     balanced, (scale, _) = linalg.matrix_balance(aug, permute=False, separate=True)
-    blocks = linalg.expm(balanced) * scale[:, None] / scale[None, :]
-    return blocks[:n, :n], blocks[:n, n : n + m], blocks[:n, n + m]
+    unbalance = scale[:, None] / scale[None, :]
+    power = linalg.expm(balanced)
+    out = []
+    for k in range(levels):
+        blocks = power * unbalance
+        out.append((blocks[:n, :n], blocks[:n, n : n + m], blocks[:n, n + m] / 2**k))
+        power = power @ power
+    return out[::-1]
 
 
 class NonidealDiscrete:
@@ -398,11 +411,9 @@ class NonidealDiscrete:
         self.ramp = np.zeros((LEVELS, 2, n))
         modes = [(model.A, model.B), model.stuck_matrices()]
         levels = LEVELS if model.params.seal_coulomb_friction > 0.0 else 1
-        for level in range(levels):
-            for mode, (a, b) in enumerate(modes):
-                self.phi[level, mode], self.gam[level, mode], self.ramp[level, mode] = (
-                    _expm_blocks(a, b, sub / 2**level)
-                )
+        for mode, (a, b) in enumerate(modes):
+            for level, blocks in enumerate(_expm_levels(a, b, sub, levels)):
+                self.phi[level, mode], self.gam[level, mode], self.ramp[level, mode] = blocks
         v = model.velocity_index
         self.holdrow = np.concatenate([model.A[v], model.B[v, :2], [model.body_mass / model.gain]])
         p = model.params
