@@ -38,4 +38,4 @@
     rate_hz: 1000.0                 # Hz, publishing rate of voltage_cmd and generator_output
     autostart: true                 # start on launch; false: wait for ~/start
     start_subscribers: 0            # the first message waits for this many matched subscriptions of its two topics in all; 0: at once
-    start_topics: [""]              # and until each of these topics has a subscription (e.g. stage_displacements); [""]: none
+    start_topics: [""]              # and until each of these topics has another node's subscription and a message heard (e.g. stage_displacements); [""]: none

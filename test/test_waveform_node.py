@@ -85,6 +85,27 @@ class Bench:
         wait_for(published, 10.0, self.spin, "the first message after the clock started")
         return self.voltage[0], self.generator[0]
 
+    def held_at(self, t: float) -> None:
+        """Move the clock to T0 + t, until the node reads it, and find nothing published."""
+
+        def clock_read() -> bool:
+            self.set_clock(T0 + t)
+            return self.node.get_clock().now().nanoseconds == round((T0 + t) * 1e9)
+
+        wait_for(clock_read, 10.0, self.spin, "the node to read the clock")
+        for _ in range(20):
+            self.spin()
+        assert self.voltage == self.generator == []
+
+    def released_at(self, t: float) -> None:
+        """Move the clock to T0 + t, the hold over, until the node publishes its first value;
+        then 250 ms on: that the run began with it (the sine a quarter period on)."""
+        self.set_clock(T0 + t)
+        wait_for(lambda: self.generator, 10.0, self.spin, "the first message")
+        assert self.generator == [pytest.approx(sine(0.0), abs=1e-6)]
+        self.t = t
+        assert self.at(t + 0.25)[1] == pytest.approx(sine(0.25), abs=1e-6)
+
     def at(self, t: float) -> tuple[float, float]:
         """Move the clock to T0 + t; the (voltage, generator) the node publishes for it, the
         last of the values for every 1 ms period since the previous instant (the default rate)
@@ -175,20 +196,42 @@ def test_a_clock_in_coarse_steps_gets_a_value_at_every_period_of_its_time(bench)
 
 def test_start_subscribers_holds_the_first_message_until_the_topics_have_them(bench):
     b = bench(start_subscribers=3)  # the probe's subscriptions are one on each topic
-
-    def clock_read() -> bool:
-        b.set_clock(T0 + 0.005)
-        return b.node.get_clock().now().nanoseconds == round((T0 + 0.005) * 1e9)
-
-    wait_for(clock_read, 10.0, b.spin, "the node to read the clock")
-    for _ in range(20):
-        b.spin()
-    assert b.voltage == b.generator == []
+    b.held_at(0.005)
     b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
-    b.set_clock(T0 + 0.006)
-    wait_for(lambda: b.generator, 10.0, b.spin, "the first message once both are matched")
     # the run begins when the hold ends, so its subscribers get it from its first value
-    assert b.generator[0] == pytest.approx(sine(0.0), abs=1e-6)
+    b.released_at(0.006)
+
+
+def test_start_topics_hold_the_first_message_until_one_is_heard_and_another_node_subscribes(
+    bench,
+):
+    """The stage's topic as the launch file names it: published by the device once it is
+    active, subscribed to by the recorder; heard before the recorder is there, here."""
+    b = bench(start_topics=["start_probe"])
+    b.held_at(0.005)
+    stage = b.probe.create_publisher(JointState, "start_probe", 10)
+    wait_for(lambda: stage.get_subscription_count(), 10.0, b.spin, "the node's subscription")
+    stage.publish(JointState())
+    wait_for(
+        lambda: all(s.topic_name != "/start_probe" for s in b.node.subscriptions),
+        10.0,
+        b.spin,
+        "the node's subscription destroyed once a message is heard",
+    )
+    b.held_at(0.006)  # nobody else subscribes yet
+    b.probe.create_subscription(JointState, "start_probe", lambda m: None, 10)
+    b.released_at(0.007)
+
+
+def test_a_start_while_the_first_message_is_held_begins_the_run_with_it(bench):
+    b = bench(autostart=False, start_subscribers=3)
+    b.held_at(0.005)
+    answer = b.call("start")
+    assert answer.success, answer.message
+    assert not b.call("start").success
+    b.held_at(0.5)
+    b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
+    b.released_at(0.501)
 
 
 @pytest.mark.parametrize("kind", sorted(SHAPE_CASES))

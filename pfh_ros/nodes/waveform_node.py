@@ -3,9 +3,9 @@
 Publishes ``voltage_cmd`` (the amplifier's output, clamped to [out_min, out_max]) and
 ``generator_output`` (the generator's signal), std_msgs/Float64, reliable, at ``rate_hz``.
 Each value is the generator's (:mod:`pfh_ros.waveform.generator`) at the clock time of publishing,
-counted from the node's first valid clock reading: jitter and ``use_sim_time`` do not distort
+counted from the node's first message: jitter and ``use_sim_time`` do not distort
 the waveform. Services ``~/start`` and ``~/stop`` (std_srvs/Trigger) start and end a run;
-``autostart`` starts one at the first valid clock reading. Every parameter is declared from
+``autostart`` starts one with the first message. Every parameter is declared from
 the core's specs with its default from ``config/waveform.yaml``; a run-time change is checked
 with the rest of the settings and refused, with the reason, if the result is not valid.
 
@@ -19,7 +19,10 @@ once a period has passed since the last one, and the values at every period in b
 that it keeps ``rate_hz`` of simulated time however fast the clock runs (a jump beyond
 :data:`MAX_SIM_CATCH_UP_NS` or back publishes the new instant alone). ``start_subscribers`` holds
 the first message until the two topics have that many matched subscriptions in all, so
-that in a simulated run a recorder misses nothing.
+that in a simulated run a recorder misses nothing; ``start_topics`` until another node
+subscribes to each of those topics and this node has heard a message on it (a subscription of
+its own until then), so that the device it drives is active and publishing. The run of
+``autostart``, or of a ``~/start`` that came while held, begins with the first message.
 """
 
 from __future__ import annotations
@@ -36,11 +39,19 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from pfh_ros.config import WAVEFORM_NODE, ConfigError, ParamSpec
-from pfh_ros.nodes.common import config_defaults, declare_from_specs, run, wait_for_acks
+from pfh_ros.nodes.common import (
+    adapted_qos,
+    config_defaults,
+    declare_from_specs,
+    message_class,
+    run,
+    wait_for_acks,
+)
 from pfh_ros.settings import Settings, param
 from pfh_ros.waveform.generator import (
     GENERATOR_SPECS,
@@ -75,9 +86,10 @@ class WaveformNodeSettings(Settings):
         maximum=1000,
     )
     start_topics: tuple[str, ...] = param(
-        "the first message also waits until each of these topics has a subscription on "
-        "the graph (stage_displacements: the recorder takes the stage's response too); "
-        "[''] = none"
+        "the first message also waits until each of these topics has a subscription of "
+        "another node on the graph and this node has heard a message on it "
+        "(stage_displacements: the recorder takes the stage's response, and actuator_node "
+        "is active and publishing); [''] = none"
     )
 
 
@@ -113,9 +125,14 @@ class WaveformNode(Node):
         self._lock = threading.Lock()
         self._generator = Generator(settings)
         self._period_ns = _period_ns(values["rate_hz"])
-        self._epoch_ns: int | None = None
+        self._epoch_ns: int | None = None  # the clock at the first message
+        self._start_asked = False  # ~/start came before the first message
         self._last_tick_ns: int | None = None  # under use_sim_time, the last instant published
         self._start_topics = [self.resolve_topic_name(t) for t in values["start_topics"] if t]
+        # The start topics heard, and the subscriptions of those not heard yet (each made once
+        # the graph shows a publisher to take its type from).
+        self._heard: set[str] = set()
+        self._listening: dict[str, Subscription] = {}
         self._holding = values["start_subscribers"] > 0 or bool(self._start_topics)
         qos = SIM_QOS if self.get_parameter("use_sim_time").value else QOS
         self._voltage_pub = self.create_publisher(Float64, "voltage_cmd", qos)
@@ -154,15 +171,23 @@ class WaveformNode(Node):
     # --- time --------------------------------------------------------------------------------
 
     def _seconds(self, now_ns: int) -> float | None:
-        """Seconds since the first valid clock reading (None while the clock reads zero: sim
-        time before the first /clock message). Call with the lock held."""
-        if now_ns == 0:
+        """Seconds since the clock's epoch, the instant of the first message (None before it,
+        and while the clock reads zero: sim time before the first /clock message). Call with
+        the lock held."""
+        if now_ns == 0 or self._epoch_ns is None:
             return None
-        if self._epoch_ns is None:
-            self._epoch_ns = now_ns
-            if self._values["autostart"]:
-                self._generator.start(0.0)
         return (now_ns - self._epoch_ns) * 1e-9
+
+    def _first(self, now_ns: int) -> float | None:
+        """:meth:`_seconds` for a tick that publishes, the epoch taken at the first one: an
+        autostarted run, or one that ~/start asked for while the first message was held,
+        begins there, so that whoever the hold waited for gets it from its first value."""
+        if now_ns != 0 and self._epoch_ns is None:
+            self._epoch_ns = now_ns
+            if self._values["autostart"] or self._start_asked:
+                self._start_asked = False
+                self._generator.start(0.0)
+        return self._seconds(now_ns)
 
     def _loop(self) -> None:
         deadline = time.monotonic_ns()
@@ -190,20 +215,60 @@ class WaveformNode(Node):
                 raise
 
     def _held(self) -> bool:
-        """Whether start_subscribers still holds the first message back."""
+        """Whether start_subscribers or start_topics still hold the first message back."""
         if self._holding:
-            self._holding = self._values["start_subscribers"] > sum(
-                p.get_subscription_count() for p in (self._voltage_pub, self._generator_pub)
-            ) or any(self.count_subscribers(t) == 0 for t in self._start_topics)
+            heard = self._hear_start_topics()
+            self._holding = (
+                self._values["start_subscribers"]
+                > sum(p.get_subscription_count() for p in (self._voltage_pub, self._generator_pub))
+                or not heard
+                or not all(self._subscribed_by_others(t) for t in self._start_topics)
+            )
         return self._holding
+
+    def _hear_start_topics(self) -> bool:
+        """Subscribe to each start topic not heard yet once the graph shows a publisher: of its
+        type, with a QoS that matches every publisher (rosbag2's adaptation). Whether every
+        start topic has been heard."""
+        for topic in self._start_topics:
+            if topic in self._heard or topic in self._listening:
+                continue
+            offers = self.get_publishers_info_by_topic(topic)
+            if len({i.topic_type for i in offers}) != 1:
+                continue
+            self._listening[topic] = self.create_subscription(
+                message_class(offers[0].topic_type),
+                topic,
+                lambda _, topic=topic: self._on_start_message(topic),
+                adapted_qos([i.qos_profile for i in offers], 1),
+                raw=True,
+            )
+        return len(self._heard) == len(self._start_topics)
+
+    def _on_start_message(self, topic: str) -> None:
+        """A start topic's first message (in the executor): heard, its subscription destroyed
+        (the stream costs its publisher and this process from then on), the thread woken. The
+        lock: the thread makes the subscription and keeps it in ``_listening`` under it."""
+        with self._lock:
+            self._heard.add(topic)
+            subscription = self._listening.pop(topic, None)
+            if subscription is not None:  # None: a second message already taken
+                self.destroy_subscription(subscription)
+        self._moved.set()
+
+    def _subscribed_by_others(self, topic: str) -> bool:
+        """A node other than this one subscribes to ``topic`` (on the graph)."""
+        me = (self.get_name(), self.get_namespace())
+        return any(
+            (i.node_name, i.node_namespace) != me
+            for i in self.get_subscriptions_info_by_topic(topic)
+        )
 
     def _tick(self) -> None:
         """One tick of the steady clock: the value at the node clock's time now."""
         now_ns = self.get_clock().now().nanoseconds
         with self._lock:
-            # Held, the clock's epoch is not taken: an autostarted run begins at its first
-            # message, so whoever start_subscribers waits for gets it from its first value.
-            if self._held() or (t := self._seconds(now_ns)) is None:
+            if self._held() or (t := self._first(now_ns)) is None:
                 return
             out = self._generator.output(t)
         self._publish(out.command, out.generator)
@@ -214,7 +279,7 @@ class WaveformNode(Node):
         still gets rate_hz of its time); nothing until a period has passed."""
         now_ns = self.get_clock().now().nanoseconds
         with self._lock:
-            if self._held() or self._seconds(now_ns) is None:
+            if self._held() or self._first(now_ns) is None:
                 return
             last, period = self._last_tick_ns, self._period_ns
             if last is not None and 0 <= now_ns - last < period:
@@ -236,13 +301,21 @@ class WaveformNode(Node):
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
-            t = self._seconds(self.get_clock().now().nanoseconds)
-            if t is None:
+            now_ns = self.get_clock().now().nanoseconds
+            t = self._seconds(now_ns)
+            if now_ns == 0:
                 response.success, response.message = (
                     False,
                     "the clock has not started (use_sim_time, no /clock yet)",
                 )
-            elif self._generator.start(t):
+            elif t is None and not self._start_asked:
+                self._start_asked = True
+                response.success = True
+                response.message = (
+                    "started; the run begins with the first message, which "
+                    "start_subscribers and start_topics hold"
+                )
+            elif t is not None and self._generator.start(t):
                 delay = self._generator.settings.start_delay
                 response.success = True
                 response.message = (
@@ -255,7 +328,8 @@ class WaveformNode(Node):
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
             t = self._seconds(self.get_clock().now().nanoseconds)
-            stopped = t is not None and self._generator.stop(t)
+            stopped = self._start_asked or (t is not None and self._generator.stop(t))
+            self._start_asked = False
         response.success = stopped
         response.message = (
             f"stopped; output: {self._values['after']}" if stopped else "not running"
