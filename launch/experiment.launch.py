@@ -7,9 +7,10 @@
 recorder_node records into ``output_folder``. waveform_node starts by itself unless
 ``autostart:=false`` (then ``ros2 service call /waveform_node/start std_srvs/srv/Trigger``),
 and its first value waits until the recorder (voltage_cmd and generator_output) and
-actuator_node (voltage_cmd) are matched (``start_subscribers: 3``) and the recorder takes
-``stage_displacements`` (``start_topics``); the run begins ``start_delay`` (0.5 s) later. So
-the bag holds the experiment from its first sample and the stage before it; the recorder
+actuator_node (voltage_cmd) are matched (``start_subscribers: 3``), the recorder takes
+``stage_displacements`` and waveform_node has heard a sample on it, actuator_node active and
+publishing (``start_topics``); the run begins ``start_delay`` (0.5 s) later. So the bag holds
+the experiment from its first sample and the stage before it; the recorder
 waits up to its ``parameters_timeout`` for the parameters of the nodes that start after it.
 ``joint_states_topic:=/joint_states`` remaps ``stage_displacements`` in actuator_node, the
 recorder and waveform_node, for a robot_state_publisher that reads ``/joint_states``.
@@ -37,16 +38,19 @@ from launch_ros.actions import LifecycleNode, Node
 from launch import LaunchDescription
 
 #: What waveform_node's first value waits for: the recorder on both of its topics and
-#: actuator_node on voltage_cmd, and the recorder on the stage's displacements.
+#: actuator_node on voltage_cmd; the recorder on the stage's displacements, and a first sample
+#: of them heard (actuator_node is active: it takes the first value, and publishes the stage).
 START_SUBSCRIBERS = 3
 START_TOPICS = ["stage_displacements"]
 #: The graph shows a subscription before the middleware has matched it to its writer (a few ms,
 #: up to ~0.1 s on a loaded machine), which no node can see: the run begins this long after the
-#: first value, the drive held at the waveform's first value meanwhile.
+#: first value, the drive held at the waveform's first value meanwhile. (The writer exists and
+#: publishes by then: waveform_node has heard it.)
 START_DELAY = 0.5
 #: With fast:=true, what actuator_node's clock waits for: the recorder on stage_displacements
-#: and applied_voltage and on /clock twice (its own reader and rclpy's), waveform_node on /clock.
-CLOCK_START_SUBSCRIBERS = 5
+#: and applied_voltage and on /clock twice (its own reader and rclpy's), waveform_node on /clock
+#: and on stage_displacements (start_topics, until the first sample).
+CLOCK_START_SUBSCRIBERS = 6
 
 
 def generate_launch_description() -> LaunchDescription:

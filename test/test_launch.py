@@ -153,7 +153,8 @@ def check_whole_experiment(bag, stage_topic="/stage_displacements"):
     assert run <= START_DELAY * 1000 + 100
     assert last - begun >= 0.4 * (RECORDED - START_DELAY) * 1e9
     # The stage before the run: waveform_node waits until the graph shows the recorder's
-    # subscription (start_topics), and start_delay covers its match to actuator_node's writer.
+    # subscription and it has heard the stage itself (start_topics: actuator_node publishes);
+    # start_delay covers the recorder's match to actuator_node's writer.
     assert stage[0] < generator[run][0].log_time
     assert abs(len(voltage) - len(generator)) <= 1  # the stop may fall between the two
     assert stage[-1] >= voltage[-1] - 500_000_000  # the stage recorded to the end

@@ -420,7 +420,10 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         [f"bag_name:={args.name}"] if args.name else []
     )
     actuator_overrides: list[str] = []
-    waveform_overrides = ["autostart:=false"]
+    # The first value once actuator_node publishes (active: else it refuses the value with a
+    # WARN) and the recorder takes the stage; a ~/start before it begins the run with it.
+    waveform_start = ["autostart:=false", "start_topics:=[stage_displacements]"]
+    waveform_overrides: list[str] = []
     remaps: list[str] = []
     topics = EXPERIMENT_TOPICS
     if args.servo:
@@ -430,7 +433,7 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         )
         actuator_overrides.append("servo.enabled:=true")
         # waveform_node's sine in metres, on position_cmd: gain 1, clamped to [0, 1] m
-        waveform_overrides += [
+        waveform_overrides = [
             "waveform:=sine",
             f"amplitude_pp:={settings.servo_position_pp!r}",
             f"offset:={settings.servo_position_offset!r}",
@@ -461,11 +464,13 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
             "lockstep.answer_every:=1",
             f"clock.followers:=[/{RECORDER}/recorded_until]",  # never far ahead of the bag
         ]
-        waveform_overrides = [
+        # the clock's start_subscribers and lockstep order the start: the device is active
+        # before the clock's first sample, and the waveform answers it
+        waveform_start = [
             "autostart:=true",
             "use_sim_time:=true",
             f"start_subscribers:={FAST_WAVEFORM_SUBSCRIBERS[args.servo]}",
-        ] + waveform_overrides[1:]
+        ]
     interrupted = None
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     probe = rclpy.create_node("pfh_experiment")
@@ -482,7 +487,11 @@ def run(args: argparse.Namespace, settings: dict) -> tuple[Path | None, str | No
         nodes.start(
             "waveform_node",
             node_command(
-                "waveform_node", args.waveform_params, *waveform_overrides, remaps=remaps
+                "waveform_node",
+                args.waveform_params,
+                *waveform_start,
+                *waveform_overrides,
+                remaps=remaps,
             ),
         )
         if args.live:
