@@ -11,10 +11,11 @@ ratio to the real-time run (real_time_factor 1, with the recorder) of the same i
 - free-running: real_time_factor 0, the paper's model, then the realistic preset;
 - lockstep: real_time_factor 0 in servo mode, a PID in another process (this file with
   ``--controller``) answering every stage_displacements sample with a position_cmd, spun by
-  rclpy's SingleThreadedExecutor, then by its EventsExecutor; every sample answered (the
-  node's lockstep_answers), none timed out. First the two processes alone (the issue's
-  lockstep goal: a controller in another process), then with the recorder as well (three
-  processes on the machine's cores).
+  rclpy's SingleThreadedExecutor, then by its EventsExecutor, then without an executor (each
+  sample taken raw in a wait set, as actuator_node takes its commands); every sample
+  answered (the node's lockstep_answers), none timed out. First the two processes alone
+  (the issue's lockstep goal: a controller in another process), then with the recorder as
+  well (three processes on the machine's cores).
 
 Each process's CPU time over the run is printed too, per sample: the load of other work
 changes it less than the wall time.
@@ -40,62 +41,101 @@ from timing import cpu_seconds, ratio  # noqa: E402
 from pfh_ros.bag import BagReader  # noqa: E402
 from pfh_ros.cdr import clock_ns  # noqa: E402
 from pfh_ros.config import config_path  # noqa: E402
-from pfh_ros.nodes.common import NotSpun, Waiter, drain  # noqa: E402
+from pfh_ros.nodes.common import NotSpun, SubscriptionClosed, Waiter, drain  # noqa: E402
 
 RATE = 1000.0
 START = 1.0  # s, clock.start_time
 #: The subscriptions the clock waits for: this bench's to /clock, the recorder's to two topics
-#: and to /clock twice, the PID's to stage_displacements and to /clock.
-BENCH_SUBSCRIPTIONS, RECORDER_SUBSCRIPTIONS, PID_SUBSCRIPTIONS = 1, 4, 2
+#: and to /clock twice.
+BENCH_SUBSCRIPTIONS, RECORDER_SUBSCRIPTIONS = 1, 4
 #: The PID's target for the output stage (m) and its gains (per m of error, per m s, m/s).
 TARGET, KP, KI, KD = 5.0e-3, 0.2, 20.0, 0.0
-#: The lockstep controller's executors (see :func:`controller`) and their names in the table.
-CONTROLLERS = {"single": "SingleThreaded", "events": "EventsExecutor"}
+#: The lockstep controllers (see :func:`controller`) and their names in the table.
+CONTROLLERS = {"single": "SingleThreaded", "events": "EventsExecutor", "waitset": "wait set"}
+#: Their subscriptions that the clock waits for: stage_displacements, and /clock under
+#: use_sim_time (the wait set's reads no time).
+PID_SUBSCRIPTIONS = {"single": 2, "events": 2, "waitset": 1}
 
 
-def controller(executor_name: str) -> int:
-    """The lockstep bench's controller: a PID on the output stage's position, its output a
-    position_cmd, one per stage_displacements sample (the README's way, under use_sim_time),
-    spun by ``executor_name``: ``single``, rclpy's SingleThreadedExecutor (what ``rclpy.spin``
-    uses), or ``events``, rclpy's EventsExecutor (rclpy.experimental, its loop in C++), by
+class Pid:
+    """The bench's PID on the output stage's position: a position_cmd for each sample."""
+
+    def __init__(self) -> None:
+        self.integral, self.previous, self.dt = 0.0, None, 1.0 / RATE
+
+    def __call__(self, position: float) -> float:
+        error = TARGET - position
+        self.integral += error * self.dt
+        derivative = 0.0 if self.previous is None else (error - self.previous) / self.dt
+        self.previous = error
+        return TARGET + KP * error + KI * self.integral + KD * derivative
+
+
+def controller(kind: str) -> int:
+    """The lockstep bench's controller: a :class:`Pid`, its output a position_cmd, one per
+    stage_displacements sample. ``single`` and ``events`` are the README's way, a
+    subscription callback under use_sim_time, spun by rclpy's SingleThreadedExecutor (what
+    ``rclpy.spin`` uses) or its EventsExecutor (rclpy.experimental, its loop in C++) by
     ``spin_once`` in a loop: its ``spin()`` stopped calling back after about 50 samples
-    under use_sim_time here (rclpy 7.1, busy in its C++ loop), ``spin_once`` never did."""
+    under use_sim_time here (rclpy 7.1, busy in its C++ loop), ``spin_once`` never did.
+    ``waitset`` is written as actuator_node takes its commands: no executor, each sample
+    taken raw in an rcl wait set of its own and read by :meth:`JointStateBytes.unpack` (the
+    first one deserialised for the joint names), the command published serialized."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
+    from pfh_ros.cdr import JointStateBytes, float64_bytes
+
     rclpy.init(args=[])
-    node = rclpy.create_node(
-        "pid_controller", parameter_overrides=[Parameter("use_sim_time", value=True)]
-    )
+    timed = [Parameter("use_sim_time", value=True)] if kind != "waitset" else []
+    node = rclpy.create_node("pid_controller", parameter_overrides=timed)
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     command = node.create_publisher(Float64, "position_cmd", reliable)
-    state = {"integral": 0.0, "previous": None}
-    dt = 1.0 / RATE
-
-    def on_sample(msg: JointState) -> None:
-        error = TARGET - msg.position[2]
-        state["integral"] += error * dt
-        previous = state["previous"]
-        derivative = 0.0 if previous is None else (error - previous) / dt
-        state["previous"] = error
-        u = TARGET + KP * error + KI * state["integral"] + KD * derivative
-        command.publish(Float64(data=u))
-
-    node.create_subscription(JointState, "stage_displacements", on_sample, reliable)
-    executor = EventsExecutor() if executor_name == "events" else SingleThreadedExecutor()
-    executor.add_node(node)
+    pid = Pid()
     try:
+        if kind == "waitset":
+            samples = node.create_subscription(
+                JointState,
+                "stage_displacements",
+                lambda _: None,
+                reliable,
+                callback_group=NotSpun(),
+                raw=True,
+            )
+            waiter, layout = Waiter(node.context, [samples]), []
+
+            def on_raw(data: bytes, _: object) -> None:
+                if not layout:
+                    layout.append(JointStateBytes(deserialize_message(data, JointState).name))
+                command.publish(float64_bytes(pid(layout[0].unpack(data)[0][2])))
+
+            while command.get_subscription_count() == 0:
+                time.sleep(0.01)
+            print("ready", flush=True)
+            while rclpy.ok():
+                waiter.wait(100_000_000)
+                drain(samples, on_raw)
+            return 0
+        node.create_subscription(
+            JointState,
+            "stage_displacements",
+            lambda msg: command.publish(Float64(data=pid(msg.position[2]))),
+            reliable,
+        )
+        executor = EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+        executor.add_node(node)
         while command.get_subscription_count() == 0:
             executor.spin_once(timeout_sec=0.01)
         print("ready", flush=True)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, SubscriptionClosed):
         pass
     finally:
         rclpy.try_shutdown()
@@ -143,7 +183,7 @@ def run(
         )
     pid = None
     subscriptions = BENCH_SUBSCRIPTIONS + (RECORDER_SUBSCRIPTIONS if record else 0)
-    subscriptions += PID_SUBSCRIPTIONS if lockstep else 0
+    subscriptions += PID_SUBSCRIPTIONS[lockstep] if lockstep else 0
     args = [
         "-p",
         "clock.publish:=true",

@@ -68,6 +68,18 @@ class JointStateBytes:
             self._doubles.pack_into(buffer, offset, *values)
         return bytes(buffer)
 
+    def unpack(self, data: bytes) -> tuple[tuple[float, ...], ...]:
+        """The arrays of ``fields`` (in the order of :data:`JOINT_FIELDS`) of a serialized
+        message of this layout, as :meth:`pack` writes it (and rclpy, with all three fields):
+        the same joint names, which the caller knows (a controller reads its first message
+        with rclpy). ValueError if its length is not this layout's or it is not little endian."""
+        if len(data) != len(self._buffer) or data[:2] != CDR_LE[:2]:
+            raise ValueError(
+                f"not a JointState of this layout: {len(data)} bytes ({len(self._buffer)} "
+                "expected), encapsulation " + data[:2].hex() + f" ({CDR_LE[:2].hex()} expected)"
+            )
+        return tuple(self._doubles.unpack_from(data, offset) for offset in self._offsets)
+
 
 def float64_bytes(value: float) -> bytes:
     """std_msgs/Float64, serialized."""

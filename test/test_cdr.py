@@ -51,6 +51,26 @@ def test_a_joint_state_is_what_rclpy_reads_and_writes(fields):
         assert len(data) == len(theirs) or (len(fields) < 3 and len(data) < len(theirs))
 
 
+def test_a_joint_state_that_rclpy_serialized_unpacks_to_its_arrays():
+    rng = random.Random(11)
+    for _ in range(CASES):
+        names = random_names(rng)
+        arrays = {f: [rng.uniform(-1e3, 1e3) for _ in names] for f in JOINT_FIELDS}
+        data = serialize_message(joint_state(names, rng.randrange(0, 2**62), arrays))
+        unpacked = JointStateBytes(names).unpack(data)
+        assert unpacked == tuple(tuple(a) for a in arrays.values())
+
+
+def test_a_joint_state_of_another_layout_is_refused_by_unpack():
+    theirs = serialize_message(
+        joint_state(["psa", "apa"], 1, {f: [1.0, 2.0] for f in JOINT_FIELDS})
+    )
+    with pytest.raises(ValueError, match="bytes"):
+        JointStateBytes(["psa", "apa", "pha"]).unpack(theirs)
+    with pytest.raises(ValueError, match="encapsulation 0000"):
+        JointStateBytes(["psa", "apa"]).unpack(b"\x00\x00" + theirs[2:])
+
+
 def test_one_layout_packs_each_sample_anew():
     layout = JointStateBytes(["psa", "apa", "pha"])
     first = layout.pack(1, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0), (7.0, 8.0, 9.0))
