@@ -194,6 +194,29 @@ def test_a_clock_in_coarse_steps_gets_a_value_at_every_period_of_its_time(bench)
     assert np.allclose(b.voltage, 10.0 * np.array(b.generator), atol=1e-5, rtol=0)
 
 
+def test_the_thread_takes_clock_and_use_sim_time_can_change_at_run_time(bench):
+    """Under use_sim_time no /clock subscription is the executor's (rclpy's time source had it
+    take each /clock, the largest CPU cost per sample of pfh-experiment --fast): the node's
+    thread takes it. use_sim_time set false puts the node on the steady clock, without any
+    /clock; set true again, on /clock."""
+    b = bench()
+    b.begin()
+    clock = [s for s in b.node.subscriptions if s.topic_name == "/clock"]
+    assert len(clock) == 1 and not clock[0].callback_group.can_execute(clock[0])
+    assert b.at(0.25)[1] == pytest.approx(sine(0.25), abs=1e-6)
+    assert b.set(use_sim_time=False).successful
+    count = len(b.generator)
+    wait_for(lambda: len(b.generator) > count + 50, 10.0, b.spin, "values on the steady clock")
+    assert all(s.topic_name != "/clock" for s in b.node.subscriptions)
+    assert b.set(use_sim_time=True).successful
+
+    def follows() -> bool:
+        b.set_clock(T0 + 0.3)
+        return b.generator[-1] == pytest.approx(sine(0.3), abs=1e-6)
+
+    wait_for(follows, 10.0, b.spin, "the value at the clock's instant")
+
+
 def test_start_subscribers_holds_the_first_message_until_the_topics_have_them(bench):
     b = bench(start_subscribers=3)  # the probe's subscriptions are one on each topic
     b.held_at(0.005)
@@ -544,7 +567,7 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
                     "clock.real_time_factor:=0.0",
                     f"clock.start_time:={FIG2_START!r}",
                     "clock.start_paused:=true",
-                    # the probe's stage_displacements and waveform_node's (rclpy's) /clock
+                    # the probe's stage_displacements and waveform_node's /clock
                     "clock.start_subscribers:=2",
                     f"clock.run_until:={FIG2_END!r}",
                     "lockstep.enabled:=true",

@@ -14,7 +14,9 @@ loses ticks at 1 kHz on a 2-core machine; ``Clock.sleep_until`` keeps the rate b
 costs twice the CPU of this plain wait, a jump callback and an event per call). After a stall
 it catches up on the missed deadlines at once, up to :data:`MAX_LAG_NS`, so the count of
 messages holds. Under ``use_sim_time`` the instants are those of the ROS clock: the thread
-wakes when the clock moves (a jump callback) and publishes the value at the clock's instant
+takes ``/clock`` itself, raw, in a wait set of its own (not rclpy's time source, whose
+subscription the executor would take at every sample: 0.3 ms of CPU each, the largest cost of a
+lockstep run), sets the node's clock from it, and publishes the value at the clock's instant
 once a period has passed since the last one, and the values at every period in between, so
 that it keeps ``rate_hz`` of simulated time however fast the clock runs (a jump beyond
 :data:`MAX_SIM_CATCH_UP_NS` or back publishes the new instant alone). ``start_subscribers`` holds
@@ -34,20 +36,27 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import JumpThreshold
-from rclpy.duration import Duration
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
+from rclpy.time import Time
+from rclpy.time_source import CLOCK_TOPIC
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from pfh_ros.cdr import clock_ns
 from pfh_ros.config import WAVEFORM_NODE, ConfigError, ParamSpec
 from pfh_ros.nodes.common import (
+    NotSpun,
+    SubscriptionClosed,
+    Waiter,
     adapted_qos,
     config_defaults,
     declare_from_specs,
+    drain,
     message_class,
     run,
     wait_for_acks,
@@ -108,8 +117,10 @@ MAX_LAG_NS = 100_000_000
 #: one the node publishes the new instant alone.
 MAX_SIM_CATCH_UP_NS = 1_000_000_000
 #: Under use_sim_time, how long the thread waits for the clock to move before it looks again
-#: (a change of use_sim_time, a shutdown).
-SIM_WAIT = 0.1
+#: (a change of use_sim_time).
+SIM_WAIT_NS = 100_000_000
+#: /clock as rclpy's time source takes it: best effort (any publisher matches), the latest only.
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class WaveformNode(Node):
@@ -146,14 +157,13 @@ class WaveformNode(Node):
             f"at {values['rate_hz']:g} Hz"
             + ("" if values["autostart"] else "; waiting for ~/start")
         )
+        # Under use_sim_time the thread takes /clock (see the module docstring): rclpy's time
+        # source keeps the node's clock active or not as use_sim_time says, without its
+        # subscription (Node has no public way to leave it out).
+        self._time_source.detach_node()
+        self._clock_subscription: Subscription | None = None  # made by the thread, and its
+        self._waiter: Waiter | None = None
         self._halt = threading.Event()
-        self._moved = threading.Event()
-        self._jump = self.get_clock().create_jump_callback(
-            JumpThreshold(
-                min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1)
-            ),
-            post_callback=lambda jump: self._moved.set(),
-        )
         self._thread = threading.Thread(
             target=self._loop, name="waveform_node publisher", daemon=True
         )
@@ -163,9 +173,10 @@ class WaveformNode(Node):
         """Stop the publishing thread, wait for the subscribers' acknowledgements of the last
         messages, then destroy the node."""
         self._halt.set()
+        if (waiter := self._waiter) is not None:
+            waiter.wake()
         self._thread.join()
         wait_for_acks((self._generator_pub, self._voltage_pub))
-        self._jump.unregister()
         super().destroy_node()
 
     # --- time --------------------------------------------------------------------------------
@@ -193,11 +204,16 @@ class WaveformNode(Node):
         deadline = time.monotonic_ns()
         while not self._halt.is_set():
             if self.get_clock().ros_time_is_active:
-                self._moved.wait(SIM_WAIT)
-                self._moved.clear()
+                try:
+                    self._take_clock()
+                except SubscriptionClosed:  # shutting down
+                    return
                 self._guarded(self._tick_sim)
                 deadline = time.monotonic_ns()
                 continue
+            if self._clock_subscription is not None:  # use_sim_time set to false
+                self.destroy_subscription(self._clock_subscription)
+                self._clock_subscription = self._waiter = None
             wait = deadline - time.monotonic_ns()
             if wait > 0 and self._halt.wait(wait * 1e-9):
                 return
@@ -206,6 +222,23 @@ class WaveformNode(Node):
             if now - deadline > MAX_LAG_NS:  # stalled too long to catch up: start afresh
                 deadline = now + self._period_ns
             self._guarded(self._tick)
+
+    def _take_clock(self) -> None:
+        """Under use_sim_time: wait until /clock comes (or a start topic is heard, or
+        :data:`SIM_WAIT_NS`), and set the node's clock to the last one taken, as rclpy's time
+        source would."""
+        if self._clock_subscription is None:
+            self._clock_subscription = self.create_subscription(
+                Clock, CLOCK_TOPIC, lambda _: None, CLOCK_QOS, callback_group=NotSpun(), raw=True
+            )
+            self._waiter = Waiter(self.context, [self._clock_subscription])
+        self._waiter.wait(SIM_WAIT_NS)
+        taken: list[int] = []
+        drain(self._clock_subscription, lambda data, _: taken.append(clock_ns(data)))
+        if taken:
+            self.get_clock().set_ros_time_override(
+                Time(nanoseconds=taken[-1], clock_type=ClockType.ROS_TIME)
+            )
 
     def _guarded(self, tick: Callable[[], None]) -> None:
         try:
@@ -254,7 +287,8 @@ class WaveformNode(Node):
             subscription = self._listening.pop(topic, None)
             if subscription is not None:  # None: a second message already taken
                 self.destroy_subscription(subscription)
-        self._moved.set()
+        if (waiter := self._waiter) is not None:  # under use_sim_time the thread waits there
+            waiter.wake()
 
     def _subscribed_by_others(self, topic: str) -> bool:
         """A node other than this one subscribes to ``topic`` (on the graph)."""
