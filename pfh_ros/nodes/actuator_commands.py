@@ -3,10 +3,11 @@
 
 The loop thread takes every queued voltage, position and joint command per wake-up
 (:meth:`Commands.take`, under the node's lock) and installs the trajectories that the
-trajectory thread prepared: it takes each joint_trajectory raw, refuses it unread when the
-servo is off or it is larger than ``servo.max_trajectory_points`` could make it, else
-deserialises it, reads the servoed joint's points (:func:`pfh_ros.trajectory.joint_points`),
-checks and interpolates them (:meth:`pfh_ros.device.Device.prepare_trajectory`) off the loop.
+trajectory thread prepared: it waits for them in a wait set of its own, takes each
+joint_trajectory raw, refuses it unread when the servo is off or it is larger than
+``servo.max_trajectory_points`` could make it, else deserialises it, reads the servoed
+joint's points (:func:`pfh_ros.trajectory.joint_points`), checks and interpolates them
+(:meth:`pfh_ros.device.Device.prepare_trajectory`) off the loop.
 Refused and clamped commands are warned about, each kind at most once per
 :data:`WARNING_THROTTLE`.
 """
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pfh_ros.cdr import float64_value
 from pfh_ros.drive.outcome import Outcome
-from pfh_ros.nodes.common import NotSpun, SubscriptionClosed, drain
+from pfh_ros.nodes.common import NotSpun, SubscriptionClosed, Waiter, drain
 from pfh_ros.ros2_control import servo_target
 from pfh_ros.servo import PreparedTrajectory
 from pfh_ros.trajectory import TrajectoryError, joint_points
@@ -44,8 +44,10 @@ if TYPE_CHECKING:
 COMMAND_DEPTH = 10
 #: At most one warning about refused or clamped commands per this many seconds.
 WARNING_THROTTLE = 1.0
-#: The trajectory thread's sleep while no joint_trajectory is queued (s).
-TRAJECTORY_POLL_PERIOD = 0.005
+#: The trajectory thread's longest wait for a joint_trajectory (wall ns): it wakes when one
+#: comes, or :meth:`Commands.stop` wakes it (it polled every 5 ms, 200 wake-ups a second
+#: that each took the GIL beside the loop thread).
+TRAJECTORY_WAIT_NS = 1_000_000_000
 #: The most bytes a joint_trajectory point of the three joints takes serialised (positions,
 #: velocities, accelerations and efforts of three joints, their lengths, the time): a message
 #: larger than this many per allowed point is refused before it is deserialised.
@@ -81,6 +83,7 @@ class Commands:
         # own; the loop only installs the result (self._trajectories).
         self._trajectory = subscribe(JointTrajectory, "joint_trajectory", raw=True)
         self._trajectories: queue.SimpleQueue = queue.SimpleQueue()
+        self._trajectory_waiter = Waiter(node.context, [self._trajectory])
         #: The instant a trajectory's stamp is checked against (ns): the node's clock, or, with
         #: the node as the clock, its simulated time
         #: (:meth:`pfh_ros.nodes.simclock.SimClock.now_ns`), which a controller under
@@ -107,6 +110,7 @@ class Commands:
     def stop(self) -> None:
         """Ask the trajectory thread to stop (:meth:`join` waits for it)."""
         self._running = False
+        self._trajectory_waiter.wake()
 
     def join(self) -> None:
         if self._thread.is_alive():
@@ -214,11 +218,10 @@ class Commands:
         """The trajectory thread's body, until :meth:`stop`."""
         while self._running:
             try:
-                taken = drain(self._trajectory, self._take_trajectory)
+                if self._trajectory_waiter.wait(TRAJECTORY_WAIT_NS):
+                    drain(self._trajectory, self._take_trajectory)
             except SubscriptionClosed:
                 return
-            if not taken:
-                time.sleep(TRAJECTORY_POLL_PERIOD)
 
     def _take_trajectory(self, data: bytes, info: Any) -> None:
         device = self._device
