@@ -318,3 +318,31 @@ def test_a_skew_between_voltage_and_displacement_is_not_trusted():
             assert result.check["verdict"] == "unreliable", skew
             assert "times the sensor's noise" in result.check["reason"]
             assert not mass.determined and "not reliable" in mass.note
+
+
+def test_an_output_mass_lighter_than_the_recording_shows_is_reported_as_simulated():
+    """With the seal's friction the output mass simulated has a floor: its load mode, undamped,
+    at the Nyquist frequency. Configured and true at a mode of 1.5 kHz, the mass is not
+    determined, and what is reported is what the fit's prediction simulated: the floor, said
+    in the note (before, the configured mass was reported and the floor simulated)."""
+    from pfh_ros.analysis import fit as fitting
+    from pfh_ros.analysis.fit.problem import predict
+    from pfh_ros.config import config_path
+
+    preset = load_params(config_path("actuator_realistic.yaml")).replace(hysteresis_model="none")
+    light = NonidealModel(preset).output_mass_at(1500.0) - preset.load_mass
+    true = preset.replace(output_piston_mass=light)
+    voltage = identification_drive()
+    rng = np.random.default_rng(2)
+    positions = simulate(true, voltage) + rng.normal(size=(voltage.size, 3)) * 1e-9
+    samples = fitting.Samples(voltage, np.arange(voltage.size), positions,
+                              ("psa", "apa", "pha"), 1.0 / RATE, "light")  # fmt: skip
+    settings = fitting.FitSettings.load().replace(starts=1, workers=1)
+    result = fitting.fit(samples, true, "linear", settings, friction=True)
+    mass = {e.name: e for e in result.estimates}["output_piston_mass"]
+    assert not mass.determined, mass
+    assert mass.value == result.params.output_piston_mass > 5 * light
+    assert "simulated at the lightest the recording shows" in mass.note, mass.note
+    offsets = np.array([result.offsets[s] for s in samples.stages])
+    simulated = predict(result.params, samples, settings.hold, settings.prehistory) + offsets
+    np.testing.assert_allclose(simulated, result.prediction, rtol=0, atol=1e-15)

@@ -532,6 +532,20 @@ def test_realistic_preset_1khz_agrees_with_1mhz(frequency, cycles):
 
 
 @pytest.mark.parametrize(
+    "load, frequency",
+    [({}, 50.0), ({}, 200.0), ({}, 450.0), ({"load_mass": 5e-3, "load_stiffness": 2e4}, 150.0)],
+)
+def test_the_output_mass_at_a_frequency_puts_the_models_load_mode_there(load, frequency):
+    """output_mass_at (series springs, the stack's mass neglected) against the lowest mode of
+    the full model's eigenvalues, undamped (no viscous friction)."""
+    params = REALISTIC.replace(seal_viscous_friction=0.0, **load)
+    mass = NonidealModel(params).output_mass_at(frequency) - params.load_mass
+    assert mass > 0
+    mode = NonidealModel(params.replace(output_piston_mass=mass)).lowest_mode()
+    assert mode.frequency == pytest.approx(frequency, rel=1e-3)
+
+
+@pytest.mark.parametrize(
     "params, dt",
     [
         (REALISTIC, 1e-3),

@@ -175,6 +175,8 @@ class Problem:
         #: budget (a long recording fitted on its low-frequency band).
         self.band = fits if fits < rows else None
         self.rows = self.band or rows
+        #: Whether the output mass simulated has a floor (:meth:`simulated`).
+        self.floored = friction or self.base.seal_coulomb_friction > 0.0
         self._cache: tuple[bytes, np.ndarray] | None = None
         self.evaluations = 0
 
@@ -226,8 +228,29 @@ class Problem:
     # -- the residual and its Jacobian ------------------------------------------------------------
 
     def predict(self, params: ActuatorParams) -> np.ndarray:
-        """:func:`predict` with this problem's recording and settings."""
-        return predict(params, self.samples, self.hold, self.settings.prehistory)
+        """:func:`predict` with this problem's recording and settings, of
+        :meth:`simulated`'s parameters."""
+        return predict(self.simulated(params), self.samples, self.hold, self.settings.prehistory)
+
+    def simulated(self, params: ActuatorParams) -> ActuatorParams:
+        """The parameters simulated for ``params``: with the seal's friction, the output piston
+        no lighter than the recording can tell from a lighter one, its load mode (undamped) at
+        most at :attr:`top_frequency` and its viscous time (mass / viscous friction) at least
+        half a step. A lighter body is what no sample shows, and costs the friction's substeps
+        in proportion to its speed (a mass of 1e-6 kg: 11890 a step against 4)."""
+        if not self.floored:
+            return params
+        model = NonidealModel(params)
+        if not model.two_body:
+            return params
+        floor = max(
+            model.output_mass_at(self.top_frequency),
+            0.5 * self.samples.dt * params.seal_viscous_friction,
+        )
+        floor -= params.load_mass
+        if params.output_piston_mass >= floor:
+            return params
+        return params.replace(output_piston_mass=floor)
 
     def prediction(self, x: np.ndarray) -> np.ndarray:
         """The model with the offsets at the samples, ``(N, S)`` (m)."""

@@ -72,7 +72,14 @@ def _mode_unseen(
     names = ("output_piston_mass", "seal_viscous_friction")
     if not any(n in problem.names for n in names):
         return None
-    frequency, _ = _load_mode(problem.params(x))
+    params = problem.params(x)
+    simulated = problem.simulated(params).output_piston_mass
+    if simulated != params.output_piston_mass:
+        return names, (
+            f"the output mass fitted ({params.output_piston_mass:.3g} kg) is lighter than the "
+            f"recording can show: simulated at {simulated:.3g} kg"
+        )
+    frequency, _ = _load_mode(params)
     nyquist = problem.top_frequency
     if not math.isfinite(frequency) or frequency >= 0.8 * nyquist:
         what = "Nyquist frequency" if problem.band is None else "top of the band fitted"
@@ -205,7 +212,7 @@ def fit(
         if "hydraulic_gain" in fixed:  # at once: the two are checked against each other
             back["output_piston_diameter"] = base.output_piston_diameter
         start = fitted.replace(**back)
-    params = problem.params(result.x)
+    params = problem.simulated(problem.params(result.x))
     estimates = _estimates(problem, result.x, cov, t, fixed, reasons)
     derived = _derived(problem, result.x, cov, t)
     prediction = problem.prediction(result.x)
@@ -277,16 +284,13 @@ def _estimates(
             low, high, ok = _interval(value, sd, t, relative)
             out.append(Estimate(name, value, _unit(name), low, high, ok))
     p = problem.base
+    simulated = problem.simulated(problem.params(x))
     for name in fixed:
-        out.append(
-            Estimate(
-                name,
-                float(getattr(p, name)),
-                _unit(name),
-                note=reasons.get(name, "not determined by this recording")
-                + ": left as configured",
-            )
-        )
+        note = reasons.get(name, "not determined by this recording") + ": left as configured"
+        value = float(getattr(simulated, name))
+        if value != getattr(p, name):
+            note += f" ({getattr(p, name):.3g}), simulated at the lightest the recording shows"
+        out.append(Estimate(name, value, _unit(name), note=note))
     stack = ActuatorModel(p).natural_frequency
     nyquist = 0.5 / problem.samples.dt
     out.append(
@@ -319,7 +323,7 @@ def _derived(problem: Problem, x: np.ndarray, cov: np.ndarray, t: float) -> list
     measured = [s for s in STAGES if s in stages]
 
     def quantities(v: np.ndarray) -> dict[str, tuple[float, str]]:
-        p = problem.params(v)
+        p = problem.simulated(problem.params(v))
         gains = dict(zip(STAGES, p.stage_gains, strict=True))
         out = {f"sensitivity_{s}": (p.d33 * gains[s], "m/V") for s in measured}
         for a, b in itertools.pairwise(measured):

@@ -293,6 +293,16 @@ class NonidealModel:
         first; creep and leakage only decay."""
         return oscillating_modes(self.A)
 
+    def output_mass_at(self, frequency_hz: float) -> float:
+        """kg: the output mass whose load mode, undamped, lies at ``frequency_hz`` (the output
+        on the fluid in series with the stack's spring, with the load spring; the stack's own
+        mass neglected). 0 for a rigid fluid (no load mode of the output alone)."""
+        if not self.two_body:
+            return 0.0
+        k, kf = self.stiffness, self.fluid_stiffness
+        spring = k * kf / (k + kf) + self.params.load_stiffness * self.gain**2
+        return spring / ((2.0 * math.pi * frequency_hz) ** 2 * self.gain**2)
+
     def lowest_mode(self) -> Mode | None:
         """The lowest oscillating mode: the reflected load's, where there is an output mass
         (None: no mode oscillates)."""
