@@ -255,7 +255,17 @@ class Problem:
     def prediction(self, x: np.ndarray) -> np.ndarray:
         """The model with the offsets at the samples, ``(N, S)`` (m)."""
         self.evaluations += 1
-        return self.predict(self.params(x)) + self.offset_values(x)
+        out = self.predict(self.params(x))
+        out += self.offset_values(x)
+        return out
+
+    def _difference(self, x: np.ndarray) -> np.ndarray:
+        """(model - measured) / stroke at the samples, ``(N, S)``, made in place in the
+        prediction's array (a recording of 10^6 samples: 24 MB each copy)."""
+        out = self.prediction(x)
+        out -= self.samples.measured
+        out *= self.weight
+        return out
 
     @property
     def top_frequency(self) -> float:
@@ -268,14 +278,17 @@ class Problem:
 
     def _rows(self, weighted: np.ndarray) -> np.ndarray:
         """The residual's rows of a weighted difference ``(N, S)``, flattened (each free
-        hold's mean taken out)."""
-        if self.pieces:
-            weighted = weighted.copy()
-            for lo, hi in self.pieces:
-                weighted[lo:hi] -= weighted[lo:hi].mean(axis=0)
-        if self.band is not None:
-            weighted = fft.dct(weighted, type=2, norm="ortho", axis=0)[: self.band]
-        return weighted.ravel()
+        hold's mean taken out in place). On a band, each stage's coefficients are
+        transformed on their own and the band's kept in an array of its own: a slice of the
+        whole transform would keep all of it alive in each residual the solver holds."""
+        for lo, hi in self.pieces:
+            weighted[lo:hi] -= weighted[lo:hi].mean(axis=0)
+        if self.band is None:
+            return weighted.ravel()
+        out = np.empty((self.band, weighted.shape[1]))
+        for j in range(weighted.shape[1]):
+            out[:, j] = fft.dct(weighted[:, j], type=2, norm="ortho")[: self.band]
+        return out.ravel()
 
     def residual(self, x: np.ndarray) -> np.ndarray:
         """(model - measured) / stroke, stage by stage, flattened (its low band, see
@@ -283,14 +296,14 @@ class Problem:
         key = x.tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        r = self._rows((self.prediction(x) - self.samples.measured) * self.weight)
+        r = self._rows(self._difference(x))
         self._cache = (key, r)
         return r
 
     def _moved(self, x: np.ndarray, i: int, h: float) -> np.ndarray:
         step = x.copy()
         step[i] += h
-        return self._rows((self.prediction(step) - self.samples.measured) * self.weight)
+        return self._rows(self._difference(step))
 
     def jacobian(self, x: np.ndarray, central: float | None = None) -> np.ndarray:
         """Forward differences for the model's quantities (one simulation each, stepped away
