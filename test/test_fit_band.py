@@ -105,3 +105,21 @@ def test_the_free_holds_residual_is_the_least_squares_over_their_levels(budget):
         step[n + j] += 1e-3
         change = (held.residual(step) - held.residual(x)) / 1e-3
         np.testing.assert_allclose(jac[:, n + j], change, atol=1e-9)
+
+
+def test_the_jacobian_on_two_processes_is_this_processs_and_counts_its_simulations():
+    """Problem.columns_on(2): the columns simulated in forked processes, forward and central
+    differences, equal to the last bit those of this process, every simulation counted."""
+    true = truth(hysteresis_model="bouc_wen", seal_coulomb_friction=0.1, creep_per_decade=0.01)
+    samples = noisy(true, identification_drive(), 2e-4, 5)
+    fit = problem.Problem(samples, true, "bouc_wen", True, True, fitting.FitSettings.load())
+    x = fit.start()
+    before = fit.evaluations
+    here = fit.jacobian(x), fit.jacobian(x, 1e-3)
+    simulations = fit.evaluations - before
+    assert simulations == 3 * len(fit.free) + 1
+    with fit.columns_on(2):
+        forked = fit.jacobian(x), fit.jacobian(x, 1e-3)
+    assert fit.evaluations - before == 2 * simulations - 1  # the residual at x cached
+    for a, b in zip(here, forked, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -3,8 +3,11 @@ model's prediction at the samples, the weighted residual, its Jacobian and the s
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import math
-from collections.abc import Sequence
+import multiprocessing
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,6 +97,14 @@ def _positions(
     return out
 
 
+#: The problem a process of :meth:`Problem.columns_on` simulates for (set before the fork).
+_FORKED: Problem | None = None
+
+
+def _forked_moved(task: tuple[np.ndarray, int, float]) -> np.ndarray:
+    return _FORKED._moved(*task)
+
+
 class Problem:
     """The least-squares problem of one recording: the quantities fitted, their mapping onto
     the parameters, the weighted residual and its Jacobian."""
@@ -178,6 +189,7 @@ class Problem:
         #: Whether the output mass simulated has a floor (:meth:`simulated`).
         self.floored = friction or self.base.seal_coulomb_friction > 0.0
         self._cache: tuple[bytes, np.ndarray] | None = None
+        self._pool: concurrent.futures.Executor | None = None
         self.evaluations = 0
 
     def _holds(self) -> list[tuple[int, int]]:
@@ -305,6 +317,32 @@ class Problem:
         step[i] += h
         return self._rows(self._difference(step))
 
+    @contextlib.contextmanager
+    def columns_on(self, workers: int) -> Iterator[None]:
+        """Within it, :meth:`jacobian` simulates its columns on ``workers`` processes forked
+        from this one (the problem inherited, only the steps sent); the columns are those of
+        one process, in the same order. Below 2 workers, or without fork, in this process."""
+        if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            yield
+            return
+        global _FORKED
+        _FORKED = self
+        context = multiprocessing.get_context("fork")
+        self._pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=context)
+        try:
+            yield
+        finally:
+            self._pool.shutdown()
+            self._pool, _FORKED = None, None
+
+    def _columns(self, x: np.ndarray, steps: list[tuple[int, float]]) -> Iterable[np.ndarray]:
+        """The residual with ``x[i]`` moved by ``h`` for each ``(i, h)`` of ``steps``, one at a
+        time (held all at once, they would be the Jacobian again)."""
+        if self._pool is None:
+            return (self._moved(x, i, h) for i, h in steps)
+        self.evaluations += len(steps)  # simulated in the workers
+        return self._pool.map(_forked_moved, [(x, i, h) for i, h in steps])
+
     def jacobian(self, x: np.ndarray, central: float | None = None) -> np.ndarray:
         """Forward differences for the model's quantities (one simulation each, stepped away
         from a bound), or with ``central`` central differences of that relative step (two
@@ -313,16 +351,21 @@ class Problem:
         low, high = self.bounds
         n, stages = len(self.free), self.offsets
         jac = np.zeros((r0.size, n + stages))
-        for i in range(n):
-            if central is not None:
-                h = central * max(abs(x[i]), 1.0)
-                down, up = max(x[i] - h, low[i]) - x[i], min(x[i] + h, high[i]) - x[i]
-                jac[:, i] = (self._moved(x, i, up) - self._moved(x, i, down)) / (up - down)
-                continue
-            h = self.settings.diff_step * max(abs(x[i]), 1.0)
-            if x[i] + h > high[i]:
-                h = -h
-            jac[:, i] = (self._moved(x, i, h) - r0) / h
+        if central is not None:
+            h = central * np.maximum(np.abs(x[:n]), 1.0)
+            down = np.maximum(x[:n] - h, low[:n]) - x[:n]
+            up = np.minimum(x[:n] + h, high[:n]) - x[:n]
+            moved = iter(
+                self._columns(x, [(i, float(s)) for i in range(n) for s in (up[i], down[i])])
+            )
+            for i in range(n):
+                jac[:, i] = (next(moved) - next(moved)) / (up[i] - down[i])
+        else:
+            h = self.settings.diff_step * np.maximum(np.abs(x[:n]), 1.0)
+            h = np.where(x[:n] + h > high[:n], -h, h)
+            moved = self._columns(x, [(i, float(h[i])) for i in range(n)])
+            for i, column in enumerate(moved):
+                jac[:, i] = (column - r0) / h[i]
         rows = self.samples.measured.shape[0]
         for j in range(stages):
             if self.pieces:  # zero over the free holds

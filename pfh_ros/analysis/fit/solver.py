@@ -180,16 +180,18 @@ def fit(
         if problem.holds:
             searched = Problem(samples, start, model, creep, friction, settings, fixed, True)
         if tried:
-            result = search.solve(searched, searched.start())
+            with searched.columns_on(settings.workers):
+                result = search.solve(searched, searched.start())
         else:
             result, tried = search.search(
                 searched, settings.starts, settings.workers, settings.seed
             )
-        if searched is not problem:
-            evaluations += searched.evaluations
-            result = search.solve(problem, result.x)
-            tried["holds_freed"] = len(searched.pieces)
-        cov, dof = _covariance(problem, result)
+        with problem.columns_on(settings.workers):
+            if searched is not problem:
+                evaluations += searched.evaluations
+                result = search.solve(problem, result.x)
+                tried["holds_freed"] = len(searched.pieces)
+            cov, dof = _covariance(problem, result)
         evaluations += problem.evaluations  # the intervals' central differences included
         t = float(stats.t.ppf(0.5 + 0.5 * settings.confidence, dof))
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
