@@ -62,6 +62,8 @@ START = {
     "creep_per_decade": 0.7,
 }
 RATE = 1000.0
+#: The issue's goal for the fit with the search (s, wall, on two cores).
+GOAL_WALL_S = 30.0
 
 
 def record(params, voltage, seed):
@@ -260,6 +262,11 @@ def main() -> None:
         f"{search['largest_relative_spread']:.3g}; against the single-start fit (starts 1, "
         f"workers 1: {single_wall:.1f} s wall, {single_cpu:.1f} s CPU): "
         f"{wall / single_wall:.2f} (wall), {cpu / single_cpu:.2f} (CPU)"
+    )
+    print(
+        f"goal: at most {GOAL_WALL_S:g} s wall for {drive.size / RATE:g} s at {RATE:g} Hz on two "
+        f"cores: {wall:.1f} s ({'met' if wall <= GOAL_WALL_S else 'not met'}); its CPU time "
+        f"over two cores {cpu / 2:.1f} s, the wall a quiet machine could reach at best"
     )
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min)")
     memory = {}
