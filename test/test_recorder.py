@@ -14,6 +14,7 @@ from rosbag2_yaml import check_bag
 from pfh_ros.bag import BagError, WriterOptions
 from pfh_ros.bag.recorder import (
     DROPS_RECORD,
+    PARAMETER_RETRY,
     PARAMETERS_RECORD,
     ParameterCollection,
     Recorder,
@@ -82,15 +83,18 @@ def test_several_publishers_or_no_numbers_count_no_drops():
     assert topic.drops == 0
 
 
-def test_parameters_are_asked_once_and_stored_once_or_unavailable_at_the_deadline():
+def test_parameters_are_asked_until_answered_and_stored_once_or_unavailable_at_the_deadline():
     collection = ParameterCollection(["/a", "/b", "/c"], deadline=10.0, timeout=3.0)
     ready = {"/a"}
     assert collection.poll(1.0, ready.__contains__) == (["/a"], [])
-    assert collection.poll(2.0, ready.__contains__) == ([], [])  # asked already
+    assert collection.poll(1.0 + PARAMETER_RETRY / 2, ready.__contains__) == ([], [])
     assert collection.answer("/a", {"x": 1.5, "list": (1, 2)}) == {"x": "1.5", "list": "[1, 2]"}
-    assert collection.answer("/a", {"x": 2.0}) is None
+    assert collection.answer("/a", {"x": 2.0}) is None  # the answer to a second ask
     ready.add("/b")
     assert collection.poll(3.0, ready.__contains__) == (["/b"], [])
+    # silent: its response lost (Fast DDS drops one whose reader it has not matched yet)
+    assert collection.poll(3.0 + PARAMETER_RETRY, ready.__contains__) == (["/b"], [])
+    assert collection.poll(3.5 + PARAMETER_RETRY, ready.__contains__) == ([], [])
     assert collection.poll(11.0, ready.__contains__) == ([], ["/b", "/c"])
     assert collection.answer("/c", None) == {"unavailable": "no answer within 3.0 s"}
     assert collection.poll(12.0, ready.__contains__) == ([], ["/b"])

@@ -94,13 +94,21 @@ class Topic:
 @dataclass
 class _Request:
     node: str
-    requested: bool = False
+    asked: float | None = None  # monotonic s of the last ask
     done: bool = False
 
 
+#: s: a node asked and silent this long is asked again, until the deadline. Fast DDS drops a
+#: service's response when its writer has not matched the client's reader within the writer's
+#: max_blocking_time (100 ms; rmw_fastrtps_shared_cpp/src/rmw_response.cpp,
+#: ``__rmw_send_response``: "client will not receive response"), which a node that has just
+#: appeared on a loaded machine can hit: the graph shows its service before that match.
+PARAMETER_RETRY = 2.0
+
+
 class ParameterCollection:
-    """The parameters of other nodes asked for at a bag's start, each stored once: when the
-    node answers, or as unavailable at ``deadline`` (monotonic s)."""
+    """The parameters of other nodes asked for at a bag's start, each stored once: at the
+    node's first answer, or as unavailable at ``deadline`` (monotonic s)."""
 
     def __init__(self, nodes: Iterable[str], deadline: float, timeout: float):
         self.requests = [_Request(n) for n in nodes]
@@ -108,21 +116,21 @@ class ParameterCollection:
         self.timeout = timeout
 
     def poll(self, monotonic: float, ready: Callable[[str], bool]) -> tuple[list[str], list[str]]:
-        """``(ask, expired)``: the nodes to ask now (their parameter service is ``ready``; each
-        is asked once) and those whose time is up unanswered (store them unavailable)."""
+        """``(ask, expired)``: the nodes to ask now (their parameter service is ``ready``, and
+        they were not asked or have been silent :data:`PARAMETER_RETRY` since) and those whose
+        time is up unanswered (store them unavailable)."""
         late = monotonic > self.deadline
         ask, expired = [], []
         for request in self.requests:
             if request.done:
                 continue
-            if request.requested:
-                if late:
-                    expired.append(request.node)
-            elif ready(request.node):
-                request.requested = True
-                ask.append(request.node)
-            elif late:
+            if late:
                 expired.append(request.node)
+            elif (request.asked is None or monotonic - request.asked >= PARAMETER_RETRY) and ready(
+                request.node
+            ):
+                request.asked = monotonic
+                ask.append(request.node)
         return ask, expired
 
     @property
