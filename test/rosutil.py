@@ -163,7 +163,7 @@ def spinning_node(name: str):
     node = rclpy.create_node(name, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread = threading.Thread(target=_spin_past_destroyed, args=(executor,), daemon=True)
     thread.start()
     try:
         yield node
@@ -172,6 +172,22 @@ def spinning_node(name: str):
         thread.join(timeout=10)  # the spinning thread must be gone before the node is destroyed
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _spin_past_destroyed(executor) -> None:
+    """``executor.spin()``, spun again after an ``InvalidHandle``. A test destroys its
+    subscriptions from its own thread while this one builds a wait set from them, and rclpy's
+    executor guards every entity against that but a waitable's ``add_to_wait_set`` (rclpy 7,
+    executors.py ``_wait_for_ready_callbacks``): a subscription's QoS event handler destroyed
+    in between raises there and ends ``spin``. The next wait set is built afresh without it."""
+    from rclpy.exceptions import InvalidHandle
+
+    while True:
+        try:
+            executor.spin()
+            return
+        except InvalidHandle:
+            continue
 
 
 #: One signal of a supervisor's burst: (delay in s after the previous one, signal, True to send
