@@ -21,9 +21,12 @@ seal friction. Printed:
   the search) and the ratio of the search's time to it;
 - the matrix of test/fit_matrix.py (``--matrix N``, its first N cases; 0: skipped), each case
   fitted from the default start as pfh-fit fits it: the hits, the misses the verdict did not
-  flag, the coverage of the 95 % intervals and the wall time per recording.
+  flag, the coverage of the 95 % intervals and the wall time per recording;
+- the fit's memory (``--rss N``, 10^6 samples; ``--memory-only``: that alone): the peak
+  RSS and the fit's own (over the RSS before it) against the samples' size, within
+  ``jacobian_budget`` and with the Jacobian of every sample, and its growth from N/10 samples.
 
-    .venv/bin/python bench/bench_fit.py [--baseline-seconds 2] [--matrix 24]
+    .venv/bin/python bench/bench_fit.py [--baseline-seconds 2] [--matrix 24] [--memory-only]
 """
 
 from __future__ import annotations
@@ -133,11 +136,22 @@ def matrix(count: int) -> dict:
     }
 
 
+def compiled() -> int:
+    """Specialisations numba holds of the model's kernel (compiled or loaded from its cache)."""
+    from pfh_ros.model.nonideal import hysteresis, kernel
+
+    functions = [f for m in (kernel, hysteresis) for f in vars(m).values()]
+    return sum(len(f.signatures) for f in functions if hasattr(f, "signatures"))
+
+
 def rss_child(samples: int, budget: float) -> None:
     """In a fresh process: fit ``samples`` samples of the identification drive repeated
     (the realistic preset without the seal's friction, the linear model, one start, a few
     evaluations: the peak comes with the first Jacobian) and print, as JSON, the samples' own
-    size, the RSS before the fit and the peak RSS."""
+    size, the RSS before the fit, the peak RSS during it (the high-water mark reset before
+    it, where Linux lets /proc/self/clear_refs do so) and the kernel's specialisations
+    compiled during the fit (the truth's prediction before it compiles the kernel the fit
+    runs: JIT memory, not the samples', is no part of the fit's)."""
     true = load_params(config_path("actuator_realistic.yaml")).replace(seal_coulomb_friction=0.0)
     voltage = np.resize(identification_drive(IdentifySettings.load()), samples)
     s = fitting.Samples(
@@ -145,15 +159,32 @@ def rss_child(samples: int, budget: float) -> None:
     )
     s.measured = fitting.predict(true, s, "zoh")
     s.measured += np.random.default_rng(0).normal(size=s.measured.shape) * NOISE
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # the peak RSS (VmHWM, ru_maxrss) reset to the RSS now
+        reset = True
+    except OSError:
+        reset = False
     with open("/proc/self/statm") as f:  # the resident set now (pages), not its peak so far
         before = int(f.read().split()[1]) * resource.getpagesize()
+    kernels = compiled()
     settings = fitting.FitSettings.load().replace(
         starts=1, workers=1, max_evaluations=3, jacobian_budget=budget
     )
     fitting.fit(s, true.replace(d33=0.9 * true.d33), "linear", settings)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     size = voltage.nbytes + s.index.nbytes + s.measured.nbytes
-    print(json.dumps({"samples_bytes": size, "before_bytes": before, "peak_bytes": peak}))
+    print(
+        json.dumps(
+            {
+                "samples_bytes": size,
+                "before_bytes": before,
+                "peak_bytes": peak,
+                "peak_reset": reset,
+                "compiled_in_fit": compiled() - kernels,
+            }
+        )
+    )
 
 
 def rss(samples: int, budget: float) -> dict:
@@ -165,6 +196,34 @@ def rss(samples: int, budget: float) -> dict:
         check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def memory(samples: int, budget: float) -> dict:
+    """The fit's memory at ``samples`` (within ``budget`` and with the Jacobian of every
+    sample) and, within the budget, its growth from a tenth of them, printed."""
+    out = {}
+    for name, limit in (("budget", budget), ("every sample", 1e9)):
+        m = out[name] = rss(samples, limit)
+        m["fit_bytes"] = m["peak_bytes"] - m["before_bytes"]
+        print(
+            f"memory, {samples} samples ({m['samples_bytes'] / 1e6:.0f} MB of samples), "
+            f"Jacobian of {name}: peak RSS {m['peak_bytes'] / 1e6:.0f} MB, the fit's "
+            f"{m['fit_bytes'] / 1e6:.0f} MB = {m['fit_bytes'] / m['samples_bytes']:.1f} times "
+            f"the samples (peak {'reset' if m['peak_reset'] else 'not reset'} before the fit; "
+            f"{m['compiled_in_fit']} kernel specialisations compiled during it)"
+        )
+    small = out["tenth"] = rss(samples // 10, budget)
+    small["fit_bytes"] = small["peak_bytes"] - small["before_bytes"]
+    grew = out["budget"]["fit_bytes"] - small["fit_bytes"]
+    more = out["budget"]["samples_bytes"] - small["samples_bytes"]
+    print(
+        f"memory from {samples // 10} to {samples} samples, Jacobian of budget: the fit's "
+        f"{small['fit_bytes'] / 1e6:.0f} -> {out['budget']['fit_bytes'] / 1e6:.0f} MB, "
+        f"{grew / 1e6:.0f} MB more for {more / 1e6:.0f} MB more samples = {grew / more:.1f} "
+        "times"
+    )
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min)")
+    return out
 
 
 def python_simulation_seconds(seconds: float) -> float:
@@ -200,9 +259,15 @@ def main() -> None:
         "--rss", type=int, default=10**6, metavar="N", help="samples of the memory fit (0: none)"
     )
     parser.add_argument("--rss-child", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--memory-only", action="store_true", help="only the memory fits of --rss, printed"
+    )
     args = parser.parse_args()
     if args.rss_child:
         rss_child(int(args.rss_child[0]), float(args.rss_child[1]))
+        return
+    if args.memory_only:
+        memory(args.rss, fitting.FitSettings.load().jacobian_budget)
         return
     settings = fitting.FitSettings.load()
     true = load_params(config_path("actuator_realistic.yaml"))
@@ -269,17 +334,7 @@ def main() -> None:
         f"over two cores {cpu / 2:.1f} s, the wall a quiet machine could reach at best"
     )
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min)")
-    memory = {}
-    if args.rss:
-        for name, budget in (("budget", settings.jacobian_budget), ("every sample", 1e9)):
-            m = rss(args.rss, budget)
-            memory[name] = m
-            grew = m["peak_bytes"] - m["before_bytes"]
-            print(
-                f"memory, {args.rss} samples ({m['samples_bytes'] / 1e6:.0f} MB of samples), "
-                f"Jacobian of {name}: peak RSS {m['peak_bytes'] / 1e6:.0f} MB, the fit's "
-                f"{grew / 1e6:.0f} MB = {grew / m['samples_bytes']:.1f} times the samples"
-            )
+    figures_memory = memory(args.rss, settings.jacobian_budget) if args.rss else {}
     figures = matrix(args.matrix) if args.matrix else None
     if figures:
         print(
@@ -299,7 +354,7 @@ def main() -> None:
                     "single_start_wall_s": single_wall,
                     "single_start_cpu_s": single_cpu,
                     "matrix": figures,
-                    "memory": memory,
+                    "memory": figures_memory,
                     "within_2_percent": {k: bool(v) for k, v in within.items()},
                     "holdout_percent_of_stroke": {
                         m: {s: r[3][s]["percent_of_stroke"] for s in samples.stages}

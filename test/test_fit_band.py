@@ -2,13 +2,16 @@
 recording whose Jacobian would exceed ``jacobian_budget`` is fitted on the low band of its
 residual, within the budget, and still finds the truth (or reports what the band cannot show)."""
 
+import tracemalloc
+
 import numpy as np
 import pytest
 from recordings import RATE
+from scipy import optimize
 from test_fit import STAGES, identification_drive, truth
 
 from pfh_ros.analysis import fit as fitting
-from pfh_ros.analysis.fit import problem
+from pfh_ros.analysis.fit import problem, search
 from pfh_ros.model.nonideal import NonidealModel
 
 
@@ -123,3 +126,54 @@ def test_the_jacobian_on_two_processes_is_this_processs_and_counts_its_simulatio
     assert fit.evaluations - before == 2 * simulations - 1  # the residual at x cached
     for a, b in zip(here, forked, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _solve_traced(p, x0):
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        result = search.solve(p, x0)
+        return result, tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+
+
+def test_the_solver_holds_one_jacobian_and_steps_as_scipys_least_squares():
+    """search.solve lends least_squares one Jacobian, written in place at each point it asks
+    for: the same steps to the last bit as scipy's least_squares given a fresh Jacobian at
+    each, and (traced by tracemalloc; 7000 samples of three stages, a Jacobian eight times the
+    residual) under seven Jacobians' size at its peak, the SVD's: the lent one, trf's
+    J_augmented, the SVD's copy of it, its U and the previous step's, about one more of
+    residuals. scipy's own copies of each Jacobian (VectorFunction.jac's astype, least_squares'
+    J0, the solver's, the one being made) took 8.2 here."""
+    true = truth(hysteresis_model="none")
+    samples = noisy(true, identification_drive(), 2e-4, 3)
+    settings = fitting.FitSettings.load().replace(max_evaluations=6)
+    base = true.replace(
+        d33=0.9 * true.d33,
+        output_piston_mass=1.5 * true.output_piston_mass,
+        seal_viscous_friction=0.7 * true.seal_viscous_friction,
+    )
+    p = problem.Problem(samples, base, "linear", False, False, settings)
+    assert p.band is None
+    x0 = p.configured()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        result = search.solve(p, x0)
+        peak = tracemalloc.get_traced_memory()[1] - before
+    finally:
+        tracemalloc.stop()
+    low, high = p.bounds
+    tol = settings.tolerance
+    reference = optimize.least_squares(
+        p.residual, x0, jac=p.jacobian, bounds=(low, high), method="trf", x_scale=1.0,
+        xtol=tol, ftol=tol, gtol=tol, max_nfev=6,
+    )  # fmt: skip
+    assert result.nfev == reference.nfev and result.njev == reference.njev >= 3
+    np.testing.assert_array_equal(result.x, reference.x)
+    np.testing.assert_array_equal(result.fun, reference.fun)
+    assert "jac" not in result
+    jacobian = reference.jac.nbytes
+    assert jacobian == 8 * samples.index.size * len(STAGES) * (len(p.free) + p.offsets)
+    assert peak < 7.0 * jacobian, peak / jacobian

@@ -62,16 +62,25 @@ def correlation_factor(r: np.ndarray) -> float:
     n = r.size
     if n < 8 or not np.any(r):
         return 1.0
-    size = 1 << (2 * n - 1).bit_length()
+    # The lags _bartlett reads, from a transform long enough that none wraps around (10^6
+    # samples: 2^20 points where the whole autocorrelation took 2^21).
+    lags = min(4 * _limit(n), n - 1)
+    size = 1 << (n + lags).bit_length()
     spectrum = np.fft.rfft(r, size)
-    acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[:n]
+    spectrum *= np.conj(spectrum)
+    acf = np.fft.irfft(spectrum, size)[: lags + 1]
     return _bartlett(acf / acf[0], n)
+
+
+def _limit(n: int) -> int:
+    """The longest lag :func:`_bartlett` looks for the autocorrelation to fall below 0.05."""
+    return max(1, min(n // 4, 2000))
 
 
 def _bartlett(acf: np.ndarray, n: int) -> float:
     """1 + twice the Bartlett-weighted sum of the autocorrelation ``acf`` (lag 0 first) of a
     series of ``n`` samples, up to four times the lag where it falls below 0.05."""
-    limit = max(1, min(n // 4, 2000))
+    limit = _limit(n)
     below = np.nonzero(acf[1 : limit + 1] < 0.05)[0]
     lags = int(below[0]) + 1 if below.size else limit
     width = min(4 * lags, n - 1, acf.size - 1)

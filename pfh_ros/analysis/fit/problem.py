@@ -290,16 +290,17 @@ class Problem:
 
     def _rows(self, weighted: np.ndarray) -> np.ndarray:
         """The residual's rows of a weighted difference ``(N, S)``, flattened (each free
-        hold's mean taken out in place). On a band, each stage's coefficients are
-        transformed on their own and the band's kept in an array of its own: a slice of the
-        whole transform would keep all of it alive in each residual the solver holds."""
+        hold's mean taken out in place). On a band, each stage is transformed in place in
+        ``weighted`` and its band kept in an array of its own: a slice of the whole transform
+        would keep all of it alive in each residual the solver holds."""
         for lo, hi in self.pieces:
             weighted[lo:hi] -= weighted[lo:hi].mean(axis=0)
         if self.band is None:
             return weighted.ravel()
         out = np.empty((self.band, weighted.shape[1]))
         for j in range(weighted.shape[1]):
-            out[:, j] = fft.dct(weighted[:, j], type=2, norm="ortho")[: self.band]
+            column = fft.dct(weighted[:, j], type=2, norm="ortho", overwrite_x=True)
+            out[:, j] = column[: self.band]
         return out.ravel()
 
     def residual(self, x: np.ndarray) -> np.ndarray:
@@ -343,14 +344,17 @@ class Problem:
         self.evaluations += len(steps)  # simulated in the workers
         return self._pool.map(_forked_moved, [(x, i, h) for i, h in steps])
 
-    def jacobian(self, x: np.ndarray, central: float | None = None) -> np.ndarray:
+    def jacobian(
+        self, x: np.ndarray, central: float | None = None, out: np.ndarray | None = None
+    ) -> np.ndarray:
         """Forward differences for the model's quantities (one simulation each, stepped away
         from a bound), or with ``central`` central differences of that relative step (two
-        each, within the bounds); exact columns for the offsets (one per stage)."""
+        each, within the bounds); exact columns for the offsets (one per stage). Written into
+        ``out`` (``(rows * stages, quantities + stages)``, every element) if given."""
         r0 = self.residual(x)
         low, high = self.bounds
         n, stages = len(self.free), self.offsets
-        jac = np.zeros((r0.size, n + stages))
+        jac = np.empty((r0.size, n + stages)) if out is None else out
         if central is not None:
             h = central * np.maximum(np.abs(x[:n]), 1.0)
             down = np.maximum(x[:n] - h, low[:n]) - x[:n]

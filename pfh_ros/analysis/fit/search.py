@@ -39,16 +39,43 @@ SPREAD: dict[str, tuple[str, float, float]] = {
 }
 
 
+class _Lent(np.ndarray):
+    """The Jacobian lent to ``least_squares``, written in place at each point it asks for.
+
+    scipy 1.17's ``VectorFunction.jac`` hands the solver a copy of each Jacobian it is given
+    (``return self.J.astype(self.J.dtype)``, scipy/optimize/_differentiable_functions.py),
+    ``least_squares`` keeps the first as ``J0`` to the end and the solver its own copy of the
+    latest: with the one being made, four Jacobian-sized arrays where one holds (96 MB at
+    ``jacobian_budget``). Its ``astype`` to its own dtype is the array itself; arithmetic on it
+    gives plain arrays. The solver asks for a Jacobian at each new point only, and reads the
+    previous one no more (trf.py's ``J = jac(x)``)."""
+
+    __array_priority__ = -1.0
+
+    def __array_wrap__(
+        self, array: np.ndarray, context: Any = None, return_scalar: bool = False
+    ) -> Any:
+        plain = array.view(np.ndarray)
+        return plain[()] if return_scalar else plain
+
+    def astype(self, dtype: Any, *args: Any, **kwargs: Any) -> np.ndarray:
+        if np.dtype(dtype) == self.dtype and not args and not kwargs:
+            return self
+        return np.asarray(self).astype(dtype, *args, **kwargs)
+
+
 def solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
     """Bounded least squares (trust-region reflective) from ``x0``; the result carries the
-    simulations it took as ``evaluations``."""
+    simulations it took as ``evaluations``, and not the Jacobian (the intervals take their
+    own, by central differences)."""
     tol = problem.settings.tolerance
     before = problem.evaluations
     low, high = problem.bounds
+    lent = np.empty((problem.rows * problem.offsets, low.size)).view(_Lent)
     result = optimize.least_squares(
         problem.residual,
         np.clip(x0, low, high),
-        jac=problem.jacobian,
+        jac=lambda x: problem.jacobian(x, out=lent),
         bounds=(low, high),
         method="trf",
         x_scale=1.0,
@@ -58,6 +85,7 @@ def solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
         max_nfev=problem.settings.max_evaluations,
     )
     result.evaluations = problem.evaluations - before
+    del result.jac
     return result
 
 

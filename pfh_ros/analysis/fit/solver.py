@@ -29,13 +29,15 @@ def _unit(name: str) -> str:
 
 
 def _weighted(problem: Problem, fun: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The Jacobian and the residual ``(N, S)`` with each stage divided by its own scatter."""
+    """The Jacobian (divided in place) and the residual ``(N, S)`` with each stage divided by
+    its own scatter."""
     rows, stages = problem.rows, problem.offsets
     residual = fun.reshape(rows, stages)
     scatter = np.sqrt(np.mean(residual**2, axis=0))
     scatter = np.where(scatter > 0, scatter, 1.0)
-    jac = (jac.reshape(rows, stages, -1) / scatter[None, :, None]).reshape(rows * stages, -1)
-    return jac, residual / scatter
+    jac = jac.reshape(rows, stages, -1)
+    jac /= scatter[None, :, None]
+    return jac.reshape(rows * stages, -1), residual / scatter
 
 
 def _covariance(problem: Problem, result: optimize.OptimizeResult) -> tuple[np.ndarray, int]:
@@ -107,13 +109,15 @@ def _check(
         settings.hold_tolerance,
         settings.noise_min_hold,
     )
-    residual = prediction - samples.measured
     error = np.array([rms[s]["m"] for s in samples.stages])
     # Below a millionth of the stroke the residual is the fit's own precision, not the noise.
     floor = np.maximum(noise.sigma, 1e-6 * samples.stroke)
     ratio = error / np.where(floor > 0, floor, np.finfo(float).tiny)
     correlation = np.array(
-        [diagnosis.correlation_factor(residual[:, j]) for j in range(residual.shape[1])]
+        [
+            diagnosis.correlation_factor(prediction[:, j] - samples.measured[:, j])
+            for j in range(len(samples.stages))
+        ]
     )
     percent = np.array([rms[s]["percent_of_stroke"] for s in samples.stages])
     verdict, reason = diagnosis.verdict(
