@@ -98,10 +98,13 @@ class Bench:
         assert self.voltage == self.generator == []
 
     def released_at(self, t: float) -> None:
-        """Move the clock to T0 + t, the hold over, until the node publishes its first value;
-        then 250 ms on: that the run began with it (the sine a quarter period on)."""
+        """The hold over, the clock at T0 + t, the instant it was held at, until the node
+        publishes its first value on both topics; then 250 ms on: that the run began with it
+        (the sine a quarter period on). The node sees the hold end on this /clock or, if the
+        match came after it, SIM_WAIT_NS later on its own: at the instant it holds either way.
+        :meth:`at` counts the values from the voltage's, which comes second."""
         self.set_clock(T0 + t)
-        wait_for(lambda: self.generator, 10.0, self.spin, "the first message")
+        wait_for(lambda: self.voltage and self.generator, 10.0, self.spin, "the first message")
         assert self.generator == [pytest.approx(sine(0.0), abs=1e-6)]
         self.t = t
         assert self.at(t + 0.25)[1] == pytest.approx(sine(0.25), abs=1e-6)
@@ -222,7 +225,7 @@ def test_start_subscribers_holds_the_first_message_until_the_topics_have_them(be
     b.held_at(0.005)
     b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
     # the run begins when the hold ends, so its subscribers get it from its first value
-    b.released_at(0.006)
+    b.released_at(0.005)
 
 
 def test_start_topics_hold_the_first_message_until_one_is_heard_and_another_node_subscribes(
@@ -243,7 +246,7 @@ def test_start_topics_hold_the_first_message_until_one_is_heard_and_another_node
     )
     b.held_at(0.006)  # nobody else subscribes yet
     b.probe.create_subscription(JointState, "start_probe", lambda m: None, 10)
-    b.released_at(0.007)
+    b.released_at(0.006)
 
 
 def test_a_start_while_the_first_message_is_held_begins_the_run_with_it(bench):
@@ -254,7 +257,7 @@ def test_a_start_while_the_first_message_is_held_begins_the_run_with_it(bench):
     assert not b.call("start").success
     b.held_at(0.5)
     b.probe.create_subscription(Float64, "voltage_cmd", lambda m: None, 10)
-    b.released_at(0.501)
+    b.released_at(0.5)
 
 
 @pytest.mark.parametrize("kind", sorted(SHAPE_CASES))
