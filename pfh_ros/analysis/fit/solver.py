@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
+from threadpoolctl import threadpool_limits
 
 from pfh_ros.analysis.fit import diagnosis, search
 from pfh_ros.analysis.fit.problem import Problem
@@ -154,8 +155,26 @@ def fit(
 ) -> FitResult:
     """Fit ``model`` (a key of :data:`MODELS`) to ``samples`` from the ``base`` parameters.
 
+    BLAS runs on one thread within the fit (and in its workers, forked from it): after each
+    of scipy's matrix exponentials of a discretisation OpenBLAS's second thread spins idle for
+    about 0.1 s, which took 40 % more CPU than the simulation itself on the other core (the
+    workers' own), and the least-squares step's SVD of a tall Jacobian is no faster on two
+    threads when the workers hold both cores.
+
     :raises FitError: ``creep`` without a hold long enough to show it.
     """
+    with threadpool_limits(1, "blas"):
+        return _fit(samples, base, model, settings, creep, friction)
+
+
+def _fit(
+    samples: Samples,
+    base: ActuatorParams,
+    model: str,
+    settings: FitSettings,
+    creep: bool,
+    friction: bool,
+) -> FitResult:
     started = time.perf_counter()
     if creep:
         hold = longest_hold(samples, settings.hold_tolerance)
