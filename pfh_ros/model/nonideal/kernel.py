@@ -18,6 +18,11 @@ Layout of the arrays (see :class:`pfh_ros.model.nonideal.model.NonidealDiscrete`
 friction force, held), ``ramp[level, mode]`` (n: effective voltage, linear), mode 0 sliding,
 1 stuck, level l the substep times 2**-l. ``el = [V_s, i_amp, u_eff]``, ``fr[0]`` the
 friction state: 0 stuck, +1 or -1 sliding in that direction.
+
+The friction's substep functions are inlined into :func:`advance` by numba (``inline=
+"always"``): called as functions, 60 s at 1 kHz of the realistic preset (two substeps a step)
+took 0.057 s of CPU against 0.036 s inlined (medians of 12 runs, the same results bit for
+bit); the first compilation takes 0.8 s longer.
 """
 
 from __future__ import annotations
@@ -125,7 +130,7 @@ def hysteresis_update(kind: int, hyst: np.ndarray, v0: float, v1: float, hp: np.
         play(hyst, hp[1 + hyst.size :], v1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _propagate(
     x: np.ndarray,
     out: np.ndarray,
@@ -148,7 +153,7 @@ def _propagate(
         x[i] = out[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hold_force(x: np.ndarray, holdrow: np.ndarray, u: float, force: float) -> float:
     """The friction force that keeps the sliding body's acceleration at zero."""
     n = x.size
@@ -158,7 +163,7 @@ def _hold_force(x: np.ndarray, holdrow: np.ndarray, u: float, force: float) -> f
     return -holdrow[n + 2] * accel
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _span(
     x: np.ndarray,
     work: np.ndarray,
@@ -184,7 +189,7 @@ def _span(
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _holds(
     x: np.ndarray,
     mode: int,
@@ -202,7 +207,7 @@ def _holds(
     return abs(_hold_force(x, holdrow, u, force)) <= fc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _phase(
     x: np.ndarray,
     work: np.ndarray,
@@ -260,7 +265,7 @@ def _phase(
 TRANSITIONS = 6
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mechanics_substep(
     x: np.ndarray,
     work: np.ndarray,
