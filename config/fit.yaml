@@ -18,6 +18,9 @@ hold_tolerance: 1.0e-3              # V, the voltage of a hold stays within this
 sampling_tolerance: 0.25            # fraction of the step by which a sample may miss the sample grid
 # The fit (scipy.optimize.least_squares, trust-region reflective)
 tolerance: 1.0e-8                   # its xtol, ftol and gtol
+# The same for the search's polishes with the holds' levels free (with --friction): the polish
+# with the levels given back, at `tolerance`, follows them and the intervals are taken there.
+search_tolerance: 1.0e-6
 max_evaluations: 60                 # function evaluations per pass
 diff_step: 1.0e-6                   # relative step of the finite-difference Jacobian
 interval_step: 1.0e-3               # relative step of the central differences the intervals take (across the friction's stick-slip switches)

@@ -67,8 +67,11 @@ class _Lent(np.ndarray):
 def solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
     """Bounded least squares (trust-region reflective) from ``x0``; the result carries the
     simulations it took as ``evaluations``, and not the Jacobian (the intervals take their
-    own, by central differences)."""
-    tol = problem.settings.tolerance
+    own, by central differences). With the holds' levels free (``problem.pieces``, the
+    search's problem with friction) to ``search_tolerance``: the polish with the levels given
+    back follows at ``tolerance``, and the intervals are taken at its minimum."""
+    settings = problem.settings
+    tol = settings.search_tolerance if problem.pieces else settings.tolerance
     before = problem.evaluations
     low, high = problem.bounds
     lent = np.empty((problem.rows * problem.offsets, low.size)).view(_Lent)

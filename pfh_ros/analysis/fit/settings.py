@@ -35,6 +35,9 @@ class FitSettings(Settings):
         maximum=0.5,
     )
     tolerance: float = param("least_squares xtol, ftol and gtol", **_POSITIVE)
+    search_tolerance: float = param(
+        "the same for the search's polishes when the holds' levels are freed", **_POSITIVE
+    )
     max_evaluations: int = param("function evaluations per pass", minimum=2)
     diff_step: float = param("relative finite-difference step", **_POSITIVE)
     interval_step: float = param("relative central-difference step of the intervals", **_POSITIVE)
