@@ -594,9 +594,13 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
         wait_for(future.done, 60.0, lambda: executor.spin_once(timeout_sec=0.05))
         assert future.result().success, future.result().message
         wait_for(
-            lambda: drain() or drain.count("stage_displacements") >= FIG2_SAMPLES,
+            lambda: (
+                drain()
+                or drain.count("stage_displacements") >= FIG2_SAMPLES
+                and drain.count("voltage_cmd") >= FIG2_SAMPLES - 1
+            ),
             120.0,
-            what=f"{FIG2_SAMPLES} samples of stage_displacements",
+            what=f"{FIG2_SAMPLES} samples of stage_displacements and their commands",
         )
     finally:
         results = [stop(p) for p in (waveform, actuator)]
@@ -606,15 +610,15 @@ def test_fig2_live_with_actuator_node_gives_table3(context):
     stamps = [m.header.stamp for n, m in drain.received if n == "stage_displacements"]
     assert (stamps[0].sec, stamps[0].nanosec) == (int(FIG2_START), 0)
     assert _stamped_span(drain, "stage_displacements") == pytest.approx(FIG2_END - FIG2_START)
-    # Pair each displacement sample with the latest command received before it.
-    voltage, positions, latest = [], [], None
-    for name, message in drain.received:
-        if name == "voltage_cmd":
-            latest = message.data
-        elif latest is not None:
-            by_name = dict(zip(message.name, message.position, strict=False))
-            voltage.append(latest)
-            positions.append([by_name[s] for s in STAGES])
-    summary = table3(np.array(voltage), np.array(positions))
+    # In lockstep the device steps to sample k + 1 under the answer to sample k: each sample
+    # after the first is paired with the command before it by their order on each topic. Not
+    # by their arrival across the two: under load the commands came after every sample (fc33).
+    commands = [m.data for n, m in drain.received if n == "voltage_cmd"]
+    samples = [m for n, m in drain.received if n == "stage_displacements"][1:]
+    count = min(len(commands), len(samples))
+    positions = [
+        [dict(zip(m.name, m.position, strict=True))[s] for s in STAGES] for m in samples[:count]
+    ]
+    summary = table3(np.array(commands[:count]), np.array(positions))
     assert_table3_row1(summary)
     assert [status for status, _, _ in results] == [0, 0], [err for _, _, err in results]
