@@ -188,14 +188,17 @@ def rss_child(samples: int, budget: float) -> None:
 
 
 def rss(samples: int, budget: float) -> dict:
-    """:func:`rss_child` in a subprocess."""
+    """:func:`rss_child` in a subprocess, with the fit's own bytes (its peak over the RSS
+    before it) as ``fit_bytes``."""
     out = subprocess.run(
         [sys.executable, __file__, "--rss-child", str(samples), str(budget)],
         capture_output=True,
         text=True,
         check=True,
     )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    m = json.loads(out.stdout.strip().splitlines()[-1])
+    m["fit_bytes"] = m["peak_bytes"] - m["before_bytes"]
+    return m
 
 
 def memory(samples: int, budget: float) -> dict:
@@ -204,7 +207,6 @@ def memory(samples: int, budget: float) -> dict:
     out = {}
     for name, limit in (("budget", budget), ("every sample", 1e9)):
         m = out[name] = rss(samples, limit)
-        m["fit_bytes"] = m["peak_bytes"] - m["before_bytes"]
         print(
             f"memory, {samples} samples ({m['samples_bytes'] / 1e6:.0f} MB of samples), "
             f"Jacobian of {name}: peak RSS {m['peak_bytes'] / 1e6:.0f} MB, the fit's "
@@ -213,7 +215,6 @@ def memory(samples: int, budget: float) -> dict:
             f"{m['compiled_in_fit']} kernel specialisations compiled during it)"
         )
     small = out["tenth"] = rss(samples // 10, budget)
-    small["fit_bytes"] = small["peak_bytes"] - small["before_bytes"]
     grew = out["budget"]["fit_bytes"] - small["fit_bytes"]
     more = out["budget"]["samples_bytes"] - small["samples_bytes"]
     print(
