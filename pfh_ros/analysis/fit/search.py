@@ -85,7 +85,7 @@ def solve(problem: Problem, x0: np.ndarray) -> optimize.OptimizeResult:
         xtol=tol,
         ftol=tol,
         gtol=tol,
-        max_nfev=problem.settings.max_evaluations,
+        max_nfev=settings.max_evaluations,
     )
     result.evaluations = problem.evaluations - before
     del result.jac
